@@ -1,0 +1,82 @@
+"""The `capilla` command. Each group of subcommands lives in a `plugin/cli_*.py` module that
+registers its parsers; this file only parses, dispatches and turns known errors into messages and
+exit statuses (0 done, 2 bad input, 3 simulation failed, 130 interrupted)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from plugin.errors import EXIT_INTERRUPTED, UsageError, exit_status
+from plugin.progress import MODES
+
+SUBCOMMAND_MODULES = ("plugin.cli_bake", "plugin.cli_mesh", "plugin.cli_cache")
+
+
+def parse_frames(text: str) -> tuple[int, int]:
+    """`A:B` (inclusive) or `N` to a frame range."""
+    try:
+        if ":" in text:
+            a, b = text.split(":", 1)
+            first, last = int(a), int(b)
+        else:
+            first = last = int(text)
+    except ValueError:
+        raise UsageError(f"--frames {text!r}: expected A:B, e.g. 1:48") from None
+    if first > last:
+        raise UsageError(f"--frames {text!r}: the first frame is after the last")
+    return first, last
+
+
+def add_progress_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--progress",
+        choices=MODES,
+        default="auto",
+        help="auto: a bar on a terminal; json: one JSON object per line (for DCC tools)",
+    )
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own usage errors: exit 2, no traceback
+        self.print_usage(sys.stderr)
+        print(f"capilla: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="capilla", description="Surface-tension liquid baker (IISPH).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name != name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except KeyboardInterrupt:
+        print("capilla: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as err:  # noqa: BLE001 - known errors become messages, the rest re-raise
+        status = exit_status(err)
+        if status is None:
+            raise
+        if getattr(args, "progress", None) == "json":
+            import json
+
+            print(json.dumps({"event": "error", "message": str(err), "status": status}), flush=True)
+        print(f"capilla: error: {err}", file=sys.stderr)
+        return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,30 @@
+"""Errors that reach the user as a message and an exit status, never as a traceback."""
+
+from __future__ import annotations
+
+from baker.cache import CacheError
+from baker.scene import SceneError
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_FAILED = 3
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """Bad arguments or settings on the command line (exit 2)."""
+
+
+class BakeFailed(Exception):
+    """The simulation became unstable, or the disk filled up (exit 3)."""
+
+
+def exit_status(err: BaseException) -> int | None:
+    """The exit status for an error the user should see as a message, else None."""
+    if isinstance(err, SceneError | CacheError | UsageError):
+        return EXIT_BAD_INPUT
+    if isinstance(err, BakeFailed):
+        return EXIT_FAILED
+    if isinstance(err, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    return None
