@@ -1,0 +1,195 @@
+"""`capilla export | info | free | plot | preview`: the cache commands (issue 5, DESIGN.md
+"Commands"). Each parser's `run` returns the exit status; bad input raises CacheError or
+UsageError, which plugin/cli.py turns into a message and status 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from plugin.errors import UsageError
+
+
+def _frames(text: str | None) -> tuple[int, int] | None:
+    from plugin.cli import parse_frames
+
+    return None if text is None else parse_frames(text)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """`WxH` in pixels, e.g. 960x540."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(
+            f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 960x540"
+        ) from None
+    if not (16 <= w <= 16384 and 16 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: width and height must be 16 to 16384 pixels")
+    return w, h
+
+
+def _cache(path: str) -> Path:
+    p = Path(path)
+    if not p.is_dir():
+        from baker.cache import CacheError
+
+        raise CacheError(f"{p}: no such cache folder")
+    return p
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from plugin.progress import Progress
+    from plugin.usd import export_usd
+
+    cache = _cache(args.cache)
+    frames = _frames(args.frames)
+    from plugin.cachetools import select_frames
+
+    progress = Progress(args.progress, len(select_frames(cache, frames)), "export")
+    try:
+        summary = export_usd(cache, args.usd, frames, per_frame=args.per_frame, progress=progress)
+    except BaseException:
+        progress.close(ok=False)
+        raise
+    progress.close(usd=summary["usd"])
+    if progress.mode != "json":
+        first, last = summary["frames"]
+        what = [f"{summary['particles_frames']} particle frames"]
+        if summary["surface_frames"]:
+            what.append(f"{summary['surface_frames']} surface frames")
+        if summary["volume_frames"]:
+            what.append(f"{summary['volume_frames']} VDB frames")
+        layers = f", {len(summary['layers'])} clip layers" if summary["per_frame"] else ""
+        print(
+            f"wrote {summary['usd']}: frames {first}-{last}, {', '.join(what)}, "
+            f"{summary['colliders']} colliders{layers} in {summary['wall_s']:.1f} s"
+        )
+    return 0
+
+
+def _run_info(args: argparse.Namespace) -> int:
+    from plugin.cachetools import format_info, info
+
+    d = info(_cache(args.cache))
+    print(json.dumps(d, indent=1) if args.json else format_info(d))
+    return 0
+
+
+def _run_free(args: argparse.Namespace) -> int:
+    from plugin.cachetools import format_ranges, free
+
+    if args.from_frame is not None and args.from_frame < 0:
+        raise UsageError(f"--from-frame {args.from_frame}: frame numbers are not negative")
+    cache = _cache(args.cache)
+    result = free(cache, everything=args.all, from_frame=args.from_frame, meshes=args.meshes)
+    mib = result["freed_bytes"] / 2**20
+    if args.all:
+        print(f"removed {cache} ({mib:.1f} MiB)")
+    else:
+        print(
+            f"freed {mib:.1f} MiB in {cache}: {len(result['removed'])} items; "
+            f"baked frames left: {format_ranges(result['frames_left'])}"
+        )
+    return 0
+
+
+def _run_plot(args: argparse.Namespace) -> int:
+    from plugin.plot import plot
+
+    out = plot(_cache(args.cache), args.output, size=parse_size(args.size))
+    print(f"wrote {out}")
+    return 0
+
+
+def _run_preview(args: argparse.Namespace) -> int:
+    from plugin.preview import preview
+
+    if args.frame is not None and args.frames is not None:
+        raise UsageError("preview: give --frame N or --frames A:B, not both")
+    frames = _frames(args.frames) if args.frames is not None else None
+    written = preview(
+        _cache(args.cache),
+        args.output,
+        frame=args.frame,
+        frames=frames,
+        size=parse_size(args.size),
+        show=args.show,
+        progress=args.progress,
+    )
+    if len(written) == 1:
+        print(f"wrote {written[0]}")
+    else:
+        print(f"wrote {len(written)} images to {Path(written[0]).parent}")
+    return 0
+
+
+def register(subparsers) -> None:
+    from plugin.cli import add_progress_flag
+
+    p = subparsers.add_parser(
+        "export", help="write the cache as a USD stage (particles, surface, VDB)"
+    )
+    p.add_argument("cache", help="cache folder")
+    p.add_argument("--usd", help="stage to write, .usdc or .usda (default CACHE/fluid.usdc)")
+    p.add_argument("--frames", help="A:B, inclusive (default: every baked frame)")
+    p.add_argument(
+        "--per-frame",
+        action="store_true",
+        help="one layer per frame under <stem>_frames/, stitched as value clips by the stage",
+    )
+    add_progress_flag(p)
+    p.set_defaults(run=_run_export)
+
+    p = subparsers.add_parser("info", help="what a cache holds: frames, counts, dt, disk use")
+    p.add_argument("cache", help="cache folder")
+    p.add_argument("--json", action="store_true", help="one JSON object (for scripts)")
+    p.set_defaults(run=_run_info)
+
+    p = subparsers.add_parser(
+        "free",
+        help="remove bake results (default: all but scene.toml and manifest.json)",
+        description="With no flag, removes every bake product and keeps scene.toml and "
+        "manifest.json. Any free also removes the USD export inside the cache.",
+    )
+    p.add_argument("cache", help="cache folder")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--all", action="store_true", help="remove the whole cache folder")
+    g.add_argument(
+        "--from-frame",
+        type=int,
+        metavar="N",
+        help="remove frame N and later (bake --resume then continues from N-1)",
+    )
+    g.add_argument("--meshes", action="store_true", help="remove mesh/ and surface/ only")
+    p.set_defaults(run=_run_free)
+
+    p = subparsers.add_parser(
+        "plot", help="dt, iterations, density error and particle count over simulated time"
+    )
+    p.add_argument("cache", help="cache folder")
+    p.add_argument("-o", "--output", help="PNG to write (default CACHE/stats.png)")
+    p.add_argument("--size", default="1600x1000", help="WIDTHxHEIGHT in pixels (default 1600x1000)")
+    p.set_defaults(run=_run_plot)
+
+    p = subparsers.add_parser(
+        "preview", help="shaded software render of a frame (surface, or particles by speed)"
+    )
+    p.add_argument("cache", help="cache folder")
+    p.add_argument("--frame", type=int, help="frame to render (default: the last baked frame)")
+    p.add_argument("--frames", help="A:B: render a sequence into the -o folder")
+    p.add_argument(
+        "-o",
+        "--output",
+        help="PNG for one frame, folder for --frames (default CACHE/preview/fluid_####.png)",
+    )
+    p.add_argument("--size", default="960x540", help="WIDTHxHEIGHT in pixels (default 960x540)")
+    p.add_argument(
+        "--show",
+        choices=("auto", "surface", "particles"),
+        default="auto",
+        help="auto: the surface mesh where the frame is meshed, else particles by speed",
+    )
+    add_progress_flag(p)
+    p.set_defaults(run=_run_preview)
