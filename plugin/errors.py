@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from baker.bake import BakeError, CacheInUse, Interrupted
 from baker.cache import CacheError
 from baker.scene import SceneError
 
@@ -21,10 +22,10 @@ class BakeFailed(Exception):
 
 def exit_status(err: BaseException) -> int | None:
     """The exit status for an error the user should see as a message, else None."""
-    if isinstance(err, SceneError | CacheError | UsageError):
+    if isinstance(err, SceneError | CacheError | CacheInUse | UsageError):
         return EXIT_BAD_INPUT
-    if isinstance(err, BakeFailed):
+    if isinstance(err, BakeFailed | BakeError):
         return EXIT_FAILED
-    if isinstance(err, KeyboardInterrupt):
+    if isinstance(err, KeyboardInterrupt | Interrupted):
         return EXIT_INTERRUPTED
     return None

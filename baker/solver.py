@@ -1,0 +1,196 @@
+"""One IISPH step with Akinci surface tension and adaptive dt (seed Algorithm 1).
+
+`Simulation.step` reads like the paper: neighbours, density, non-pressure forces, time step,
+pressure solve, integration. Each stage is one pass from passes.py; this file only orchestrates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from baker import passes, timestep
+from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
+from baker.grid import NeighbourGrid, NeighbourLists
+from baker.scene import Scene
+from baker.sources import initial_fluid
+
+
+@dataclass
+class StepStats:
+    t: float  # s, time after the step
+    dt: float  # s
+    iterations: int
+    density_error: float  # mean relative density error of the last iteration
+    v_max: float  # m/s, used for the CFL bound
+    a_max: float  # m/s^2, used for the force bound
+    n: int  # fluid particles after the step
+    cfl_bound: float  # s
+    force_bound: float  # s
+    removed: int  # particles that left the domain in this step
+
+    def as_json(self) -> dict:
+        def num(x: float) -> float | None:
+            return x if math.isfinite(x) else None
+
+        return {
+            "t": self.t, "dt": self.dt, "iterations": self.iterations,
+            "density_error": self.density_error, "v_max": self.v_max, "a_max": self.a_max,
+            "n": self.n, "cfl_bound": num(self.cfl_bound), "force_bound": num(self.force_bound),
+            "removed": self.removed,
+        }
+
+
+@dataclass
+class FluidState:
+    """Everything the next step reads; a checkpoint stores exactly this."""
+
+    x: np.ndarray  # (N,3) m
+    v: np.ndarray  # (N,3) m/s
+    p: np.ndarray  # (N,) Pa, the last solve's pressures (IISPH warm start)
+    a_p: np.ndarray  # (N,3) m/s^2, the last step's pressure acceleration (force bound)
+    ids: np.ndarray  # (N,) uint32, stable particle ids
+    t: float = 0.0
+    steps: int = 0
+    removed: int = 0
+
+    def permute(self, order: np.ndarray) -> None:
+        """Apply one permutation to every per-particle array."""
+        for name in ("x", "v", "p", "a_p", "ids"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {"x": self.x, "v": self.v, "p": self.p, "a_p": self.a_p, "ids": self.ids}
+
+
+@dataclass
+class Simulation:
+    scene: Scene
+    scene_dir: Path
+    boundary: BoundarySet = field(init=False)
+    state: FluidState = field(init=False)
+
+    def __post_init__(self) -> None:
+        s = self.scene
+        self.h = s.support_radius
+        self.rho0 = s.fluid.rest_density
+        # Mass from the lattice sum, so that fluid at rest on the lattice reads exactly rho0.
+        self.mass = self.rho0 / lattice_sum_w(s.spacing, self.h)
+        self.mu = s.fluid.surface_tension.normal_scale or self.h
+        self.gravity = np.array(s.scene.gravity, float)
+        self.domain_min = np.array(s.scene.domain.min, float)
+        self.domain_max = np.array(s.scene.domain.max, float)
+        self.boundary = build_boundary(s, self.scene_dir)
+        self.psi = self.rho0 * self.boundary.volume
+        self.boundary_grid = NeighbourGrid(self.boundary.position, self.h)
+        x, v = initial_fluid(s, self.scene_dir, self.boundary)
+        n = len(x)
+        self.state = FluidState(
+            x=x, v=v, p=np.zeros(n), a_p=np.zeros((n, 3)), ids=np.arange(n, dtype=np.uint32)
+        )
+        lattice_neighbours = _lattice_count(s.spacing, self.h)
+        self.omega_capillary = timestep.capillary_frequency(
+            s.fluid.surface_tension.cohesion, self.mass, self.h, lattice_neighbours
+        )
+
+    # -- one step ------------------------------------------------------------------------------
+
+    def step(self, target_time: float) -> StepStats:
+        """Advance by one step towards `target_time` (the next frame's time), landing on it exactly."""
+        s, st, h, m = self.scene, self.state, self.h, self.mass
+        remaining = target_time - st.t
+        fluid_grid = NeighbourGrid(st.x, h)
+        st.permute(fluid_grid.order)  # cell order: neighbours sit close in memory
+        ff = NeighbourLists(st.x, fluid_grid, h)
+        fb = NeighbourLists(st.x, self.boundary_grid, h)
+        xb, psi = self.boundary.position, self.psi
+
+        rho = passes.density(st.x, xb, psi, m, h, ff.start, ff.nbr, fb.start, fb.nbr)
+        tension = s.fluid.surface_tension
+        normals = (
+            passes.surface_normals(rho, m, self.mu, ff.start, ff.nbr, ff.grad)
+            if tension.curvature > 0 else np.zeros_like(st.x)
+        )
+        a_np = passes.nonpressure_acceleration(
+            st.x, st.v, rho, normals, xb, psi, self.boundary.adhesion, self.boundary.friction,
+            m, self.rho0, h, s.fluid.viscosity, tension.cohesion, tension.curvature,
+            self.gravity, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad,
+        )
+
+        v_max = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
+        a_tot = a_np + st.a_p
+        a_max = float(np.sqrt((a_tot**2).sum(axis=1).max())) if len(st.x) else 0.0
+        size = timestep.choose(s.time_step, h, v_max, a_max, remaining, self.omega_capillary)
+        dt = size.dt
+
+        v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, ff, fb)
+        a_p = passes.pressure_acceleration(p, rho, psi, m, ff.start, ff.nbr, ff.grad,
+                                           fb.start, fb.nbr, fb.grad)
+        st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
+        st.p, st.a_p = p, a_p
+        removed = self._remove_outside_domain()
+        # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.
+        st.t = target_time if dt >= remaining * (1 - 1e-12) else st.t + dt
+        st.steps += 1
+        return StepStats(
+            t=st.t, dt=dt, iterations=iterations, density_error=error, v_max=v_max, a_max=a_max,
+            n=len(st.x), cfl_bound=size.cfl_bound, force_bound=size.force_bound, removed=removed,
+        )
+
+    def _solve_pressure(self, rho, a_np, dt, ff, fb):
+        """IISPH: predict advection, then relaxed Jacobi on the pressure Poisson equation."""
+        st, m, solver = self.state, self.mass, self.scene.solver
+        psi = self.psi
+        n = len(st.x)
+        if n == 0:
+            return st.v.copy(), np.zeros(0), 0, 0.0
+        v_adv, d_ii = passes.predict_advection(st.v, a_np, rho, psi, m, dt, ff.start, ff.grad,
+                                               fb.start, fb.nbr, fb.grad)
+        rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, psi, m, dt, ff.start, ff.nbr,
+                                               ff.grad, fb.start, fb.nbr, fb.grad)
+        p = 0.5 * st.p  # warm start (Ihmsen 2014)
+        iterations, error = 0, math.inf
+        while iterations < solver.max_iterations:
+            dij_pj = passes.sum_dij_pj(p, rho, m, dt, ff.start, ff.nbr, ff.grad)
+            p, err = passes.pressure_jacobi(
+                p, rho, rho_adv, a_ii, d_ii, dij_pj, psi, m, self.rho0, dt, solver.relaxation,
+                ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad,
+            )
+            iterations += 1
+            error = float(err.sum()) / n
+            if iterations >= solver.min_iterations and error <= solver.max_density_error:
+                break
+        return v_adv, p, iterations, error
+
+    def _remove_outside_domain(self) -> int:
+        st = self.state
+        inside = np.all((st.x > self.domain_min) & (st.x < self.domain_max), axis=1)
+        gone = int(len(inside) - inside.sum())
+        if gone:
+            for name, arr in st.arrays().items():
+                setattr(st, name, np.ascontiguousarray(arr[inside]))
+            st.removed += gone
+        return gone
+
+    def fluid_density(self) -> np.ndarray:
+        """Densities of the current state (for tests and diagnostics), in particle order."""
+        st, h = self.state, self.h
+        grid = NeighbourGrid(st.x, h)
+        inv = np.empty_like(grid.order)
+        inv[grid.order] = np.arange(len(grid.order))
+        x = grid.sorted_points
+        ff = NeighbourLists(x, grid, h)
+        fb = NeighbourLists(x, self.boundary_grid, h)
+        rho = passes.density(x, self.boundary.position, self.psi, self.mass, h,
+                             ff.start, ff.nbr, fb.start, fb.nbr)
+        return rho[inv]
+
+
+def _lattice_count(spacing: float, h: float) -> int:
+    n = int(np.ceil(h / spacing))
+    k = np.arange(-n, n + 1) * spacing
+    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    return int((np.linalg.norm(g, axis=1) <= h).sum() - 1)

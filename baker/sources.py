@@ -1,0 +1,104 @@
+"""Initial fluid: boxes, spheres and watertight meshes filled on the particle lattice (spacing 2r).
+
+Box and mesh sources put particles at the centres of lattice cells. Fluid inside a solid, outside a
+container, within one spacing of a boundary particle (see WALL_GAP) or outside the domain is
+dropped; a scene whose fluid is then empty is an error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from baker.boundary import BoundarySet, load_mesh
+from baker.scene import BoxSource, MeshSource, Scene, SceneError, SphereSource
+
+# Fluid closer than this (in spacings) to a boundary particle is dropped: with Akinci 2012 volumes
+# a single wall layer makes fluid nearer than about one spacing overdense at t = 0 (a start-up jet).
+WALL_GAP = 0.999
+
+
+def _axis(lo: float, hi: float, spacing: float) -> np.ndarray:
+    n = int(np.floor((hi - lo) / spacing + 1e-6))
+    offset = (hi - lo - n * spacing) / 2 + spacing / 2
+    return lo + offset + spacing * np.arange(n)
+
+
+def box_lattice(lo, hi, spacing: float) -> np.ndarray:
+    axes = [_axis(lo[c], hi[c], spacing) for c in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+def sphere_lattice(center, radius: float, spacing: float) -> np.ndarray:
+    n = int(np.ceil(radius / spacing))
+    k = np.arange(-n, n + 1) * spacing
+    pts = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    return pts[np.linalg.norm(pts, axis=1) <= radius] + np.asarray(center, float)
+
+
+def mesh_lattice(mesh: trimesh.Trimesh, spacing: float) -> np.ndarray:
+    lo, hi = mesh.bounds
+    pts = box_lattice(lo, hi, spacing)
+    return pts[mesh.contains(pts)] if len(pts) else pts
+
+
+def fill_source(source, scene_dir: Path, spacing: float, key: str) -> np.ndarray:
+    if isinstance(source, BoxSource):
+        return box_lattice(source.min, source.max, spacing)
+    if isinstance(source, SphereSource):
+        return sphere_lattice(source.center, source.radius, spacing)
+    assert isinstance(source, MeshSource)
+    mesh = load_mesh(scene_dir / source.path, f"{key}.path")
+    if not mesh.is_watertight:
+        raise SceneError(
+            None, f"{key}.path",
+            f"{source.path} is not watertight (open edges or holes): a fluid source mesh must be "
+            "closed so that its inside is defined",
+        )
+    return mesh_lattice(mesh, spacing)
+
+
+def _inside(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
+    if len(pts) == 0:
+        return np.zeros(0, bool)
+    return mesh.contains(pts)
+
+
+def initial_fluid(scene: Scene, scene_dir: Path, boundary: BoundarySet) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N,3) and velocities (N,3) of the fluid at t = 0, float64."""
+    spacing = scene.spacing
+    lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
+    xs, vs = [], []
+    for i, src in enumerate(scene.fluid.source):
+        key = f"fluid.source[{i}]"
+        pts = fill_source(src, scene_dir, spacing, key)
+        if len(pts) == 0:
+            raise SceneError(None, key, "this source holds no fluid particle (smaller than 2r?)")
+        in_domain = np.all((pts > lo) & (pts < hi), axis=1)
+        if not in_domain.any():
+            raise SceneError(None, key, "this fluid lies entirely outside scene.domain")
+        xs.append(pts[in_domain])
+        vs.append(np.broadcast_to(np.asarray(src.velocity, float), (int(in_domain.sum()), 3)))
+    x = np.concatenate(xs)
+    v = np.concatenate(vs)
+    keep = np.ones(len(x), bool)
+    for mesh, b in zip(boundary.meshes, scene.boundary, strict=True):
+        inside = _inside(mesh, x)
+        keep &= inside if b.inside else ~inside
+    if boundary.count and keep.any():
+        dist, _ = cKDTree(boundary.position).query(x, distance_upper_bound=spacing)
+        keep &= dist >= WALL_GAP * spacing
+    if not keep.any():
+        raise SceneError(
+            None, "fluid.source",
+            "every fluid particle lies inside a solid or outside a container: the boundaries "
+            "swallow the whole fluid",
+        )
+    # Drop duplicates where sources overlap.
+    x, v = x[keep], v[keep]
+    _, first = np.unique(np.round(x / (spacing * 1e-3)).astype(np.int64), axis=0, return_index=True)
+    first = np.sort(first)
+    return np.ascontiguousarray(x[first]), np.ascontiguousarray(v[first])

@@ -1,0 +1,61 @@
+"""`capilla bake` and `capilla scene-docs`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from baker import scene as scene_model
+from baker.bake import BakeRequest, bake
+from plugin.cli import add_progress_flag, parse_frames
+from plugin.progress import Progress
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bake", help="simulate a scene into a particle cache")
+    p.add_argument("scene", type=Path, help="scene file (.toml or .json)")
+    p.add_argument("--cache", type=Path, help="cache folder (default: output.cache of the scene)")
+    p.add_argument("--frames", help="frames to write, A:B within the scene's frames")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key, e.g. fluid.viscosity=0.02 (see docs/scene.md)")
+    add_progress_flag(p)
+    p.set_defaults(run=run_bake)
+
+    d = sub.add_parser("scene-docs", help="print docs/scene.md, generated from the scene model")
+    d.set_defaults(run=lambda _args: print(scene_model.docs_markdown(), end="") or 0)
+
+
+def run_bake(args: argparse.Namespace) -> int:
+    frames = parse_frames(args.frames) if args.frames else None
+    scene, _ = scene_model.load(args.scene, args.overrides)  # early, clear errors
+    first, last = frames or scene.scene.frames
+    progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
+
+    def on_step(frame: int, st) -> None:
+        progress.status(f"f{frame} t={st.t:.3f}s dt={st.dt * 1e3:.2f}ms n={st.n} it={st.iterations}")
+
+    def on_frame(frame: int, sim_time: float, **stats) -> None:
+        if frame < first:
+            return
+        progress.advance(
+            "frame", frame=frame, sim_time=round(sim_time, 6), particles=stats["particles"],
+            steps=stats["steps"], dt_min=stats["dt_min"], dt_max=stats["dt_max"],
+            status=f"f{frame} t={sim_time:.3f}s n={stats['particles']}",
+        )
+
+    def warn(msg: str) -> None:
+        print(f"capilla: warning: {msg}", file=sys.stderr)
+
+    req = BakeRequest(scene_path=args.scene, cache=args.cache, frames=frames,
+                      overrides=args.overrides, resume=args.resume, threads=args.threads,
+                      on_frame=on_frame, on_step=on_step)
+    try:
+        manifest = bake(req, warn=warn)
+    except BaseException:
+        progress.close(ok=False)
+        raise
+    progress.close(frames=len(manifest["frame_stats"]), wall_s_total=manifest["wall_s"])
+    return 0
