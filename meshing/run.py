@@ -1,0 +1,193 @@
+"""Mesh a cache: every baked frame (or a range) to surface/fluid_####.vdb and mesh/fluid_####.ply,
+in parallel over frames with local worker processes; settings and per-frame stats go into the
+manifest under "meshing"."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+from baker.cache import (
+    CacheError,
+    baked_frames,
+    mesh_path,
+    read_frame,
+    read_manifest,
+    surface_path,
+    write_bytes_atomic,
+    write_manifest,
+)
+from meshing import surface, vdb
+from meshing.ply import ply_bytes
+
+
+def particle_radius(manifest: dict, cache: str | Path) -> float:
+    r = manifest.get("particle_radius")
+    if r is None:
+        r = manifest.get("scene", {}).get("fluid", {}).get("particle_radius")
+    try:
+        r = float(r)
+    except (TypeError, ValueError):
+        raise CacheError(f"{cache}: manifest.json has no particle_radius") from None
+    if not r > 0:
+        raise CacheError(f"{cache}: manifest.json particle_radius {r} is not positive")
+    return r
+
+
+def settings_for(cache: str | Path, voxel_size: float | None = None) -> surface.Settings:
+    """Meshing settings for a cache: the voxel size defaults to half the particle radius."""
+    if voxel_size is not None and not (voxel_size > 0 and voxel_size < float("inf")):
+        raise ValueError(f"voxel size must be a positive length in metres, not {voxel_size}")
+    return surface.Settings.default(particle_radius(read_manifest(cache), cache), voxel_size)
+
+
+def settings_id(settings: surface.Settings) -> str:
+    text = json.dumps(settings.record(), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dict:
+    """Mesh one frame and write its two files; returns its stats (times in seconds)."""
+    t0 = time.perf_counter()
+    data = read_frame(cache, frame)
+    fs = surface.surface_from_particles(data["position"], data["velocity"], settings)
+    t1 = time.perf_counter()
+    for grid in (fs.surface, fs.velocity):
+        grid["voxel_size"] = settings.voxel_size
+        grid["particle_radius"] = settings.particle_radius
+        grid["capilla_method"] = surface.METHOD
+    write_bytes_atomic(surface_path(cache, frame), vdb.vdb_bytes([fs.surface, fs.velocity]))
+    write_bytes_atomic(
+        mesh_path(cache, frame), ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
+    )
+    st = fs.stats
+    stats = {
+        "particles": st["particles"],
+        "vertices": st["vertices"],
+        "triangles": st["triangles"],
+        "volume": round(st["volume"], 9),
+        "active_voxels": st["active_voxels"],
+        "bricks": st.get("bricks", 0),
+        "seconds": {
+            "read": round(t1 - t0 - st["distance_field_s"] - st["grid_s"] - st["mesh_s"], 4),
+            "distance_field": round(st["distance_field_s"], 4),
+            "grid": round(st["grid_s"], 4),
+            "mesh": round(st["mesh_s"], 4),
+            "write": round(time.perf_counter() - t1, 4),
+        },
+        "settings": settings_id(settings),
+    }
+    return stats
+
+
+def _init_worker(threads: int) -> None:
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+
+
+def _record(cache: str | Path, settings: surface.Settings, frame: int, stats: dict) -> None:
+    """Read-modify-write of the manifest's "meshing" entry (other keys are left alone)."""
+    manifest = read_manifest(cache)
+    meshing = manifest.get("meshing")
+    if not isinstance(meshing, dict):
+        meshing = {}
+    frames = meshing.get("frames") if isinstance(meshing.get("frames"), dict) else {}
+    frames[f"{frame:04d}"] = stats
+    meshing.update(settings.record())
+    meshing["frames"] = dict(sorted(frames.items()))
+    manifest["meshing"] = meshing
+    write_manifest(cache, manifest)
+
+
+def frames_to_mesh(
+    cache: str | Path,
+    settings: surface.Settings,
+    frames: tuple[int, int] | None = None,
+    force: bool = False,
+) -> tuple[list[int], list[int]]:
+    """(to do, already meshed with the same settings) among the baked frames in the range."""
+    baked = baked_frames(cache)
+    if frames is not None:
+        first, last = frames
+        baked = [f for f in baked if first <= f <= last]
+        if not baked:
+            raise CacheError(f"{cache}: no baked frames in {first}:{last}")
+    meshed = read_manifest(cache).get("meshing", {})
+    meshed = meshed.get("frames", {}) if isinstance(meshed, dict) else {}
+    sid = settings_id(settings)
+    todo, skip = [], []
+    for f in baked:
+        rec = meshed.get(f"{f:04d}")
+        done = (
+            isinstance(rec, dict)
+            and rec.get("settings") == sid
+            and surface_path(cache, f).is_file()
+            and mesh_path(cache, f).is_file()
+        )
+        (skip if done and not force else todo).append(f)
+    return todo, skip
+
+
+def mesh_cache(
+    cache: str | Path,
+    frames: tuple[int, int] | None = None,
+    voxel_size: float | None = None,
+    workers: int = 1,
+    force: bool = False,
+    on_frame: Callable[[int, dict], None] | None = None,
+) -> dict:
+    """Mesh the baked frames of `cache` (all, or the inclusive range `frames`).
+
+    voxel_size: metres (default: half the particle radius). workers: local processes, one frame
+    each at a time (1: in this process). Frames meshed before with the same settings are skipped
+    unless `force`. `on_frame(frame, stats)` is called as each frame finishes. Raises CacheError
+    (not a cache, no such frames), ValueError (bad voxel size), VdbUnavailable (no OpenVDB).
+    Returns {"meshed": [...], "skipped": [...], "settings": {...}, "frames": {frame: stats}}.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, not {workers}")
+    cache = Path(cache)
+    settings = settings_for(cache, voxel_size)
+    vdb.openvdb()  # fail before any work when the binding is missing
+    todo, skip = frames_to_mesh(cache, settings, frames, force)
+    done: dict[int, dict] = {}
+
+    def finish(frame: int, stats: dict) -> None:
+        _record(cache, settings, frame, stats)
+        done[frame] = stats
+        if on_frame is not None:
+            on_frame(frame, stats)
+
+    if workers == 1 or len(todo) <= 1:
+        for f in todo:
+            finish(f, mesh_frame(cache, f, settings))
+    else:
+        n = min(workers, len(todo))
+        threads = max(1, (os.cpu_count() or 1) // n)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            n, mp_context=ctx, initializer=_init_worker, initargs=(threads,)
+        ) as ex:
+            pending = {ex.submit(mesh_frame, cache, f, settings): f for f in todo}
+            try:
+                while pending:
+                    ready, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in sorted(ready, key=lambda x: pending[x]):
+                        finish(pending.pop(fut), fut.result())
+            except BaseException:
+                for fut in pending:
+                    fut.cancel()
+                raise
+    return {
+        "meshed": sorted(done),
+        "skipped": skip,
+        "settings": settings.record(),
+        "frames": {f: done[f] for f in sorted(done)},
+    }

@@ -1,0 +1,357 @@
+"""Particles to a narrow-band signed distance field on sparse voxel bricks (Numba).
+
+Method: Zhu & Bridson 2005 ("Animating sand as a fluid"). For a voxel centre x,
+    w_i = k(|x - x_i| / R),   k(s) = max(0, 1 - s^2)^3,
+    xbar = sum_i w_i x_i / sum_i w_i,   phi(x) = |x - xbar| - rbar,
+with R the kernel radius and rbar the (uniform) particle surface radius. phi < 0 inside.
+
+Space is cut into bricks of 8^3 voxels aligned with OpenVDB's leaf nodes (voxel (i, j, k) has
+its centre at world (i, j, k) * dx). Only bricks that particles can reach are evaluated, never a
+dense grid of the domain. Brick coordinates are packed into one int64 key (21 bits an axis),
+sorted, and looked up by binary search, so the set of bricks is a sorted sparse array.
+
+Every kernel is a gather: each prange iteration (one brick, or one point) writes only its own
+output, and sums particles in a fixed order (particles sorted stably by brick), so results do not
+depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+BRICK = 8  # voxels along a brick's edge (OpenVDB leaf node size)
+_BITS = 21
+_OFF = 1 << (_BITS - 1)
+_MASK = (1 << _BITS) - 1
+
+
+# ---------------------------------------------------------------- brick keys (plain NumPy)
+
+
+def pack_keys(b: np.ndarray) -> np.ndarray:
+    """(n, 3) int64 brick coordinates to (n,) int64 keys; key order is lexicographic (i, j, k)."""
+    b = np.asarray(b, dtype=np.int64) + _OFF
+    if b.size and (b.min() < 0 or b.max() > _MASK):
+        raise ValueError("particles too far from the origin for the voxel size")
+    return (b[:, 0] << (2 * _BITS)) | (b[:, 1] << _BITS) | b[:, 2]
+
+
+def unpack_keys(keys: np.ndarray) -> np.ndarray:
+    keys = np.asarray(keys, dtype=np.int64)
+    out = np.empty((keys.shape[0], 3), dtype=np.int64)
+    out[:, 0] = (keys >> (2 * _BITS)) & _MASK
+    out[:, 1] = (keys >> _BITS) & _MASK
+    out[:, 2] = keys & _MASK
+    return out - _OFF
+
+
+@nb.njit(cache=True, inline="always")
+def _key(bi, bj, bk):
+    return ((bi + _OFF) << (2 * _BITS)) | ((bj + _OFF) << _BITS) | (bk + _OFF)
+
+
+@nb.njit(cache=True, inline="always")
+def _find(keys, key):
+    """Index of `key` in the sorted array `keys`, or -1."""
+    i = np.searchsorted(keys, key)
+    if i < keys.shape[0] and keys[i] == key:
+        return i
+    return -1
+
+
+class ParticleBins:
+    """Particles in voxel units, sorted stably by brick, with the sorted occupied-brick keys."""
+
+    def __init__(self, position: np.ndarray, dx: float):
+        p = np.asarray(position, dtype=np.float64).reshape(-1, 3) / dx
+        b = np.floor(p / BRICK).astype(np.int64)
+        keys = pack_keys(b)
+        order = np.argsort(keys, kind="stable")
+        keys = keys[order]
+        self.order = order
+        self.pos = np.ascontiguousarray(p[order])
+        self.occ_keys, self.occ_start, self.occ_count = np.unique(
+            keys, return_index=True, return_counts=True
+        )
+        self.occ_start = self.occ_start.astype(np.int64)
+        self.occ_count = self.occ_count.astype(np.int64)
+
+    def candidate_bricks(self, reach: int) -> np.ndarray:
+        """Sorted keys of every brick within `reach` bricks of an occupied one."""
+        if self.occ_keys.size == 0:
+            return np.zeros(0, dtype=np.int64)
+        occ = unpack_keys(self.occ_keys)
+        r = np.arange(-reach, reach + 1)
+        off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+        allb = (occ[:, None, :] + off[None, :, :]).reshape(-1, 3)
+        return np.unique(pack_keys(allb))
+
+
+def lattice_weight_sum(spacing: float, radius: float) -> float:
+    """The kernel weight sum at a particle inside a cubic lattice of the given spacing."""
+    n = int(np.ceil(radius / spacing))
+    g = np.arange(-n, n + 1) * spacing
+    d2 = (np.stack(np.meshgrid(g, g, g, indexing="ij"), -1) ** 2).sum(-1)
+    return float((np.clip(1.0 - d2 / radius**2, 0.0, None) ** 3).sum())
+
+
+# ---------------------------------------------------------------- Numba kernels
+
+
+@nb.njit(cache=True, inline="always")
+def _axis_q(q, p, inv_r2):
+    """q[a] = (a - p)^2 / R^2 for the brick's voxel rows a = 0..7 (p relative to the brick)."""
+    for a in range(BRICK):
+        q[a] = (a - p) * (a - p) * inv_r2
+
+
+@nb.njit(cache=True, parallel=True, fastmath=True)
+def zb_bricks(
+    brick_keys, occ_keys, occ_start, occ_count, pos, val, radius_v, rbar_v, dx, clamp, reach
+):
+    """Zhu-Bridson phi (world units, clamped to [-clamp, clamp]) on every voxel of every brick,
+    and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity; 0 where
+    no particle is within the radius).
+
+    pos: particles in voxel units sorted by brick; radius_v, rbar_v: kernel radius and surface
+    radius in voxels. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and sign
+    flags (M, 2) bool: a voxel < 0, a voxel >= 0. Each particle adds
+    w = max(0, 1 - |x - p|^2 / R^2)^3 to full rows of 8 voxels (branch-free, so the innermost
+    loop vectorises).
+    """
+    m = brick_keys.shape[0]
+    phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
+    mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
+    flags = np.zeros((m, 2), dtype=np.bool_)
+    inv_r2 = 1.0 / (radius_v * radius_v)
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+        bj = ((key >> _BITS) & _MASK) - _OFF
+        bk = (key & _MASK) - _OFF
+        i0b = bi * BRICK
+        j0b = bj * BRICK
+        k0b = bk * BRICK
+        sw = np.zeros((BRICK * BRICK, BRICK))
+        sx = np.zeros((BRICK * BRICK, BRICK))
+        sy = np.zeros((BRICK * BRICK, BRICK))
+        sz = np.zeros((BRICK * BRICK, BRICK))
+        s0 = np.zeros((BRICK * BRICK, BRICK))
+        s1 = np.zeros((BRICK * BRICK, BRICK))
+        s2 = np.zeros((BRICK * BRICK, BRICK))
+        qx = np.empty(BRICK)
+        qy = np.empty(BRICK)
+        qz = np.empty(BRICK)
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        px = pos[p, 0] - i0b
+                        py = pos[p, 1] - j0b
+                        pz = pos[p, 2] - k0b
+                        vx = val[p, 0]
+                        vy = val[p, 1]
+                        vz = val[p, 2]
+                        _axis_q(qx, px, inv_r2)
+                        _axis_q(qy, py, inv_r2)
+                        _axis_q(qz, pz, inv_r2)
+                        for i in range(BRICK):
+                            ci = 1.0 - qx[i]
+                            if ci <= 0.0:
+                                continue
+                            for j in range(BRICK):
+                                c = ci - qy[j]
+                                if c <= 0.0:
+                                    continue
+                                row = i * BRICK + j
+                                for k in range(BRICK):
+                                    t = max(c - qz[k], 0.0)
+                                    w = t * t * t
+                                    sw[row, k] += w
+                                    sx[row, k] += w * px
+                                    sy[row, k] += w * py
+                                    sz[row, k] += w * pz
+                                    s0[row, k] += w * vx
+                                    s1[row, k] += w * vy
+                                    s2[row, k] += w * vz
+        neg = False
+        pos_ = False
+        for i in range(BRICK):
+            for j in range(BRICK):
+                row = i * BRICK + j
+                for k in range(BRICK):
+                    w = sw[row, k]
+                    if w > 0.0:
+                        ex = i - sx[row, k] / w
+                        ey = j - sy[row, k] / w
+                        ez = k - sz[row, k] / w
+                        v = (np.sqrt(ex * ex + ey * ey + ez * ez) - rbar_v) * dx
+                        v = min(clamp, max(-clamp, v))
+                        mean[q, i, j, k, 0] = s0[row, k] / w
+                        mean[q, i, j, k, 1] = s1[row, k] / w
+                        mean[q, i, j, k, 2] = s2[row, k] / w
+                    else:
+                        v = clamp
+                    if v < 0.0:
+                        neg = True
+                    else:
+                        pos_ = True
+                    phi[q, i, j, k] = v
+        flags[q, 0] = neg
+        flags[q, 1] = pos_
+    return phi, mean, flags
+
+
+@nb.njit(cache=True, parallel=True, fastmath=True)
+def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
+    """Per particle (sorted order): the kernel weight sum over all particles (itself included)
+    and the distance from the particle to its neighbours' weighted mean (voxels). (N, 2)."""
+    n = pos.shape[0]
+    out = np.zeros((n, 2))
+    inv_r2 = 1.0 / (radius_v * radius_v)
+    reach = int(np.ceil(radius_v / BRICK))
+    for q in nb.prange(n):
+        x = pos[q, 0]
+        y = pos[q, 1]
+        z = pos[q, 2]
+        bi = int(np.floor(x / BRICK))
+        bj = int(np.floor(y / BRICK))
+        bk = int(np.floor(z / BRICK))
+        sw = 0.0
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        ex = pos[p, 0] - x
+                        ey = pos[p, 1] - y
+                        ez = pos[p, 2] - z
+                        t = max(1.0 - (ex * ex + ey * ey + ez * ez) * inv_r2, 0.0)
+                        w = t * t * t
+                        sw += w
+                        s0 += w * ex
+                        s1 += w * ey
+                        s2 += w * ez
+        out[q, 0] = sw
+        out[q, 1] = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2) / sw
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
+def deep_bricks(brick_keys, occ_keys, occ_surface, reach):
+    """Bricks whose neighbours within `reach` bricks are all occupied by particles, none of them
+    a surface particle (occ_surface: per occupied brick). Their voxels are more than a kernel
+    radius from every surface particle: inside the liquid, left to signedFloodFill. (M,) bool."""
+    m = brick_keys.shape[0]
+    deep = np.zeros(m, dtype=np.bool_)
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+        bj = ((key >> _BITS) & _MASK) - _OFF
+        bk = (key & _MASK) - _OFF
+        ok = True
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0 or occ_surface[o]:
+                        ok = False
+        deep[q] = ok
+    return deep
+
+
+@nb.njit(cache=True, parallel=True)
+def band_bricks(brick_keys, flags):
+    """Bricks whose 27-neighbourhood holds both a negative and a non-negative voxel (a brick
+    missing from `brick_keys` counts as outside, non-negative). Returns (M,) bool."""
+    m = brick_keys.shape[0]
+    keep = np.zeros(m, dtype=np.bool_)
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+        bj = ((key >> _BITS) & _MASK) - _OFF
+        bk = (key & _MASK) - _OFF
+        neg = False
+        pos_ = False
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        pos_ = True
+                    else:
+                        neg = neg or flags[o, 0]
+                        pos_ = pos_ or flags[o, 1]
+        keep[q] = neg and pos_
+    return keep
+
+
+@nb.njit(cache=True, parallel=True)
+def trilinear_bricks(points, brick_keys, values):
+    """Trilinear interpolation of brick values (M, 8, 8, 8, C) at points (P, 3) in voxel units
+    (voxel centres at integers); corners in bricks missing from `brick_keys` are left out and
+    the weights renormalised (0 where all eight are missing). (P, C) float32."""
+    n = points.shape[0]
+    nc = values.shape[4]
+    out = np.zeros((n, nc), dtype=np.float32)
+    for q in nb.prange(n):
+        x = points[q, 0]
+        y = points[q, 1]
+        z = points[q, 2]
+        i0 = int(np.floor(x))
+        j0 = int(np.floor(y))
+        k0 = int(np.floor(z))
+        fx = x - i0
+        fy = y - j0
+        fz = z - k0
+        acc = np.zeros(nc)
+        wsum = 0.0
+        for c in range(8):
+            ci = i0 + (c >> 2)
+            cj = j0 + ((c >> 1) & 1)
+            ck = k0 + (c & 1)
+            w = (fx if c >> 2 else 1.0 - fx) * (fy if (c >> 1) & 1 else 1.0 - fy)
+            w *= fz if c & 1 else 1.0 - fz
+            o = _find(brick_keys, _key(ci // BRICK, cj // BRICK, ck // BRICK))
+            if o < 0 or w == 0.0:
+                continue
+            wsum += w
+            for d in range(nc):
+                acc[d] += w * values[o, ci % BRICK, cj % BRICK, ck % BRICK, d]
+        if wsum > 0.0:
+            for d in range(nc):
+                out[q, d] = acc[d] / wsum
+    return out
+
+
+# ---------------------------------------------------------------- NumPy references (tests)
+
+
+def zb_reference(points: np.ndarray, pos: np.ndarray, radius: float, rbar: float) -> np.ndarray:
+    """Unclamped Zhu-Bridson phi at `points` (P, 3), brute force; +inf where no particle is near."""
+    d2 = ((points[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
+    w = np.clip(1.0 - d2 / radius**2, 0.0, None) ** 3
+    sw = w.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xbar = (w @ pos) / sw[:, None]
+        phi = np.linalg.norm(points - xbar, axis=1) - rbar
+    return np.where(sw > 0, phi, np.inf)
+
+
+def shepard_reference(points, pos, val, radius):
+    d2 = ((points[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
+    w = np.clip(1.0 - d2 / radius**2, 0.0, None) ** 3
+    sw = w.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (w @ val) / sw[:, None]
+    nearest = val[np.argmin(d2, axis=1)]
+    return np.where(sw[:, None] > 0, out, nearest)

@@ -1,0 +1,142 @@
+"""OpenVDB side: level-set and velocity grids from sparse bricks, volume to mesh, .vdb files.
+
+See ../shared/NOTES.md: copyFromArray ignores strides (always pass contiguous float32), voxels
+equal to the background become inactive (values are clamped to 0.999 * background), the level set
+needs signedFloodFill, and convertToPolygons returns inward-facing quads.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from meshing.sdf import BRICK, unpack_keys
+
+HALF_WIDTH = 3  # narrow band half-width in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
+SURFACE = "surface"
+VELOCITY = "velocity"
+
+
+class VdbUnavailable(RuntimeError):
+    """No OpenVDB Python binding is installed."""
+
+
+_vdb = None
+
+
+def openvdb():
+    """The OpenVDB module (`openvdb`, else Debian's `pyopenvdb`), or a clear error."""
+    global _vdb
+    if _vdb is None:
+        try:
+            import openvdb as mod
+        except ImportError:
+            try:
+                import pyopenvdb as mod
+            except ImportError:
+                raise VdbUnavailable(
+                    "OpenVDB's Python binding is not installed: on Debian/Ubuntu run "
+                    "`sudo apt-get install python3-openvdb`, then `make setup` to link it into "
+                    "the virtual environment"
+                ) from None
+        _vdb = mod
+    return _vdb
+
+
+def level_set_grid(keys: np.ndarray, phi: np.ndarray, dx: float, background: float):
+    """FloatGrid "surface" (class level set) from bricks `keys` (M,) with values (M, 8, 8, 8)."""
+    vdb = openvdb()
+    grid = vdb.FloatGrid(background=float(background))
+    grid.name = SURFACE
+    grid.gridClass = vdb.GridClass.LEVEL_SET
+    grid.transform = vdb.createLinearTransform(voxelSize=float(dx))
+    _copy_bricks(grid, keys, phi)
+    grid.signedFloodFill()
+    return grid
+
+
+def velocity_grid(keys: np.ndarray, vel: np.ndarray, dx: float):
+    """Vec3SGrid "velocity" (m/s, contravariant relative) from bricks (M, 8, 8, 8, 3)."""
+    vdb = openvdb()
+    grid = vdb.Vec3SGrid()
+    grid.name = VELOCITY
+    grid.vectorType = vdb.VectorType.CONTRAVARIANT_RELATIVE
+    grid.transform = vdb.createLinearTransform(voxelSize=float(dx))
+    _copy_bricks(grid, keys, vel)
+    return grid
+
+
+def _runs(b: np.ndarray) -> list[tuple[int, int]]:
+    """Split sorted brick coordinates into runs of consecutive k with the same (i, j)."""
+    if len(b) == 0:
+        return []
+    brk = np.nonzero(
+        (b[1:, 0] != b[:-1, 0]) | (b[1:, 1] != b[:-1, 1]) | (b[1:, 2] != b[:-1, 2] + 1)
+    )[0]
+    starts = np.concatenate([[0], brk + 1])
+    ends = np.concatenate([brk + 1, [len(b)]])
+    return list(zip(starts.tolist(), ends.tolist(), strict=True))
+
+
+def _copy_bricks(grid, keys: np.ndarray, values: np.ndarray) -> None:
+    """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k)."""
+    b = unpack_keys(keys)
+    for s, e in _runs(b):
+        block = values[s:e]  # (n, 8, 8, 8[, 3]) -> (8, 8, 8n[, 3])
+        block = np.moveaxis(block, 0, 2).reshape((BRICK, BRICK, BRICK * (e - s)) + block.shape[4:])
+        i, j, k = (int(c) * BRICK for c in b[s])
+        grid.copyFromArray(np.ascontiguousarray(block, dtype=np.float32), ijk=(i, j, k))
+
+
+def empty_grids(dx: float, background: float):
+    return (
+        level_set_grid(np.zeros(0, np.int64), np.zeros((0, 8, 8, 8), np.float32), dx, background),
+        velocity_grid(np.zeros(0, np.int64), np.zeros((0, 8, 8, 8, 3), np.float32), dx),
+    )
+
+
+def to_mesh(grid) -> tuple[np.ndarray, np.ndarray]:
+    """Closed triangle mesh of the zero level set: vertices (V, 3) float32 world, faces (F, 3)
+    int32 wound outward (counter-clockwise seen from outside)."""
+    points, tris, quads = grid.convertToPolygons(isovalue=0.0, adaptivity=0.0)
+    points = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+    quads = np.asarray(quads, dtype=np.int32).reshape(-1, 4)
+    tris = np.asarray(tris, dtype=np.int32).reshape(-1, 3)
+    faces = np.empty((len(tris) + 2 * len(quads), 3), dtype=np.int32)
+    # OpenVDB's winding faces inward: flip every polygon.
+    faces[: len(tris)] = tris[:, ::-1]
+    q = faces[len(tris) :]
+    q[0::2] = quads[:, [0, 2, 1]]
+    q[1::2] = quads[:, [0, 3, 2]]
+    return points, faces
+
+
+def vdb_bytes(grids: list, metadata: dict | None = None) -> bytes:
+    """The .vdb file for `grids`, with its header UUID derived from the content (OpenVDB writes a
+    random one), so the same grids always give the same bytes."""
+    vdb = openvdb()
+    fd, tmp = tempfile.mkstemp(suffix=".vdb")
+    os.close(fd)
+    try:
+        if metadata:
+            vdb.write(tmp, grids, metadata=metadata)
+        else:
+            vdb.write(tmp, grids)
+        data = bytearray(Path(tmp).read_bytes())
+    finally:
+        os.unlink(tmp)
+    # Header: magic (8) file version (4) library major/minor (8) has-grid-offsets (1) UUID (36).
+    lo, hi = 21, 57
+    old = bytes(data[lo:hi])
+    try:
+        uuid.UUID(old.decode("ascii"))
+    except ValueError:
+        return bytes(data)  # unknown layout: leave it alone
+    digest = hashlib.sha256(bytes(data[:lo]) + bytes(data[hi:])).digest()
+    data[lo:hi] = str(uuid.UUID(bytes=digest[:16], version=4)).encode("ascii")
+    return bytes(data)

@@ -1,0 +1,77 @@
+"""`capilla mesh CACHE`: particles to OpenVDB level sets (surface/) and closed meshes (mesh/)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from plugin.cli import add_progress_flag, parse_frames
+from plugin.errors import UsageError
+from plugin.progress import Progress
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "mesh",
+        help="mesh baked frames: surface/fluid_####.vdb and mesh/fluid_####.ply",
+        description="Turn each baked frame's particles into an OpenVDB level set (grids "
+        "'surface' and 'velocity') and a closed triangle mesh (binary PLY with vertex velocity).",
+    )
+    p.add_argument("cache", help="cache folder (with manifest.json)")
+    p.add_argument("--frames", metavar="A:B", help="inclusive frame range (default: all baked)")
+    p.add_argument(
+        "--voxel-size",
+        type=float,
+        metavar="V",
+        help="voxel size in metres (default: half the particle radius)",
+    )
+    p.add_argument("--workers", type=int, default=1, metavar="N", help="local worker processes")
+    p.add_argument("--force", action="store_true", help="re-mesh frames already meshed")
+    add_progress_flag(p)
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from meshing.run import frames_to_mesh, mesh_cache, settings_for
+    from meshing.vdb import VdbUnavailable
+
+    frames = parse_frames(args.frames) if args.frames else None
+    if args.voxel_size is not None and not (args.voxel_size > 0 and math.isfinite(args.voxel_size)):
+        raise UsageError(f"--voxel-size {args.voxel_size}: must be a positive length in metres")
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers}: must be at least 1")
+    settings = settings_for(args.cache, args.voxel_size)
+    todo, _ = frames_to_mesh(args.cache, settings, frames, args.force)
+    progress = Progress(args.progress, len(todo), "mesh")
+
+    def on_frame(frame: int, stats: dict) -> None:
+        progress.advance(
+            "frame",
+            status=f"frame {frame}: {stats['triangles']} triangles",
+            frame=frame,
+            triangles=stats["triangles"],
+            volume=stats["volume"],
+        )
+
+    try:
+        result = mesh_cache(
+            args.cache,
+            frames=frames,
+            voxel_size=args.voxel_size,
+            workers=args.workers,
+            force=args.force,
+            on_frame=on_frame,
+        )
+    except VdbUnavailable as err:
+        progress.close(ok=False)
+        raise UsageError(str(err)) from None
+    except BaseException:
+        progress.close(ok=False)
+        raise
+    progress.close(meshed=len(result["meshed"]), skipped=len(result["skipped"]))
+    if progress.mode != "json":
+        print(
+            f"meshed {len(result['meshed'])} frame(s), skipped {len(result['skipped'])} "
+            f"already meshed; voxel size {result['settings']['voxel_size']:g} m"
+        )
+    return 0
