@@ -2,13 +2,15 @@
 
 Each triangle is covered by a barycentric lattice whose step is at most `spacing`; points shared by
 neighbouring triangles are merged, so a box face becomes a regular square lattice. Volumes are
-V_b = 1 / sum_k W(x_b - x_k) over boundary neighbours k (b included), as in Akinci 2012.
+V_b = scale / sum_k W(x_b - x_k) over boundary neighbours k (b included).
 
-With one layer of boundary particles, fluid on the lattice at r (half a spacing) from a wall reads
-1.55 rho0 and would start with a jet; the equilibrium distance is about one spacing. sources.py
-therefore keeps fluid at least one spacing from boundary particles. (Scaling V_b down to make the
-r-layer read rho0 was tried and rejected: the wall's density gradient then became too weak to hold a
-resting block, which fell through the floor.)
+Deviation from Akinci 2012 (scale = 1): with one layer of boundary particles, fluid on the lattice
+one spacing from a wall reads 1.06 rho0 with scale 1 (edges 1.11, corners 1.10), so every bake
+would start with a push off the walls. `wall_volume_scale` computes the factor (0.71 for h = 4r
+and wall spacing 2r) that gives exactly rho0 to a lattice one spacing from a flat wall; sources.py
+keeps fluid that far from boundary particles. Faces then read rho0 within 0.3 %, edges and corners
+3-4 % below it. A scale made for fluid at half a spacing (0.22) was tried and rejected: the wall's
+density gradient became too weak to hold a resting block, which fell through the floor.
 """
 
 from __future__ import annotations
@@ -96,6 +98,23 @@ def lattice_sum_w(spacing: float, h: float) -> float:
     return float(cubic_w_np(np.linalg.norm(g, axis=1), h).sum())
 
 
+def wall_volume_scale(spacing: float, h: float) -> float:
+    """The volume factor giving rho0 to a fluid lattice one spacing from a flat wall sampled at
+    the same spacing (the wall's own lattice layer removed)."""
+    from baker.reference import cubic_w_np
+
+    n = int(np.ceil(h / spacing)) + 2
+    k = np.arange(-n, n + 1) * spacing
+    wall = np.stack(np.meshgrid(k, k, [0.0], indexing="ij"), -1).reshape(-1, 3)
+    wall_sum_at_particle = cubic_w_np(np.linalg.norm(wall, axis=1), h).sum()
+    kz = np.arange(1, n + 1) * spacing
+    fluid = np.stack(np.meshgrid(k, k, kz, indexing="ij"), -1).reshape(-1, 3)
+    query = np.array([0.0, 0.0, spacing])
+    fluid_part = cubic_w_np(np.linalg.norm(fluid - query, axis=1), h).sum() / lattice_sum_w(spacing, h)
+    wall_part = cubic_w_np(np.linalg.norm(wall - query, axis=1), h).sum() / wall_sum_at_particle
+    return float((1.0 - fluid_part) / wall_part)
+
+
 def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
     """Sample every boundary of the scene; volumes from the union of all boundary particles."""
     from baker.grid import NeighbourGrid
@@ -124,7 +143,7 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
     sums = boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
     return BoundarySet(
         position=grid.sorted_points,
-        volume=1.0 / sums,
+        volume=wall_volume_scale(spacing, h) / sums,
         adhesion=np.concatenate(adhesion)[grid.order],
         friction=np.concatenate(friction)[grid.order],
         object_index=np.concatenate(owner)[grid.order],

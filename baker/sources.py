@@ -1,8 +1,8 @@
 """Initial fluid: boxes, spheres and watertight meshes filled on the particle lattice (spacing 2r).
 
-Box and mesh sources put particles at the centres of lattice cells. Fluid inside a solid, outside a
-container, within one spacing of a boundary particle (see WALL_GAP) or outside the domain is
-dropped; a scene whose fluid is then empty is an error.
+Sources are filled on lattice nodes. Fluid inside a solid, outside a container, nearer than one
+spacing to a boundary particle (WALL_GAP) or outside the domain is dropped; a scene whose fluid is
+then empty is an error.
 """
 
 from __future__ import annotations
@@ -16,15 +16,19 @@ from scipy.spatial import cKDTree
 from baker.boundary import BoundarySet, load_mesh
 from baker.scene import BoxSource, MeshSource, Scene, SceneError, SphereSource
 
-# Fluid closer than this (in spacings) to a boundary particle is dropped: with Akinci 2012 volumes
-# a single wall layer makes fluid nearer than about one spacing overdense at t = 0 (a start-up jet).
+# Fluid nearer than this (in spacings) to a boundary particle is dropped: the boundary volumes are
+# calibrated for fluid one spacing from the wall; nearer fluid would start overdense (a jet).
 WALL_GAP = 0.999
 
 
 def _axis(lo: float, hi: float, spacing: float) -> np.ndarray:
+    """Lattice nodes lo, lo + s, ..., one per spacing of the extent (the box's volume in particles).
+
+    Anchored at the box's lower face: against a wall that node layer sits on the boundary particles
+    and is dropped, and the next ones lie one spacing from both walls, where boundary.py's volumes
+    give rho0."""
     n = int(np.floor((hi - lo) / spacing + 1e-6))
-    offset = (hi - lo - n * spacing) / 2 + spacing / 2
-    return lo + offset + spacing * np.arange(n)
+    return lo + spacing * np.arange(n)
 
 
 def box_lattice(lo, hi, spacing: float) -> np.ndarray:
