@@ -1,0 +1,299 @@
+"""Meshing: shapes mesh to closed surfaces of the right size; VDB and PLY files; `capilla mesh`."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+from baker.cache import (
+    mesh_path,
+    particles_path,
+    read_manifest,
+    surface_path,
+    write_manifest,
+    write_npz_atomic,
+)
+from meshing import vdb
+from meshing.ply import read_ply
+from meshing.run import mesh_cache
+from meshing.surface import Settings, mesh_volume, surface_from_particles
+from plugin.cli import main
+
+R = 0.05  # particle radius
+D = 2 * R  # lattice spacing
+DX = R / 2  # default voxel size
+
+
+def lattice_sphere(radius, center=(0.013, 0.031, 0.007)):
+    n = int(np.ceil(radius / D)) + 1
+    g = np.arange(-n, n + 1) * D
+    p = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    return (p[np.linalg.norm(p, axis=1) < radius] + center).astype(np.float32)
+
+
+def lattice_box(lo, hi):
+    axes = [np.arange(a + D / 2, b, D) for a, b in zip(lo, hi, strict=True)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+
+
+def resting_drop(seed=0):
+    """A resting-drop-like set: lattice (spacing 2r) filling a flattened ellipsoid on z = 0
+    (semi-axes 0.6, 0.5, 0.3 m), jittered by 0.1 spacing."""
+    a = np.array([0.6, 0.5, 0.3])
+    axes = [np.arange(-x, x + 1e-9, D) for x in a]
+    axes[2] = np.arange(R, a[2] + 1e-9, D)
+    p = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    p = p[(((p - (0, 0, 0)) / a) ** 2).sum(1) < 1]
+    p = p + np.random.default_rng(seed).uniform(-0.1 * D, 0.1 * D, p.shape)
+    p[:, 2] = np.maximum(p[:, 2], 0.5 * R)
+    return p.astype(np.float32)
+
+
+def make_cache(path, frames, r=R):
+    """A synthetic cache: `frames` maps frame -> (position, velocity)."""
+    for f, (pos, vel) in frames.items():
+        write_npz_atomic(
+            particles_path(path, f),
+            position=np.asarray(pos, np.float32).reshape(-1, 3),
+            velocity=np.asarray(vel, np.float32).reshape(-1, 3),
+            id=np.arange(len(pos), dtype=np.uint32),
+        )
+    write_manifest(
+        path,
+        {
+            "format": "capilla-cache",
+            "version": 1,
+            "scene_name": "t",
+            "fps": 24.0,
+            "frames": [min(frames), max(frames)],
+            "particle_radius": r,
+            "frame_stats": {"0001": {"steps": 3}},
+        },
+    )
+    return path
+
+
+def tmesh(fs):
+    return trimesh.Trimesh(fs.vertices, fs.faces, process=False)
+
+
+# ---------------------------------------------------------------- shapes
+
+
+@pytest.mark.parametrize("voxel", [DX, R])
+def test_sphere_closed_right_volume_and_radius(voxel):
+    c = np.array([0.013, 0.031, 0.007])
+    big = 0.6
+    p = lattice_sphere(big, c)
+    fs = surface_from_particles(p, np.zeros_like(p), Settings(R, voxel))
+    m = tmesh(fs)
+    assert m.is_watertight and m.euler_number == 2
+    assert m.volume > 0 and abs(m.volume - fs.stats["volume"]) < 1e-6
+    assert abs(m.volume / (4 / 3 * np.pi * big**3) - 1) < 0.05
+    rad = np.linalg.norm(fs.vertices - c, axis=1)
+    rms = np.sqrt(np.mean((rad - big) ** 2))
+    assert rms < voxel
+    if voxel == R:
+        # At voxel size r every vertex lies within one voxel of the sphere.
+        assert np.abs(rad - big).max() < voxel
+    else:
+        # At r / 2 the lattice's own staircase (half a spacing, 2 voxels) dominates.
+        assert np.abs(rad - big).max() < D / 2
+
+
+def test_box_within_bounds():
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.8, 0.6])
+    p = lattice_box(lo, hi)
+    fs = surface_from_particles(p, np.zeros_like(p), Settings(R, DX))
+    m = tmesh(fs)
+    assert m.is_watertight and m.euler_number == 2
+    assert abs(m.volume / np.prod(hi - lo) - 1) < 0.05
+    assert np.abs(fs.vertices.min(0) - lo).max() < DX
+    assert np.abs(fs.vertices.max(0) - hi).max() < DX
+
+
+def test_resting_drop_volume_matches_particle_volume():
+    """Stand-in for a frame of examples/drop_on_board: a flattened drop resting on z = 0."""
+    p = resting_drop()
+    fs = surface_from_particles(p, np.zeros_like(p), Settings(R, DX))
+    m = tmesh(fs)
+    assert m.is_watertight and m.euler_number == 2
+    assert abs(m.volume / (len(p) * D**3) - 1) < 0.10
+    assert fs.vertices[:, 2].min() > -DX
+
+
+def test_two_drops_two_components():
+    a = lattice_sphere(0.3, (0, 0, 0))
+    b = lattice_sphere(0.3, (1.5, 0, 0))
+    p = np.concatenate([a, b])
+    fs = surface_from_particles(p, np.zeros_like(p), Settings(R, DX))
+    m = tmesh(fs)
+    assert m.is_watertight and m.euler_number == 4
+    assert len(m.split(only_watertight=True)) == 2
+
+
+def test_mesh_volume_of_unit_cube():
+    v = np.array(
+        [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]
+    )
+    f = trimesh.creation.box().faces  # outward, for the unit box centred at the origin
+    assert abs(mesh_volume(trimesh.creation.box().vertices, f) - 1.0) < 1e-12
+    assert mesh_volume(v.astype(np.float32), np.zeros((0, 3), np.int32)) == 0.0
+
+
+# ---------------------------------------------------------------- files from a cache
+
+
+@pytest.fixture(scope="module")
+def meshed(tmp_path_factory):
+    """Two frames of a drop moving at constant velocity, meshed once."""
+    cache = tmp_path_factory.mktemp("cache")
+    p = lattice_sphere(0.5)
+    v = np.tile(np.float32([0.5, -1.0, 2.0]), (len(p), 1))
+    make_cache(cache, {1: (p, v), 2: (p + np.float32(0.1), v)})
+    result = mesh_cache(cache)
+    return cache, p, v, result
+
+
+def test_vdb_reopens(meshed):
+    cache, p, v, _ = meshed
+    ov = vdb.openvdb()
+    path = str(surface_path(cache, 1))
+    grids = ov.readAll(path)[0]
+    assert sorted(g.name for g in grids) == ["surface", "velocity"]
+    s = ov.read(path, "surface")
+    assert s.gridClass == ov.GridClass.LEVEL_SET
+    assert abs(s.transform.voxelSize()[0] - DX) < 1e-9
+    assert abs(s.background - 3 * DX) < 1e-7
+    assert abs(s["voxel_size"] - DX) < 1e-9
+    acc = s.getConstAccessor()
+    c = np.array([0.013, 0.031, 0.007])
+    ijk = tuple(int(round(x)) for x in c / DX)
+    assert acc.getValue(ijk) < 0  # centre of the drop: inside
+    out = tuple(int(round(x)) for x in (c + (0.9, 0, 0)) / DX)
+    assert acc.getValue(out) > 0  # beyond the surface
+    far = tuple(int(round(x)) for x in (c + (5.0, 0, 0)) / DX)
+    assert acc.getValue(far) == pytest.approx(3 * DX)
+    vel = ov.read(path, "velocity")
+    vacc = vel.getConstAccessor()
+    hits = 0
+    for x in p:
+        val, active = vacc.probeValue(tuple(int(round(t)) for t in x / DX))
+        if active:
+            hits += 1
+            assert np.allclose(val, v[0], atol=1e-5)
+    assert hits > 0.9 * len(p)
+
+
+def test_ply_reloads_with_velocity(meshed):
+    cache, _, v, result = meshed
+    path = mesh_path(cache, 1)
+    m = trimesh.load(path, process=False)
+    verts, faces, vel = read_ply(path.read_bytes())
+    assert len(m.vertices) == len(verts) == result["frames"][1]["vertices"]
+    assert len(m.faces) == len(faces) == result["frames"][1]["triangles"]
+    assert m.is_watertight and m.volume > 0
+    raw = m.metadata["_ply_raw"]["vertex"]["data"]
+    assert np.allclose(raw["vx"], v[0, 0]) and np.allclose(raw["vz"], v[0, 2])
+    assert np.allclose(vel, v[0], atol=1e-5)
+
+
+def test_manifest_records_meshing(meshed):
+    cache, p, _, result = meshed
+    man = read_manifest(cache)
+    assert man["frame_stats"] == {"0001": {"steps": 3}} and man["scene_name"] == "t"
+    m = man["meshing"]
+    assert m["voxel_size"] == DX and m["method"] == "zhu-bridson-2005"
+    assert set(m["frames"]) == {"0001", "0002"}
+    assert m["frames"]["0001"]["particles"] == len(p)
+    assert m["frames"]["0002"]["triangles"] == result["frames"][2]["triangles"]
+    assert result["meshed"] == [1, 2] and result["skipped"] == []
+
+
+def test_skip_force_and_new_voxel_size(meshed):
+    cache, *_ = meshed
+    assert main(["mesh", str(cache), "--progress", "none"]) == 0
+    r = mesh_cache(cache)
+    assert r["meshed"] == [] and r["skipped"] == [1, 2]
+    before = surface_path(cache, 2).read_bytes()
+    r = mesh_cache(cache, frames=(2, 2), force=True)
+    assert r["meshed"] == [2]
+    assert surface_path(cache, 2).read_bytes() == before  # deterministic
+    r = mesh_cache(cache, frames=(1, 1), voxel_size=0.04)
+    assert r["meshed"] == [1] and read_manifest(cache)["meshing"]["voxel_size"] == 0.04
+    assert mesh_cache(cache, voxel_size=0.04)["skipped"] == [1]
+
+
+def test_workers_two_same_files_as_one(tmp_path):
+    p = resting_drop(1)
+    v = np.random.default_rng(2).normal(size=p.shape).astype(np.float32)
+    a = make_cache(tmp_path / "a", {1: (p, v), 2: (p[:-50] + np.float32(0.02), v[:-50])})
+    b = tmp_path / "b"
+    shutil.copytree(a, b)
+    assert main(["mesh", str(a), "--workers", "1", "--progress", "none"]) == 0
+    assert main(["mesh", str(b), "--workers", "2", "--progress", "none"]) == 0
+    for f in (1, 2):
+        assert surface_path(a, f).read_bytes() == surface_path(b, f).read_bytes()
+        assert mesh_path(a, f).read_bytes() == mesh_path(b, f).read_bytes()
+
+
+def test_empty_frame_gives_empty_mesh_and_grid(tmp_path):
+    p = lattice_sphere(0.3)
+    cache = make_cache(
+        tmp_path, {1: (p, np.zeros_like(p)), 2: (np.zeros((0, 3)), np.zeros((0, 3)))}
+    )
+    assert main(["mesh", str(cache), "--progress", "none"]) == 0
+    verts, faces, _ = read_ply(mesh_path(cache, 2).read_bytes())
+    assert len(verts) == 0 and len(faces) == 0
+    ov = vdb.openvdb()
+    grids = ov.readAll(str(surface_path(cache, 2)))[0]
+    assert sorted(g.name for g in grids) == ["surface", "velocity"]
+    assert all(g.activeVoxelCount() == 0 for g in grids)
+    assert read_manifest(cache)["meshing"]["frames"]["0002"]["triangles"] == 0
+
+
+def test_progress_json_lines(tmp_path, capsys):
+    p = lattice_sphere(0.3)
+    cache = make_cache(tmp_path, {3: (p, np.zeros_like(p)), 4: (p, np.zeros_like(p))})
+    assert main(["mesh", str(cache), "--frames", "4:9", "--progress", "json"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert [x["event"] for x in lines] == ["frame", "done"]
+    assert lines[0]["frame"] == 4 and lines[0]["of"] == 1 and lines[0]["triangles"] > 0
+    assert not mesh_path(cache, 3).exists()
+
+
+@pytest.mark.parametrize(
+    "args, text",
+    [
+        (["--voxel-size", "0"], "voxel-size"),
+        (["--voxel-size", "-0.1"], "voxel-size"),
+        (["--voxel-size", "nan"], "voxel-size"),
+        (["--workers", "0"], "workers"),
+        (["--frames", "7:9"], "no baked frames"),
+        (["--frames", "9:7"], "first frame is after"),
+    ],
+)
+def test_bad_settings_exit_2(tmp_path, capsys, args, text):
+    p = lattice_sphere(0.3)
+    cache = make_cache(tmp_path, {1: (p, np.zeros_like(p))})
+    assert main(["mesh", str(cache), *args, "--progress", "none"]) == 2
+    assert text in capsys.readouterr().err
+    assert not mesh_path(cache, 1).exists()
+
+
+def test_not_a_cache_exits_2(tmp_path, capsys):
+    assert main(["mesh", str(tmp_path), "--progress", "none"]) == 2
+    assert "not a capilla cache" in capsys.readouterr().err
+    (tmp_path / "manifest.json").write_text('{"format": "something else"}')
+    assert main(["mesh", str(tmp_path), "--progress", "none"]) == 2
+
+
+def test_mesh_cache_rejects_bad_voxel_size(tmp_path):
+    p = lattice_sphere(0.3)
+    cache = make_cache(tmp_path, {1: (p, np.zeros_like(p))})
+    with pytest.raises(ValueError, match="voxel size"):
+        mesh_cache(cache, voxel_size=0.0)

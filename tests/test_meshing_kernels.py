@@ -1,0 +1,176 @@
+"""Each Numba pass of meshing/sdf.py against a plain NumPy reference on a few hundred particles."""
+
+from __future__ import annotations
+
+import itertools
+
+import numba
+import numpy as np
+import pytest
+
+from meshing import sdf
+
+DX = 0.025
+R_KERNEL = 8.0  # voxels (4 r at r = 0.05, dx = r / 2)
+RBAR = 2.36  # voxels
+CLAMP = 0.999 * 3 * DX
+
+
+@pytest.fixture(scope="module")
+def blob():
+    """~300 particles: a jittered lattice blob (spacing 2r) with a few strays, and velocities."""
+    rng = np.random.default_rng(7)
+    g = np.arange(-3, 4) * 0.1
+    p = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    p = p[np.linalg.norm(p, axis=1) < 0.33]
+    p = p + rng.uniform(-0.02, 0.02, p.shape) + (0.31, -0.17, 0.52)
+    strays = rng.uniform(-0.6, 0.6, (12, 3)) + (0.31, -0.17, 0.52)
+    pos = np.concatenate([p, strays]).astype(np.float32)
+    vel = rng.normal(size=pos.shape).astype(np.float32)
+    bins = sdf.ParticleBins(pos, DX)
+    return pos, vel, bins
+
+
+def _occ(bins):
+    return bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos
+
+
+def _voxels(keys):
+    """Voxel-centre coordinates (M*512, 3) of bricks, in the kernels' (i, j, k) order."""
+    b = sdf.unpack_keys(keys) * sdf.BRICK
+    r = np.arange(sdf.BRICK)
+    local = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
+    return (b[:, None, :] + local[None]).reshape(-1, 3).astype(np.float64)
+
+
+def test_keys_round_trip_and_order():
+    b = np.array([[0, 0, 0], [-5, 3, 1], [1000, -1000, 7], [-1, -1, -1], [0, 0, 1]])
+    keys = sdf.pack_keys(b)
+    assert np.array_equal(sdf.unpack_keys(keys), b)
+    lex = np.lexsort((b[:, 2], b[:, 1], b[:, 0]))
+    assert np.array_equal(np.argsort(keys), lex)
+
+
+def test_bins_sorted_and_candidates(blob):
+    pos, _, bins = blob
+    assert len(bins.pos) == len(pos)
+    assert np.allclose(bins.pos * DX, pos[bins.order], atol=1e-6)
+    key_of = sdf.pack_keys(np.floor(bins.pos / sdf.BRICK).astype(np.int64))
+    assert np.all(np.diff(key_of) >= 0)
+    for k, s, c in zip(bins.occ_keys, bins.occ_start, bins.occ_count, strict=True):
+        assert np.all(key_of[s : s + c] == k)
+    cand = bins.candidate_bricks(1)
+    occ = {tuple(x) for x in sdf.unpack_keys(bins.occ_keys)}
+    expect = {
+        (a + i, b + j, c + k)
+        for (a, b, c) in occ
+        for i, j, k in itertools.product((-1, 0, 1), repeat=3)
+    }
+    assert {tuple(x) for x in sdf.unpack_keys(cand)} == expect
+    assert np.all(np.diff(cand) > 0)
+
+
+def test_zb_bricks_matches_reference(blob):
+    pos, vel, bins = blob
+    cand = bins.candidate_bricks(1)
+    rng = np.random.default_rng(1)
+    pick = np.sort(rng.choice(len(cand), size=min(24, len(cand)), replace=False))
+    keys = cand[pick]
+    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
+    phi, mean, flags = sdf.zb_bricks(keys, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
+    x = _voxels(keys)
+    pv = pos.astype(np.float64) / DX
+    ref = sdf.zb_reference(x, pv, R_KERNEL, RBAR) * DX
+    ref = np.clip(np.where(np.isfinite(ref), ref, CLAMP), -CLAMP, CLAMP)
+    assert np.abs(phi.reshape(-1) - ref).max() < 1e-5
+    assert (ref < 0).any() and (ref > 0).any()
+    mref = sdf.shepard_reference(x, pv, vel.astype(np.float64), R_KERNEL)
+    near = np.isfinite(sdf.zb_reference(x, pv, R_KERNEL, RBAR))
+    got = mean.reshape(-1, 3)
+    assert np.abs(got[near] - mref[near]).max() < 1e-4
+    assert np.all(got[~near] == 0)
+    p = phi.reshape(len(keys), -1)
+    assert np.array_equal(flags[:, 0], (p < 0).any(1))
+    assert np.array_equal(flags[:, 1], (p >= 0).any(1))
+
+
+def test_zb_bricks_thread_count_independent(blob):
+    pos, vel, bins = blob
+    cand = bins.candidate_bricks(1)
+    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
+    args = (cand, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        a = sdf.zb_bricks(*args)
+        numba.set_num_threads(before)
+        b = sdf.zb_bricks(*args)
+    finally:
+        numba.set_num_threads(before)
+    for u, v in zip(a, b, strict=True):
+        assert np.array_equal(u, v)
+
+
+def test_particle_weights_matches_reference(blob):
+    pos, _, bins = blob
+    got = sdf.particle_weights(*_occ(bins), R_KERNEL)
+    p = bins.pos
+    d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
+    w = np.clip(1 - d2 / R_KERNEL**2, 0, None) ** 3
+    sw = w.sum(1)
+    off = np.linalg.norm((w @ p) / sw[:, None] - p, axis=1)
+    assert np.allclose(got[:, 0], sw, rtol=1e-9)
+    assert np.allclose(got[:, 1], off, atol=1e-9)
+    # In a full lattice of spacing 4 voxels the sum equals lattice_weight_sum.
+    full = sdf.lattice_weight_sum(4.0, R_KERNEL)
+    assert got[:, 0].max() < 1.2 * full and full > 1.0
+
+
+def test_deep_and_band_bricks_match_reference(blob):
+    _, _, bins = blob
+    cand = bins.candidate_bricks(1)
+    rng = np.random.default_rng(3)
+    occ_surface = rng.random(len(bins.occ_keys)) < 0.3
+    deep = sdf.deep_bricks(cand, bins.occ_keys, occ_surface, 1)
+    occ = {tuple(b): s for b, s in zip(sdf.unpack_keys(bins.occ_keys), occ_surface, strict=True)}
+    cb = [tuple(b) for b in sdf.unpack_keys(cand)]
+    nbh = list(itertools.product((-1, 0, 1), repeat=3))
+    for q, (a, b, c) in enumerate(cb):
+        cells = [(a + i, b + j, c + k) for i, j, k in nbh]
+        expect = all(x in occ and not occ[x] for x in cells)
+        assert deep[q] == expect
+    flags = rng.random((len(cand), 2)) < 0.2
+    keep = sdf.band_bricks(cand, flags)
+    index = {x: q for q, x in enumerate(cb)}
+    for q, (a, b, c) in enumerate(cb):
+        cells = [index.get((a + i, b + j, c + k)) for i, j, k in nbh]
+        neg = any(flags[o, 0] for o in cells if o is not None)
+        pos_ = any(o is None or flags[o, 1] for o in cells)
+        assert keep[q] == (neg and pos_)
+
+
+def test_trilinear_bricks_matches_reference(blob):
+    _, _, bins = blob
+    keys = bins.candidate_bricks(1)
+    x = _voxels(keys)
+    lin = np.stack([2 * x[:, 0] - x[:, 1], x[:, 2] + 1.5, 0.25 * x.sum(1)], 1)
+    values = lin.reshape(len(keys), 8, 8, 8, 3).astype(np.float32)
+    rng = np.random.default_rng(5)
+    lo, hi = x.min(0), x.max(0)
+    pts = rng.uniform(lo + 1, hi - 1, (400, 3))
+    got = sdf.trilinear_bricks(pts, keys, values)
+    # NumPy reference over the voxels present (missing corners dropped, weights renormalised).
+    have = {tuple(v) for v in x.astype(np.int64)}
+    lookup = {tuple(v): lin[q] for q, v in enumerate(x.astype(np.int64))}
+    for p, g in zip(pts, got, strict=True):
+        base = np.floor(p).astype(np.int64)
+        f = p - base
+        acc, ws = np.zeros(3), 0.0
+        for c in itertools.product((0, 1), repeat=3):
+            corner = tuple(base + c)
+            w = np.prod(np.where(c, f, 1 - f))
+            if corner in have and w > 0:
+                acc += w * lookup[corner]
+                ws += w
+        ref = acc / ws if ws > 0 else np.zeros(3)
+        assert np.allclose(g, ref, atol=1e-3)
