@@ -493,6 +493,19 @@ def free(
     }
 
 
+def _checkpoint_next_frame(path: Path) -> int | None:
+    """The frame a checkpoint resumes with (its meta's next_frame), None if it has none."""
+    if path.suffix != ".npz":
+        return None
+    try:
+        with np.load(path) as data:
+            if "meta" not in data.files:
+                return None
+            return int(json.loads(str(data["meta"]))["next_frame"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def _free_from_frame(cache: Path, manifest: dict, first_removed: int, removed: list[str]) -> None:
     for f in baked_frames(cache):
         if f >= first_removed:
@@ -503,13 +516,19 @@ def _free_from_frame(cache: Path, manifest: dict, first_removed: int, removed: l
     for f in surface_frames(cache):
         if f >= first_removed:
             _remove(surface_path(cache, f), removed, cache)
-    # Checkpoints: any file whose name carries a frame number (4+ digits) at or after N; a
-    # checkpoint of a later frame would let a resume skip the frames just removed.
+    # A checkpoint past frame N would let a resume skip the frames just removed: the baker's
+    # checkpoint/state.npz says in its meta which frame it continues with; other files are
+    # judged by a frame number (4+ digits) in their name.
     ckpt = cache / "checkpoint"
     if ckpt.is_dir():
         for p in sorted(ckpt.rglob("*")):
-            m = _FRAME_IN_NAME.search(p.name)
-            if p.is_file() and m and int(m.group(1)) >= first_removed:
+            if not p.is_file():
+                continue
+            next_frame = _checkpoint_next_frame(p)
+            if next_frame is None:
+                m = _FRAME_IN_NAME.search(p.name)
+                next_frame = int(m.group(1)) + 1 if m else None
+            if next_frame is not None and next_frame > first_removed:
                 _remove(p, removed, cache)
     stats_file = cache / "stats.jsonl"
     if stats_file.is_file():

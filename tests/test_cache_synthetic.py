@@ -164,9 +164,9 @@ def build_cache(
         object=np.zeros(2, np.int32),
     )
     (folder / "stats.jsonl").write_text("".join(json.dumps(s) + "\n" for s in stats_lines))
-    (folder / "checkpoint").mkdir(exist_ok=True)
-    for f in range(1, n_frames + 1):
-        (folder / "checkpoint" / f"state_{f:04d}.npz").write_bytes(b"x" * 10)
+    # The baker keeps one checkpoint, checkpoint/state.npz, whose meta names the next frame.
+    meta = {"next_frame": n_frames + 1, "t": (n_frames - 1) / FPS}
+    write_npz_atomic(folder / "checkpoint" / "state.npz", meta=np.array(json.dumps(meta)))
     manifest = {
         "format": "capilla-cache",
         "version": 1,

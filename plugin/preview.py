@@ -1,0 +1,594 @@
+"""`capilla preview`: a shaded software render of a cache frame, no GPU needed.
+
+The surface mesh (mesh/fluid_####.ply) is drawn where the frame is meshed, otherwise the particles
+coloured by speed, with the scene's colliders, from a three-quarter camera that frames the fluid.
+Rendering is matplotlib's Agg with the painter's algorithm: every triangle (and every particle,
+as a small disc) is projected, shaded here (two lights, sky ambient, specular and rim for the
+liquid, a shadow of the fluid cast on the colliders), sorted far to near and drawn as one
+PolyCollection. Large collider faces are split into tiles so the depth sort stays right where the
+fluid touches them.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from baker.cache import CacheError, read_frame, read_manifest, write_bytes_atomic
+from plugin.cachetools import (
+    box_mesh,
+    colliders,
+    frame_time_s,
+    meshed_frames,
+    read_surface_mesh,
+    select_frames,
+)
+from plugin.errors import UsageError
+from plugin.plot import DPI
+
+FLUID_RGB = np.array([0.16, 0.45, 0.82])
+RIM_RGB = np.array([0.78, 0.9, 1.0])
+COLLIDER_RGB = np.array([0.66, 0.64, 0.6])
+BG_TOP = np.array([0.95, 0.96, 0.97])
+BG_BOTTOM = np.array([0.74, 0.77, 0.81])
+TEXT_RGB = "#2b2f36"
+FOV_DEG = 32.0  # vertical field of view: a short telephoto, little perspective distortion
+AZIMUTH_DEG = -58.0  # camera from the front (-Y) and a little right (+X)
+ELEVATION_DEG = 24.0
+MAX_COLLIDER_TRIANGLES = 60000
+# Edges in the face colour, about 0.7 px wide, cover the background that antialiasing lets
+# through between adjacent triangles (thinner edges leave a speckle on small tiles).
+EDGE_PT = 0.5
+# Polygons are drawn without antialiasing (which lets the background through the seams between
+# triangles) at SUPERSAMPLE times the size and box-filtered down: smooth edges, no seams.
+SUPERSAMPLE = 2
+
+
+# ---------------------------------------------------------------------------------------------
+# Camera
+
+
+class Camera:
+    """A pinhole camera looking at `target` from azimuth/elevation, Z up."""
+
+    def __init__(
+        self, box_lo, box_hi, aspect: float, azimuth_deg=AZIMUTH_DEG, elevation_deg=ELEVATION_DEG
+    ):
+        lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+        self.target = 0.5 * (lo + hi)
+        radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+        az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+        direction = np.array(
+            [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+        )
+        self.tan_half = math.tan(math.radians(FOV_DEG) / 2)
+        # Far enough that the box's bounding sphere fits the narrower side of the frame.
+        fit = self.tan_half * min(1.0, aspect)
+        self.eye = self.target + direction * radius / math.sin(math.atan(fit)) * 1.05
+        f = self.target - self.eye
+        self.forward = f / np.linalg.norm(f)
+        r = np.cross(self.forward, [0.0, 0.0, 1.0])
+        self.right = r / np.linalg.norm(r)
+        self.up = np.cross(self.right, self.forward)
+        self.near = 1e-3 * radius
+        corners = np.array([[(hi if (i >> a) & 1 else lo)[a] for a in range(3)] for i in range(8)])
+        xy, _ = self.project(corners)
+        self.limits = _fit_limits(xy.min(axis=0), xy.max(axis=0), aspect)
+
+    def project(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World points (...,3) -> screen xy (...,2) in units of the focal plane, depth (...)."""
+        d = np.asarray(p, dtype=np.float64) - self.eye
+        z = d @ self.forward
+        zs = np.maximum(z, self.near)
+        x = (d @ self.right) / zs / self.tan_half
+        y = (d @ self.up) / zs / self.tan_half
+        return np.stack([x, y], axis=-1), z
+
+    def key_light(self) -> np.ndarray:
+        """Upper left of the camera, from a little behind it: the shadow falls right and back."""
+        v = -0.45 * self.right + 1.1 * self.up - 0.55 * self.forward
+        v = v + np.array([0.0, 0.0, 0.6])
+        return v / np.linalg.norm(v)
+
+    def fill_light(self) -> np.ndarray:
+        v = 0.7 * self.right + 0.1 * self.up - 0.6 * self.forward
+        return v / np.linalg.norm(v)
+
+
+def _fit_limits(lo, hi, aspect: float, margin: float = 0.08):
+    """Screen limits around [lo, hi] with a margin, widened on one axis to the image aspect."""
+    c = 0.5 * (lo + hi)
+    half = 0.5 * (hi - lo) * (1 + 2 * margin)
+    half = np.maximum(half, 1e-6)
+    if half[0] / half[1] < aspect:
+        half[0] = half[1] * aspect
+    else:
+        half[1] = half[0] / aspect
+    return (c[0] - half[0], c[0] + half[0]), (c[1] - half[1], c[1] + half[1])
+
+
+# ---------------------------------------------------------------------------------------------
+# Scene gathering
+
+
+def _fluid_bounds(points_list: list[np.ndarray]):
+    pts = [p for p in points_list if len(p)]
+    if not pts:
+        return None
+    allp = np.concatenate(pts)
+    return allp.min(axis=0), allp.max(axis=0)
+
+
+def _frame_box(fluid_box, collider_list: list[dict], radius_m: float):
+    """What the camera frames: the fluid, plus the part of the colliders near it (a 20 m ground
+    would otherwise shrink a 10 cm drop to a dot)."""
+    if fluid_box is None:
+        boxes = [
+            (c["vertices"].min(0), c["vertices"].max(0))
+            for c in collider_list
+            if len(c["vertices"])
+        ]
+        if not boxes:
+            return np.array([-0.5, -0.5, 0.0]), np.array([0.5, 0.5, 1.0])
+        return np.min([b[0] for b in boxes], 0), np.max([b[1] for b in boxes], 0)
+    lo, hi = fluid_box[0] - radius_m, fluid_box[1] + radius_m
+    size = max(float(np.max(hi - lo)), 8 * radius_m)
+    region_lo, region_hi = lo - 1.0 * size, hi + 1.0 * size
+    out_lo, out_hi = lo.copy(), hi.copy()
+    for c in collider_list:
+        v = c["vertices"]
+        if not len(v):
+            continue
+        clo = np.maximum(v.min(0), region_lo)
+        chi = np.minimum(v.max(0), region_hi)
+        if np.all(chi > clo):
+            out_lo, out_hi = np.minimum(out_lo, clo), np.maximum(out_hi, chi)
+    return out_lo, out_hi
+
+
+def _clip_colliders(collider_list: list[dict], box_lo, box_hi) -> list[dict]:
+    """Cut colliders to a region around the framed box (boxes exactly, meshes by dropping far
+    triangles), then split them into tiles small enough for the depth sort and the shadow."""
+    import trimesh
+
+    size = float(np.max(box_hi - box_lo))
+    region_lo, region_hi = box_lo - 0.5 * size, box_hi + 0.5 * size
+    out = []
+    for c in collider_list:
+        v, f = c["vertices"].astype(np.float64), c["faces"]
+        if c.get("shape") == "box" and len(v) == 8:
+            lo, hi = np.maximum(v.min(0), region_lo), np.minimum(v.max(0), region_hi)
+            if np.any(hi <= lo):
+                continue
+            v, f = box_mesh(lo, hi)
+            v = v.astype(np.float64)
+        else:
+            inside = np.all((v >= region_lo) & (v <= region_hi), axis=1)
+            f = f[inside[f].any(axis=1)]
+            if not len(f):
+                continue
+        area = float(trimesh.triangles.area(v[f]).sum())
+        edge = max(size / 45.0, math.sqrt(2.0 * area / MAX_COLLIDER_TRIANGLES))
+        v, f = trimesh.remesh.subdivide_to_size(v, f, max_edge=edge, max_iter=8)
+        watertight = c.get("shape") == "box" or trimesh.Trimesh(v, f, process=False).is_watertight
+        out.append({**c, "vertices": v, "faces": f, "closed": watertight})
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Shading
+
+
+def _face_normals(tri: np.ndarray) -> np.ndarray:
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.maximum(length, 1e-20)
+
+
+def _smooth_face_normals(v: np.ndarray, f: np.ndarray, face_n: np.ndarray) -> np.ndarray:
+    """The mean of each face's area-weighted vertex normals: smooth shading from flat faces."""
+    tri = v[f]
+    weighted = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    vn = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(vn, f[:, k], weighted)
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-20)
+    n = vn[f].sum(axis=1)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-20)
+    return np.where(np.isfinite(n), n, face_n)
+
+
+def _shade(base, n, view, cam: Camera, spec=0.0, rim=0.0, shadow=None, ambient=0.3) -> np.ndarray:
+    """Per-face RGB: sky ambient, key and fill diffuse, Blinn specular and a rim toward the sky."""
+    key, fill = cam.key_light(), cam.fill_light()
+    nk = np.clip(n @ key, 0, None)
+    if shadow is not None:
+        nk = nk * (1.0 - 0.7 * shadow)
+    nf = np.clip(n @ fill, 0, None)
+    ambient = ambient + 0.12 * n[:, 2]  # faces turned up see more sky
+    light = ambient + 0.72 * nk + 0.22 * nf
+    rgb = np.asarray(base)[None, :] * light[:, None]
+    if spec:
+        h = key[None, :] + view
+        h /= np.linalg.norm(h, axis=1, keepdims=True)
+        s = np.clip(np.sum(n * h, axis=1), 0, None) ** 60
+        if shadow is not None:
+            s = s * (1.0 - shadow)
+        rgb = rgb + spec * s[:, None]
+    if rim:
+        fres = (1.0 - np.clip(np.sum(n * view, axis=1), 0, 1)) ** 3
+        rgb = rgb * (1 - rim * fres[:, None]) + RIM_RGB[None, :] * (rim * fres[:, None])
+    return np.clip(rgb, 0, 1)
+
+
+def _shadow_of(fluid_pts: np.ndarray, centers: np.ndarray, light: np.ndarray, radius_m: float):
+    """How much of the key light the fluid blocks at each point (0..1): fluid particles near the
+    ray from the point toward the light, seen along the light on a plane across it."""
+    if not len(fluid_pts) or not len(centers):
+        return np.zeros(len(centers))
+    from scipy.spatial import cKDTree
+
+    a = np.cross(light, [1.0, 0.0, 0.0] if abs(light[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(light, a)
+    basis = np.stack([a, b], axis=1)
+    tree = cKDTree(fluid_pts @ basis)
+    k = min(12, len(fluid_pts))
+    dist, idx = tree.query(centers @ basis, k=k, distance_upper_bound=2.5 * radius_m)
+    dist, idx = dist.reshape(len(centers), -1), idx.reshape(len(centers), -1)
+    valid = np.isfinite(dist)
+    idx = np.where(valid, idx, 0)
+    along = (fluid_pts[idx] - centers[:, None, :]) @ light
+    blocking = valid & (along > radius_m)
+    # Soft edge: one blocker in reach gives a light shadow, five or more a full one.
+    return np.clip(blocking.sum(axis=1) / 5.0, 0, 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# One frame
+
+
+def _disc_offsets(sides: int) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
+    return np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+def _speed_colors(speed: np.ndarray, vmax: float):
+    from matplotlib import colormaps
+
+    return colormaps["viridis"](np.clip(speed / max(vmax, 1e-9), 0, 1))[:, :3]
+
+
+def _render(
+    cam: Camera,
+    size: tuple[int, int],
+    fluid: dict,
+    tiles: list[dict],
+    radius_m: float,
+    labels: dict,
+    speed_max: float,
+):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import PolyCollection
+    from matplotlib.figure import Figure
+
+    w, h = size
+    fig = Figure(figsize=(w / DPI, h / DPI), dpi=DPI * SUPERSAMPLE)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes([0, 0, 1, 1])
+    ax.set_axis_off()
+    (x0, x1), (y0, y1) = cam.limits
+    grad = np.linspace(0, 1, 256)[:, None, None]
+    bg = BG_BOTTOM[None, None, :] * (1 - grad) + BG_TOP[None, None, :] * grad
+    ax.imshow(
+        bg,
+        extent=(x0, x1, y0, y1),
+        origin="lower",
+        aspect="auto",
+        zorder=-10,
+        interpolation="bicubic",
+    )
+
+    groups: list[tuple] = []  # (polygons (N,K,2), face rgb, edge rgb, line width, depth)
+    key = cam.key_light()
+    particles = fluid["particles"]
+
+    for c in tiles:
+        v, f = c["vertices"], c["faces"]
+        tri = v[f]
+        n = _face_normals(tri)
+        center = tri.mean(axis=1)
+        view = cam.eye[None, :] - center
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        facing = np.sum(n * view, axis=1)
+        if c["inside"]:
+            keep = facing < 0  # a container: hide the walls toward the camera, see inside
+            n = -n
+        elif c["closed"]:
+            keep = facing > 0
+        else:  # an open mesh: both sides, lit from the side we see
+            keep = np.ones(len(f), bool)
+            n = np.where(facing[:, None] < 0, -n, n)
+        tri, n, center, view = tri[keep], n[keep], center[keep], view[keep]
+        shadow = _shadow_of(particles, center, key, radius_m)
+        rgb = _shade(COLLIDER_RGB, n, view, cam, spec=0.04, shadow=shadow, ambient=0.45)
+        xy, z = cam.project(tri)
+        ok = (z > cam.near).all(axis=1)
+        groups.append((xy[ok], rgb[ok], rgb[ok], EDGE_PT, z[ok].mean(axis=1)))
+
+    if fluid["mode"] == "surface" and len(fluid["faces"]):
+        v, f = fluid["vertices"].astype(np.float64), fluid["faces"]
+        tri = v[f]
+        n = _face_normals(tri)
+        # Outward normals whatever the mesher's winding: a closed surface has positive volume.
+        signed_volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+        if signed_volume < 0:
+            n = -n
+        sn = _smooth_face_normals(v, f, n) * (1 if signed_volume >= 0 else -1)
+        center = tri.mean(axis=1)
+        view = cam.eye[None, :] - center
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        keep = np.sum(n * view, axis=1) > -0.05  # back faces are hidden behind front ones
+        rgb = _shade(FLUID_RGB, sn[keep], view[keep], cam, spec=0.55, rim=0.45)
+        xy, z = cam.project(tri[keep])
+        ok = (z > cam.near).all(axis=1)
+        groups.append((xy[ok], rgb[ok], rgb[ok], EDGE_PT, z[ok].mean(axis=1)))
+    elif fluid["mode"] == "particles" and len(particles):
+        xy, z = cam.project(particles)
+        ok = z > cam.near
+        r_screen = radius_m / np.maximum(z[ok], cam.near) / cam.tan_half
+        px_per_unit = w / (x1 - x0)
+        sides = 12 if np.median(r_screen) * px_per_unit < 8 else 24
+        ring = _disc_offsets(sides)
+        base = _speed_colors(fluid["speed"][ok], speed_max)
+        discs = xy[ok][:, None, :] + r_screen[:, None, None] * ring[None, :, :]
+        groups.append((discs, base * 0.92, base * 0.6, 0.4, z[ok]))
+        # A highlight toward the key light on every disc, drawn just after it, so the cloud reads
+        # as round drops rather than flat dots.
+        kx, ky = key @ cam.right, key @ cam.up
+        shift = np.array([kx, ky]) / max(math.hypot(kx, ky), 1e-9)
+        spot = xy[ok] + 0.33 * r_screen[:, None] * shift[None, :]
+        spots = spot[:, None, :] + 0.42 * r_screen[:, None, None] * ring[None, :, :]
+        light = np.clip(base * 0.55 + 0.45, 0, 1)
+        groups.append((spots, light, light, 0.0, z[ok] - 1e-4 * radius_m))
+
+    _draw_sorted(ax, groups, PolyCollection)
+
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    _overlay(fig, ax, labels, fluid, speed_max)
+    return fig
+
+
+def _draw_sorted(ax, groups: list[tuple], PolyCollection) -> None:
+    """Far to near across everything, as one PolyCollection: triangles are padded to the disc's
+    corner count (repeating a corner) so particles and colliders share one depth order."""
+    groups = [g for g in groups if len(g[0])]
+    if not groups:
+        return
+    k = max(g[0].shape[1] for g in groups)
+
+    def pad(p):
+        if p.shape[1] == k:
+            return p
+        return np.concatenate([p, np.repeat(p[:, -1:, :], k - p.shape[1], axis=1)], axis=1)
+
+    verts = np.concatenate([pad(g[0]) for g in groups])
+    face = np.concatenate([g[1] for g in groups])
+    edge = np.concatenate([g[2] for g in groups])
+    width = np.concatenate([np.full(len(g[0]), g[3]) for g in groups])
+    depth = np.concatenate([g[4] for g in groups])
+    order = np.argsort(-depth, kind="stable")
+    ax.add_collection(
+        PolyCollection(
+            verts[order],
+            facecolors=face[order],
+            edgecolors=edge[order],
+            linewidths=width[order],
+            antialiaseds=False,
+        )
+    )
+
+
+def _save_supersampled(fig, path: Path, size: tuple[int, int]) -> Path:
+    """Render, average SUPERSAMPLE x SUPERSAMPLE pixel blocks, write the PNG atomically."""
+    import io
+
+    from matplotlib.image import imsave
+
+    canvas = fig.canvas
+    canvas.draw()
+    rgba = np.asarray(canvas.buffer_rgba(), dtype=np.float32)
+    w, h = size
+    k = SUPERSAMPLE
+    rgba = rgba[: h * k, : w * k].reshape(h, k, w, k, 4).mean(axis=(1, 3))
+    buf = io.BytesIO()
+    imsave(buf, np.clip(rgba + 0.5, 0, 255).astype(np.uint8), format="png")
+    write_bytes_atomic(path, buf.getvalue())
+    return path
+
+
+def _overlay(fig, ax, labels: dict, fluid: dict, speed_max: float) -> None:
+    w_px = fig.get_figwidth() * DPI  # the output width; fonts are in points
+    fs = max(7.0, min(14.0, w_px / 80))
+    ax.annotate(
+        labels["title"],
+        (0, 1),
+        xycoords="axes fraction",
+        xytext=(fs, -fs),
+        textcoords="offset points",
+        ha="left",
+        va="top",
+        fontsize=fs * 1.15,
+        color=TEXT_RGB,
+        fontweight="bold",
+        zorder=1e6,
+    )
+    ax.annotate(
+        labels["time"],
+        (0, 1),
+        xycoords="axes fraction",
+        xytext=(fs, -2.9 * fs),
+        textcoords="offset points",
+        ha="left",
+        va="top",
+        fontsize=fs,
+        color=TEXT_RGB,
+        zorder=1e6,
+    )
+    ax.text(
+        0.015,
+        0.02,
+        labels["counts"],
+        transform=ax.transAxes,
+        ha="left",
+        va="bottom",
+        fontsize=fs * 0.85,
+        color=TEXT_RGB,
+        zorder=1e6,
+        bbox={"boxstyle": "round,pad=0.35", "fc": (1, 1, 1, 0.65), "ec": "none"},
+    )
+    ax.text(
+        0.985,
+        0.02,
+        "capilla preview",
+        transform=ax.transAxes,
+        ha="right",
+        va="bottom",
+        fontsize=fs * 0.75,
+        color="#6b717b",
+        zorder=1e6,
+    )
+    if fluid["mode"] == "particles" and len(fluid["particles"]):
+        from matplotlib import colormaps
+        from matplotlib.cm import ScalarMappable
+        from matplotlib.colors import Normalize
+
+        cax = fig.add_axes([0.955, 0.25, 0.012, 0.5])
+        sm = ScalarMappable(norm=Normalize(0, speed_max), cmap=colormaps["viridis"])
+        cb = fig.colorbar(sm, cax=cax)
+        cb.set_label("speed (m/s)", fontsize=fs * 0.85, color=TEXT_RGB)
+        cb.ax.tick_params(labelsize=fs * 0.75, colors=TEXT_RGB)
+        cb.outline.set_visible(False)
+        cax.yaxis.set_ticks_position("left")
+        cax.yaxis.set_label_position("left")
+
+
+# ---------------------------------------------------------------------------------------------
+# Command
+
+
+def _fluid_for(cache: Path, frame: int, show: str, meshed: set[int]) -> dict:
+    p = read_frame(cache, frame)
+    pos = np.asarray(p["position"], dtype=np.float64).reshape(-1, 3)
+    speed = np.linalg.norm(np.asarray(p["velocity"], dtype=np.float64).reshape(-1, 3), axis=1)
+    mode = "surface" if (show == "surface" or (show == "auto" and frame in meshed)) else "particles"
+    out = {"mode": mode, "particles": pos, "speed": speed}
+    if mode == "surface":
+        if frame not in meshed:
+            raise CacheError(f"{cache}: frame {frame} is not meshed (run `capilla mesh` first)")
+        m = read_surface_mesh(cache, frame)
+        out["vertices"], out["faces"] = m["vertices"], m["faces"]
+    return out
+
+
+def _outputs(cache: Path, output, frames: list[int], sequence: bool) -> list[Path]:
+    if sequence:
+        folder = cache / "preview" if output is None else Path(output)
+        if folder.suffix.lower() == ".png":
+            raise UsageError(f"-o {output}: --frames writes one PNG per frame; give a folder")
+        return [folder / f"fluid_{f:04d}.png" for f in frames]
+    if output is None:
+        return [cache / "preview" / f"fluid_{frames[0]:04d}.png"]
+    out = Path(output)
+    if out.is_dir() or str(output).endswith(("/", "\\")):
+        return [out / f"fluid_{frames[0]:04d}.png"]
+    if out.suffix.lower() != ".png":
+        raise UsageError(f"-o {output}: preview writes PNG; name the file *.png")
+    return [out]
+
+
+def preview(
+    cache: str | Path,
+    output: str | Path | None = None,
+    *,
+    frame: int | None = None,
+    frames: tuple[int, int] | None = None,
+    size: tuple[int, int] = (960, 540),
+    show: str = "auto",
+    progress: str = "none",
+) -> list[Path]:
+    """Render frame `frame` (default: the last baked frame), or every baked frame in `frames`
+    (A, B inclusive) with one camera for the whole sequence, to PNGs of `size` (width, height)
+    pixels. `output`: a .png for one frame, a folder for a sequence (default CACHE/preview/,
+    files fluid_####.png). `show`: "auto" (surface where meshed, else particles by speed),
+    "surface" or "particles". Returns the paths written."""
+    from plugin.progress import Progress
+
+    cache = Path(cache)
+    manifest = read_manifest(cache)
+    if show not in ("auto", "surface", "particles"):
+        raise UsageError(f"show {show!r}: expected auto, surface or particles")
+    if frame is not None and frames is not None:
+        raise UsageError("preview: give frame or frames, not both")
+    sequence = frames is not None
+    if frame is not None:
+        chosen = select_frames(cache, (frame, frame))
+    elif frames is not None:
+        chosen = select_frames(cache, frames)
+    else:
+        chosen = select_frames(cache, None)[-1:]
+    paths = _outputs(cache, output, chosen, sequence)
+    radius_m = float(manifest.get("particle_radius") or 0.05)
+    meshed = set(meshed_frames(cache))
+    aspect = size[0] / size[1]
+
+    fluids = {}
+    for f in chosen:
+        fluids[f] = _fluid_for(cache, f, show, meshed) if len(chosen) <= 8 else None
+    # One camera and one speed scale for the whole sequence: a preview that jumps is useless.
+    pts = []
+    speeds = []
+    for f in chosen:
+        fl = fluids[f]
+        if fl is None:
+            p = read_frame(cache, f)
+            pos = np.asarray(p["position"], np.float64)
+            spd = np.linalg.norm(np.asarray(p["velocity"], np.float64), axis=1)
+        else:
+            pos, spd = fl["particles"], fl["speed"]
+        pts.append(pos if len(pos) < 20000 else pos[:: max(1, len(pos) // 20000)])
+        speeds.append(spd)
+    all_speed = np.concatenate(speeds) if speeds else np.zeros(0)
+    speed_max = float(np.percentile(all_speed, 99)) if len(all_speed) else 1.0
+    speed_max = speed_max if speed_max > 1e-6 else 1.0
+    raw_colliders = colliders(cache, manifest)
+    solid = [c for c in raw_colliders if "skipped" not in c]
+    lo, hi = _frame_box(_fluid_bounds(pts), solid, radius_m)
+    cam = Camera(lo, hi, aspect)
+    tiles = _clip_colliders(solid, lo, hi)
+
+    name = manifest.get("scene_name") or cache.name
+    bar = Progress(progress, len(chosen), "preview")
+    try:
+        for f, path in zip(chosen, paths, strict=True):
+            fl = fluids[f] if fluids[f] is not None else _fluid_for(cache, f, show, meshed)
+            counts = f"{len(fl['particles']):,} particles"
+            if fl["mode"] == "surface":
+                counts += f"  ·  {len(fl['faces']):,} triangles"
+            counts += f"  ·  r = {radius_m * 1000:g} mm"
+            labels = {
+                "title": str(name),
+                "time": f"frame {f}   t = {frame_time_s(manifest, f):.3f} s",
+                "counts": counts,
+            }
+            fig = _render(cam, size, fl, tiles, radius_m, labels, speed_max)
+            _save_supersampled(fig, path, size)
+            bar.advance(frame=f, path=str(path))
+    except BaseException:
+        bar.close(ok=False)
+        raise
+    bar.close()
+    return paths

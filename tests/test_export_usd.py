@@ -1,0 +1,213 @@
+"""USD export (issue 5): reopen the stage with usd-core and check prims, attributes, samples,
+counts, extents, metadata, relative VDB paths, and that the value-clip stage matches the single
+file at every frame."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd, UsdGeom, UsdVol
+
+from baker.cache import read_frame, read_manifest
+from plugin.cachetools import read_surface_mesh
+from plugin.cli import main
+from plugin.usd import export_usd
+
+try:
+    from tests.test_cache_synthetic import RADIUS_M, build_cache
+except ImportError:  # pytest's rootdir-relative import when tests/ is not a package
+    from test_cache_synthetic import RADIUS_M, build_cache
+
+N_FRAMES = 4
+MESHED = (1, 2, 3)  # frame 4 is particles only
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    cache = build_cache(tmp_path_factory.mktemp("usd") / "cache", n_frames=N_FRAMES, meshed=MESHED)
+    single = export_usd(cache)
+    clips = export_usd(cache, cache / "clips.usda", per_frame=True)
+    return cache, single, clips
+
+
+def _samples(prim, name):
+    return prim.GetAttribute(name).GetTimeSamples()
+
+
+def test_stage_metadata(exported):
+    cache, summary, _ = exported
+    assert Path(summary["usd"]) == cache / "fluid.usdc"
+    stage = Usd.Stage.Open(summary["usd"])
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetTimeCodesPerSecond() == 24.0
+    assert stage.GetFramesPerSecond() == 24.0
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1.0, N_FRAMES)
+    assert stage.GetDefaultPrim().GetPath() == Sdf.Path("/Fluid")
+
+
+def test_particles_match_the_particle_files(exported):
+    cache, summary, _ = exported
+    stage = Usd.Stage.Open(summary["usd"])
+    prim = stage.GetPrimAtPath("/Fluid/Particles")
+    assert prim.IsA(UsdGeom.Points)
+    pts = UsdGeom.Points(prim)
+    for name in ("points", "velocities", "widths", "ids", "extent", "primvars:id"):
+        assert _samples(prim, name) == [float(f) for f in range(1, N_FRAMES + 1)], name
+    counts = []
+    for f in range(1, N_FRAMES + 1):
+        data = read_frame(cache, f)
+        p = np.array(pts.GetPointsAttr().Get(f))
+        counts.append(len(p))
+        assert len(p) == len(data["position"])
+        np.testing.assert_array_equal(p, data["position"])
+        np.testing.assert_array_equal(np.array(pts.GetVelocitiesAttr().Get(f)), data["velocity"])
+        np.testing.assert_array_equal(np.array(pts.GetIdsAttr().Get(f)), data["id"])
+        primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("id")
+        assert primvar.GetInterpolation() == UsdGeom.Tokens.vertex
+        np.testing.assert_array_equal(np.array(primvar.Get(f)), data["id"])
+        widths = np.array(pts.GetWidthsAttr().Get(f))
+        assert widths.shape == (len(p),) and np.allclose(widths, 2 * RADIUS_M)
+        lo, hi = np.array(pts.GetExtentAttr().Get(f))
+        assert np.all(p >= lo) and np.all(p <= hi)
+    assert len(set(counts)) == N_FRAMES  # the count changes every frame, and each frame has it
+
+
+def test_surface_mesh_matches_the_ply_files(exported):
+    cache, summary, _ = exported
+    stage = Usd.Stage.Open(summary["usd"])
+    prim = stage.GetPrimAtPath("/Fluid/Surface")
+    assert prim.IsA(UsdGeom.Mesh)
+    mesh = UsdGeom.Mesh(prim)
+    for name in ("points", "faceVertexCounts", "faceVertexIndices", "velocities", "extent"):
+        assert len(_samples(prim, name)) == N_FRAMES, name
+    assert mesh.GetSubdivisionSchemeAttr().Get() == UsdGeom.Tokens.none
+    for f in MESHED:
+        ply = read_surface_mesh(cache, f)
+        p = np.array(mesh.GetPointsAttr().Get(f))
+        assert len(p) == len(ply["vertices"])
+        counts = np.array(mesh.GetFaceVertexCountsAttr().Get(f))
+        assert len(counts) == len(ply["faces"]) and np.all(counts == 3)
+        idx = np.array(mesh.GetFaceVertexIndicesAttr().Get(f))
+        np.testing.assert_array_equal(idx, ply["faces"].reshape(-1))
+        np.testing.assert_allclose(np.array(mesh.GetVelocitiesAttr().Get(f)), ply["velocity"])
+        lo, hi = np.array(mesh.GetExtentAttr().Get(f))
+        assert np.all(p >= lo) and np.all(p <= hi)
+    # The particles-only frame shows no surface instead of holding the last one.
+    assert len(mesh.GetPointsAttr().Get(4)) == 0
+    assert len(mesh.GetFaceVertexCountsAttr().Get(4)) == 0
+
+
+def _volume_paths(stage_path: Path):
+    stage = Usd.Stage.Open(str(stage_path))
+    vol = UsdVol.Volume(stage.GetPrimAtPath("/Fluid/Volume"))
+    assert vol.GetPrim().IsA(UsdVol.Volume)
+    fields = vol.GetFieldPaths()
+    assert set(fields) == {"surface", "velocity"}
+    asset = UsdVol.OpenVDBAsset(stage.GetPrimAtPath(fields["surface"]))
+    assert asset.GetFieldNameAttr().Get() == "surface"
+    out = {}
+    attr = asset.GetFilePathAttr()
+    assert len(attr.GetTimeSamples()) == N_FRAMES
+    for f in range(1, N_FRAMES + 1):
+        value = attr.Get(f)
+        out[f] = (value.path, value.resolvedPath)
+    return out
+
+
+@pytest.mark.parametrize("name", ["fluid.usdc", "clips.usda"])
+def test_vdb_paths_are_relative_and_resolve(exported, name, tmp_path):
+    cache, _, _ = exported
+    # Move the whole cache: relative paths must still find the VDBs.
+    moved = tmp_path / "moved_cache"
+    shutil.copytree(cache, moved)
+    for f, (authored, resolved) in _volume_paths(moved / name).items():
+        if f in MESHED:
+            assert authored.startswith(("./", "../")), authored
+            assert os.path.isfile(resolved), (authored, resolved)
+            assert Path(resolved).resolve() == (moved / "surface" / f"fluid_{f:04d}.vdb").resolve()
+        else:
+            assert authored == "" and resolved == ""
+
+
+def test_colliders_are_static_meshes(exported):
+    _, summary, _ = exported
+    stage = Usd.Stage.Open(summary["usd"])
+    board = UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/board"))
+    post = UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/post"))
+    assert board and post
+    assert len(board.GetPointsAttr().Get()) == 8
+    assert len(board.GetFaceVertexCountsAttr().Get()) == 12
+    assert len(post.GetPointsAttr().Get()) > 8
+    lo, hi = np.array(board.GetExtentAttr().Get())
+    np.testing.assert_allclose(lo, [-1, -1, -0.1], atol=1e-6)
+    np.testing.assert_allclose(hi, [1, 1, 0], atol=1e-6)
+    assert board.GetPointsAttr().GetNumTimeSamples() == 0
+
+
+def _values(stage, t):
+    out = {}
+    for prim in stage.Traverse():
+        if not str(prim.GetPath()).startswith("/Fluid"):
+            continue
+        for attr in prim.GetAttributes():
+            v = attr.Get(t)
+            if isinstance(v, Sdf.AssetPath):
+                v = v.path
+            elif hasattr(v, "__len__") and not isinstance(v, str):
+                v = np.array(v).tolist()
+            out[str(attr.GetPath())] = v
+    return out
+
+
+def test_value_clips_resolve_like_the_single_file(exported):
+    cache, single, clips = exported
+    assert clips["per_frame"] and len(clips["layers"]) == N_FRAMES
+    for rel in clips["layers"]:
+        assert (cache / rel).is_file()
+    a = Usd.Stage.Open(single["usd"])
+    b = Usd.Stage.Open(clips["usd"])
+    assert (b.GetStartTimeCode(), b.GetEndTimeCode()) == (1.0, N_FRAMES)
+    assert UsdGeom.GetStageUpAxis(b) == UsdGeom.Tokens.z
+    assert b.GetTimeCodesPerSecond() == 24.0
+    assert b.GetPrimAtPath("/Colliders/board").IsA(UsdGeom.Mesh)
+    for f in range(1, N_FRAMES + 1):
+        va, vb = _values(a, f), _values(b, f)
+        # VDB paths differ in spelling (./surface vs ../surface, each relative to its own layer)
+        # and are compared as resolved files by the test above.
+        va = {k: v for k, v in va.items() if not k.endswith(".filePath")}
+        vb = {k: v for k, v in vb.items() if not k.endswith(".filePath")}
+        assert va.keys() == vb.keys()
+        for k in va:
+            assert va[k] == vb[k], (f, k)
+
+
+def test_frame_subset_and_manifest_record(exported, tmp_path):
+    cache, _, _ = exported
+    out = tmp_path / "part.usda"
+    summary = export_usd(cache, out, frames=(2, 3))
+    assert out.read_text().startswith("#usda")
+    stage = Usd.Stage.Open(str(out))
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (2.0, 3.0)
+    assert stage.GetPrimAtPath("/Fluid/Particles").GetAttribute("points").GetTimeSamples() == [2, 3]
+    assert summary["frames"] == [2, 3]
+    record = read_manifest(cache)["export"]
+    assert record["frames"] == [2, 3] and Path(record["usd"]) == out.resolve()
+
+
+def test_cli_export_and_bad_input(exported, tmp_path, capsys):
+    cache, _, _ = exported
+    assert main(["export", str(cache), "--usd", str(tmp_path / "cli.usdc"), "--frames", "1:2"]) == 0
+    assert "frames 1-2" in capsys.readouterr().out
+    assert (tmp_path / "cli.usdc").is_file()
+    assert main(["export", str(tmp_path / "missing")]) == 2
+    assert "no such cache folder" in capsys.readouterr().err
+    assert main(["export", str(cache), "--frames", "9:12"]) == 2
+    assert "no baked frames in 9:12" in capsys.readouterr().err
+    assert main(["export", str(cache), "--usd", str(tmp_path / "x.abc")]) == 2
+    assert ".usdc, .usda" in capsys.readouterr().err
+    assert main(["export", str(cache), "--frames", "x"]) == 2
