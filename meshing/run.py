@@ -62,7 +62,7 @@ def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dic
         grid["voxel_size"] = settings.voxel_size
         grid["particle_radius"] = settings.particle_radius
         grid["capilla_method"] = surface.METHOD
-    write_bytes_atomic(surface_path(cache, frame), vdb.vdb_bytes([fs.surface, fs.velocity]))
+    vdb.write_vdb(surface_path(cache, frame), [fs.surface, fs.velocity])
     write_bytes_atomic(
         mesh_path(cache, frame), ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
     )

@@ -111,8 +111,8 @@ def zb_bricks(
     brick_keys, occ_keys, occ_start, occ_count, pos, val, radius_v, rbar_v, dx, clamp, reach
 ):
     """Zhu-Bridson phi (world units, clamped to [-clamp, clamp]) on every voxel of every brick,
-    and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity; 0 where
-    no particle is within the radius).
+    and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity) on the
+    voxels of the narrow band |phi| < clamp (0 elsewhere).
 
     pos: particles in voxel units sorted by brick; radius_v, rbar_v: kernel radius and surface
     radius in voxels. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and sign
@@ -190,10 +190,11 @@ def zb_bricks(
                         ey = j - sy[row, k] / w
                         ez = k - sz[row, k] / w
                         v = (np.sqrt(ex * ex + ey * ey + ez * ez) - rbar_v) * dx
+                        if -clamp < v < clamp:  # the mean only in the narrow band
+                            mean[q, i, j, k, 0] = s0[row, k] / w
+                            mean[q, i, j, k, 1] = s1[row, k] / w
+                            mean[q, i, j, k, 2] = s2[row, k] / w
                         v = min(clamp, max(-clamp, v))
-                        mean[q, i, j, k, 0] = s0[row, k] / w
-                        mean[q, i, j, k, 1] = s1[row, k] / w
-                        mean[q, i, j, k, 2] = s2[row, k] / w
                     else:
                         v = clamp
                     if v < 0.0:

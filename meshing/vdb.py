@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from baker.cache import TMP_MARK
 from meshing.sdf import BRICK, unpack_keys
 
 HALF_WIDTH = 3  # narrow band half-width in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
@@ -66,6 +67,7 @@ def velocity_grid(keys: np.ndarray, vel: np.ndarray, dx: float):
     grid = vdb.Vec3SGrid()
     grid.name = VELOCITY
     grid.vectorType = vdb.VectorType.CONTRAVARIANT_RELATIVE
+    grid.saveFloatAsHalf = True  # 16-bit floats on disk: plenty for motion blur
     grid.transform = vdb.createLinearTransform(voxelSize=float(dx))
     _copy_bricks(grid, keys, vel)
     return grid
@@ -116,27 +118,55 @@ def to_mesh(grid) -> tuple[np.ndarray, np.ndarray]:
     return points, faces
 
 
-def vdb_bytes(grids: list, metadata: dict | None = None) -> bytes:
-    """The .vdb file for `grids`, with its header UUID derived from the content (OpenVDB writes a
-    random one), so the same grids always give the same bytes."""
+_UUID = slice(21, 57)  # header: magic 8, file version 4, library version 8, offsets flag 1
+
+
+def _content_uuid(data: bytes) -> bytes:
+    """A UUID from the file's content outside the UUID field (OpenVDB writes a random one)."""
+    digest = hashlib.blake2b(data[: _UUID.start], digest_size=16)
+    digest.update(memoryview(data)[_UUID.stop :])
+    return str(uuid.UUID(bytes=digest.digest(), version=4)).encode("ascii")
+
+
+def _has_uuid(data: bytes) -> bool:
+    try:
+        uuid.UUID(bytes(data[_UUID]).decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        return False
+    return True
+
+
+def write_vdb(path: str | Path, grids: list) -> None:
+    """Write `grids` to `path` through a temporary name in the same folder (renamed into place),
+    with the header UUID derived from the content, so the same grids always give the same bytes."""
     vdb = openvdb()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.name}{TMP_MARK}{os.getpid()}")
+    try:
+        vdb.write(str(tmp), grids)
+        with open(tmp, "r+b") as f:
+            data = f.read()
+            if _has_uuid(data):
+                f.seek(_UUID.start)
+                f.write(_content_uuid(data))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def vdb_bytes(grids: list) -> bytes:
+    """The bytes `write_vdb` would write."""
     fd, tmp = tempfile.mkstemp(suffix=".vdb")
     os.close(fd)
     try:
-        if metadata:
-            vdb.write(tmp, grids, metadata=metadata)
-        else:
-            vdb.write(tmp, grids)
+        openvdb().write(tmp, grids)
         data = bytearray(Path(tmp).read_bytes())
     finally:
         os.unlink(tmp)
-    # Header: magic (8) file version (4) library major/minor (8) has-grid-offsets (1) UUID (36).
-    lo, hi = 21, 57
-    old = bytes(data[lo:hi])
-    try:
-        uuid.UUID(old.decode("ascii"))
-    except ValueError:
-        return bytes(data)  # unknown layout: leave it alone
-    digest = hashlib.sha256(bytes(data[:lo]) + bytes(data[hi:])).digest()
-    data[lo:hi] = str(uuid.UUID(bytes=digest[:16], version=4)).encode("ascii")
+    if _has_uuid(data):
+        data[_UUID] = _content_uuid(bytes(data))
     return bytes(data)

@@ -85,7 +85,9 @@ def test_zb_bricks_matches_reference(blob):
     assert np.abs(phi.reshape(-1) - ref).max() < 1e-5
     assert (ref < 0).any() and (ref > 0).any()
     mref = sdf.shepard_reference(x, pv, vel.astype(np.float64), R_KERNEL)
-    near = np.isfinite(sdf.zb_reference(x, pv, R_KERNEL, RBAR))
+    raw = sdf.zb_reference(x, pv, R_KERNEL, RBAR) * DX
+    near = np.isfinite(raw) & (np.abs(raw) < CLAMP)  # the mean is kept in the narrow band only
+    assert near.sum() > 1000
     got = mean.reshape(-1, 3)
     assert np.abs(got[near] - mref[near]).max() < 1e-4
     assert np.all(got[~near] == 0)

@@ -1,0 +1,220 @@
+"""Meshing benchmark: one 153K-particle dam-break-like frame through capilla's meshing, stage by
+stage, and the same particles through splashsurf (pysplashsurf, in its own venv under bench/out).
+
+    .venv/bin/python bench/mesh.py [CACHE [--frame N]] [--repeat 3] [--no-splashsurf]
+
+Without CACHE it synthesises the frame: a jittered lattice (spacing 2r, r = 0.05 m) of exactly
+153,600 particles filling an 8 x 4 m block whose free surface slopes from 8 m down to 1.6 m, with
+a surge-like velocity field. Prints a JSON object, then a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from baker.cache import baked_frames, read_frame, read_manifest, write_bytes_atomic  # noqa: E402
+from meshing import vdb  # noqa: E402
+from meshing.ply import ply_bytes  # noqa: E402
+from meshing.surface import Settings, surface_from_particles  # noqa: E402
+
+OUT = ROOT / "bench" / "out"
+VENV = OUT / "splashsurf-venv"
+
+SPLASHSURF_CHILD = r"""
+import json, sys, time
+import numpy as np
+import pysplashsurf
+p = np.load(sys.argv[1]).astype(np.float64)
+r, repeat = float(sys.argv[2]), int(sys.argv[3])
+times = []
+for _ in range(repeat):
+    t = time.perf_counter()
+    rec = pysplashsurf.reconstruct_surface(
+        p, particle_radius=r, smoothing_length=2.0, cube_size=0.5, iso_surface_threshold=0.6
+    )  # lengths in multiples of the particle radius (0.14.1.0)
+    times.append(time.perf_counter() - t)
+m = rec.mesh
+v = np.asarray(m.vertices, dtype=np.float64)
+f = np.asarray(m.triangles, dtype=np.int64)
+vol = float(np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum() / 6)
+problems = pysplashsurf.check_mesh_consistency(m, rec.grid, check_closed=True, check_manifold=True)
+print(json.dumps({
+    "version": getattr(pysplashsurf, "__version__", "0.14.1.0"),
+    "seconds": min(times), "all_seconds": times, "vertices": len(v), "triangles": len(f),
+    "volume": abs(vol), "closed_manifold": problems is None,
+}))
+"""
+
+
+def dam_break_frame(seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
+    r, d = 0.05, 0.1
+    length, width, h0 = 8.0, 4.0, 8.0
+    axes = [np.arange(d / 2, length, d), np.arange(d / 2, width, d), np.arange(d / 2, h0, d)]
+    p = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    p = p[p[:, 2] < h0 * (1 - 0.8 * p[:, 0] / length)]
+    p = p + np.random.default_rng(seed).uniform(-0.05 * d, 0.05 * d, p.shape)
+    v = np.zeros_like(p)
+    v[:, 0] = 0.5 + 0.6 * p[:, 0]
+    v[:, 2] = -0.3 * (h0 - p[:, 2]) / h0
+    return p.astype(np.float32), v.astype(np.float32), r
+
+
+def from_cache(cache: str, frame: int | None) -> tuple[np.ndarray, np.ndarray, float]:
+    manifest = read_manifest(cache)
+    frames = baked_frames(cache)
+    if frame is None:  # the frame with the most particles
+        frame = max(frames, key=lambda f: len(read_frame(cache, f)["position"]))
+    data = read_frame(cache, frame)
+    return data["position"], data["velocity"], float(manifest["particle_radius"])
+
+
+def run_capilla(p, v, settings: Settings, repeat: int) -> dict:
+    surface_from_particles(p[:2000], v[:2000], settings)  # load the compiled kernels
+    best = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fs = surface_from_particles(p, v, settings)
+        t1 = time.perf_counter()
+        vdb.write_vdb(OUT / "capilla_fluid.vdb", [fs.surface, fs.velocity])
+        write_bytes_atomic(
+            OUT / "capilla_fluid.ply", ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
+        )
+        t2 = time.perf_counter()
+        run = {
+            "distance_field": fs.stats["distance_field_s"],
+            "grid": fs.stats["grid_s"],
+            "mesh": fs.stats["mesh_s"],
+            "write": t2 - t1,
+            "surface_total": t1 - t0,
+            "total": t2 - t0,
+        }
+        if best is None or run["total"] < best[0]["total"]:
+            best = (run, fs, (OUT / "capilla_fluid.vdb").stat().st_size)
+    run, fs, vdb_size = best
+    import trimesh
+
+    m = trimesh.Trimesh(fs.vertices, fs.faces, process=False)
+    return {
+        "seconds": {k: round(x, 4) for k, x in run.items()},
+        "vertices": fs.stats["vertices"],
+        "triangles": fs.stats["triangles"],
+        "watertight": bool(m.is_watertight),
+        "euler_number": int(m.euler_number),
+        "volume": round(fs.stats["volume"], 4),
+        "active_voxels": fs.stats["active_voxels"],
+        "bricks": fs.stats["bricks"],
+        "evaluated_bricks": fs.stats["evaluated_bricks"],
+        "candidate_bricks": fs.stats["candidate_bricks"],
+        "surface_particles": fs.stats["surface_particles"],
+        "vdb_mb": round(vdb_size / 1e6, 2),
+    }
+
+
+def ensure_splashsurf() -> Path:
+    py = VENV / "bin" / "python"
+    if not py.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
+    ok = subprocess.run([str(py), "-c", "import pysplashsurf"], capture_output=True)
+    if ok.returncode != 0:
+        subprocess.run(
+            [str(py), "-m", "pip", "install", "-q", "pysplashsurf==0.14.1.0"], check=True
+        )
+    return py
+
+
+def run_splashsurf(p, r: float, repeat: int) -> dict:
+    py = ensure_splashsurf()
+    np.save(OUT / "bench_particles.npy", p)
+    env = dict(os.environ, RAYON_NUM_THREADS=str(os.cpu_count() or 2))
+    res = subprocess.run(
+        [str(py), "-c", SPLASHSURF_CHILD, str(OUT / "bench_particles.npy"), str(r), str(repeat)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("cache", nargs="?", help="a baked cache (default: a synthetic frame)")
+    ap.add_argument("--frame", type=int, help="frame of CACHE (default: the largest)")
+    ap.add_argument("--voxel-size", type=float, help="default: half the particle radius")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each tool; the best is kept")
+    ap.add_argument("--no-splashsurf", action="store_true")
+    args = ap.parse_args()
+    OUT.mkdir(parents=True, exist_ok=True)
+    if args.cache:
+        p, v, r = from_cache(args.cache, args.frame)
+        source = f"cache {args.cache}"
+    else:
+        p, v, r = dam_break_frame()
+        source = "synthetic dam-break-like block (jittered lattice, sloped free surface)"
+    settings = Settings.default(r, args.voxel_size)
+    import numba
+
+    result = {
+        "bench": "mesh",
+        "source": source,
+        "particles": int(len(p)),
+        "particle_radius": r,
+        "voxel_size": settings.voxel_size,
+        "particle_volume": round(len(p) * (2 * r) ** 3, 4),
+        "machine": {
+            "cpus": os.cpu_count(),
+            "numba_threads": numba.get_num_threads(),
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+        },
+        "capilla": run_capilla(p, v, settings, args.repeat),
+    }
+    if not args.no_splashsurf:
+        s = run_splashsurf(p, r, args.repeat)
+        s["volume"] = round(s["volume"], 4)
+        s["seconds"] = round(s["seconds"], 4)
+        s["all_seconds"] = [round(t, 4) for t in s["all_seconds"]]
+        result["splashsurf"] = s
+        c = result["capilla"]["seconds"]
+        result["ratio_splashsurf_over_capilla"] = round(s["seconds"] / c["surface_total"], 3)
+        result["ratio_splashsurf_over_capilla_with_write"] = round(s["seconds"] / c["total"], 3)
+    print(json.dumps(result, indent=1))
+    c = result["capilla"]
+    print()
+    print(f"{len(p)} particles, r = {r} m, voxel {settings.voxel_size} m ({source})")
+    print(f"{'stage':<28}{'seconds':>10}")
+    for k in ("distance_field", "grid", "mesh", "write", "surface_total", "total"):
+        print(f"  capilla {k:<19}{c['seconds'][k]:>10.3f}")
+    if "splashsurf" in result:
+        print(f"  splashsurf reconstruct     {result['splashsurf']['seconds']:>10.3f}")
+    print(f"{'':<28}{'triangles':>10}{'closed':>8}{'volume/particle volume':>24}")
+    pv = result["particle_volume"]
+    closed = c["watertight"] and c["euler_number"] % 2 == 0
+    print(f"  {'capilla':<26}{c['triangles']:>10}{str(closed):>8}{c['volume'] / pv:>24.3f}")
+    if "splashsurf" in result:
+        s = result["splashsurf"]
+        print(
+            f"  {'splashsurf':<26}{s['triangles']:>10}{str(s['closed_manifold']):>8}"
+            f"{s['volume'] / pv:>24.3f}"
+        )
+        print(
+            f"splashsurf / capilla time: {result['ratio_splashsurf_over_capilla']:.2f}x "
+            f"({result['ratio_splashsurf_over_capilla_with_write']:.2f}x with capilla's write)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
