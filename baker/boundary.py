@@ -30,6 +30,7 @@ class BoundarySet:
 
     position: np.ndarray  # (M,3) float64, m
     volume: np.ndarray  # (M,) float64, m^3 (already scaled)
+    normal: np.ndarray  # (M,3) unit normals towards the fluid side; zero for open meshes
     adhesion: np.ndarray  # (M,) float64, gamma of the owning boundary
     friction: np.ndarray  # (M,) float64, m^2/s
     object_index: np.ndarray  # (M,) int32, index into scene.boundary
@@ -62,8 +63,10 @@ def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
     return mesh
 
 
-def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> np.ndarray:
-    """Points on every triangle at steps <= spacing, shared points merged (float64 (P,3))."""
+def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float,
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Points on every triangle at steps <= spacing, shared points merged (float64 (P,3)), and
+    unit normals there (the mean of the normals of the triangles that share the point)."""
     tri = vertices[faces]
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     longest = np.max(
@@ -72,7 +75,9 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
         axis=0,
     )
     steps = np.maximum(1, np.ceil(longest / spacing - 1e-9)).astype(np.int64)
-    points = []
+    face_normal = np.cross(b - a, c - a)
+    face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True) + 1e-300
+    points, normals = [], []
     for n in np.unique(steps):
         sel = steps == n
         i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
@@ -81,11 +86,17 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
         w = (j[keep] / n)[None, :, None]
         pa, pb, pc = a[sel][:, None, :], b[sel][:, None, :], c[sel][:, None, :]
         points.append((pa + u * (pb - pa) + w * (pc - pa)).reshape(-1, 3))
+        normals.append(np.repeat(face_normal[sel], u.shape[1], axis=0))
     pts = np.concatenate(points)
+    nrm = np.concatenate(normals)
     # Merge points that neighbouring triangles share (edges, vertices) on a fine grid.
     key = np.round(pts / (spacing * 1e-3)).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
-    return pts[np.sort(first)]
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    summed = np.zeros((len(first), 3))
+    np.add.at(summed, inverse.ravel(), nrm)
+    summed /= np.linalg.norm(summed, axis=1, keepdims=True) + 1e-300
+    order = np.argsort(first)
+    return pts[first[order]], summed[order]
 
 
 def lattice_sum_w(spacing: float, h: float) -> float:
@@ -122,28 +133,35 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
 
     spacing = scene.spacing
     h = scene.support_radius
-    meshes, parts, adhesion, friction, owner = [], [], [], [], []
+    meshes, parts, normals, adhesion, friction, owner = [], [], [], [], [], []
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     for i, b in enumerate(scene.boundary):
         mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
         meshes.append(mesh)
-        pts = sample_triangles(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing)
+        pts, nrm = sample_triangles(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing)
+        # Outward normals face the fluid for a solid, inward ones for a container; an open mesh
+        # has no inside, so it gets no normals and no collision projection.
+        side = -1.0 if b.inside else 1.0
+        nrm = nrm * side if mesh.is_watertight else np.zeros_like(nrm)
         # Only boundary particles that fluid in the domain can reach matter.
         near = np.all((pts >= lo - h) & (pts <= hi + h), axis=1)
         pts = pts[near]
         parts.append(pts)
+        normals.append(nrm[near])
         adhesion.append(np.full(len(pts), b.adhesion))
         friction.append(np.full(len(pts), b.friction))
         owner.append(np.full(len(pts), i, dtype=np.int32))
     if not parts:
         empty = np.zeros(0)
-        return BoundarySet(np.zeros((0, 3)), empty, empty, empty, np.zeros(0, np.int32), ())
+        return BoundarySet(np.zeros((0, 3)), empty, np.zeros((0, 3)), empty, empty,
+                           np.zeros(0, np.int32), ())
     # Kept in cell order, so the solver's boundary grid and these arrays share indices.
     grid = NeighbourGrid(np.concatenate(parts), h)
     sums = boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
     return BoundarySet(
         position=grid.sorted_points,
         volume=wall_volume_scale(spacing, h) / sums,
+        normal=np.concatenate(normals)[grid.order],
         adhesion=np.concatenate(adhesion)[grid.order],
         friction=np.concatenate(friction)[grid.order],
         object_index=np.concatenate(owner)[grid.order],

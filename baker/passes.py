@@ -97,7 +97,9 @@ def nonpressure_acceleration(
             r2 = dx * dx + dy * dy + dz * dz
             r = np.sqrt(r2)
             vdotx = (v[i, 0] - v[j, 0]) * dx + (v[i, 1] - v[j, 1]) * dy + (v[i, 2] - v[j, 2]) * dz
-            f = visc * nu * (m / rho[j]) * vdotx / (r2 + eps)
+            # m / rho_j of the standard form with rho_j -> (rho_i + rho_j) / 2: equal at rest
+            # density, and the pair forces become equal and opposite, so momentum is conserved.
+            f = visc * nu * (2.0 * m / (rho[i] + rho[j])) * vdotx / (r2 + eps)
             ax += f * ff_grad[k, 0]
             ay += f * ff_grad[k, 1]
             az += f * ff_grad[k, 2]
@@ -281,4 +283,45 @@ def integrate(x, v_adv, a_p, dt):
             vc = v_adv[i, c] + dt * a_p[i, c]
             v_new[i, c] = vc
             x_new[i, c] = x[i, c] + dt * vc
+    return x_new, v_new
+
+
+@njit(cache=True, parallel=True)
+def keep_out_of_solids(x, v, xb, nb, min_gap, fb_start, fb_nbr):
+    """Collision safety net: a particle nearer than min_gap to the surface (along the normal of its
+    nearest boundary particle) is moved back to min_gap and loses its velocity into the wall.
+
+    Pressure alone lets a fast particle slip through a one-layer wall in a few steps; this keeps
+    every particle on the fluid side. It touches only particles already penetrating."""
+    n = x.shape[0]
+    x_new = x.copy()
+    v_new = v.copy()
+    for i in prange(n):
+        best = -1
+        best_d2 = 1e300
+        for k in range(fb_start[i], fb_start[i + 1]):
+            b = fb_nbr[k]
+            dx = x[i, 0] - xb[b, 0]
+            dy = x[i, 1] - xb[b, 1]
+            dz = x[i, 2] - xb[b, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 < best_d2:
+                best_d2 = d2
+                best = b
+        if best < 0:
+            continue
+        nx, ny, nz = nb[best, 0], nb[best, 1], nb[best, 2]
+        if nx == 0.0 and ny == 0.0 and nz == 0.0:
+            continue
+        s = (x[i, 0] - xb[best, 0]) * nx + (x[i, 1] - xb[best, 1]) * ny + (x[i, 2] - xb[best, 2]) * nz
+        if s < min_gap:
+            push = min_gap - s
+            x_new[i, 0] += push * nx
+            x_new[i, 1] += push * ny
+            x_new[i, 2] += push * nz
+            vn = v[i, 0] * nx + v[i, 1] * ny + v[i, 2] * nz
+            if vn < 0.0:
+                v_new[i, 0] -= vn * nx
+                v_new[i, 1] -= vn * ny
+                v_new[i, 2] -= vn * nz
     return x_new, v_new

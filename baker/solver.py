@@ -18,6 +18,10 @@ from baker.grid import NeighbourGrid, NeighbourLists
 from baker.scene import Scene
 from baker.sources import initial_fluid
 
+# Collision safety net (passes.keep_out_of_solids): the nearest a particle may come to a boundary
+# surface, in particle spacings. Fluid at rest sits about one spacing from it.
+COLLISION_GAP = 0.5
+
 
 @dataclass
 class StepStats:
@@ -130,6 +134,9 @@ class Simulation:
         a_p = passes.pressure_acceleration(p, rho, psi, m, ff.start, ff.nbr, ff.grad,
                                            fb.start, fb.nbr, fb.grad)
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
+        if self.boundary.count:
+            st.x, st.v = passes.keep_out_of_solids(st.x, st.v, xb, self.boundary.normal,
+                                                   COLLISION_GAP * s.spacing, fb.start, fb.nbr)
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
         # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.

@@ -35,7 +35,7 @@ def nonpressure(x, v, rho, n, xb, psi, adh, fric, m, rho0, h, nu, coh, curv, gra
     vij = v[:, None, :] - v[None, :, :]
     vdx = (vij * d).sum(2)
     a = np.tile(np.asarray(gravity, float), (len(x), 1))
-    a += (10 * nu * (m / rho[None, :]) * vdx / (r**2 + 0.01 * h * h))[..., None].__mul__(g).sum(1)
+    a += (10 * nu * (2 * m / (rho[:, None] + rho[None, :])) * vdx / (r**2 + 0.01 * h * h))[..., None].__mul__(g).sum(1)
     k = 2 * rho0 / (rho[:, None] + rho[None, :])
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = np.where(r[..., None] > 0, d / r[..., None], 0.0)

@@ -1,0 +1,132 @@
+"""Physics on small scenes: calm start, rest, surface tension, adhesion, momentum, time steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from physics_util import principal_axis_ratio, simulate, tank_scene
+
+from baker import scene as scene_model
+from baker.solver import Simulation
+from conftest import ROOT
+
+
+def test_calm_start_next_to_walls():
+    sim = Simulation(scene_model.validate(tank_scene()), ROOT)
+    rho = sim.fluid_density() / sim.rho0
+    x = sim.state.x
+    lo, hi, d = x.min(0), x.max(0), sim.scene.spacing
+    at = np.stack([x[:, 0] < lo[0] + d / 2, x[:, 0] > hi[0] - d / 2, x[:, 1] < lo[1] + d / 2,
+                   x[:, 1] > hi[1] - d / 2, x[:, 2] < lo[2] + d / 2], 1)
+    walls = at[:, :2].any(1).astype(int) + at[:, 2:4].any(1) + at[:, 4]
+    below_surface = x[:, 2] < hi[2] - 2 * d
+    face = (walls == 1) & below_surface
+    assert face.sum() > 100
+    assert np.abs(rho[face] - 1).max() < 0.02, "fluid next to a wall is not within 2 % of rho0"
+    # Nowhere overdense at t = 0: no start-up jet. (Edges and corners read 3-4.5 % below rho0.)
+    assert rho.max() < 1.02
+    assert rho[(walls >= 2) & below_surface].min() > 0.94
+
+
+def test_resting_block_in_tank():
+    doc = tank_scene(**{"scene.frames": "[1, 25]"})
+    sim, steps = simulate(doc, 24)
+    settled = steps[len(steps) // 2 :]
+    max_err = sim.scene.solver.max_density_error
+    assert np.mean([s.density_error for s in settled]) < max_err
+    assert max(s.iterations for s in settled) < sim.scene.solver.max_iterations
+    x = sim.state.x
+    assert len(x) == len(sim.state.ids) and sim.state.removed == 0
+    assert (x > 0).all() and (x[:, :2] < 0.6).all(), "a particle left the tank"
+    assert steps[-1].v_max < 0.3  # settled, no sloshing from the start
+
+
+def test_cube_becomes_round_with_surface_tension():
+    path = ROOT / "examples/cube_to_sphere/scene.toml"
+    ratios = {}
+    for coh in (0.0, 2.0):
+        scene, doc = scene_model.load(path, [f"fluid.surface_tension.cohesion={coh}",
+                                             f"fluid.surface_tension.curvature={coh}",
+                                             "scene.frames=[1, 37]"])
+        sim, _ = simulate(doc, 36, path.parent)
+        x = sim.state.x
+        spread = np.linalg.norm(x - x.mean(0), axis=1).max()
+        ratios[coh] = (principal_axis_ratio(x), spread)
+        assert len(x) == 768
+    assert ratios[0.0][0] < 0.7  # the block keeps its shape without surface tension
+    assert ratios[2.0][0] >= 0.9, ratios
+    assert ratios[2.0][1] < 0.75 * ratios[0.0][1]  # compact: no corner sticks out
+
+
+def test_momentum_conserved_without_gravity_and_boundary():
+    doc = {
+        "scene": {"gravity": [0, 0, 0], "domain": {"min": [-3, -3, -3], "max": [3, 3, 3]},
+                  "frames": [1, 4]},
+        "fluid": {"particle_radius": 0.05,
+                  "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": 0.4}]},
+    }
+    scene = scene_model.validate(doc)
+    sim = Simulation(scene, ROOT)
+    rng = np.random.default_rng(5)
+    sim.state.v = rng.normal(0, 0.3, sim.state.x.shape)
+    p0 = sim.state.v.sum(0)
+    for f in range(2, 5):
+        while sim.state.t < scene.frame_time(f):
+            sim.step(scene.frame_time(f))
+    drift = np.abs(sim.state.v.sum(0) - p0).max()
+    assert drift < 1e-9 * len(sim.state.v), drift
+
+
+def test_adaptive_steps_respect_bounds_and_land_on_frames():
+    doc = tank_scene(r=0.03, fluid_max=(0.24, 0.6, 0.48), **{"scene.frames": "[1, 13]", "time_step.dt_max": 0.02})
+    times = {}
+    sim, steps = simulate(doc, 12, on_frame=lambda f, s: times.__setitem__(f, s.state.t))
+    dts = np.array([s.dt for s in steps])
+    assert dts.max() / dts.min() > 1.5, "dt should follow the flow"
+    for s in steps:
+        assert s.dt <= s.cfl_bound * (1 + 1e-12)
+        assert s.dt <= s.force_bound * (1 + 1e-12)
+        assert s.dt <= sim.scene.time_step.dt_max * (1 + 1e-12)
+    for f, t in times.items():
+        assert abs(t - sim.scene.frame_time(f)) < 1e-9
+
+
+BOARD_LO, BOARD_HI = np.array([-1.5, -1.5, 0.9]), np.array([1.5, 1.5, 1.1])
+
+
+@pytest.fixture(scope="module")
+def drop_runs():
+    """Both drop-on-board scenes for one simulated second, with per-frame checks."""
+    out = {}
+    for name in ("scene.toml", "scene_no_tension.toml"):
+        path = ROOT / "examples/drop_on_board" / name
+        _, doc = scene_model.load(path, ["scene.frames=[1, 25]"])
+        inside = []
+
+        def check(f, sim):
+            x = sim.state.x
+            inside.append(int(np.all((x > BOARD_LO) & (x < BOARD_HI), axis=1).sum()))
+
+        sim, _ = simulate(doc, 24, path.parent, on_frame=check)
+        x = sim.state.x
+        spread = np.percentile(np.linalg.norm(x[:, :2] - np.median(x[:, :2], 0), axis=1), 90)
+        out[name] = dict(inside=inside, sim=sim, spread=spread)
+    return out
+
+
+@pytest.mark.parametrize("name", ["scene.toml", "scene_no_tension.toml"])
+def test_drop_on_board_never_leaks(drop_runs, name):
+    assert max(drop_runs[name]["inside"]) == 0, "a fluid particle ended up inside the board"
+
+
+def test_drop_stays_on_board_and_spreads_less_with_surface_tension(drop_runs):
+    tension = drop_runs["scene.toml"]
+    loose = drop_runs["scene_no_tension.toml"]
+    x = tension["sim"].state.x
+    assert tension["sim"].state.removed == 0
+    on_board = (x[:, 2] > BOARD_HI[2]) & np.all(np.abs(x[:, :2]) < 1.5, axis=1)
+    assert on_board.mean() == 1.0
+    # a slightly flattened drop: wider than tall, but still a drop (not a film)
+    height = x[:, 2].max() - BOARD_HI[2]
+    assert 0.3 < height < 0.9
+    assert tension["spread"] < 0.5 * loose["spread"], (tension["spread"], loose["spread"])
