@@ -424,13 +424,22 @@ def _remove_export(cache: Path, manifest: dict, removed: list[str]) -> None:
     that are gone (or point at VDBs that are), so it goes too. Files outside the cache are the
     user's and stay; the record goes either way."""
     rec = manifest.pop("export", None)
-    if not isinstance(rec, dict):
-        return
-    for key in ("usd", "layers_folder", "topology", "clip_manifest"):
-        if not rec.get(key):
-            continue
-        p = Path(rec[key])
-        p = p if p.is_absolute() else cache / p
+    paths = []
+    if isinstance(rec, dict):
+        for key in ("usd", "layers_folder", "topology", "clip_manifest"):
+            if rec.get(key):
+                p = Path(rec[key])
+                paths.append(p if p.is_absolute() else cache / p)
+    # The manifest records the latest export only; the default stage of an earlier one is ours
+    # too (export's default name, with its clip layers, topology and clip manifest).
+    for ext in (".usdc", ".usda", ".usd"):
+        paths += [
+            cache / f"fluid{ext}",
+            cache / f"fluid.topology{ext}",
+            cache / f"fluid.manifest{ext}",
+        ]
+    paths.append(cache / "fluid_frames")
+    for p in paths:
         if _inside(p, cache) and p.resolve() != cache.resolve():
             _remove(p, removed, cache)
 

@@ -36,7 +36,7 @@ BG_BOTTOM = np.array([0.74, 0.77, 0.81])
 TEXT_RGB = "#2b2f36"
 FOV_DEG = 32.0  # vertical field of view: a short telephoto, little perspective distortion
 AZIMUTH_DEG = -58.0  # camera from the front (-Y) and a little right (+X)
-ELEVATION_DEG = 24.0
+ELEVATION_DEG = 28.0
 MAX_COLLIDER_TRIANGLES = 60000
 # Edges in the face colour, about 0.7 px wide, cover the background that antialiasing lets
 # through between adjacent triangles (thinner edges leave a speckle on small tiles).
@@ -44,6 +44,7 @@ EDGE_PT = 0.5
 # Polygons are drawn without antialiasing (which lets the background through the seams between
 # triangles) at SUPERSAMPLE times the size and box-filtered down: smooth edges, no seams.
 SUPERSAMPLE = 2
+CONTACT_BIAS_RADII = 2.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -114,11 +115,17 @@ def _fit_limits(lo, hi, aspect: float, margin: float = 0.08):
 
 
 def _fluid_bounds(points_list: list[np.ndarray]):
-    pts = [p for p in points_list if len(p)]
-    if not pts:
+    """Union over frames of each frame's fluid bounds; with many particles the outer 0.5 % on
+    each side are left out, so a few stray droplets do not shrink the liquid to a dot."""
+    boxes = []
+    for p in points_list:
+        if len(p) > 400:
+            boxes.append((np.percentile(p, 0.5, axis=0), np.percentile(p, 99.5, axis=0)))
+        elif len(p):
+            boxes.append((p.min(axis=0), p.max(axis=0)))
+    if not boxes:
         return None
-    allp = np.concatenate(pts)
-    return allp.min(axis=0), allp.max(axis=0)
+    return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
 
 def _frame_box(fluid_box, collider_list: list[dict], radius_m: float):
@@ -316,7 +323,10 @@ def _render(
         rgb = _shade(COLLIDER_RGB, n, view, cam, spec=0.04, shadow=shadow, ambient=0.45)
         xy, z = cam.project(tri)
         ok = (z > cam.near).all(axis=1)
-        groups.append((xy[ok], rgb[ok], rgb[ok], EDGE_PT, z[ok].mean(axis=1)))
+        # Sorted as if 2 r farther: the board just in front of a resting drop is nearer by
+        # centroid than the drop's lower half, which it would otherwise paint over.
+        depth = z[ok].mean(axis=1) + CONTACT_BIAS_RADII * radius_m
+        groups.append((xy[ok], rgb[ok], rgb[ok], EDGE_PT, depth))
 
     if fluid["mode"] == "surface" and len(fluid["faces"]):
         v, f = fluid["vertices"].astype(np.float64), fluid["faces"]

@@ -104,6 +104,8 @@ def test_free_from_frame(tmp_path, capsys):
 def test_free_default_keeps_scene_and_manifest(tmp_path, capsys):
     cache = build_cache(tmp_path / "c", n_frames=3)
     (cache / "notes.txt").write_text("mine")
+    export_usd(cache)  # the default stage, then a clip stage that the manifest records last
+    export_usd(cache, cache / "clips.usdc", per_frame=True)
     assert main(["free", str(cache)]) == 0
     assert "freed" in capsys.readouterr().out
     left = sorted(p.name for p in cache.iterdir())
