@@ -210,40 +210,49 @@ def zb_bricks(
 @nb.njit(cache=True, parallel=True, fastmath=True)
 def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
     """Per particle (sorted order): the kernel weight sum over all particles (itself included)
-    and the distance from the particle to its neighbours' weighted mean (voxels). (N, 2)."""
+    and the distance from the particle to its neighbours' weighted mean (voxels). (N, 2).
+    One prange iteration per occupied brick, writing the rows of that brick's particles."""
     n = pos.shape[0]
     out = np.zeros((n, 2))
     inv_r2 = 1.0 / (radius_v * radius_v)
     reach = int(np.ceil(radius_v / BRICK))
-    for q in nb.prange(n):
-        x = pos[q, 0]
-        y = pos[q, 1]
-        z = pos[q, 2]
-        bi = int(np.floor(x / BRICK))
-        bj = int(np.floor(y / BRICK))
-        bk = int(np.floor(z / BRICK))
-        sw = 0.0
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
+    span = 2 * reach + 1
+    for b in nb.prange(occ_keys.shape[0]):
+        key = occ_keys[b]
+        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+        bj = ((key >> _BITS) & _MASK) - _OFF
+        bk = (key & _MASK) - _OFF
+        nbrs = np.empty(span * span * span, dtype=np.int64)
+        nn = 0
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
                     o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
-                    if o < 0:
-                        continue
-                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
-                        ex = pos[p, 0] - x
-                        ey = pos[p, 1] - y
-                        ez = pos[p, 2] - z
-                        t = max(1.0 - (ex * ex + ey * ey + ez * ez) * inv_r2, 0.0)
-                        w = t * t * t
-                        sw += w
-                        s0 += w * ex
-                        s1 += w * ey
-                        s2 += w * ez
-        out[q, 0] = sw
-        out[q, 1] = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2) / sw
+                    if o >= 0:
+                        nbrs[nn] = o
+                        nn += 1
+        for q in range(occ_start[b], occ_start[b] + occ_count[b]):
+            x = pos[q, 0]
+            y = pos[q, 1]
+            z = pos[q, 2]
+            sw = 0.0
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            for t_ in range(nn):
+                o = nbrs[t_]
+                for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                    ex = pos[p, 0] - x
+                    ey = pos[p, 1] - y
+                    ez = pos[p, 2] - z
+                    t = max(1.0 - (ex * ex + ey * ey + ez * ez) * inv_r2, 0.0)
+                    w = t * t * t
+                    sw += w
+                    s0 += w * ex
+                    s1 += w * ey
+                    s2 += w * ez
+            out[q, 0] = sw
+            out[q, 1] = np.sqrt(s0 * s0 + s1 * s1 + s2 * s2) / sw
     return out
 
 
@@ -316,13 +325,18 @@ def trilinear_bricks(points, brick_keys, values):
         fz = z - k0
         acc = np.zeros(nc)
         wsum = 0.0
+        last_key = -1
+        o = -1
         for c in range(8):
             ci = i0 + (c >> 2)
             cj = j0 + ((c >> 1) & 1)
             ck = k0 + (c & 1)
             w = (fx if c >> 2 else 1.0 - fx) * (fy if (c >> 1) & 1 else 1.0 - fy)
             w *= fz if c & 1 else 1.0 - fz
-            o = _find(brick_keys, _key(ci // BRICK, cj // BRICK, ck // BRICK))
+            key = _key(ci // BRICK, cj // BRICK, ck // BRICK)
+            if key != last_key:  # the eight corners mostly share a brick
+                o = _find(brick_keys, key)
+                last_key = key
             if o < 0 or w == 0.0:
                 continue
             wsum += w
@@ -332,6 +346,22 @@ def trilinear_bricks(points, brick_keys, values):
             for d in range(nc):
                 out[q, d] = acc[d] / wsum
     return out
+
+
+@nb.njit(cache=True)
+def mesh_volume(vertices, faces):
+    """Signed volume of a closed triangle mesh, summed in face order (serial: the same bits for
+    any thread count)."""
+    vol = 0.0
+    for f in range(faces.shape[0]):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        ax, ay, az = float(vertices[a, 0]), float(vertices[a, 1]), float(vertices[a, 2])
+        bx, by, bz = float(vertices[b, 0]), float(vertices[b, 1]), float(vertices[b, 2])
+        cx, cy, cz = float(vertices[c, 0]), float(vertices[c, 1]), float(vertices[c, 2])
+        vol += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+    return vol / 6.0
 
 
 # ---------------------------------------------------------------- NumPy references (tests)
@@ -356,3 +386,9 @@ def shepard_reference(points, pos, val, radius):
         out = (w @ val) / sw[:, None]
     nearest = val[np.argmin(d2, axis=1)]
     return np.where(sw[:, None] > 0, out, nearest)
+
+
+def mesh_volume_reference(vertices, faces):
+    v = np.asarray(vertices, dtype=np.float64)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)

@@ -64,9 +64,7 @@ def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Signed volume enclosed by a closed, outward-wound triangle mesh (divergence theorem)."""
     if len(faces) == 0:
         return 0.0
-    v = vertices.astype(np.float64)
-    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    return float(sdf.mesh_volume(vertices, np.asarray(faces, dtype=np.int64)))
 
 
 def surface_from_particles(

@@ -176,3 +176,13 @@ def test_trilinear_bricks_matches_reference(blob):
                 ws += w
         ref = acc / ws if ws > 0 else np.zeros(3)
         assert np.allclose(g, ref, atol=1e-3)
+
+
+def test_mesh_volume_matches_reference():
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.7)
+    v = (m.vertices + (0.3, -2.0, 5.0)).astype(np.float32)
+    f = m.faces.astype(np.int64)
+    assert abs(sdf.mesh_volume(v, f) - sdf.mesh_volume_reference(v, f)) < 1e-6
+    assert abs(sdf.mesh_volume(v, f) - m.volume) < 1e-5
