@@ -282,7 +282,10 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
 
     with CacheLock(cache, warn):
         cache_io.remove_temporaries(cache)
-        sim = Simulation(scene, scene_path.parent)
+        try:
+            sim = Simulation(scene, scene_path.parent)
+        except SceneError as e:  # geometry errors know the key, not the file
+            raise SceneError(scene_path, e.key, e.problem) from None
         if req.resume and manifest_file.exists():
             manifest = cache_io.read_manifest(cache)
             if manifest.get("scene_sha256") != sha:
