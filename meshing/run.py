@@ -8,10 +8,13 @@ import hashlib
 import json
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
+
+import numpy as np
 
 from baker.cache import (
     CacheError,
@@ -40,11 +43,16 @@ def particle_radius(manifest: dict, cache: str | Path) -> float:
     return r
 
 
-def settings_for(cache: str | Path, voxel_size: float | None = None) -> surface.Settings:
+def settings_for(
+    cache: str | Path, voxel_size: float | None = None, smooth: int = 0
+) -> surface.Settings:
     """Meshing settings for a cache: the voxel size defaults to half the particle radius."""
     if voxel_size is not None and not (voxel_size > 0 and voxel_size < float("inf")):
         raise ValueError(f"voxel size must be a positive length in metres, not {voxel_size}")
-    return surface.Settings.default(particle_radius(read_manifest(cache), cache), voxel_size)
+    if smooth < 0:
+        raise ValueError(f"smoothing iterations must be 0 or more, not {smooth}")
+    r = particle_radius(read_manifest(cache), cache)
+    return surface.Settings.default(r, voxel_size, smooth)
 
 
 def settings_id(settings: surface.Settings) -> str:
@@ -52,11 +60,17 @@ def settings_id(settings: surface.Settings) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+_KERNELS = threading.Lock()  # Numba's default threading layer takes one caller at a time
+
+
 def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dict:
     """Mesh one frame and write its two files; returns its stats (times in seconds)."""
     t0 = time.perf_counter()
     data = read_frame(cache, frame)
-    fs = surface.surface_from_particles(data["position"], data["velocity"], settings)
+    if not np.isfinite(data["position"]).all():
+        raise CacheError(f"{cache}: frame {frame} has non-finite particle positions")
+    with _KERNELS:  # one frame at a time per process: each uses every core
+        fs = surface.surface_from_particles(data["position"], data["velocity"], settings)
     t1 = time.perf_counter()
     for grid in (fs.surface, fs.velocity):
         grid["voxel_size"] = settings.voxel_size
@@ -142,19 +156,24 @@ def mesh_cache(
     workers: int = 1,
     force: bool = False,
     on_frame: Callable[[int, dict], None] | None = None,
+    smooth: int = 0,
+    scheduler: str | None = None,
 ) -> dict:
     """Mesh the baked frames of `cache` (all, or the inclusive range `frames`).
 
     voxel_size: metres (default: half the particle radius). workers: local processes, one frame
-    each at a time (1: in this process). Frames meshed before with the same settings are skipped
-    unless `force`. `on_frame(frame, stats)` is called as each frame finishes. Raises CacheError
-    (not a cache, no such frames), ValueError (bad voxel size), VdbUnavailable (no OpenVDB).
+    each at a time (1: in this process). smooth: Taubin smoothing iterations on the mesh.
+    scheduler: a Dask scheduler address; frames then run on its workers, which must see the
+    cache at the same path (workers is ignored). Frames meshed before with the same settings are
+    skipped unless `force`. `on_frame(frame, stats)` is called as each frame finishes; only this
+    process writes the manifest. Raises CacheError (not a cache, no such frames), ValueError
+    (bad voxel size, workers or smooth), VdbUnavailable (no OpenVDB binding).
     Returns {"meshed": [...], "skipped": [...], "settings": {...}, "frames": {frame: stats}}.
     """
     if workers < 1:
         raise ValueError(f"workers must be at least 1, not {workers}")
     cache = Path(cache)
-    settings = settings_for(cache, voxel_size)
+    settings = settings_for(cache, voxel_size, smooth)
     vdb.openvdb()  # fail before any work when the binding is missing
     todo, skip = frames_to_mesh(cache, settings, frames, force)
     done: dict[int, dict] = {}
@@ -165,7 +184,18 @@ def mesh_cache(
         if on_frame is not None:
             on_frame(frame, stats)
 
-    if workers == 1 or len(todo) <= 1:
+    if scheduler is not None and todo:
+        from dask.distributed import Client, as_completed
+
+        with Client(scheduler) as client:
+            sid = settings_id(settings)
+            futures = {
+                client.submit(mesh_frame, str(cache), f, settings, key=f"capilla-mesh-{sid}-{f}"): f
+                for f in todo
+            }
+            for fut in as_completed(list(futures)):
+                finish(futures[fut], fut.result())
+    elif workers == 1 or len(todo) <= 1:
         for f in todo:
             finish(f, mesh_frame(cache, f, settings))
     else:

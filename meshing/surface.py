@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from meshing import sdf, vdb
+from meshing.smooth import taubin
 
 METHOD = "zhu-bridson-2005"
 # Lengths in multiples of the particle radius r. The kernel radius is the SPH support h = 4r;
@@ -27,12 +28,15 @@ class Settings:
     voxel_size: float
     kernel_radius: float = KERNEL_RADIUS
     surface_radius: float = SURFACE_RADIUS
+    smooth: int = 0  # Taubin lambda/mu iterations on the mesh (0: none)
 
     @classmethod
-    def default(cls, particle_radius: float, voxel_size: float | None = None) -> Settings:
+    def default(
+        cls, particle_radius: float, voxel_size: float | None = None, smooth: int = 0
+    ) -> Settings:
         if voxel_size is None:
             voxel_size = 0.5 * particle_radius
-        return cls(float(particle_radius), float(voxel_size))
+        return cls(float(particle_radius), float(voxel_size), smooth=int(smooth))
 
     @property
     def background(self) -> float:
@@ -47,6 +51,7 @@ class Settings:
             "kernel_radius": self.kernel_radius * self.particle_radius,
             "surface_radius": self.surface_radius * self.particle_radius,
             "half_width_voxels": vdb.HALF_WIDTH,
+            "smooth_iterations": self.smooth,
         }
 
 
@@ -132,6 +137,7 @@ def surface_from_particles(
         t2 = time.perf_counter()
         stats["grid_s"] = t2 - t1
         verts, faces = vdb.to_mesh(surface)
+        verts = taubin(verts, faces, settings.smooth)
         vverts = sdf.trilinear_bricks(
             np.ascontiguousarray(verts, dtype=np.float64) / dx, keys, vel_bricks
         )

@@ -25,7 +25,20 @@ def register(subparsers) -> None:
         metavar="V",
         help="voxel size in metres (default: half the particle radius)",
     )
-    p.add_argument("--workers", type=int, default=1, metavar="N", help="local worker processes")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, metavar="N", help="local processes")
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a Dask scheduler (e.g. tcp://host:8786) whose workers see the cache",
+    )
+    p.add_argument(
+        "--smooth",
+        type=int,
+        default=0,
+        metavar="N",
+        help="light Taubin smoothing of the mesh, N iterations (default 0: none)",
+    )
     p.add_argument("--force", action="store_true", help="re-mesh frames already meshed")
     add_progress_flag(p)
     p.set_defaults(run=run)
@@ -40,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--voxel-size {args.voxel_size}: must be a positive length in metres")
     if args.workers < 1:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
-    settings = settings_for(args.cache, args.voxel_size)
+    if args.smooth < 0:
+        raise UsageError(f"--smooth {args.smooth}: must be 0 or more")
+    settings = settings_for(args.cache, args.voxel_size, args.smooth)
     todo, _ = frames_to_mesh(args.cache, settings, frames, args.force)
     progress = Progress(args.progress, len(todo), "mesh")
 
@@ -61,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
             workers=args.workers,
             force=args.force,
             on_frame=on_frame,
+            smooth=args.smooth,
+            scheduler=args.scheduler,
         )
     except VdbUnavailable as err:
         progress.close(ok=False)

@@ -297,3 +297,45 @@ def test_mesh_cache_rejects_bad_voxel_size(tmp_path):
     cache = make_cache(tmp_path, {1: (p, np.zeros_like(p))})
     with pytest.raises(ValueError, match="voxel size"):
         mesh_cache(cache, voxel_size=0.0)
+
+
+def test_smoothing_keeps_closed_and_volume_and_evens_the_surface():
+    c = np.array([0.013, 0.031, 0.007])
+    p = lattice_sphere(0.6, c)
+    plain = surface_from_particles(p, np.zeros_like(p), Settings(R, DX))
+    smooth = surface_from_particles(p, np.zeros_like(p), Settings(R, DX, smooth=10))
+    m = tmesh(smooth)
+    assert m.is_watertight and m.euler_number == 2
+    assert len(smooth.faces) == len(plain.faces)
+    assert abs(m.volume / plain.stats["volume"] - 1) < 0.02
+    # Voxel-scale ridges flatten: the mean angle between neighbouring faces drops.
+    bend = [tmesh(s).face_adjacency_angles.mean() for s in (plain, smooth)]
+    assert bend[1] < 0.9 * bend[0]
+
+
+def test_cli_smooth_recorded(tmp_path):
+    p = lattice_sphere(0.3)
+    cache = make_cache(tmp_path, {1: (p, np.zeros_like(p))})
+    assert main(["mesh", str(cache), "--smooth", "3", "--progress", "none"]) == 0
+    assert read_manifest(cache)["meshing"]["smooth_iterations"] == 3
+    assert main(["mesh", str(cache), "--smooth", "-1", "--progress", "none"]) == 2
+
+
+def test_dask_scheduler_same_files(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    p = lattice_sphere(0.3)
+    a = make_cache(tmp_path / "a", {1: (p, np.zeros_like(p)), 2: (p + np.float32(0.05), p)})
+    b = tmp_path / "b"
+    shutil.copytree(a, b)
+    mesh_cache(a)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+    ) as cluster:
+        assert (
+            main(["mesh", str(b), "--scheduler", cluster.scheduler_address, "--progress", "none"])
+            == 0
+        )
+    for f in (1, 2):
+        assert surface_path(a, f).read_bytes() == surface_path(b, f).read_bytes()
+        assert mesh_path(a, f).read_bytes() == mesh_path(b, f).read_bytes()
+    assert set(read_manifest(b)["meshing"]["frames"]) == {"0001", "0002"}

@@ -186,3 +186,19 @@ def test_mesh_volume_matches_reference():
     f = m.faces.astype(np.int64)
     assert abs(sdf.mesh_volume(v, f) - sdf.mesh_volume_reference(v, f)) < 1e-6
     assert abs(sdf.mesh_volume(v, f) - m.volume) < 1e-5
+
+
+def test_taubin_steps_match_reference():
+    import trimesh
+
+    from meshing import smooth
+
+    m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    rng = np.random.default_rng(0)
+    x = m.vertices + rng.normal(scale=0.02, size=m.vertices.shape)
+    f = m.faces.astype(np.int64)
+    indptr, indices = smooth.vertex_neighbours(f, len(x))
+    assert np.all(np.diff(indptr) >= 5)
+    for factor in (smooth.LAMBDA, smooth.MU):
+        got = smooth.umbrella_step(x, indptr, indices, factor)
+        assert np.allclose(got, smooth.umbrella_reference(x, f, factor), atol=1e-12)
