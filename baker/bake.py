@@ -286,7 +286,10 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             sim = Simulation(scene, scene_path.parent)
         except SceneError as e:  # geometry errors know the key, not the file
             raise SceneError(scene_path, e.key, e.problem) from None
-        if req.resume and manifest_file.exists():
+        resumable = checkpoint_path(cache).exists()
+        if req.resume and manifest_file.exists() and not resumable:
+            warn(f"{cache}: no checkpoint left (freed?); baking again from frame {first}")
+        if req.resume and manifest_file.exists() and resumable:
             manifest = cache_io.read_manifest(cache)
             if manifest.get("scene_sha256") != sha:
                 raise SceneError(scene_path, None, _scene_change_message(manifest, scene))

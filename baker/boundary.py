@@ -69,12 +69,14 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float,
     unit normals there (the mean of the normals of the triangles that share the point)."""
     tri = vertices[faces]
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    longest = np.max(
+    # The median edge sets the step: a right triangle (half a box face) then gets a square
+    # lattice of the spacing along its legs, whose diagonal neighbours are sqrt(2) apart.
+    middle = np.median(
         np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - a, axis=1),
                   np.linalg.norm(c - b, axis=1)]),
         axis=0,
     )
-    steps = np.maximum(1, np.ceil(longest / spacing - 1e-9)).astype(np.int64)
+    steps = np.maximum(1, np.ceil(middle / spacing - 1e-9)).astype(np.int64)
     face_normal = np.cross(b - a, c - a)
     face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True) + 1e-300
     points, normals = [], []

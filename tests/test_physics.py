@@ -130,3 +130,36 @@ def test_drop_stays_on_board_and_spreads_less_with_surface_tension(drop_runs):
     height = x[:, 2].max() - BOARD_HI[2]
     assert 0.3 < height < 0.9
     assert tension["spread"] < 0.5 * loose["spread"], (tension["spread"], loose["spread"])
+
+
+# Martin & Moyce (1952), Table 2: surge front Z = x / a against T = t sqrt(2 g / a).
+MARTIN_MOYCE = [(0.84, 1.22), (1.19, 1.44), (1.43, 1.67), (1.63, 1.89), (1.83, 2.11), (1.98, 2.33),
+                (2.20, 2.56), (2.51, 3.00), (2.83, 3.44), (3.11, 3.89)]
+
+
+def test_dam_break_front_against_martin_moyce():
+    """A 0.15 m x 0.30 m column in a thin slab (quasi-2D), r = 7.5 mm, nu = 0.01, dt_max 1 ms."""
+    a, depth = 0.15, 0.06
+    doc = {
+        "scene": {"fps": 200, "frames": [1, 60], "gravity": [0, 0, -9.81],
+                  "domain": {"min": [-0.05, -0.05, -0.05], "max": [0.65, depth + 0.05, 0.4]}},
+        "fluid": {"particle_radius": 0.0075, "viscosity": 0.01,
+                  "surface_tension": {"cohesion": 0.0, "curvature": 0.0},
+                  "source": [{"shape": "box", "min": [0, 0, 0], "max": [a, depth, 2 * a]}]},
+        "boundary": [{"shape": "box", "min": [0, 0, 0], "max": [0.6, depth, 0.35], "inside": True}],
+        "time_step": {"dt_max": 0.001},
+    }
+    history = []
+
+    def front(f, sim):
+        x = sim.state.x
+        assert np.all((x > 0) & (x < [0.6, depth, 0.35]), axis=1).all(), "fluid left the tank"
+        lead = np.sort(x[:, 0])[-5:].mean()  # the few particles that lead, not one outlier
+        history.append((sim.state.t * np.sqrt(2 * 9.81 / a), lead / a))
+
+    sim, _ = simulate(doc, 59, on_frame=front)
+    assert sim.state.removed == 0
+    h = np.array(history)
+    errors = [abs(np.interp(T, h[:, 0], h[:, 1]) - Z) / Z for T, Z in MARTIN_MOYCE if 1 <= T <= 3]
+    assert len(errors) == 8
+    assert max(errors) < 0.15, errors
