@@ -339,3 +339,18 @@ def test_dask_scheduler_same_files(tmp_path):
         assert surface_path(a, f).read_bytes() == surface_path(b, f).read_bytes()
         assert mesh_path(a, f).read_bytes() == mesh_path(b, f).read_bytes()
     assert set(read_manifest(b)["meshing"]["frames"]) == {"0001", "0002"}
+
+
+def test_missing_openvdb_binding_says_how_to_install(tmp_path, monkeypatch, capsys):
+    import sys
+
+    p = lattice_sphere(0.3)
+    cache = make_cache(tmp_path, {1: (p, np.zeros_like(p))})
+    monkeypatch.setattr(vdb, "_vdb", None)
+    monkeypatch.setitem(sys.modules, "openvdb", None)
+    monkeypatch.setitem(sys.modules, "pyopenvdb", None)
+    with pytest.raises(vdb.VdbUnavailable, match="apt-get install python3-openvdb"):
+        vdb.openvdb()
+    assert main(["mesh", str(cache), "--progress", "none"]) == 2
+    assert "python3-openvdb" in capsys.readouterr().err
+    assert not mesh_path(cache, 1).exists()
