@@ -7,8 +7,14 @@ THREADS ?= 2
 setup:
 	@bash .ci/setup-env
 
+# The demo re-bakes from scratch: it frees its own earlier cache first.
+DEMO_CACHE := examples/drop_on_board/cache
 demo: setup
-	$(PY) -m plugin.cli bake examples/drop_on_board/scene.toml --progress bar --threads $(THREADS) --overwrite
+	@if [ -d $(DEMO_CACHE) ]; then $(PY) -m plugin.cli free $(DEMO_CACHE) --all; fi
+	$(PY) -m plugin.cli bake examples/drop_on_board/scene.toml --progress bar
+	$(PY) -m plugin.cli mesh $(DEMO_CACHE) --progress bar
+	$(PY) -m plugin.cli info $(DEMO_CACHE)
+	$(PY) -m plugin.cli preview $(DEMO_CACHE) --frame 48 -o $(DEMO_CACHE)/preview_0048.png
 
 lint: setup
 	$(PY) -m ruff check .
@@ -26,3 +32,4 @@ test: setup lint
 
 bench: setup
 	$(PY) bench/bake.py
+	$(PY) bench/mesh.py

@@ -74,8 +74,10 @@ class FrameAccumulator:
         }
 
     def to_meta(self) -> dict:
-        return {k: getattr(self, k) for k in ("steps", "dt_min", "dt_max", "iterations",
-                                                "density_error", "stuck", "lines")}
+        return {
+            k: getattr(self, k)
+            for k in ("steps", "dt_min", "dt_max", "iterations", "density_error", "stuck", "lines")
+        }
 
     @classmethod
     def from_meta(cls, meta: dict) -> FrameAccumulator:
@@ -89,7 +91,9 @@ Callback = Callable[..., None]
 class BakeRequest:
     scene_path: Path
     cache: Path | None = None
-    frames: tuple[int, int] | None = None  # frames to write; simulation starts at the first scene frame
+    frames: tuple[int, int] | None = (
+        None  # frames to write; simulation starts at the first scene frame
+    )
     overrides: list[str] = field(default_factory=list)
     resume: bool = False
     threads: int | None = None
@@ -154,12 +158,20 @@ def checkpoint_path(cache: Path) -> Path:
     return cache / "checkpoint" / "state.npz"
 
 
-def write_checkpoint(cache: Path, state: FluidState, next_frame: int, acc: FrameAccumulator,
-                     sha: str) -> None:
-    meta = {"next_frame": next_frame, "t": state.t, "steps": state.steps, "removed": state.removed,
-            "scene_sha256": sha, "frame_accumulator": acc.to_meta()}
-    cache_io.write_npz_atomic(checkpoint_path(cache), meta=np.array(json.dumps(meta)),
-                              **state.arrays())
+def write_checkpoint(
+    cache: Path, state: FluidState, next_frame: int, acc: FrameAccumulator, sha: str
+) -> None:
+    meta = {
+        "next_frame": next_frame,
+        "t": state.t,
+        "steps": state.steps,
+        "removed": state.removed,
+        "scene_sha256": sha,
+        "frame_accumulator": acc.to_meta(),
+    }
+    cache_io.write_npz_atomic(
+        checkpoint_path(cache), meta=np.array(json.dumps(meta)), **state.arrays()
+    )
 
 
 def read_checkpoint(cache: Path) -> tuple[FluidState, int, FrameAccumulator, str]:
@@ -173,8 +185,12 @@ def read_checkpoint(cache: Path) -> tuple[FluidState, int, FrameAccumulator, str
     except (OSError, ValueError, KeyError) as e:
         raise cache_io.CacheError(f"{path}: unreadable checkpoint: {e}") from None
     state = FluidState(**arrays, t=meta["t"], steps=meta["steps"], removed=meta["removed"])
-    return (state, meta["next_frame"], FrameAccumulator.from_meta(meta["frame_accumulator"]),
-            meta["scene_sha256"])
+    return (
+        state,
+        meta["next_frame"],
+        FrameAccumulator.from_meta(meta["frame_accumulator"]),
+        meta["scene_sha256"],
+    )
 
 
 # -- the bake ------------------------------------------------------------------------------------
@@ -198,8 +214,10 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
     elif sim.scene.time_step.mode == "adaptive" and st.dt < sim.scene.time_step.dt_min:
         cause = f"the time step fell to {st.dt:.3g} s, below time_step.dt_min"
     elif acc.stuck >= STUCK_SOLVER_STEPS:
-        cause = (f"the pressure solver hit solver.max_iterations for {acc.stuck} steps in a row "
-                 "and no longer converges")
+        cause = (
+            f"the pressure solver hit solver.max_iterations for {acc.stuck} steps in a row "
+            "and no longer converges"
+        )
     if cause:
         raise BakeError(
             f"the bake became unstable at frame {frame} (t = {sim.state.t:.6g} s): {cause}. "
@@ -257,24 +275,30 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
     first, last = scene.scene.frames
     write_from, write_to = req.frames or (first, last)
     if write_from < first or write_to > last:
-        raise SceneError(scene_path, "scene.frames",
-                         f"--frames {write_from}:{write_to} lies outside the scene's frames "
-                         f"{first}:{last}")
+        raise SceneError(
+            scene_path,
+            "scene.frames",
+            f"--frames {write_from}:{write_to} lies outside the scene's frames {first}:{last}",
+        )
     cache = resolve_cache(scene, scene_path, req.cache)
     sha = scene_model.scene_sha256(scene)
     manifest_file = cache / "manifest.json"
     if manifest_file.exists() and not req.resume:
-        raise SceneError(scene_path, None,
-                         f"the cache {cache} already exists: pass --resume to continue it, or run "
-                         f"`capilla free {cache} --all` to start over")
+        raise SceneError(
+            scene_path,
+            None,
+            f"the cache {cache} already exists: pass --resume to continue it, or run "
+            f"`capilla free {cache} --all` to start over",
+        )
     try:
         cache.mkdir(parents=True, exist_ok=True)
         probe = cache / f".write-test{cache_io.TMP_MARK}{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as e:
-        raise SceneError(scene_path, "output.cache", f"cannot write the cache folder {cache}: "
-                         f"{e.strerror}") from None
+        raise SceneError(
+            scene_path, "output.cache", f"cannot write the cache folder {cache}: {e.strerror}"
+        ) from None
     if req.threads:
         import numba
 
@@ -298,8 +322,9 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
                 return manifest
             state, next_frame, acc, _ = read_checkpoint(cache)
             sim.state = state
-            manifest["frame_stats"] = {k: v for k, v in manifest["frame_stats"].items()
-                                       if int(k) < next_frame}
+            manifest["frame_stats"] = {
+                k: v for k, v in manifest["frame_stats"].items() if int(k) < next_frame
+            }
             _truncate_stats(cache, next_frame)
         else:
             manifest = new_manifest(scene, sha)
@@ -318,8 +343,11 @@ def _scene_change_message(manifest: dict, scene: Scene) -> str:
         if isinstance(a, dict) and isinstance(b, dict):
             for k in sorted(set(a) | set(b)):
                 walk(a.get(k), b.get(k), f"{path}.{k}" if path else k)
-        elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b) and any(
-            isinstance(x, dict) for x in a
+        elif (
+            isinstance(a, list)
+            and isinstance(b, list)
+            and len(a) == len(b)
+            and any(isinstance(x, dict) for x in a)
         ):
             for i, (x, y) in enumerate(zip(a, b, strict=True)):
                 walk(x, y, f"{path}[{i}]")
@@ -328,15 +356,20 @@ def _scene_change_message(manifest: dict, scene: Scene) -> str:
 
     walk(old, new, "")
     what = "; ".join(changed[:5]) or "the resolved scene differs"
-    return (f"the scene changed since this cache was baked ({what}); resuming would mix two "
-            "simulations. Bake into a new cache, or run `capilla free CACHE --all` first")
+    return (
+        f"the scene changed since this cache was baked ({what}); resuming would mix two "
+        "simulations. Bake into a new cache, or run `capilla free CACHE --all` first"
+    )
 
 
 def _write_boundary(cache: Path, sim: Simulation) -> None:
     b = sim.boundary
-    cache_io.write_npz_atomic(cache / "boundary.npz", position=b.position.astype(np.float32),
-                              volume=b.volume.astype(np.float32),
-                              object=b.object_index.astype(np.int32))
+    cache_io.write_npz_atomic(
+        cache / "boundary.npz",
+        position=b.position.astype(np.float32),
+        volume=b.volume.astype(np.float32),
+        object=b.object_index.astype(np.int32),
+    )
 
 
 def _truncate_stats(cache: Path, next_frame: int) -> None:
@@ -353,8 +386,17 @@ def _truncate_stats(cache: Path, next_frame: int) -> None:
     cache_io.write_text_atomic(path, "".join(k + "\n" for k in keep))
 
 
-def _run_frames(sim: Simulation, req: BakeRequest, cache: Path, manifest: dict, next_frame: int,
-                write_from: int, write_to: int, acc: FrameAccumulator, sha: str) -> dict:
+def _run_frames(
+    sim: Simulation,
+    req: BakeRequest,
+    cache: Path,
+    manifest: dict,
+    next_frame: int,
+    write_from: int,
+    write_to: int,
+    acc: FrameAccumulator,
+    sha: str,
+) -> dict:
     scene = sim.scene
     stop: dict = {}
     handler = _stop_handler(stop)
@@ -369,19 +411,25 @@ def _run_frames(sim: Simulation, req: BakeRequest, cache: Path, manifest: dict, 
             while sim.state.t < target:
                 if stop:
                     write_checkpoint(cache, sim.state, frame, acc, sha)
-                    raise Interrupted(f"interrupted at frame {frame} (t = {sim.state.t:.6g} s); "
-                                      "checkpoint written, resume with --resume")
+                    raise Interrupted(
+                        f"interrupted at frame {frame} (t = {sim.state.t:.6g} s); "
+                        "checkpoint written, resume with --resume"
+                    )
                 st = sim.step(target)
                 acc.add(frame, st, scene.solver.max_iterations)
                 _check_state(sim, st, acc, frame)
                 if req.on_step:
                     req.on_step(frame, st)
-            stats = {"time": target, "particles": int(len(sim.state.x)), **acc.summary(),
-                     "removed_total": sim.state.removed,
-                     "wall_s": round(time.monotonic() - frame_started, 4)}
+            stats = {
+                "time": target,
+                "particles": int(len(sim.state.x)),
+                **acc.summary(),
+                "removed_total": sim.state.removed,
+                "wall_s": round(time.monotonic() - frame_started, 4),
+            }
             if frame >= write_from:
                 _write_or_fail(lambda f=frame: _write_frame(cache, f, sim.state), f"frame {frame}")
-            _write_or_fail(lambda: _append_stats(cache, acc.lines), "stats.jsonl")
+            _write_or_fail(lambda a=acc: _append_stats(cache, a.lines), "stats.jsonl")
             manifest["frame_stats"][f"{frame:04d}"] = stats
             manifest["removed_particles"] = sim.state.removed
             manifest["complete"] = frame == scene.scene.frames[1]
@@ -389,9 +437,14 @@ def _run_frames(sim: Simulation, req: BakeRequest, cache: Path, manifest: dict, 
             acc = FrameAccumulator(stuck=acc.stuck)
             # Manifest before checkpoint: a kill between them only repeats frames on resume.
             _write_or_fail(lambda: cache_io.write_manifest(cache, manifest), "manifest.json")
-            if frame == write_to or (frame - scene.scene.frames[0]) % scene.output.checkpoint_every == 0:
-                _write_or_fail(lambda f=frame: write_checkpoint(cache, sim.state, f + 1, acc, sha),
-                               "the checkpoint")
+            if (
+                frame == write_to
+                or (frame - scene.scene.frames[0]) % scene.output.checkpoint_every == 0
+            ):
+                _write_or_fail(
+                    lambda f=frame, a=acc: write_checkpoint(cache, sim.state, f + 1, a, sha),
+                    "the checkpoint",
+                )
             if req.on_frame:
                 req.on_frame(frame=frame, sim_time=target, **stats)
             frame += 1

@@ -41,7 +41,9 @@ class BoundarySet:
         return len(self.volume)
 
 
-def load_boundary_mesh(boundary: BoxBoundary | MeshBoundary, scene_dir: Path, key: str) -> trimesh.Trimesh:
+def load_boundary_mesh(
+    boundary: BoxBoundary | MeshBoundary, scene_dir: Path, key: str
+) -> trimesh.Trimesh:
     if isinstance(boundary, BoxBoundary):
         lo, hi = np.array(boundary.min), np.array(boundary.max)
         box = trimesh.creation.box(extents=hi - lo)
@@ -63,8 +65,11 @@ def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
     return mesh
 
 
-def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float,
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def sample_triangles(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    spacing: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Points on every triangle at steps <= spacing, shared points merged (float64 (P,3)), and
     unit normals there (the mean of the normals of the triangles that share the point)."""
     tri = vertices[faces]
@@ -72,8 +77,13 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float,
     # The median edge sets the step: a right triangle (half a box face) then gets a square
     # lattice of the spacing along its legs, whose diagonal neighbours are sqrt(2) apart.
     middle = np.median(
-        np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - a, axis=1),
-                  np.linalg.norm(c - b, axis=1)]),
+        np.stack(
+            [
+                np.linalg.norm(b - a, axis=1),
+                np.linalg.norm(c - a, axis=1),
+                np.linalg.norm(c - b, axis=1),
+            ]
+        ),
         axis=0,
     )
     steps = np.maximum(1, np.ceil(middle / spacing - 1e-9)).astype(np.int64)
@@ -123,7 +133,9 @@ def wall_volume_scale(spacing: float, h: float) -> float:
     kz = np.arange(1, n + 1) * spacing
     fluid = np.stack(np.meshgrid(k, k, kz, indexing="ij"), -1).reshape(-1, 3)
     query = np.array([0.0, 0.0, spacing])
-    fluid_part = cubic_w_np(np.linalg.norm(fluid - query, axis=1), h).sum() / lattice_sum_w(spacing, h)
+    fluid_part = cubic_w_np(np.linalg.norm(fluid - query, axis=1), h).sum() / lattice_sum_w(
+        spacing, h
+    )
     wall_part = cubic_w_np(np.linalg.norm(wall - query, axis=1), h).sum() / wall_sum_at_particle
     return float((1.0 - fluid_part) / wall_part)
 
@@ -140,7 +152,9 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
     for i, b in enumerate(scene.boundary):
         mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
         meshes.append(mesh)
-        pts, nrm = sample_triangles(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing)
+        pts, nrm = sample_triangles(
+            np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing
+        )
         # Outward normals face the fluid for a solid, inward ones for a container; an open mesh
         # has no inside, so it gets no normals and no collision projection.
         side = -1.0 if b.inside else 1.0
@@ -155,8 +169,9 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         owner.append(np.full(len(pts), i, dtype=np.int32))
     if not parts:
         empty = np.zeros(0)
-        return BoundarySet(np.zeros((0, 3)), empty, np.zeros((0, 3)), empty, empty,
-                           np.zeros(0, np.int32), ())
+        return BoundarySet(
+            np.zeros((0, 3)), empty, np.zeros((0, 3)), empty, empty, np.zeros(0, np.int32), ()
+        )
     # Kept in cell order, so the solver's boundary grid and these arrays share indices.
     grid = NeighbourGrid(np.concatenate(parts), h)
     sums = boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)

@@ -127,7 +127,8 @@ def baked_frames(cache: str | Path) -> list[int]:
 
 
 def read_frame(cache: str | Path, frame: int) -> dict[str, np.ndarray]:
-    """One frame's particles: position (N,3) float32 m, velocity (N,3) float32 m/s, id (N,) uint32."""
+    """One frame's particles: position (N,3) float32 m, velocity (N,3) float32 m/s,
+    id (N,) uint32."""
     path = particles_path(cache, frame)
     try:
         with np.load(path) as data:

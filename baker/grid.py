@@ -131,14 +131,25 @@ class NeighbourLists:
             self.nbr = np.zeros(0, np.int32)
             self.grad = np.zeros((0, 3))
             return
-        counts = count_neighbours(query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
+        counts = count_neighbours(
+            query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h
+        )
         self.start = np.zeros(n + 1, np.int64)
         np.cumsum(counts, out=self.start[1:])
         total = int(self.start[-1])
         self.nbr = np.empty(total, np.int32)
         self.grad = np.empty((total, 3))
-        fill_neighbours(query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h,
-                        self.start, self.nbr, self.grad)
+        fill_neighbours(
+            query,
+            grid.sorted_points,
+            grid.cell_start,
+            grid.origin,
+            grid.dims,
+            h,
+            self.start,
+            self.nbr,
+            self.grad,
+        )
 
     @property
     def pairs(self) -> int:

@@ -76,8 +76,27 @@ def surface_normals(rho, m, mu, ff_start, ff_nbr, ff_grad):
 
 @njit(cache=True, parallel=True)
 def nonpressure_acceleration(
-    x, v, rho, normals, xb, psi, b_adhesion, b_friction, m, rho0, h, nu, cohesion, curvature,
-    gravity, ff_start, ff_nbr, ff_grad, fb_start, fb_nbr, fb_grad,
+    x,
+    v,
+    rho,
+    normals,
+    xb,
+    psi,
+    b_adhesion,
+    b_friction,
+    m,
+    rho0,
+    h,
+    nu,
+    cohesion,
+    curvature,
+    gravity,
+    ff_start,
+    ff_nbr,
+    ff_grad,
+    fb_start,
+    fb_nbr,
+    fb_grad,
 ):
     """Gravity + viscosity (fluid and boundary friction) + Akinci cohesion and curvature with
     K_ij = 2 rho0 / (rho_i + rho_j) (seed eqs. 1-5) + adhesion to boundaries (seed eqs. 6-7)."""
@@ -138,7 +157,8 @@ def nonpressure_acceleration(
 
 @njit(cache=True, parallel=True)
 def predict_advection(v, a, rho, psi, m, dt, ff_start, ff_grad, fb_start, fb_nbr, fb_grad):
-    """v_adv = v + dt a, and IISPH's d_ii = -dt^2 (sum_j m/rho_i^2 grad W_ij + sum_b psi_b/rho_i^2 grad W_ib)."""
+    """v_adv = v + dt a, and IISPH's
+    d_ii = -dt^2 (sum_j m/rho_i^2 grad W_ij + sum_b psi_b/rho_i^2 grad W_ib)."""
     n = v.shape[0]
     v_adv = np.empty((n, 3))
     d_ii = np.empty((n, 3))
@@ -163,7 +183,9 @@ def predict_advection(v, a, rho, psi, m, dt, ff_start, ff_grad, fb_start, fb_nbr
 
 
 @njit(cache=True, parallel=True)
-def predict_density(v_adv, d_ii, rho, psi, m, dt, ff_start, ff_nbr, ff_grad, fb_start, fb_nbr, fb_grad):
+def predict_density(
+    v_adv, d_ii, rho, psi, m, dt, ff_start, ff_nbr, ff_grad, fb_start, fb_nbr, fb_grad
+):
     """rho_adv = rho + dt sum (v_adv_i - v_adv_j) . grad W (boundaries static), and IISPH's
     a_ii = sum_j m (d_ii - d_ji) . grad W_ij + sum_b psi_b d_ii . grad W_ib."""
     n = rho.shape[0]
@@ -172,14 +194,22 @@ def predict_density(v_adv, d_ii, rho, psi, m, dt, ff_start, ff_nbr, ff_grad, fb_
     for i in prange(n):
         drho = 0.0
         aii = 0.0
-        dji_f = dt * dt * m / (rho[i] * rho[i])  # d_ji = -dt^2 m/rho_i^2 grad W_ji = +dji_f grad W_ij
+        dji_f = (
+            dt * dt * m / (rho[i] * rho[i])
+        )  # d_ji = -dt^2 m/rho_i^2 grad W_ji = +dji_f grad W_ij
         for k in range(ff_start[i], ff_start[i + 1]):
             j = ff_nbr[k]
             gx, gy, gz = ff_grad[k, 0], ff_grad[k, 1], ff_grad[k, 2]
-            drho += m * ((v_adv[i, 0] - v_adv[j, 0]) * gx + (v_adv[i, 1] - v_adv[j, 1]) * gy
-                         + (v_adv[i, 2] - v_adv[j, 2]) * gz)
-            aii += m * ((d_ii[i, 0] - dji_f * gx) * gx + (d_ii[i, 1] - dji_f * gy) * gy
-                        + (d_ii[i, 2] - dji_f * gz) * gz)
+            drho += m * (
+                (v_adv[i, 0] - v_adv[j, 0]) * gx
+                + (v_adv[i, 1] - v_adv[j, 1]) * gy
+                + (v_adv[i, 2] - v_adv[j, 2]) * gz
+            )
+            aii += m * (
+                (d_ii[i, 0] - dji_f * gx) * gx
+                + (d_ii[i, 1] - dji_f * gy) * gy
+                + (d_ii[i, 2] - dji_f * gz) * gz
+            )
         for k in range(fb_start[i], fb_start[i + 1]):
             p = psi[fb_nbr[k]]
             gx, gy, gz = fb_grad[k, 0], fb_grad[k, 1], fb_grad[k, 2]
@@ -211,8 +241,23 @@ def sum_dij_pj(p, rho, m, dt, ff_start, ff_nbr, ff_grad):
 
 @njit(cache=True, parallel=True)
 def pressure_jacobi(
-    p, rho, rho_adv, a_ii, d_ii, dij_pj, psi, m, rho0, dt, omega,
-    ff_start, ff_nbr, ff_grad, fb_start, fb_nbr, fb_grad,
+    p,
+    rho,
+    rho_adv,
+    a_ii,
+    d_ii,
+    dij_pj,
+    psi,
+    m,
+    rho0,
+    dt,
+    omega,
+    ff_start,
+    ff_nbr,
+    ff_grad,
+    fb_start,
+    fb_nbr,
+    fb_grad,
 ):
     """One relaxed Jacobi update of IISPH (Ihmsen 2014, eq. 13), pressures clamped to >= 0.
 
@@ -234,8 +279,11 @@ def pressure_jacobi(
             s += m * (ex * gx + ey * gy + ez * gz)
         for k in range(fb_start[i], fb_start[i + 1]):
             b = fb_nbr[k]
-            s += psi[b] * (dij_pj[i, 0] * fb_grad[k, 0] + dij_pj[i, 1] * fb_grad[k, 1]
-                           + dij_pj[i, 2] * fb_grad[k, 2])
+            s += psi[b] * (
+                dij_pj[i, 0] * fb_grad[k, 0]
+                + dij_pj[i, 1] * fb_grad[k, 1]
+                + dij_pj[i, 2] * fb_grad[k, 2]
+            )
         aii = a_ii[i]
         if abs(aii) > 1e-12 * rho0:
             pn = (1.0 - omega) * p[i] + omega / aii * (rho0 - rho_adv[i] - s)
@@ -313,7 +361,11 @@ def keep_out_of_solids(x, v, xb, nb, min_gap, fb_start, fb_nbr):
         nx, ny, nz = nb[best, 0], nb[best, 1], nb[best, 2]
         if nx == 0.0 and ny == 0.0 and nz == 0.0:
             continue
-        s = (x[i, 0] - xb[best, 0]) * nx + (x[i, 1] - xb[best, 1]) * ny + (x[i, 2] - xb[best, 2]) * nz
+        s = (
+            (x[i, 0] - xb[best, 0]) * nx
+            + (x[i, 1] - xb[best, 1]) * ny
+            + (x[i, 2] - xb[best, 2]) * nz
+        )
         if s < min_gap:
             push = min_gap - s
             x_new[i, 0] += push * nx

@@ -18,7 +18,9 @@ def cubic_grad_np(xij: np.ndarray, h: float) -> np.ndarray:
     r = np.linalg.norm(xij, axis=-1)
     q = r / h
     sigma = 8.0 / (np.pi * h**3)
-    dwdq = np.where(q <= 0.5, sigma * (18 * q**2 - 12 * q), np.where(q <= 1, -6 * sigma * (1 - q) ** 2, 0))
+    dwdq = np.where(
+        q <= 0.5, sigma * (18 * q**2 - 12 * q), np.where(q <= 1, -6 * sigma * (1 - q) ** 2, 0)
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         f = np.where(r > 1e-12 * h, dwdq / (h * r), 0.0)
     return f[..., None] * xij
@@ -28,7 +30,11 @@ def cohesion_c_np(r: np.ndarray, h: float) -> np.ndarray:
     r = np.asarray(r, float)
     base = 32.0 / (np.pi * h**9)
     t = (h - r) ** 3 * r**3
-    return np.where((r > 0.5 * h) & (r <= h), base * t, np.where((r > 0) & (r <= 0.5 * h), base * (2 * t - h**6 / 64), 0.0))
+    return np.where(
+        (r > 0.5 * h) & (r <= h),
+        base * t,
+        np.where((r > 0) & (r <= 0.5 * h), base * (2 * t - h**6 / 64), 0.0),
+    )
 
 
 def adhesion_g_np(r: np.ndarray, h: float) -> np.ndarray:

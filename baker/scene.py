@@ -53,7 +53,9 @@ class _Model(BaseModel):
 
 
 class Domain(_Model):
-    min: Vec3 = _param((-4.0, -4.0, 0.0), "lower corner; fluid that leaves the domain is removed", "m")
+    min: Vec3 = _param(
+        (-4.0, -4.0, 0.0), "lower corner; fluid that leaves the domain is removed", "m"
+    )
     max: Vec3 = _param((4.0, 4.0, 8.0), "upper corner", "m")
 
     @model_validator(mode="after")
@@ -84,13 +86,19 @@ class SceneSection(_Model):
 
 class SurfaceTension(_Model):
     cohesion: Float = _param(
-        1.0, "delta of seed eq. (1): Akinci 2013 cohesion coefficient; 0 disables", "m^4/(kg s^2)", ge=0
+        1.0,
+        "delta of seed eq. (1): Akinci 2013 cohesion coefficient; 0 disables",
+        "m^4/(kg s^2)",
+        ge=0,
     )
     curvature: Float = _param(
         1.0, "chi of seed eq. (3): surface-area minimisation coefficient; 0 disables", "1/s^2", ge=0
     )
     normal_scale: Float | None = _param(
-        None, "mu of seed eq. (4), scaling the surface normals; default: the support radius h", "m", gt=0
+        None,
+        "mu of seed eq. (4), scaling the surface normals; default: the support radius h",
+        "m",
+        gt=0,
     )
 
 
@@ -126,7 +134,9 @@ Source = Annotated[BoxSource | SphereSource | MeshSource, Field(discriminator="s
 
 class _Boundary(_Model):
     name: StrictStr = _param("", "name shown in messages and kept in boundary.npz")
-    adhesion: Float = _param(0.0, "gamma of seed eq. (6): adhesion of fluid to this boundary", "m/s^2", ge=0)
+    adhesion: Float = _param(
+        0.0, "gamma of seed eq. (6): adhesion of fluid to this boundary", "m/s^2", ge=0
+    )
     friction: Float = _param(
         0.0, "kinematic viscosity between fluid and this boundary", "m^2/s", ge=0
     )
@@ -147,7 +157,9 @@ class BoxBoundary(_Boundary):
 
 class MeshBoundary(_Boundary):
     shape: Literal["mesh"]
-    path: StrictStr = _param(..., "mesh file (any format trimesh reads), sampled into boundary particles")
+    path: StrictStr = _param(
+        ..., "mesh file (any format trimesh reads), sampled into boundary particles"
+    )
 
 
 Boundary = Annotated[BoxBoundary | MeshBoundary, Field(discriminator="shape")]
@@ -189,22 +201,30 @@ class TimeStep(_Model):
     mode: Literal["adaptive", "fixed"] = _param("adaptive", "adaptive (seed eq. 10) or fixed dt")
     cfl: Float = _param(0.2, "lambda_v of seed eq. (8): dt <= cfl * h / v_max", "", gt=0, le=1)
     force: Float = _param(
-        0.25, "lambda_f of seed eq. (9), Monaghan's form: dt <= force * sqrt(h / a_max)", "", gt=0, le=1
+        0.25,
+        "lambda_f of seed eq. (9), Monaghan's form: dt <= force * sqrt(h / a_max)",
+        "",
+        gt=0,
+        le=1,
     )
     capillary: Float = _param(
         0.0,
-        "safety factor of a capillary bound dt <= capillary * sqrt(m / (delta m^2 C_max)); 0 disables",
+        "safety factor of the capillary bound dt <= capillary / omega_c (timestep.py); 0 disables",
         "",
         ge=0,
         le=1,
     )
     dt_max: Float = _param(0.005, "largest time step", "s", gt=0)
-    dt_min: Float = _param(1e-7, "a step below this means the bake became unstable (exit 3)", "s", gt=0)
+    dt_min: Float = _param(
+        1e-7, "a step below this means the bake became unstable (exit 3)", "s", gt=0
+    )
     dt: Float = _param(0.001, "the time step when mode = fixed", "s", gt=0)
 
 
 class Output(_Model):
-    cache: StrictStr = _param("cache", "cache folder, relative to the scene file unless --cache is given")
+    cache: StrictStr = _param(
+        "cache", "cache folder, relative to the scene file unless --cache is given"
+    )
     checkpoint_every: StrictInt = _param(1, "frames between resumable checkpoints", "frames", ge=1)
 
 
@@ -271,7 +291,8 @@ def _first_error(err: ValidationError) -> tuple[str, str]:
     elif e["type"] == "union_tag_not_found":
         msg = "shape is missing"
     elif e["type"] in ("float_type", "int_type") or msg.startswith("Input should be a valid"):
-        msg = f"must be a {'whole ' if e['type'] == 'int_type' else ''}number (got {e.get('input')!r})"
+        kind = "whole number" if e["type"] == "int_type" else "number"
+        msg = f"must be a {kind} (got {e.get('input')!r})"
         msg = msg if e["type"] != "bool_type" else f"must be true or false (got {e.get('input')!r})"
     elif "input" in e and not isinstance(e["input"], dict | list):
         msg = f"{msg} (got {e['input']!r})"
@@ -369,7 +390,9 @@ def _split_key(key: str) -> list[str | int]:
 def _models_of(ann: Any) -> list[type[BaseModel]]:
     if get_origin(ann) is Annotated:
         ann = get_args(ann)[0]
-    return [c for c in (get_args(ann) or (ann,)) if isinstance(c, type) and issubclass(c, BaseModel)]
+    return [
+        c for c in (get_args(ann) or (ann,)) if isinstance(c, type) and issubclass(c, BaseModel)
+    ]
 
 
 def _declared(model: type[BaseModel], parts: list[str | int]) -> bool:
@@ -393,7 +416,9 @@ def apply_override(doc: dict, item: str, file: str | Path = "<scene>") -> None:
     key, sep, text = item.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise SceneError(file, None, f"--set {item!r}: expected KEY=VALUE, e.g. fluid.viscosity=0.02")
+        raise SceneError(
+            file, None, f"--set {item!r}: expected KEY=VALUE, e.g. fluid.viscosity=0.02"
+        )
     try:
         parts = _split_key(key)
     except ValueError:
@@ -438,7 +463,11 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None) + " }"
+        return (
+            "{ "
+            + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None)
+            + " }"
+        )
     raise TypeError(v)
 
 
@@ -476,7 +505,8 @@ def docs_markdown() -> str:
         "# Scene keys",
         "",
         "Generated by `capilla scene-docs` from `baker/scene.py`; do not edit by hand.",
-        "Lengths are metres, times seconds, SI throughout, Z up. Paths are relative to the scene file.",
+        "Lengths are metres, times seconds, SI throughout, Z up. "
+        "Paths are relative to the scene file.",
         "",
         "| key | type | default | unit | meaning |",
         "|---|---|---|---|---|",
@@ -512,7 +542,7 @@ def docs_markdown() -> str:
                 out.append(f"| `{key}` | {type_name(ann)} | {default} | | {field.description} |")
                 for sm in sub_models:
                     shape = get_args(sm.model_fields["shape"].annotation)[0]
-                    out.append(f"| `{key}[]` shape = \"{shape}\" | | | | |")
+                    out.append(f'| `{key}[]` shape = "{shape}" | | | | |')
                     for n2, f2 in sm.model_fields.items():
                         if n2 == "shape":
                             continue

@@ -41,9 +41,15 @@ class StepStats:
             return x if math.isfinite(x) else None
 
         return {
-            "t": self.t, "dt": self.dt, "iterations": self.iterations,
-            "density_error": self.density_error, "v_max": self.v_max, "a_max": self.a_max,
-            "n": self.n, "cfl_bound": num(self.cfl_bound), "force_bound": num(self.force_bound),
+            "t": self.t,
+            "dt": self.dt,
+            "iterations": self.iterations,
+            "density_error": self.density_error,
+            "v_max": self.v_max,
+            "a_max": self.a_max,
+            "n": self.n,
+            "cfl_bound": num(self.cfl_bound),
+            "force_bound": num(self.force_bound),
             "removed": self.removed,
         }
 
@@ -103,7 +109,7 @@ class Simulation:
     # -- one step ------------------------------------------------------------------------------
 
     def step(self, target_time: float) -> StepStats:
-        """Advance by one step towards `target_time` (the next frame's time), landing on it exactly."""
+        """Advance one step towards `target_time` (the next frame's time), landing on it exactly."""
         s, st, h, m = self.scene, self.state, self.h, self.mass
         remaining = target_time - st.t
         fluid_grid = NeighbourGrid(st.x, h)
@@ -116,12 +122,31 @@ class Simulation:
         tension = s.fluid.surface_tension
         normals = (
             passes.surface_normals(rho, m, self.mu, ff.start, ff.nbr, ff.grad)
-            if tension.curvature > 0 else np.zeros_like(st.x)
+            if tension.curvature > 0
+            else np.zeros_like(st.x)
         )
         a_np = passes.nonpressure_acceleration(
-            st.x, st.v, rho, normals, xb, psi, self.boundary.adhesion, self.boundary.friction,
-            m, self.rho0, h, s.fluid.viscosity, tension.cohesion, tension.curvature,
-            self.gravity, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad,
+            st.x,
+            st.v,
+            rho,
+            normals,
+            xb,
+            psi,
+            self.boundary.adhesion,
+            self.boundary.friction,
+            m,
+            self.rho0,
+            h,
+            s.fluid.viscosity,
+            tension.cohesion,
+            tension.curvature,
+            self.gravity,
+            ff.start,
+            ff.nbr,
+            ff.grad,
+            fb.start,
+            fb.nbr,
+            fb.grad,
         )
 
         v_max = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
@@ -131,20 +156,30 @@ class Simulation:
         dt = size.dt
 
         v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, ff, fb)
-        a_p = passes.pressure_acceleration(p, rho, psi, m, ff.start, ff.nbr, ff.grad,
-                                           fb.start, fb.nbr, fb.grad)
+        a_p = passes.pressure_acceleration(
+            p, rho, psi, m, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
+        )
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
         if self.boundary.count:
-            st.x, st.v = passes.keep_out_of_solids(st.x, st.v, xb, self.boundary.normal,
-                                                   COLLISION_GAP * s.spacing, fb.start, fb.nbr)
+            st.x, st.v = passes.keep_out_of_solids(
+                st.x, st.v, xb, self.boundary.normal, COLLISION_GAP * s.spacing, fb.start, fb.nbr
+            )
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
         # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.
         st.t = target_time if dt >= remaining * (1 - 1e-12) else st.t + dt
         st.steps += 1
         return StepStats(
-            t=st.t, dt=dt, iterations=iterations, density_error=error, v_max=v_max, a_max=a_max,
-            n=len(st.x), cfl_bound=size.cfl_bound, force_bound=size.force_bound, removed=removed,
+            t=st.t,
+            dt=dt,
+            iterations=iterations,
+            density_error=error,
+            v_max=v_max,
+            a_max=a_max,
+            n=len(st.x),
+            cfl_bound=size.cfl_bound,
+            force_bound=size.force_bound,
+            removed=removed,
         )
 
     def _solve_pressure(self, rho, a_np, dt, ff, fb):
@@ -154,17 +189,34 @@ class Simulation:
         n = len(st.x)
         if n == 0:
             return st.v.copy(), np.zeros(0), 0, 0.0
-        v_adv, d_ii = passes.predict_advection(st.v, a_np, rho, psi, m, dt, ff.start, ff.grad,
-                                               fb.start, fb.nbr, fb.grad)
-        rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, psi, m, dt, ff.start, ff.nbr,
-                                               ff.grad, fb.start, fb.nbr, fb.grad)
+        v_adv, d_ii = passes.predict_advection(
+            st.v, a_np, rho, psi, m, dt, ff.start, ff.grad, fb.start, fb.nbr, fb.grad
+        )
+        rho_adv, a_ii = passes.predict_density(
+            v_adv, d_ii, rho, psi, m, dt, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
+        )
         p = 0.5 * st.p  # warm start (Ihmsen 2014)
         iterations, error = 0, math.inf
         while iterations < solver.max_iterations:
             dij_pj = passes.sum_dij_pj(p, rho, m, dt, ff.start, ff.nbr, ff.grad)
             p, err = passes.pressure_jacobi(
-                p, rho, rho_adv, a_ii, d_ii, dij_pj, psi, m, self.rho0, dt, solver.relaxation,
-                ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad,
+                p,
+                rho,
+                rho_adv,
+                a_ii,
+                d_ii,
+                dij_pj,
+                psi,
+                m,
+                self.rho0,
+                dt,
+                solver.relaxation,
+                ff.start,
+                ff.nbr,
+                ff.grad,
+                fb.start,
+                fb.nbr,
+                fb.grad,
             )
             iterations += 1
             error = float(err.sum()) / n
@@ -191,8 +243,9 @@ class Simulation:
         x = grid.sorted_points
         ff = NeighbourLists(x, grid, h)
         fb = NeighbourLists(x, self.boundary_grid, h)
-        rho = passes.density(x, self.boundary.position, self.psi, self.mass, h,
-                             ff.start, ff.nbr, fb.start, fb.nbr)
+        rho = passes.density(
+            x, self.boundary.position, self.psi, self.mass, h, ff.start, ff.nbr, fb.start, fb.nbr
+        )
         return rho[inv]
 
 

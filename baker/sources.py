@@ -58,7 +58,8 @@ def fill_source(source, scene_dir: Path, spacing: float, key: str) -> np.ndarray
     mesh = load_mesh(scene_dir / source.path, f"{key}.path")
     if not mesh.is_watertight:
         raise SceneError(
-            None, f"{key}.path",
+            None,
+            f"{key}.path",
             f"{source.path} is not watertight (open edges or holes): a fluid source mesh must be "
             "closed so that its inside is defined",
         )
@@ -71,7 +72,9 @@ def _inside(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
     return mesh.contains(pts)
 
 
-def initial_fluid(scene: Scene, scene_dir: Path, boundary: BoundarySet) -> tuple[np.ndarray, np.ndarray]:
+def initial_fluid(
+    scene: Scene, scene_dir: Path, boundary: BoundarySet
+) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N,3) and velocities (N,3) of the fluid at t = 0, float64."""
     spacing = scene.spacing
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
@@ -97,7 +100,8 @@ def initial_fluid(scene: Scene, scene_dir: Path, boundary: BoundarySet) -> tuple
         keep &= dist >= WALL_GAP * spacing
     if not keep.any():
         raise SceneError(
-            None, "fluid.source",
+            None,
+            "fluid.source",
             "every fluid particle lies inside a solid or outside a container: the boundaries "
             "swallow the whole fluid",
         )

@@ -35,8 +35,14 @@ def capillary_frequency(cohesion: float, mass: float, h: float, neighbours: int)
     return math.sqrt(cohesion * mass * neighbours * slope)
 
 
-def choose(ts: TimeStep, h: float, v_max: float, a_max: float, remaining: float,
-           omega_capillary: float = 0.0) -> StepSize:
+def choose(
+    ts: TimeStep,
+    h: float,
+    v_max: float,
+    a_max: float,
+    remaining: float,
+    omega_capillary: float = 0.0,
+) -> StepSize:
     """The next dt: min of the bounds and dt_max, then shortened so that whole steps fill the time
     left to the next frame evenly (no sliver step before a frame)."""
     cfl = ts.cfl * h / v_max if v_max > 0 else math.inf

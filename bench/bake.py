@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numba
-import numpy as np
 
 from baker import passes
 from baker import scene as scene_model
@@ -25,10 +24,8 @@ SCENE = ROOT / "examples/dam_break/scene.toml"
 SIZES = {"full": [], "40k": ["fluid.source[0].max=[2.6, 3.2, 5.2]"]}
 
 
-def timed_passes():
-    """Wrap each Numba pass to accumulate its wall time (where the time goes)."""
-    totals: dict[str, float] = {}
-    import baker.solver as solver_module
+def timed_passes(totals: dict[str, float]) -> None:
+    """Wrap each Numba pass to accumulate its wall time in `totals` (where the time goes)."""
     import baker.grid as grid_module
 
     def wrap(module, name):
@@ -42,14 +39,21 @@ def timed_passes():
 
         setattr(module, name, timed)
 
-    for name in ("density", "surface_normals", "nonpressure_acceleration", "predict_advection",
-                 "predict_density", "sum_dij_pj", "pressure_jacobi", "pressure_acceleration",
-                 "integrate", "keep_out_of_solids"):
+    for name in (
+        "density",
+        "surface_normals",
+        "nonpressure_acceleration",
+        "predict_advection",
+        "predict_density",
+        "sum_dij_pj",
+        "pressure_jacobi",
+        "pressure_acceleration",
+        "integrate",
+        "keep_out_of_solids",
+    ):
         wrap(passes, name)
     for name in ("count_neighbours", "fill_neighbours", "cell_index", "counting_sort"):
         wrap(grid_module, name)
-    del solver_module
-    return totals
 
 
 def run(size: str, mode: str, sim_time: float, dt: float | None) -> dict:
@@ -78,9 +82,17 @@ def run(size: str, mode: str, sim_time: float, dt: float | None) -> dict:
         frame += 1
     wall = time.perf_counter() - t0
     return {
-        "size": size, "mode": mode, "fluid": n, "boundary": sim.boundary.count,
-        "sim_time_s": sim_time, "steps": steps, "mean_iterations": iters / steps,
-        "dt_min": min(dts), "dt_max": max(dts), "wall_s": wall, "setup_s": setup_s,
+        "size": size,
+        "mode": mode,
+        "fluid": n,
+        "boundary": sim.boundary.count,
+        "sim_time_s": sim_time,
+        "steps": steps,
+        "mean_iterations": iters / steps,
+        "dt_min": min(dts),
+        "dt_max": max(dts),
+        "wall_s": wall,
+        "setup_s": setup_s,
         "fluid_particle_steps_per_s": n * steps / wall,
         "pass_s": {k: round(v, 3) for k, v in sorted(totals.items(), key=lambda kv: -kv[1])},
         "threads": numba.get_num_threads(),
@@ -97,8 +109,7 @@ def main() -> None:
     ap.add_argument("--sizes", default="40k,full")
     args = ap.parse_args()
     numba.set_num_threads(args.threads)
-    totals.update(timed_passes())
-    globals()["totals"] = totals
+    timed_passes(totals)
     rows = []
     for size in args.sizes.split(","):
         adaptive = run(size, "adaptive", args.sim_time, None)
@@ -107,13 +118,21 @@ def main() -> None:
         print(json.dumps(fixed), flush=True)
         fixed["speedup_adaptive"] = fixed["wall_s"] / adaptive["wall_s"]
         rows += [adaptive, fixed]
-    print(f"\n{'size':5} {'mode':8} {'fluid':>7} {'bnd':>6} {'steps':>5} {'iters':>6} "
-          f"{'wall s':>8} {'fluid p-steps/s':>15}")
+    print(
+        f"\n{'size':5} {'mode':8} {'fluid':>7} {'bnd':>6} {'steps':>5} {'iters':>6} "
+        f"{'wall s':>8} {'fluid p-steps/s':>15}"
+    )
     for r in rows:
-        print(f"{r['size']:5} {r['mode']:8} {r['fluid']:7d} {r['boundary']:6d} {r['steps']:5d} "
-              f"{r['mean_iterations']:6.1f} {r['wall_s']:8.2f} {r['fluid_particle_steps_per_s']:15.3g}"
-              + (f"  fixed/adaptive wall = {r['speedup_adaptive']:.2f}" if "speedup_adaptive" in r else ""))
-    del np
+        print(
+            f"{r['size']:5} {r['mode']:8} {r['fluid']:7d} {r['boundary']:6d} {r['steps']:5d} "
+            f"{r['mean_iterations']:6.1f} {r['wall_s']:8.2f} "
+            f"{r['fluid_particle_steps_per_s']:15.3g}"
+            + (
+                f"  fixed/adaptive wall = {r['speedup_adaptive']:.2f}"
+                if "speedup_adaptive" in r
+                else ""
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -19,8 +19,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", help="frames to write, A:B within the scene's frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scene key, e.g. fluid.viscosity=0.02 (see docs/scene.md)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scene key, e.g. fluid.viscosity=0.02 (see docs/scene.md)",
+    )
     add_progress_flag(p)
     p.set_defaults(run=run_bake)
 
@@ -35,23 +41,37 @@ def run_bake(args: argparse.Namespace) -> int:
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
 
     def on_step(frame: int, st) -> None:
-        progress.status(f"f{frame} t={st.t:.3f}s dt={st.dt * 1e3:.2f}ms n={st.n} it={st.iterations}")
+        progress.status(
+            f"f{frame} t={st.t:.3f}s dt={st.dt * 1e3:.2f}ms n={st.n} it={st.iterations}"
+        )
 
     def on_frame(frame: int, sim_time: float, **stats) -> None:
         if frame < first:
             return
         progress.advance(
-            "frame", frame=frame, sim_time=round(sim_time, 6), particles=stats["particles"],
-            steps=stats["steps"], dt_min=stats["dt_min"], dt_max=stats["dt_max"],
+            "frame",
+            frame=frame,
+            sim_time=round(sim_time, 6),
+            particles=stats["particles"],
+            steps=stats["steps"],
+            dt_min=stats["dt_min"],
+            dt_max=stats["dt_max"],
             status=f"f{frame} t={sim_time:.3f}s n={stats['particles']}",
         )
 
     def warn(msg: str) -> None:
         print(f"capilla: warning: {msg}", file=sys.stderr)
 
-    req = BakeRequest(scene_path=args.scene, cache=args.cache, frames=frames,
-                      overrides=args.overrides, resume=args.resume, threads=args.threads,
-                      on_frame=on_frame, on_step=on_step)
+    req = BakeRequest(
+        scene_path=args.scene,
+        cache=args.cache,
+        frames=frames,
+        overrides=args.overrides,
+        resume=args.resume,
+        threads=args.threads,
+        on_frame=on_frame,
+        on_step=on_step,
+    )
     try:
         manifest = bake(req, warn=warn)
     except BaseException:

@@ -1,9 +1,9 @@
 """The Python API for pipeline TDs: the commands of the `capilla` CLI as plain functions.
 
-    from plugin import commands
-    commands.bake(commands.BakeRequest(scene_path="shot010/scene.toml", threads=8))
-    commands.mesh("shot010/cache", workers=4)
-    commands.export_usd("shot010/cache")
+from plugin import commands
+commands.bake(commands.BakeRequest(scene_path="shot010/scene.toml", threads=8))
+commands.mesh("shot010/cache", workers=4)
+commands.export_usd("shot010/cache")
 """
 
 from __future__ import annotations
@@ -20,5 +20,15 @@ try:
 except ImportError:  # meshing not installed in this build
     mesh = None
 
-__all__ = ["BakeRequest", "bake", "export_usd", "format_info", "free", "info", "mesh", "plot",
-           "preview", "scene_docs"]
+__all__ = [
+    "BakeRequest",
+    "bake",
+    "export_usd",
+    "format_info",
+    "free",
+    "info",
+    "mesh",
+    "plot",
+    "preview",
+    "scene_docs",
+]

@@ -35,7 +35,11 @@ def nonpressure(x, v, rho, n, xb, psi, adh, fric, m, rho0, h, nu, coh, curv, gra
     vij = v[:, None, :] - v[None, :, :]
     vdx = (vij * d).sum(2)
     a = np.tile(np.asarray(gravity, float), (len(x), 1))
-    a += (10 * nu * (2 * m / (rho[:, None] + rho[None, :])) * vdx / (r**2 + 0.01 * h * h))[..., None].__mul__(g).sum(1)
+    a += (
+        (10 * nu * (2 * m / (rho[:, None] + rho[None, :])) * vdx / (r**2 + 0.01 * h * h))[..., None]
+        .__mul__(g)
+        .sum(1)
+    )
     k = 2 * rho0 / (rho[:, None] + rho[None, :])
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = np.where(r[..., None] > 0, d / r[..., None], 0.0)
@@ -44,7 +48,11 @@ def nonpressure(x, v, rho, n, xb, psi, adh, fric, m, rho0, h, nu, coh, curv, gra
     db, rb, nb = pairs(x, xb, h)
     gb = cubic_grad_np(db, h) * nb[..., None]
     vdxb = (v[:, None, :] * db).sum(2)
-    a += (10 * fric[None, :] * (psi[None, :] / rho0) * vdxb / (rb**2 + 0.01 * h * h))[..., None].__mul__(gb).sum(1)
+    a += (
+        (10 * fric[None, :] * (psi[None, :] / rho0) * vdxb / (rb**2 + 0.01 * h * h))[..., None]
+        .__mul__(gb)
+        .sum(1)
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         ub = np.where(rb[..., None] > 0, db / rb[..., None], 0.0)
     a += (-adh[None, :] * psi[None, :] * adhesion_g_np(rb, h) * nb)[..., None].__mul__(ub).sum(1)
@@ -57,9 +65,13 @@ def iisph_setup(x, v, a, rho, xb, psi, m, dt, h):
     v_adv = v + dt * a
     d_ii = -dt * dt / rho[:, None] ** 2 * ((m * g).sum(1) + (psi[None, :, None] * gb).sum(1))
     vij = v_adv[:, None, :] - v_adv[None, :, :]
-    rho_adv = rho + dt * ((m * (vij * g).sum(2)).sum(1) + (psi[None, :] * (v_adv[:, None, :] * gb).sum(2)).sum(1))
+    rho_adv = rho + dt * (
+        (m * (vij * g).sum(2)).sum(1) + (psi[None, :] * (v_adv[:, None, :] * gb).sum(2)).sum(1)
+    )
     d_ji = dt * dt * m / rho[:, None, None] ** 2 * g  # d_ji for each pair (i, j)
-    a_ii = (m * ((d_ii[:, None, :] - d_ji) * g).sum(2)).sum(1) + (psi[None, :] * (d_ii[:, None, :] * gb).sum(2)).sum(1)
+    a_ii = (m * ((d_ii[:, None, :] - d_ji) * g).sum(2)).sum(1) + (
+        psi[None, :] * (d_ii[:, None, :] * gb).sum(2)
+    ).sum(1)
     return v_adv, d_ii, rho_adv, a_ii
 
 
@@ -74,7 +86,9 @@ def jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, xb, psi, m, rho0, dt, omega, x, h
     d_ji_p = dt * dt * m / rho[:, None, None] ** 2 * g * p[:, None, None]
     inner = s_dij[:, None, :] - d_ii[None, :, :] * p[None, :, None] - (s_dij[None, :, :] - d_ji_p)
     s = (m * (inner * g).sum(2)).sum(1) + (psi[None, :] * (s_dij[:, None, :] * gb).sum(2)).sum(1)
-    pn = np.where(np.abs(a_ii) > 1e-12 * rho0, (1 - omega) * p + omega / a_ii * (rho0 - rho_adv - s), 0.0)
+    pn = np.where(
+        np.abs(a_ii) > 1e-12 * rho0, (1 - omega) * p + omega / a_ii * (rho0 - rho_adv - s), 0.0
+    )
     pn = np.maximum(pn, 0)
     err = np.where(pn > 0, (rho_adv + a_ii * p + s - rho0) / rho0, 0.0)
     return pn, err
@@ -84,4 +98,6 @@ def pressure_acc(p, rho, xb, psi, m, x, h):
     g = grad(x, x, h)
     gb = grad(x, xb, h)
     pi = p / rho**2
-    return -(m * (pi[:, None] + pi[None, :])[..., None] * g).sum(1) - (psi[None, :, None] * pi[:, None, None] * gb).sum(1)
+    return -(m * (pi[:, None] + pi[None, :])[..., None] * g).sum(1) - (
+        psi[None, :, None] * pi[:, None, None] * gb
+    ).sum(1)

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from baker import cache as cache_io
 from baker import scene as scene_model
-from conftest import ROOT
 
 SMALL = """
 [scene]
@@ -42,9 +42,16 @@ inside = true
 """
 
 
-def capilla(*args: str, cwd: Path | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "plugin.cli", *args], capture_output=True,
-                          text=True, cwd=cwd or ROOT, timeout=timeout)
+def capilla(
+    *args: str, cwd: Path | None = None, timeout: float = 300
+) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "plugin.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd or ROOT,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture
@@ -67,13 +74,18 @@ def test_bake_writes_the_cache_contract(small_scene: Path):
     assert manifest["particle_radius"] == 0.025 and manifest["fps"] == 24
     assert sorted(manifest["frame_stats"]) == ["0001", "0002", "0003", "0004", "0005"]
     assert manifest["scene_sha256"] == scene_model.scene_sha256(
-        scene_model.validate(scene_model.read_document(cache / "scene.toml")))
+        scene_model.validate(scene_model.read_document(cache / "scene.toml"))
+    )
     assert cache_io.baked_frames(cache) == [1, 2, 3, 4, 5]
     for f in range(1, 6):
         d = cache_io.read_frame(cache, f)
         assert d["position"].dtype == np.float32 and d["position"].shape[1] == 3
         assert d["velocity"].dtype == np.float32 and d["id"].dtype == np.uint32
-        assert len(np.unique(d["id"])) == len(d["id"]) == manifest["frame_stats"][f"{f:04d}"]["particles"]
+        assert (
+            len(np.unique(d["id"]))
+            == len(d["id"])
+            == manifest["frame_stats"][f"{f:04d}"]["particles"]
+        )
     first, last = cache_io.read_frame(cache, 1), cache_io.read_frame(cache, 5)
     assert set(first["id"]) == set(last["id"])  # stable ids, nothing removed
     b = cache_io.read_boundary(cache)
@@ -96,9 +108,22 @@ def test_resume_after_sigkill_is_bitwise_identical(small_scene: Path, tmp_path: 
     assert capilla("bake", str(small_scene), "--cache", str(ref), "--threads", "2").returncode == 0
     for delay in (1.5, 2.2, 2.9):
         cache = tmp_path / f"killed{delay}"
-        proc = subprocess.Popen([sys.executable, "-m", "plugin.cli", "bake", str(small_scene),
-                                 "--cache", str(cache), "--threads", "2"], cwd=ROOT,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "plugin.cli",
+                "bake",
+                str(small_scene),
+                "--cache",
+                str(cache),
+                "--threads",
+                "2",
+            ],
+            cwd=ROOT,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(delay)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -106,10 +131,17 @@ def test_resume_after_sigkill_is_bitwise_identical(small_scene: Path, tmp_path: 
             cache_io.read_frame(cache, f)  # every frame present loads
         if (cache / "manifest.json").exists():
             cache_io.read_manifest(cache)
-            res = capilla("bake", str(small_scene), "--cache", str(cache), "--resume", "--threads", "2")
+            res = capilla(
+                "bake", str(small_scene), "--cache", str(cache), "--resume", "--threads", "2"
+            )
             assert res.returncode == 0, res.stderr
         else:
-            assert capilla("bake", str(small_scene), "--cache", str(cache), "--threads", "2").returncode == 0
+            assert (
+                capilla(
+                    "bake", str(small_scene), "--cache", str(cache), "--threads", "2"
+                ).returncode
+                == 0
+            )
         for f in range(1, 6):
             a = cache_io.particles_path(ref, f).read_bytes()
             b = cache_io.particles_path(cache, f).read_bytes()
@@ -118,9 +150,13 @@ def test_resume_after_sigkill_is_bitwise_identical(small_scene: Path, tmp_path: 
 
 def test_sigterm_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path):
     cache = tmp_path / "term"
-    proc = subprocess.Popen([sys.executable, "-m", "plugin.cli", "bake", str(small_scene),
-                             "--cache", str(cache)], cwd=ROOT, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "plugin.cli", "bake", str(small_scene), "--cache", str(cache)],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 60
     while not cache_io.baked_frames(cache) and time.time() < deadline:
         time.sleep(0.05)
@@ -138,12 +174,34 @@ def test_sigterm_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path):
 BAD = [
     ("syntax", "[scene\nname = 1", "TOML syntax error"),
     ("unknown key", SMALL.replace("[fluid]", "[fluid]\ncolour = 3"), "fluid.colour: unknown key"),
-    ("wrong type", SMALL.replace("particle_radius = 0.025", 'particle_radius = "big"'), "fluid.particle_radius"),
-    ("negative radius", SMALL.replace("particle_radius = 0.025", "particle_radius = -1.0"), "fluid.particle_radius"),
+    (
+        "wrong type",
+        SMALL.replace("particle_radius = 0.025", 'particle_radius = "big"'),
+        "fluid.particle_radius",
+    ),
+    (
+        "negative radius",
+        SMALL.replace("particle_radius = 0.025", "particle_radius = -1.0"),
+        "fluid.particle_radius",
+    ),
     ("frames reversed", SMALL.replace("frames = [1, 5]", "frames = [5, 1]"), "scene.frames"),
     ("fps 0", SMALL.replace("fps = 24", "fps = 0"), "scene.fps"),
-    ("missing mesh", SMALL.replace('shape = "box"\nmin = [0.0, 0.0, 0.0]\nmax = [0.4, 0.4, 0.6]', 'shape = "mesh"\npath = "nope.obj"'), "boundary[0].path"),
-    ("fluid outside", SMALL.replace("min = [0.0, 0.0, 0.0]\nmax = [0.2, 0.4, 0.3]", "min = [5.0, 5.0, 5.0]\nmax = [6.0, 6.0, 6.0]"), "fluid.source[0]"),
+    (
+        "missing mesh",
+        SMALL.replace(
+            'shape = "box"\nmin = [0.0, 0.0, 0.0]\nmax = [0.4, 0.4, 0.6]',
+            'shape = "mesh"\npath = "nope.obj"',
+        ),
+        "boundary[0].path",
+    ),
+    (
+        "fluid outside",
+        SMALL.replace(
+            "min = [0.0, 0.0, 0.0]\nmax = [0.2, 0.4, 0.3]",
+            "min = [5.0, 5.0, 5.0]\nmax = [6.0, 6.0, 6.0]",
+        ),
+        "fluid.source[0]",
+    ),
     ("swallowed", SMALL.replace("inside = true", "inside = false"), "swallow"),
 ]
 
@@ -175,7 +233,8 @@ def test_json_scene_and_overrides(tmp_path: Path):
 
     doc = tomllib.loads(SMALL)
     (tmp_path / "s.json").write_text(json.dumps(doc))
-    scene, _ = scene_model.load(tmp_path / "s.json", ["fluid.viscosity=0.02",
-                                                     "boundary[0].adhesion=2.5"])
+    scene, _ = scene_model.load(
+        tmp_path / "s.json", ["fluid.viscosity=0.02", "boundary[0].adhesion=2.5"]
+    )
     assert scene.fluid.viscosity == 0.02 and scene.boundary[0].adhesion == 2.5
     assert os.path.basename(str(tmp_path / "s.json")) == "s.json"

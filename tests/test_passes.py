@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 import reference_sph as ref
+
 from baker import passes
 from baker.grid import NeighbourGrid, NeighbourLists
 
@@ -47,7 +47,9 @@ def test_neighbour_lists_equal_all_pairs(setup):
 
 def test_density(setup):
     s = setup
-    got = passes.density(s["x"], s["xb"], s["psi"], M, H, s["ff"].start, s["ff"].nbr, s["fb"].start, s["fb"].nbr)
+    got = passes.density(
+        s["x"], s["xb"], s["psi"], M, H, s["ff"].start, s["ff"].nbr, s["fb"].start, s["fb"].nbr
+    )
     np.testing.assert_allclose(got, ref.density(s["x"], s["xb"], s["psi"], M, H), rtol=1e-12)
 
 
@@ -64,10 +66,28 @@ def test_normals_and_nonpressure(setup):
     np.testing.assert_allclose(n, n_ref, rtol=1e-10, atol=1e-12)
     args = (0.01, 1.5, 0.7, np.array([0.0, 0.0, -9.81]))
     got = passes.nonpressure_acceleration(
-        s["x"], s["v"], rho, n, s["xb"], s["psi"], s["adh"], s["fric"], M, RHO0, H, *args,
-        ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad,
+        s["x"],
+        s["v"],
+        rho,
+        n,
+        s["xb"],
+        s["psi"],
+        s["adh"],
+        s["fric"],
+        M,
+        RHO0,
+        H,
+        *args,
+        ff.start,
+        ff.nbr,
+        ff.grad,
+        fb.start,
+        fb.nbr,
+        fb.grad,
     )
-    want = ref.nonpressure(s["x"], s["v"], rho, n, s["xb"], s["psi"], s["adh"], s["fric"], M, RHO0, H, *args)
+    want = ref.nonpressure(
+        s["x"], s["v"], rho, n, s["xb"], s["psi"], s["adh"], s["fric"], M, RHO0, H, *args
+    )
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
@@ -76,8 +96,12 @@ def test_iisph_passes(setup):
     ff, fb, x, xb, psi = s["ff"], s["fb"], s["x"], s["xb"], s["psi"]
     rho = _rho(s)
     a = np.tile([0.0, 0.0, -9.81], (len(x), 1))
-    v_adv, d_ii = passes.predict_advection(s["v"], a, rho, psi, M, DT, ff.start, ff.grad, fb.start, fb.nbr, fb.grad)
-    rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, psi, M, DT, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad)
+    v_adv, d_ii = passes.predict_advection(
+        s["v"], a, rho, psi, M, DT, ff.start, ff.grad, fb.start, fb.nbr, fb.grad
+    )
+    rho_adv, a_ii = passes.predict_density(
+        v_adv, d_ii, rho, psi, M, DT, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
+    )
     r_v, r_d, r_rho, r_a = ref.iisph_setup(x, s["v"], a, rho, xb, psi, M, DT, H)
     np.testing.assert_allclose(v_adv, r_v, rtol=1e-12)
     np.testing.assert_allclose(d_ii, r_d, rtol=1e-9, atol=1e-15)
@@ -87,14 +111,33 @@ def test_iisph_passes(setup):
     p = np.random.default_rng(3).uniform(0, 2000, len(x))
     s_dij = passes.sum_dij_pj(p, rho, M, DT, ff.start, ff.nbr, ff.grad)
     np.testing.assert_allclose(s_dij, ref.dij_pj(p, rho, M, DT, x, H), rtol=1e-9, atol=1e-15)
-    p_new, err = passes.pressure_jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, psi, M, RHO0, DT, 0.5,
-                                        ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad)
+    p_new, err = passes.pressure_jacobi(
+        p,
+        rho,
+        rho_adv,
+        a_ii,
+        d_ii,
+        s_dij,
+        psi,
+        M,
+        RHO0,
+        DT,
+        0.5,
+        ff.start,
+        ff.nbr,
+        ff.grad,
+        fb.start,
+        fb.nbr,
+        fb.grad,
+    )
     r_p, r_err = ref.jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, xb, psi, M, RHO0, DT, 0.5, x, H)
     np.testing.assert_allclose(p_new, r_p, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(err, r_err, rtol=1e-8, atol=1e-12)
     assert (p_new > 0).any() and (p_new == 0).any()  # both branches of the clamp exercised
 
-    ap = passes.pressure_acceleration(p, rho, psi, M, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad)
+    ap = passes.pressure_acceleration(
+        p, rho, psi, M, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
+    )
     np.testing.assert_allclose(ap, ref.pressure_acc(p, rho, xb, psi, M, x, H), rtol=1e-9, atol=1e-9)
 
     x_new, v_new = passes.integrate(x, v_adv, ap, DT)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from physics_util import principal_axis_ratio, simulate, tank_scene
 
 from baker import scene as scene_model
 from baker.solver import Simulation
-from conftest import ROOT
 
 
 def test_calm_start_next_to_walls():
@@ -16,8 +16,16 @@ def test_calm_start_next_to_walls():
     rho = sim.fluid_density() / sim.rho0
     x = sim.state.x
     lo, hi, d = x.min(0), x.max(0), sim.scene.spacing
-    at = np.stack([x[:, 0] < lo[0] + d / 2, x[:, 0] > hi[0] - d / 2, x[:, 1] < lo[1] + d / 2,
-                   x[:, 1] > hi[1] - d / 2, x[:, 2] < lo[2] + d / 2], 1)
+    at = np.stack(
+        [
+            x[:, 0] < lo[0] + d / 2,
+            x[:, 0] > hi[0] - d / 2,
+            x[:, 1] < lo[1] + d / 2,
+            x[:, 1] > hi[1] - d / 2,
+            x[:, 2] < lo[2] + d / 2,
+        ],
+        1,
+    )
     walls = at[:, :2].any(1).astype(int) + at[:, 2:4].any(1) + at[:, 4]
     below_surface = x[:, 2] < hi[2] - 2 * d
     face = (walls == 1) & below_surface
@@ -45,9 +53,14 @@ def test_cube_becomes_round_with_surface_tension():
     path = ROOT / "examples/cube_to_sphere/scene.toml"
     ratios = {}
     for coh in (0.0, 2.0):
-        scene, doc = scene_model.load(path, [f"fluid.surface_tension.cohesion={coh}",
-                                             f"fluid.surface_tension.curvature={coh}",
-                                             "scene.frames=[1, 37]"])
+        scene, doc = scene_model.load(
+            path,
+            [
+                f"fluid.surface_tension.cohesion={coh}",
+                f"fluid.surface_tension.curvature={coh}",
+                "scene.frames=[1, 37]",
+            ],
+        )
         sim, _ = simulate(doc, 36, path.parent)
         x = sim.state.x
         spread = np.linalg.norm(x - x.mean(0), axis=1).max()
@@ -60,10 +73,15 @@ def test_cube_becomes_round_with_surface_tension():
 
 def test_momentum_conserved_without_gravity_and_boundary():
     doc = {
-        "scene": {"gravity": [0, 0, 0], "domain": {"min": [-3, -3, -3], "max": [3, 3, 3]},
-                  "frames": [1, 4]},
-        "fluid": {"particle_radius": 0.05,
-                  "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": 0.4}]},
+        "scene": {
+            "gravity": [0, 0, 0],
+            "domain": {"min": [-3, -3, -3], "max": [3, 3, 3]},
+            "frames": [1, 4],
+        },
+        "fluid": {
+            "particle_radius": 0.05,
+            "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": 0.4}],
+        },
     }
     scene = scene_model.validate(doc)
     sim = Simulation(scene, ROOT)
@@ -78,7 +96,9 @@ def test_momentum_conserved_without_gravity_and_boundary():
 
 
 def test_adaptive_steps_respect_bounds_and_land_on_frames():
-    doc = tank_scene(r=0.03, fluid_max=(0.24, 0.6, 0.48), **{"scene.frames": "[1, 13]", "time_step.dt_max": 0.02})
+    doc = tank_scene(
+        r=0.03, fluid_max=(0.24, 0.6, 0.48), **{"scene.frames": "[1, 13]", "time_step.dt_max": 0.02}
+    )
     times = {}
     sim, steps = simulate(doc, 12, on_frame=lambda f, s: times.__setitem__(f, s.state.t))
     dts = np.array([s.dt for s in steps])
@@ -103,7 +123,7 @@ def drop_runs():
         _, doc = scene_model.load(path, ["scene.frames=[1, 25]"])
         inside = []
 
-        def check(f, sim):
+        def check(f, sim, inside=inside):
             x = sim.state.x
             inside.append(int(np.all((x > BOARD_LO) & (x < BOARD_HI), axis=1).sum()))
 
@@ -133,19 +153,36 @@ def test_drop_stays_on_board_and_spreads_less_with_surface_tension(drop_runs):
 
 
 # Martin & Moyce (1952), Table 2: surge front Z = x / a against T = t sqrt(2 g / a).
-MARTIN_MOYCE = [(0.84, 1.22), (1.19, 1.44), (1.43, 1.67), (1.63, 1.89), (1.83, 2.11), (1.98, 2.33),
-                (2.20, 2.56), (2.51, 3.00), (2.83, 3.44), (3.11, 3.89)]
+MARTIN_MOYCE = [
+    (0.84, 1.22),
+    (1.19, 1.44),
+    (1.43, 1.67),
+    (1.63, 1.89),
+    (1.83, 2.11),
+    (1.98, 2.33),
+    (2.20, 2.56),
+    (2.51, 3.00),
+    (2.83, 3.44),
+    (3.11, 3.89),
+]
 
 
 def test_dam_break_front_against_martin_moyce():
     """A 0.15 m x 0.30 m column in a thin slab (quasi-2D), r = 7.5 mm, nu = 0.01, dt_max 1 ms."""
     a, depth = 0.15, 0.06
     doc = {
-        "scene": {"fps": 200, "frames": [1, 60], "gravity": [0, 0, -9.81],
-                  "domain": {"min": [-0.05, -0.05, -0.05], "max": [0.65, depth + 0.05, 0.4]}},
-        "fluid": {"particle_radius": 0.0075, "viscosity": 0.01,
-                  "surface_tension": {"cohesion": 0.0, "curvature": 0.0},
-                  "source": [{"shape": "box", "min": [0, 0, 0], "max": [a, depth, 2 * a]}]},
+        "scene": {
+            "fps": 200,
+            "frames": [1, 60],
+            "gravity": [0, 0, -9.81],
+            "domain": {"min": [-0.05, -0.05, -0.05], "max": [0.65, depth + 0.05, 0.4]},
+        },
+        "fluid": {
+            "particle_radius": 0.0075,
+            "viscosity": 0.01,
+            "surface_tension": {"cohesion": 0.0, "curvature": 0.0},
+            "source": [{"shape": "box", "min": [0, 0, 0], "max": [a, depth, 2 * a]}],
+        },
         "boundary": [{"shape": "box", "min": [0, 0, 0], "max": [0.6, depth, 0.35], "inside": True}],
         "time_step": {"dt_max": 0.001},
     }
