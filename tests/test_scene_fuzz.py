@@ -1,4 +1,4 @@
-"""Property: loading any scene document either succeeds or raises SceneError, never anything else."""
+"""Property: loading any scene document succeeds or raises SceneError, never anything else."""
 
 from __future__ import annotations
 
