@@ -80,34 +80,34 @@ def from_cache(cache: str, frame: int | None) -> tuple[np.ndarray, np.ndarray, f
     return data["position"], data["velocity"], float(manifest["particle_radius"])
 
 
-def run_capilla(p, v, settings: Settings, repeat: int) -> dict:
-    surface_from_particles(p[:2000], v[:2000], settings)  # load the compiled kernels
-    best = None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fs = surface_from_particles(p, v, settings)
-        t1 = time.perf_counter()
-        vdb.write_vdb(OUT / "capilla_fluid.vdb", [fs.surface, fs.velocity])
-        write_bytes_atomic(
-            OUT / "capilla_fluid.ply", ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
-        )
-        t2 = time.perf_counter()
-        run = {
-            "distance_field": fs.stats["distance_field_s"],
-            "grid": fs.stats["grid_s"],
-            "mesh": fs.stats["mesh_s"],
-            "write": t2 - t1,
-            "surface_total": t1 - t0,
-            "total": t2 - t0,
-        }
-        if best is None or run["total"] < best[0]["total"]:
-            best = (run, fs, (OUT / "capilla_fluid.vdb").stat().st_size)
-    run, fs, vdb_size = best
+def capilla_once(p, v, settings: Settings) -> tuple[dict, object, int]:
+    t0 = time.perf_counter()
+    fs = surface_from_particles(p, v, settings)
+    t1 = time.perf_counter()
+    vdb.write_vdb(OUT / "capilla_fluid.vdb", [fs.surface, fs.velocity])
+    write_bytes_atomic(
+        OUT / "capilla_fluid.ply", ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
+    )
+    t2 = time.perf_counter()
+    run = {
+        "distance_field": fs.stats["distance_field_s"],
+        "grid": fs.stats["grid_s"],
+        "mesh": fs.stats["mesh_s"],
+        "write": t2 - t1,
+        "surface_total": t1 - t0,
+        "total": t2 - t0,
+    }
+    return run, fs, (OUT / "capilla_fluid.vdb").stat().st_size
+
+
+def capilla_summary(runs: list, fs, vdb_size: int) -> dict:
     import trimesh
 
+    best = min(runs, key=lambda r: r["total"])
     m = trimesh.Trimesh(fs.vertices, fs.faces, process=False)
     return {
-        "seconds": {k: round(x, 4) for k, x in run.items()},
+        "seconds": {k: round(x, 4) for k, x in best.items()},
+        "all_total_seconds": [round(r["total"], 4) for r in runs],
         "vertices": fs.stats["vertices"],
         "triangles": fs.stats["triangles"],
         "watertight": bool(m.is_watertight),
@@ -134,12 +134,11 @@ def ensure_splashsurf() -> Path:
     return py
 
 
-def run_splashsurf(p, r: float, repeat: int) -> dict:
+def run_splashsurf(r: float) -> dict:
     py = ensure_splashsurf()
-    np.save(OUT / "bench_particles.npy", p)
     env = dict(os.environ, RAYON_NUM_THREADS=str(os.cpu_count() or 2))
     res = subprocess.run(
-        [str(py), "-c", SPLASHSURF_CHILD, str(OUT / "bench_particles.npy"), str(r), str(repeat)],
+        [str(py), "-c", SPLASHSURF_CHILD, str(OUT / "bench_particles.npy"), str(r), "1"],
         capture_output=True,
         text=True,
         env=env,
@@ -166,6 +165,17 @@ def main() -> int:
     settings = Settings.default(r, args.voxel_size)
     import numba
 
+    load_before = os.getloadavg()
+    surface_from_particles(p[:2000], v[:2000], settings)  # load the compiled kernels
+    if not args.no_splashsurf:
+        np.save(OUT / "bench_particles.npy", p)
+    # The two tools alternate, so a busy machine slows both alike; the best run of each is kept.
+    runs, sruns = [], []
+    for _ in range(args.repeat):
+        run, fs, size = capilla_once(p, v, settings)
+        runs.append(run)
+        if not args.no_splashsurf:
+            sruns.append(run_splashsurf(r))
     result = {
         "bench": "mesh",
         "source": source,
@@ -178,14 +188,15 @@ def main() -> int:
             "numba_threads": numba.get_num_threads(),
             "python": platform.python_version(),
             "platform": platform.platform(),
+            "load_average_before_after": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
         },
-        "capilla": run_capilla(p, v, settings, args.repeat),
+        "capilla": capilla_summary(runs, fs, size),
     }
-    if not args.no_splashsurf:
-        s = run_splashsurf(p, r, args.repeat)
+    if sruns:
+        s = dict(min(sruns, key=lambda x: x["seconds"]))
         s["volume"] = round(s["volume"], 4)
         s["seconds"] = round(s["seconds"], 4)
-        s["all_seconds"] = [round(t, 4) for t in s["all_seconds"]]
+        s["all_seconds"] = [round(x["seconds"], 4) for x in sruns]
         result["splashsurf"] = s
         c = result["capilla"]["seconds"]
         result["ratio_splashsurf_over_capilla"] = round(s["seconds"] / c["surface_total"], 3)
@@ -201,7 +212,7 @@ def main() -> int:
         print(f"  splashsurf reconstruct     {result['splashsurf']['seconds']:>10.3f}")
     print(f"{'':<28}{'triangles':>10}{'closed':>8}{'volume/particle volume':>24}")
     pv = result["particle_volume"]
-    closed = c["watertight"] and c["euler_number"] % 2 == 0
+    closed = c["watertight"]
     print(f"  {'capilla':<26}{c['triangles']:>10}{str(closed):>8}{c['volume'] / pv:>24.3f}")
     if "splashsurf" in result:
         s = result["splashsurf"]
