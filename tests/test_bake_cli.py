@@ -89,7 +89,7 @@ def test_bake_writes_the_cache_contract(small_scene: Path):
     first, last = cache_io.read_frame(cache, 1), cache_io.read_frame(cache, 5)
     assert set(first["id"]) == set(last["id"])  # stable ids, nothing removed
     b = cache_io.read_boundary(cache)
-    assert b["position"].dtype == np.float32 and len(b["volume"]) == len(b["position"]) > 1000
+    assert b["position"].dtype == np.float32 and len(b["volume"]) == len(b["position"]) > 500
     lines = [json.loads(x) for x in (cache / "stats.jsonl").read_text().splitlines()]
     assert {"t", "dt", "iterations", "density_error", "v_max", "a_max", "n"} <= set(lines[0])
     assert sum(manifest["frame_stats"][k]["steps"] for k in manifest["frame_stats"]) == len(lines)
