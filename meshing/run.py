@@ -29,6 +29,8 @@ from baker.cache import (
 from meshing import surface, vdb
 from meshing.ply import ply_bytes
 
+MAX_VOXELS_PER_RADIUS = 16.0  # finer voxels cost (r / dx)^3 and show nothing new
+
 
 def particle_radius(manifest: dict, cache: str | Path) -> float:
     r = manifest.get("particle_radius")
@@ -52,6 +54,11 @@ def settings_for(
     if smooth < 0:
         raise ValueError(f"smoothing iterations must be 0 or more, not {smooth}")
     r = particle_radius(read_manifest(cache), cache)
+    if voxel_size is not None and not (r / MAX_VOXELS_PER_RADIUS <= voxel_size <= 2 * r):
+        raise ValueError(
+            f"voxel size {voxel_size:g} m is outside [{r / MAX_VOXELS_PER_RADIUS:g}, {2 * r:g}] m "
+            f"(1/{MAX_VOXELS_PER_RADIUS:g} to 2 particle radii; the particle radius is {r:g} m)"
+        )
     return surface.Settings.default(r, voxel_size, smooth)
 
 

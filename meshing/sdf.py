@@ -78,14 +78,15 @@ class ParticleBins:
         self.occ_count = self.occ_count.astype(np.int64)
 
     def candidate_bricks(self, reach: int) -> np.ndarray:
-        """Sorted keys of every brick within `reach` bricks of an occupied one."""
-        if self.occ_keys.size == 0:
-            return np.zeros(0, dtype=np.int64)
-        occ = unpack_keys(self.occ_keys)
-        r = np.arange(-reach, reach + 1)
+        """Sorted keys of every brick within `reach` bricks (Chebyshev) of an occupied one,
+        by `reach` dilations of one brick, so the work follows the band's size."""
+        keys = self.occ_keys
+        r = np.arange(-1, 2)
         off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
-        allb = (occ[:, None, :] + off[None, :, :]).reshape(-1, 3)
-        return np.unique(pack_keys(allb))
+        for _ in range(reach):
+            b = unpack_keys(keys)
+            keys = np.unique(pack_keys((b[:, None, :] + off[None, :, :]).reshape(-1, 3)))
+        return keys
 
 
 def lattice_weight_sum(spacing: float, radius: float) -> float:

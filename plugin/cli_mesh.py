@@ -55,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
     if args.smooth < 0:
         raise UsageError(f"--smooth {args.smooth}: must be 0 or more")
-    settings = settings_for(args.cache, args.voxel_size, args.smooth)
+    try:
+        settings = settings_for(args.cache, args.voxel_size, args.smooth)
+    except ValueError as err:
+        raise UsageError(f"--voxel-size: {err}") from None
     todo, _ = frames_to_mesh(args.cache, settings, frames, args.force)
     progress = Progress(args.progress, len(todo), "mesh")
 

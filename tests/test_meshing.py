@@ -272,6 +272,8 @@ def test_progress_json_lines(tmp_path, capsys):
         (["--voxel-size", "0"], "voxel-size"),
         (["--voxel-size", "-0.1"], "voxel-size"),
         (["--voxel-size", "nan"], "voxel-size"),
+        (["--voxel-size", "0.001"], "outside"),
+        (["--voxel-size", "0.5"], "outside"),
         (["--workers", "0"], "workers"),
         (["--frames", "7:9"], "no baked frames"),
         (["--frames", "9:7"], "first frame is after"),

@@ -68,6 +68,12 @@ def test_bins_sorted_and_candidates(blob):
     }
     assert {tuple(x) for x in sdf.unpack_keys(cand)} == expect
     assert np.all(np.diff(cand) > 0)
+    two = {
+        (a + i, b + j, c + k)
+        for (a, b, c) in occ
+        for i, j, k in itertools.product(range(-2, 3), repeat=3)
+    }
+    assert {tuple(x) for x in sdf.unpack_keys(bins.candidate_bricks(2))} == two
 
 
 def test_zb_bricks_matches_reference(blob):
