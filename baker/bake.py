@@ -108,7 +108,7 @@ def resolve_cache(scene: Scene, scene_path: Path, cache: Path | None) -> Path:
 # -- lock ----------------------------------------------------------------------------------------
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -134,7 +134,7 @@ class CacheLock:
                     pid = int(self.path.read_text().strip() or 0)
                 except (OSError, ValueError):
                     pid = 0
-                if pid and pid != os.getpid() and _pid_alive(pid):
+                if pid and pid != os.getpid() and pid_alive(pid):
                     raise CacheInUse(
                         f"{self.path.parent}: the cache is being baked by process {pid}; wait for "
                         "it to finish or stop it first"

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from baker.bake import pid_alive
 from baker.cache import (
     CacheError,
     baked_frames,
@@ -378,16 +379,6 @@ def format_info(d: dict) -> str:
 # free
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _check_not_baking(cache: Path) -> None:
     for name in LOCK_NAMES:
         lock = cache / name
@@ -395,7 +386,7 @@ def _check_not_baking(cache: Path) -> None:
             continue
         text = lock.read_text(errors="replace").strip()
         m = re.search(r"\d+", text)
-        if m and int(m.group(0)) != os.getpid() and _pid_alive(int(m.group(0))):
+        if m and int(m.group(0)) != os.getpid() and pid_alive(int(m.group(0))):
             raise CacheError(
                 f"{lock}: the cache is being baked by process {m.group(0)}; stop it before freeing"
             )
