@@ -10,15 +10,11 @@ from __future__ import annotations
 
 from baker.bake import BakeRequest, bake
 from baker.scene import docs_markdown as scene_docs
+from meshing.run import mesh_cache as mesh
 from plugin.cachetools import format_info, free, info
 from plugin.plot import plot
 from plugin.preview import preview
 from plugin.usd import export_usd
-
-try:
-    from meshing.run import mesh_cache as mesh
-except ImportError:  # meshing not installed in this build
-    mesh = None
 
 __all__ = [
     "BakeRequest",
