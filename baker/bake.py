@@ -8,6 +8,7 @@ and every `output.checkpoint_every` frames write checkpoint/state.npz (full prec
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import errno
 import json
@@ -74,10 +75,7 @@ class FrameAccumulator:
         }
 
     def to_meta(self) -> dict:
-        return {
-            k: getattr(self, k)
-            for k in ("steps", "dt_min", "dt_max", "iterations", "density_error", "stuck", "lines")
-        }
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_meta(cls, meta: dict) -> FrameAccumulator:
@@ -306,13 +304,10 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
 
     with CacheLock(cache, warn):
         cache_io.remove_temporaries(cache)
-        try:
-            sim = Simulation(scene, scene_path.parent)
-        except SceneError as e:  # geometry errors know the key, not the file
-            raise SceneError(scene_path, e.key, e.problem) from None
         resumable = checkpoint_path(cache).exists()
         if req.resume and manifest_file.exists() and not resumable:
             warn(f"{cache}: no checkpoint left (freed?); baking again from frame {first}")
+        state = None
         if req.resume and manifest_file.exists() and resumable:
             manifest = cache_io.read_manifest(cache)
             if manifest.get("scene_sha256") != sha:
@@ -321,7 +316,11 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
                 warn(f"{cache}: the bake is already complete ({first}:{last}); nothing to do")
                 return manifest
             state, next_frame, acc, _ = read_checkpoint(cache)
-            sim.state = state
+        try:
+            sim = Simulation(scene, scene_path.parent, state)
+        except SceneError as e:  # geometry errors know the key, not the file
+            raise SceneError(scene_path, e.key, e.problem) from None
+        if state is not None:
             manifest["frame_stats"] = {
                 k: v for k, v in manifest["frame_stats"].items() if int(k) < next_frame
             }

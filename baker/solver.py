@@ -80,8 +80,8 @@ class FluidState:
 class Simulation:
     scene: Scene
     scene_dir: Path
+    state: FluidState | None = None  # a resumed state; None: fill the scene's sources
     boundary: BoundarySet = field(init=False)
-    state: FluidState = field(init=False)
 
     def __post_init__(self) -> None:
         s = self.scene
@@ -96,11 +96,12 @@ class Simulation:
         self.boundary = build_boundary(s, self.scene_dir)
         self.psi = self.rho0 * self.boundary.volume
         self.boundary_grid = NeighbourGrid(self.boundary.position, self.h)
-        x, v = initial_fluid(s, self.scene_dir, self.boundary)
-        n = len(x)
-        self.state = FluidState(
-            x=x, v=v, p=np.zeros(n), a_p=np.zeros((n, 3)), ids=np.arange(n, dtype=np.uint32)
-        )
+        if self.state is None:
+            x, v = initial_fluid(s, self.scene_dir, self.boundary)
+            n = len(x)
+            self.state = FluidState(
+                x=x, v=v, p=np.zeros(n), a_p=np.zeros((n, 3)), ids=np.arange(n, dtype=np.uint32)
+            )
         lattice_neighbours = _lattice_count(s.spacing, self.h)
         self.omega_capillary = timestep.capillary_frequency(
             s.fluid.surface_tension.cohesion, self.mass, self.h, lattice_neighbours
@@ -112,10 +113,8 @@ class Simulation:
         """Advance one step towards `target_time` (the next frame's time), landing on it exactly."""
         s, st, h, m = self.scene, self.state, self.h, self.mass
         remaining = target_time - st.t
-        fluid_grid = NeighbourGrid(st.x, h)
-        st.permute(fluid_grid.order)  # cell order: neighbours sit close in memory
-        ff = NeighbourLists(st.x, fluid_grid, h)
-        fb = NeighbourLists(st.x, self.boundary_grid, h)
+        order, ff, fb = self._neighbours(st.x)
+        st.permute(order)  # cell order: neighbours sit close in memory
         xb, psi = self.boundary.position, self.psi
 
         rho = passes.density(st.x, xb, psi, m, h, ff.start, ff.nbr, fb.start, fb.nbr)
@@ -234,19 +233,30 @@ class Simulation:
             st.removed += gone
         return gone
 
+    def _neighbours(self, x: np.ndarray) -> tuple[np.ndarray, NeighbourLists, NeighbourLists]:
+        """The cell order of `x` and the fluid-fluid and fluid-boundary lists of x in that order."""
+        grid = NeighbourGrid(x, self.h)
+        ff = NeighbourLists(grid.sorted_points, grid, self.h)
+        fb = NeighbourLists(grid.sorted_points, self.boundary_grid, self.h)
+        return grid.order, ff, fb
+
     def fluid_density(self) -> np.ndarray:
         """Densities of the current state (for tests and diagnostics), in particle order."""
-        st, h = self.state, self.h
-        grid = NeighbourGrid(st.x, h)
-        inv = np.empty_like(grid.order)
-        inv[grid.order] = np.arange(len(grid.order))
-        x = grid.sorted_points
-        ff = NeighbourLists(x, grid, h)
-        fb = NeighbourLists(x, self.boundary_grid, h)
+        order, ff, fb = self._neighbours(self.state.x)
         rho = passes.density(
-            x, self.boundary.position, self.psi, self.mass, h, ff.start, ff.nbr, fb.start, fb.nbr
+            self.state.x[order],
+            self.boundary.position,
+            self.psi,
+            self.mass,
+            self.h,
+            ff.start,
+            ff.nbr,
+            fb.start,
+            fb.nbr,
         )
-        return rho[inv]
+        out = np.empty_like(rho)
+        out[order] = rho
+        return out
 
 
 def _lattice_count(spacing: float, h: float) -> int:

@@ -49,13 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="capilla", description="Surface-tension liquid baker (IISPH).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in SUBCOMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name != name:
-                raise
-            continue
-        module.register(sub)
+        importlib.import_module(name).register(sub)
     return parser
 
 

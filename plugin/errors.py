@@ -16,15 +16,11 @@ class UsageError(Exception):
     """Bad arguments or settings on the command line (exit 2)."""
 
 
-class BakeFailed(Exception):
-    """The simulation became unstable, or the disk filled up (exit 3)."""
-
-
 def exit_status(err: BaseException) -> int | None:
     """The exit status for an error the user should see as a message, else None."""
     if isinstance(err, SceneError | CacheError | CacheInUse | UsageError):
         return EXIT_BAD_INPUT
-    if isinstance(err, BakeFailed | BakeError):
+    if isinstance(err, BakeError):
         return EXIT_FAILED
     if isinstance(err, KeyboardInterrupt | Interrupted):
         return EXIT_INTERRUPTED

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ROOT
+from conftest import run_capilla as capilla
 
 from baker import cache as cache_io
 from baker import scene as scene_model
@@ -40,18 +41,6 @@ min = [0.0, 0.0, 0.0]
 max = [0.4, 0.4, 0.6]
 inside = true
 """
-
-
-def capilla(
-    *args: str, cwd: Path | None = None, timeout: float = 300
-) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "plugin.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd or ROOT,
-        timeout=timeout,
-    )
 
 
 @pytest.fixture

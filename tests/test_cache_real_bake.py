@@ -4,19 +4,13 @@ scene exports and previews, and free leaves a cache that info and `bake --resume
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
-import pytest
+from conftest import run_capilla as capilla
 from matplotlib.image import imread
 from pxr import Usd, UsdGeom
 
 from baker.cache import baked_frames, read_frame, read_manifest
-
-ROOT = Path(__file__).resolve().parents[1]
-pytest.importorskip("plugin.cli_bake")
 
 TANK = """
 [scene]
@@ -40,16 +34,6 @@ min = [0.0, 0.0, 0.0]
 max = [0.4, 0.4, 0.6]
 inside = true
 """
-
-
-def capilla(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "plugin.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300,
-    )
 
 
 def test_real_bake_info_export_preview_free_resume(tmp_path):
