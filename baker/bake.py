@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from baker import cache as cache_io
+from baker import memory
 from baker import scene as scene_model
 from baker.scene import Scene, SceneError
 from baker.solver import FluidState, Simulation, StepStats
@@ -204,13 +205,16 @@ def _stop_handler(flag: dict) -> Callable:
 def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: int) -> None:
     """Stop a bake that has blown up, before it writes garbage."""
     x, v = sim.state.x, sim.state.v
+    # The bounds, not st.dt: landing on a frame may shorten a step below them, harmlessly.
+    bound = min(st.cfl_bound, st.force_bound, sim.scene.time_step.dt_max)
     cause = None
     if not (np.isfinite(x).all() and np.isfinite(v).all()) or not math.isfinite(st.dt):
         cause = "positions or velocities became NaN or infinite"
-    elif st.v_max > SANE_SPEED:
-        cause = f"a particle moves at {st.v_max:.3g} m/s (more than {SANE_SPEED:g} m/s)"
-    elif sim.scene.time_step.mode == "adaptive" and st.dt < sim.scene.time_step.dt_min:
-        cause = f"the time step fell to {st.dt:.3g} s, below time_step.dt_min"
+    elif max(st.v_max, st.speed_after) > SANE_SPEED:
+        speed = max(st.v_max, st.speed_after)
+        cause = f"a particle moves at {speed:.3g} m/s (more than {SANE_SPEED:g} m/s)"
+    elif sim.scene.time_step.mode == "adaptive" and bound < sim.scene.time_step.dt_min:
+        cause = f"the time step fell to {bound:.3g} s, below time_step.dt_min"
     elif acc.stuck >= STUCK_SOLVER_STEPS:
         cause = (
             f"the pressure solver hit solver.max_iterations for {acc.stuck} steps in a row "
@@ -278,6 +282,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             "scene.frames",
             f"--frames {write_from}:{write_to} lies outside the scene's frames {first}:{last}",
         )
+    memory.check_fits(scene, scene_path.parent, scene_path)
     cache = resolve_cache(scene, scene_path, req.cache)
     sha = scene_model.scene_sha256(scene)
     manifest_file = cache / "manifest.json"

@@ -90,7 +90,7 @@ def remove_temporaries(cache: str | Path) -> int:
     """Delete `*.tmp-*` files a killed writer left behind; returns how many."""
     n = 0
     for p in Path(cache).rglob(f"*{TMP_MARK}*"):
-        if p.is_file():
+        if not p.is_dir():  # a file, or a link or pipe left in its place
             p.unlink(missing_ok=True)
             n += 1
     return n

@@ -181,6 +181,13 @@ class Fluid(_Model):
         ..., "initial fluid volumes: box (min, max), sphere (center, radius), mesh (path)"
     )
 
+    @field_validator("source")
+    @classmethod
+    def _has_fluid(cls, sources: list) -> list:
+        if not sources:
+            raise ValueError("the scene has no fluid; add at least one [[fluid.source]]")
+        return sources
+
 
 class Solver(_Model):
     max_density_error: Float = _param(
@@ -219,6 +226,12 @@ class TimeStep(_Model):
         1e-7, "a step below this means the bake became unstable (exit 3)", "s", gt=0
     )
     dt: Float = _param(0.001, "the time step when mode = fixed", "s", gt=0)
+
+    @model_validator(mode="after")
+    def _floor_below_ceiling(self) -> TimeStep:
+        if self.dt_min >= self.dt_max:
+            raise ValueError("dt_min must be below dt_max")
+        return self
 
 
 class Output(_Model):

@@ -35,6 +35,7 @@ class StepStats:
     cfl_bound: float  # s
     force_bound: float  # s
     removed: int  # particles that left the domain in this step
+    speed_after: float = 0.0  # m/s, fastest particle after the step, those removed included
 
     def as_json(self) -> dict:
         def num(x: float) -> float | None:
@@ -159,6 +160,8 @@ class Simulation:
             p, rho, psi, m, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
         )
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
+        # Before removal: a blown-up state flings particles out of the domain in one step.
+        speed_after = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
         if self.boundary.count:
             st.x, st.v = passes.keep_out_of_solids(
                 st.x, st.v, xb, self.boundary.normal, COLLISION_GAP * s.spacing, fb.start, fb.nbr
@@ -179,6 +182,7 @@ class Simulation:
             cfl_bound=size.cfl_bound,
             force_bound=size.force_bound,
             removed=removed,
+            speed_after=speed_after,
         )
 
     def _solve_pressure(self, rho, a_np, dt, ff, fb):

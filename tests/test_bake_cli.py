@@ -160,56 +160,134 @@ def test_sigterm_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path):
     assert cache_io.baked_frames(cache) == [1, 2, 3, 4, 5]
 
 
+TANK_BOX = 'shape = "box"\nmin = [0.0, 0.0, 0.0]\nmax = [0.4, 0.4, 0.6]'
+FLUID_BOX = 'shape = "box"\nmin = [0.0, 0.0, 0.0]\nmax = [0.2, 0.4, 0.3]'
+MESH_TANK = SMALL.replace(TANK_BOX, 'shape = "mesh"\npath = "tank.obj"')
+MESH_FLUID = SMALL.replace(FLUID_BOX, 'shape = "mesh"\npath = "fluid.obj"')
+NO_FLUID = SMALL.replace("[[fluid.source]]\n" + FLUID_BOX, "").replace(
+    "particle_radius = 0.025", "particle_radius = 0.025\nsource = []"
+)
+
+
+def write_inputs(folder: Path) -> None:
+    """Meshes the bad scenes point at: good ones, an open one, garbage, text, a folder."""
+    import trimesh
+
+    tank = trimesh.creation.box(extents=[0.4, 0.4, 0.6])
+    tank.apply_translation([0.2, 0.2, 0.3])
+    tank.export(folder / "tank.obj")
+    block = trimesh.creation.box(extents=[0.2, 0.2, 0.2])
+    block.apply_translation([0.15, 0.15, 0.15])
+    block.export(folder / "fluid.obj")
+    trimesh.Trimesh(block.vertices, block.faces[2:]).export(folder / "open.obj")
+    (folder / "garbage.stl").write_bytes(np.random.default_rng(0).bytes(3000))
+    (folder / "text.obj").write_text("these are my notes, not a mesh\n")
+    (folder / "folder.obj").mkdir()
+    (folder / "a_file").write_text("")
+
+
+def _sub(old: str, new: str, text: str = SMALL) -> str:
+    assert old in text, old
+    return text.replace(old, new)
+
+
+# (label, scene text, scene file name, extra arguments, what the message must say)
 BAD = [
-    ("syntax", "[scene\nname = 1", "TOML syntax error"),
-    ("unknown key", SMALL.replace("[fluid]", "[fluid]\ncolour = 3"), "fluid.colour: unknown key"),
+    ("toml syntax", "[scene\nname = 1", "", [], "TOML syntax error"),
+    ("json syntax", '{"scene": {"name": "x",}', "scene.json", [], "JSON syntax error"),
+    ("unknown key", _sub("[fluid]", "[fluid]\ncolour = 3"), "", [], "fluid.colour: unknown key"),
+    ("missing section", "[scene]\nname = 'x'\n", "", [], "fluid: required key is missing"),
     (
         "wrong type",
-        SMALL.replace("particle_radius = 0.025", 'particle_radius = "big"'),
+        _sub("particle_radius = 0.025", 'particle_radius = "big"'),
+        "",
+        [],
         "fluid.particle_radius",
     ),
     (
         "negative radius",
-        SMALL.replace("particle_radius = 0.025", "particle_radius = -1.0"),
+        _sub("particle_radius = 0.025", "particle_radius = -1.0"),
+        "",
+        [],
         "fluid.particle_radius",
     ),
-    ("frames reversed", SMALL.replace("frames = [1, 5]", "frames = [5, 1]"), "scene.frames"),
-    ("fps 0", SMALL.replace("fps = 24", "fps = 0"), "scene.fps"),
+    ("zero radius", _sub("particle_radius = 0.025", "particle_radius = 0"), "", [], "radius"),
+    ("frames reversed", _sub("frames = [1, 5]", "frames = [5, 1]"), "", [], "scene.frames"),
+    ("fps 0", _sub("fps = 24", "fps = 0"), "", [], "scene.fps"),
+    ("bool as number", _sub("inside = true", "inside = 3"), "", [], "boundary[0].inside"),
     (
-        "missing mesh",
-        SMALL.replace(
-            'shape = "box"\nmin = [0.0, 0.0, 0.0]\nmax = [0.4, 0.4, 0.6]',
-            'shape = "mesh"\npath = "nope.obj"',
+        "unknown shape",
+        _sub(
+            'shape = "box"\nmin = [0.0, 0.0, 0.0]\nmax = [0.2',
+            'shape = "cone"\nmin = [0.0, 0.0, 0.0]\nmax = [0.2',
         ),
-        "boundary[0].path",
+        "",
+        [],
+        "fluid.source[0]",
+    ),
+    (
+        "dt floor above ceiling",
+        SMALL + "\n[time_step]\ndt_min = 0.01\n",
+        "",
+        [],
+        "time_step: dt_min must be below dt_max",
+    ),
+    ("missing mesh", _sub("tank.obj", "nope.obj", MESH_TANK), "", [], "boundary[0].path"),
+    ("mesh is a folder", _sub("tank.obj", "folder.obj", MESH_TANK), "", [], "boundary[0].path"),
+    ("unreadable mesh", _sub("tank.obj", "garbage.stl", MESH_TANK), "", [], "boundary[0].path"),
+    ("not a mesh", _sub("tank.obj", "text.obj", MESH_TANK), "", [], "boundary[0].path"),
+    (
+        "open fluid mesh",
+        _sub("fluid.obj", "open.obj", MESH_FLUID),
+        "",
+        [],
+        "fluid.source[0].path: ",
+    ),
+    ("empty fluid", NO_FLUID, "", [], "fluid.source: the scene has no fluid"),
+    (
+        "source smaller than a particle",
+        _sub("max = [0.2, 0.4, 0.3]", "max = [0.01, 0.01, 0.01]"),
+        "",
+        [],
+        "fluid.source[0]",
     ),
     (
         "fluid outside",
-        SMALL.replace(
-            "min = [0.0, 0.0, 0.0]\nmax = [0.2, 0.4, 0.3]",
-            "min = [5.0, 5.0, 5.0]\nmax = [6.0, 6.0, 6.0]",
-        ),
+        _sub(FLUID_BOX, 'shape = "box"\nmin = [5.0, 5.0, 5.0]\nmax = [6.0, 6.0, 6.0]'),
+        "",
+        [],
         "fluid.source[0]",
     ),
-    ("swallowed", SMALL.replace("inside = true", "inside = false"), "swallow"),
+    ("swallowed", _sub("inside = true", "inside = false"), "", [], "swallow"),
+    ("unwritable cache", SMALL, "", ["--cache", "{dir}/a_file/cache"], "output.cache"),
+    ("unknown --set key", SMALL, "", ["--set", "fluid.viscosty=1"], "fluid.viscosty"),
+    ("bad --set value", SMALL, "", ["--set", "fluid.viscosity=-1"], "fluid.viscosity"),
+    ("--frames outside", SMALL, "", ["--frames", "3:9"], "outside the scene's frames"),
+    (
+        "too big for the machine",
+        SMALL,
+        "",
+        ["--set", "fluid.particle_radius=2e-4"],
+        "fluid.particle_radius: this scene needs about",
+    ),
 ]
 
 
-@pytest.mark.parametrize("label,text,needle", BAD, ids=[b[0] for b in BAD])
-def test_bad_scenes_exit_2_with_key_path(tmp_path: Path, label: str, text: str, needle: str):
-    path = tmp_path / "scene.toml"
+@pytest.mark.parametrize("label,text,name,extra,needle", BAD, ids=[b[0] for b in BAD])
+def test_bad_scenes_exit_2_with_key_path(tmp_path: Path, label, text, name, extra, needle):
+    write_inputs(tmp_path)
+    path = tmp_path / (name or "scene.toml")
     path.write_text(text)
-    res = capilla("bake", str(path), "--cache", str(tmp_path / "c"))
+    args = [a.replace("{dir}", str(tmp_path)) for a in extra]
+    if "--cache" not in args:
+        args += ["--cache", str(tmp_path / "c")]
+    res = capilla("bake", str(path), *args)
     assert res.returncode == 2, (label, res.stderr)
     assert needle in res.stderr and str(path) in res.stderr, res.stderr
     assert "Traceback" not in res.stderr
-
-
-def test_bad_set_and_frames(small_scene: Path):
-    res = capilla("bake", str(small_scene), "--set", "fluid.viscosty=1")
-    assert res.returncode == 2 and "fluid.viscosty" in res.stderr
-    res = capilla("bake", str(small_scene), "--frames", "3:9")
-    assert res.returncode == 2 and "outside the scene's frames" in res.stderr
+    message = res.stderr.strip()
+    assert message.startswith("capilla: error: ") and "\n\n" not in message, message
+    assert not (tmp_path / "c" / "manifest.json").exists(), "a bad scene must not start a cache"
 
 
 def test_scene_docs_are_current():
