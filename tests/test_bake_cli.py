@@ -137,7 +137,8 @@ def test_resume_after_sigkill_is_bitwise_identical(small_scene: Path, tmp_path: 
             assert a == b, f"frame {f} differs after a kill at {delay} s"
 
 
-def test_sigterm_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path):
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_stop_signal_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path, signum):
     cache = tmp_path / "term"
     proc = subprocess.Popen(
         [sys.executable, "-m", "plugin.cli", "bake", str(small_scene), "--cache", str(cache)],
@@ -149,10 +150,10 @@ def test_sigterm_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path):
     deadline = time.time() + 60
     while not cache_io.baked_frames(cache) and time.time() < deadline:
         time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
     if proc.returncode == 0:
-        pytest.fail("the bake finished before SIGTERM arrived; make the scene longer")
+        pytest.fail("the bake finished before the signal arrived; make the scene longer")
     assert proc.returncode == 130, err
     assert "resume" in err
     res = capilla("bake", str(small_scene), "--cache", str(cache), "--resume")
