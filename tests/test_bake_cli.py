@@ -306,3 +306,45 @@ def test_json_scene_and_overrides(tmp_path: Path):
     )
     assert scene.fluid.viscosity == 0.02 and scene.boundary[0].adhesion == 2.5
     assert os.path.basename(str(tmp_path / "s.json")) == "s.json"
+
+
+FALLS_OUT = """
+[scene]
+name = "falls_out"
+fps = 24
+frames = [1, 12]
+domain = { min = [-1.0, -1.0, 0.0], max = [1.0, 1.0, 1.0] }
+
+[fluid]
+particle_radius = 0.025
+viscosity = 0.0
+
+[[fluid.source]]
+shape = "box"
+min = [0.0, 0.0, 0.3]
+max = [0.2, 0.2, 0.5]
+"""
+
+
+def test_particles_leaving_the_domain_are_removed_and_counted(tmp_path: Path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(FALLS_OUT)
+    cache = tmp_path / "cache"
+    assert capilla("bake", str(scene), "--cache", str(cache)).returncode == 0
+    manifest = cache_io.read_manifest(cache)
+    stats = manifest["frame_stats"]
+    n0 = stats["0001"]["particles"]
+    assert manifest["removed_particles"] == n0 == 64
+    # Free fall from z = 0.3 m (lowest layer) and 0.45 m (highest) to the domain floor at z = 0:
+    # the first particle leaves at t = sqrt(2 * 0.3 / g) = 0.247 s (frame 6.9), the last at
+    # 0.303 s (frame 8.3).
+    g = 9.81
+    first_out = 1 + int(np.ceil(24 * np.sqrt(2 * 0.3 / g)))
+    last_out = 1 + int(np.ceil(24 * np.sqrt(2 * 0.45 / g)))
+    removed = {int(k): v["removed_total"] for k, v in stats.items()}
+    assert all(removed[f] == 0 for f in range(1, first_out))
+    assert 0 < removed[first_out] < n0 and removed[last_out] == n0
+    for f in range(1, 13):
+        d = cache_io.read_frame(cache, f)
+        assert len(d["id"]) == n0 - removed[f] == stats[f"{f:04d}"]["particles"]
+        assert set(d["id"]) <= set(range(n0))
