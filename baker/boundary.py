@@ -1,16 +1,28 @@
 """Boundary particles (Akinci et al. 2012) sampled from the scene's meshes and boxes.
 
 Each triangle is covered by a barycentric lattice whose step is at most `spacing`; points shared by
-neighbouring triangles are merged, so a box face becomes a regular square lattice. Volumes are
-V_b = scale / sum_k W(x_b - x_k) over boundary neighbours k (b included).
+neighbouring triangles are merged, so a box face becomes a regular square lattice. Volumes start
+from V_b = scale / sum_k W(x_b - x_k) over boundary neighbours k (b included).
 
-Deviation from Akinci 2012 (scale = 1): with one layer of boundary particles, fluid on the lattice
-one spacing from a wall reads 1.06 rho0 with scale 1 (edges 1.11, corners 1.10), so every bake
-would start with a push off the walls. `wall_volume_scale` computes the factor (0.71 for h = 4r
-and wall spacing 2r) that gives exactly rho0 to a lattice one spacing from a flat wall; sources.py
-keeps fluid that far from boundary particles. Faces then read rho0 within 0.3 %, edges and corners
-3-4 % below it. A scale made for fluid at half a spacing (0.22) was tried and rejected: the wall's
-density gradient became too weak to hold a resting block, which fell through the floor.
+Deviations from Akinci 2012 (scale = 1, no further correction), both made because fluid at rest
+next to a wall must read rho0 at t = 0 (a calm start):
+- `wall_volume_scale`: with one layer of boundary particles, fluid on the lattice one spacing from a
+  flat wall reads 1.06 rho0 with scale 1, so every bake would start with a push off the walls. The
+  factor (0.71 for h = 4r and wall spacing 2r) gives exactly rho0 there; sources.py keeps fluid that
+  far from boundary particles. A scale made for fluid at half a spacing (0.22) was rejected: the
+  wall's density gradient became too weak to hold a resting block, which fell through the floor.
+- `calibrate_volumes`: one global factor leaves concave edges 1-3.5 % and corners 5 % below rho0,
+  because particles there see more boundary neighbours and get smaller volumes. So each particle's
+  volume gets its own factor, fitted to a virtual fluid at rest: for each boundary, the lattice
+  nodes that a box source filling it from its lower corner would keep (WALL_GAP from every boundary
+  particle, on the fluid side: inside a container, outside a solid). The nodes within h of the
+  boundary are targets; a few multiplicative (Richardson-Lucy) updates, each a W-weighted mean over
+  a particle's targets, bring them to rho0 (faces, edges, corners within 0.2 %) with every factor
+  kept in [0.5, 2]. Only where that lattice sits one spacing off the wall: a target that needs the
+  boundary's share changed by more than CALIBRATION_GUARD sits behind a gap that the placement
+  leaves at a tilted, curved or off-lattice wall, and is dropped, so that such walls keep (nearly)
+  the flat-wall volumes rather than being made up to twice as heavy to fill a gap that settled
+  fluid closes.
 """
 
 from __future__ import annotations
@@ -175,12 +187,121 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
     # Kept in cell order, so the solver's boundary grid and these arrays share indices.
     grid = NeighbourGrid(np.concatenate(parts), h)
     sums = boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
+    normal = np.concatenate(normals)[grid.order]
+    object_index = np.concatenate(owner)[grid.order]
+    volume = calibrate_volumes(
+        scene, tuple(meshes), grid, normal, object_index, wall_volume_scale(spacing, h) / sums
+    )
     return BoundarySet(
         position=grid.sorted_points,
-        volume=wall_volume_scale(spacing, h) / sums,
-        normal=np.concatenate(normals)[grid.order],
+        volume=volume,
+        normal=normal,
         adhesion=np.concatenate(adhesion)[grid.order],
         friction=np.concatenate(friction)[grid.order],
-        object_index=np.concatenate(owner)[grid.order],
+        object_index=object_index,
         meshes=tuple(meshes),
     )
+
+
+# Calibration of the volumes against a virtual fluid at rest (see the module docstring).
+CALIBRATION_ITERATIONS = 4  # multiplicative updates; a few fix edges and corners to 0.2 %
+CALIBRATION_BOUNDS = (0.5, 2.0)  # V_b stays within these factors of the flat-wall volume
+# A virtual particle that would need the boundary's share of its density changed by more than
+# this factor is not fluid one spacing from the wall (the lattice leaves a gap to a tilted, curved
+# or off-lattice wall) and is no target. On the lattice, the tank's concave edges and corners need
+# at most 1.14 and the convex ones of examples/drop_on_board 1.22; the off-lattice walls tried
+# (a tank wider than a whole number of spacings, a tilted box, a sphere) need 1.3 and more, but
+# for a few sphere nodes (1.24), whose neighbours' volumes then grow by up to that factor.
+CALIBRATION_GUARD = 1.25
+
+
+def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) -> np.ndarray:
+    """Boundary volumes (starting from the flat-wall `volume`) that give rho0 to the virtual fluid
+    within h of every boundary: one per-particle factor, by multiplicative updates."""
+    from scipy.sparse import csr_matrix, vstack
+    from scipy.spatial import cKDTree
+
+    from baker.grid import NeighbourLists
+    from baker.reference import cubic_w_np
+
+    position, h = grid.sorted_points, scene.support_radius
+    lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
+    tree = cKDTree(position)
+    rows, wants = [], []
+    for i, (b, mesh) in enumerate(zip(scene.boundary, meshes, strict=True)):
+        if not (object_index == i).any():
+            continue
+        anchor = np.array(b.min, float) if isinstance(b, BoxBoundary) else mesh.bounds[0]
+        x, want = lattice_targets(scene, meshes, tree, normal, object_index, i, anchor)
+        in_domain = np.all((x > lo) & (x < hi), axis=1)  # as sources.py keeps fluid
+        x, want = x[in_domain], want[in_domain]
+        lists = NeighbourLists(x, grid, h)
+        pair = np.repeat(np.arange(len(x)), np.diff(lists.start))
+        w = cubic_w_np(np.linalg.norm(x[pair] - position[lists.nbr], axis=1), h)
+        rows.append(csr_matrix((w, lists.nbr, lists.start), shape=(len(x), len(volume))))
+        wants.append(want)
+    if not rows:
+        return volume
+    a, want = vstack(rows, format="csr"), np.concatenate(wants)
+    share = a @ volume
+    fits = (share > 0) & (want < CALIBRATION_GUARD * share) & (want * CALIBRATION_GUARD > share)
+    a, want = a[fits], want[fits]
+    seen = np.asarray(a.sum(axis=0)).ravel()
+    v, lo_v, hi_v = volume.copy(), CALIBRATION_BOUNDS[0] * volume, CALIBRATION_BOUNDS[1] * volume
+    for _ in range(CALIBRATION_ITERATIONS):
+        # Each particle takes the W-weighted mean of want / reading over the targets it reaches
+        # (Richardson-Lucy): V stays positive, and faces that read rho0 already keep their volume.
+        v = np.where(seen > 0, v * (a.T @ (want / (a @ v))) / np.maximum(seen, 1e-300), v)
+        np.clip(v, lo_v, hi_v, out=v)
+    return v
+
+
+def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anchor):
+    """Virtual fluid for boundary `owner`: the nodes of the lattice anchored at `anchor` (as a box
+    source from there fills it) within 2h of its particles that sources.py would keep (on the fluid
+    side of every boundary, >= WALL_GAP spacings from every boundary particle). Returns the nodes
+    within h of the boundary and the share of rho0 the boundary must give each of them."""
+    from baker.grid import NeighbourGrid
+    from baker.passes import boundary_volume_sums
+    from baker.sources import WALL_GAP
+
+    spacing, h = scene.spacing, scene.support_radius
+    position = tree.data
+    reach = 2 * h
+    n = int(np.ceil(reach / spacing))
+    # Blocks of n^3 nodes that hold a particle of `owner`, and their neighbour blocks.
+    blocks = np.floor((position[object_index == owner] - anchor) / (n * spacing)).astype(np.int64)
+    blocks = np.unique(blocks, axis=0)
+    off = np.stack(np.meshgrid(*[np.arange(-1, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    blocks = np.unique((blocks[:, None, :] + off[None]).reshape(-1, 3), axis=0)
+    sub = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    nodes = anchor + spacing * (blocks[:, None, :] * n + sub[None]).reshape(-1, 3)
+    dist, nearest = tree.query(nodes, distance_upper_bound=reach)
+    keep = (dist >= WALL_GAP * spacing) & (dist < reach)
+    nodes, nearest, dist = nodes[keep], nearest[keep], dist[keep]
+    # On the fluid side of the nearest particle (either side of an open mesh); the full containment
+    # test of sources.py is too slow for this many nodes, so it only runs against other boundaries.
+    side = np.einsum("ij,ij->i", nodes - position[nearest], normal[nearest])
+    keep = (side > 0) | ~normal[nearest].any(axis=1)
+    for i, (b, mesh) in enumerate(zip(scene.boundary, meshes, strict=True)):
+        test = keep & (object_index[nearest] != i)
+        in_box = np.all((nodes > mesh.bounds[0]) & (nodes < mesh.bounds[1]), axis=1)
+        inside = np.zeros(len(nodes), bool)
+        inside[test & in_box] = _contains(b, mesh, nodes[test & in_box])
+        keep[test] = inside[test] if b.inside else ~inside[test]
+    nodes, dist = np.ascontiguousarray(nodes[keep]), dist[keep]
+    if len(nodes) == 0:
+        return nodes, np.zeros(0)
+    fgrid = NeighbourGrid(nodes, h)
+    fluid_part = np.empty(len(nodes))
+    fluid_part[fgrid.order] = boundary_volume_sums(
+        fgrid.sorted_points, fgrid.cell_start, fgrid.origin, fgrid.dims, h
+    ) / lattice_sum_w(spacing, h)
+    near = dist < (1 - 1e-9) * h  # W(h) = 0: nodes h away (up to rounding) are no targets
+    return nodes[near], 1.0 - fluid_part[near]
+
+
+def _contains(boundary, mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
+    if isinstance(boundary, BoxBoundary):
+        return np.all((pts > boundary.min) & (pts < boundary.max), axis=1)
+    return mesh.contains(pts) if len(pts) else np.zeros(0, bool)

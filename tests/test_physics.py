@@ -28,12 +28,12 @@ def test_calm_start_next_to_walls():
     )
     walls = at[:, :2].any(1).astype(int) + at[:, 2:4].any(1) + at[:, 4]
     below_surface = x[:, 2] < hi[2] - 2 * d
-    face = (walls == 1) & below_surface
-    assert face.sum() > 100
-    assert np.abs(rho[face] - 1).max() < 0.02, "fluid next to a wall is not within 2 % of rho0"
-    # Nowhere overdense at t = 0: no start-up jet. (Edges and corners read 3-4.5 % below rho0.)
+    for n, where, least in ((1, "a face", 100), (2, "an edge", 20), (3, "a corner", 4)):
+        near = (walls == n) & below_surface
+        assert near.sum() >= least
+        assert np.abs(rho[near] - 1).max() < 0.02, f"fluid at {where} not within 2 % of rho0"
+    # Nowhere overdense at t = 0: no start-up jet.
     assert rho.max() < 1.02
-    assert rho[(walls >= 2) & below_surface].min() > 0.94
 
 
 def test_resting_block_in_tank():
