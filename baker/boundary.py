@@ -66,12 +66,18 @@ def load_boundary_mesh(
 
 def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
     """Any mesh trimesh reads, as one Trimesh; errors name the file and the key."""
+    if path.is_dir():
+        raise SceneError(None, key, f"{path} is a folder, not a mesh file")
     if not path.is_file():
         raise SceneError(None, key, f"mesh file not found: {path}")
     try:
         mesh = trimesh.load(path, force="mesh", process=True)
     except Exception as e:  # noqa: BLE001 - trimesh raises many types for a bad file
-        raise SceneError(None, key, f"cannot read mesh {path}: {e}") from None
+        # Its own message is often about the parser, not the file (a missing text-encoding module
+        # for a corrupt STL), so the user hears first that the file is not a readable mesh.
+        raise SceneError(
+            None, key, f"cannot read {path} as a {path.suffix or 'mesh'} mesh (corrupt?): {e}"
+        ) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise SceneError(None, key, f"{path} holds no triangles")
     return mesh
