@@ -206,7 +206,7 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
     """Stop a bake that has blown up, before it writes garbage."""
     x, v = sim.state.x, sim.state.v
     # The bounds, not st.dt: landing on a frame may shorten a step below them, harmlessly.
-    bound = min(st.cfl_bound, st.force_bound, sim.scene.time_step.dt_max)
+    bound = min(st.cfl_bound, st.force_bound, st.capillary_bound, sim.scene.time_step.dt_max)
     cause = None
     if not (np.isfinite(x).all() and np.isfinite(v).all()) or not math.isfinite(st.dt):
         cause = "positions or velocities became NaN or infinite"

@@ -215,8 +215,10 @@ class TimeStep(_Model):
         le=1,
     )
     capillary: Float = _param(
-        0.0,
-        "safety factor of the capillary bound dt <= capillary / omega_c (timestep.py); 0 disables",
+        1.0,
+        "safety factor of the capillary bound dt <= capillary / omega_c, omega_c the fastest "
+        "cohesion/curvature oscillation of the rest lattice (timestep.py); a fixed dt goes "
+        "unstable near omega_c dt = 2.5; 0 disables",
         "",
         ge=0,
         le=1,

@@ -36,6 +36,7 @@ class StepStats:
     force_bound: float  # s
     removed: int  # particles that left the domain in this step
     speed_after: float = 0.0  # m/s, fastest particle after the step, those removed included
+    capillary_bound: float = math.inf  # s, time_step.capillary / omega_c (inf when off)
 
     def as_json(self) -> dict:
         def num(x: float) -> float | None:
@@ -51,6 +52,7 @@ class StepStats:
             "n": self.n,
             "cfl_bound": num(self.cfl_bound),
             "force_bound": num(self.force_bound),
+            "capillary_bound": num(self.capillary_bound),
             "removed": self.removed,
         }
 
@@ -103,9 +105,10 @@ class Simulation:
             self.state = FluidState(
                 x=x, v=v, p=np.zeros(n), a_p=np.zeros((n, 3)), ids=np.arange(n, dtype=np.uint32)
             )
-        lattice_neighbours = _lattice_count(s.spacing, self.h)
+        tension = s.fluid.surface_tension
+        # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
         self.omega_capillary = timestep.capillary_frequency(
-            s.fluid.surface_tension.cohesion, self.mass, self.h, lattice_neighbours
+            tension.cohesion, tension.curvature, self.mass, self.rho0, self.h, self.mu, s.spacing
         )
 
     # -- one step ------------------------------------------------------------------------------
@@ -181,6 +184,7 @@ class Simulation:
             n=len(st.x),
             cfl_bound=size.cfl_bound,
             force_bound=size.force_bound,
+            capillary_bound=size.capillary_bound,
             removed=removed,
             speed_after=speed_after,
         )
@@ -261,10 +265,3 @@ class Simulation:
         out = np.empty_like(rho)
         out[order] = rho
         return out
-
-
-def _lattice_count(spacing: float, h: float) -> int:
-    n = int(np.ceil(h / spacing))
-    k = np.arange(-n, n + 1) * spacing
-    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
-    return int((np.linalg.norm(g, axis=1) <= h).sum() - 1)

@@ -1,10 +1,26 @@
 """Adaptive time steps, seed eqs. (8)-(10), landing exactly on output frame times.
 
 Deviation from the seed: eq. (9) prints lambda_f h / f_max, which has units of s^2; we use
-Monaghan's form lambda_f sqrt(h / a_max). An optional capillary bound (strong cohesion is stiff:
-the force bound alone lets Akinci's spline oscillate before accelerations grow large) limits dt to
-capillary / omega_c, where omega_c^2 = delta m n max|C'(r)| is the frequency of a particle held by
-n cohesion springs.
+Monaghan's form lambda_f sqrt(h / a_max).
+
+The capillary bound. Akinci's cohesion and curvature terms are explicit and stiff: a drop that has
+settled has small accelerations, so the force bound lets dt grow until the surface-tension
+oscillations go unstable (symplectic Euler needs omega dt < 2), and it only shrinks dt again once
+the drop has started to boil. The optional bound dt <= capillary / omega_c caps dt at a fixed
+fraction of that limit, where omega_c is the fastest surface-tension oscillation on the rest
+lattice (spacing, support h; computed once):
+
+    omega_c^2 = delta m sum_j |C'(r_j)|  +  chi mu (m / rho0) lambda_max
+
+The cohesion part counts every lattice neighbour j as a spring of stiffness delta m |C'(r_j)|
+(C' vanishes at the rest spacing h/2 itself, so the exact lattice linearisation would miss what a
+disordered fluid feels). lambda_max is the largest eigenvalue of the curvature term linearised on
+the lattice: for a displacement wave of wave vector q, a_i = -chi sum_j (n_i - n_j) with
+n_i = mu sum_k m/rho0 grad W_ik gives omega^2 = chi mu m/rho0 A(q) B(q), A = sum_j (1 - cos q.r_j),
+B = sum_j (1 - cos q.r_j) Hess W(r_j). Measured on a zero-gravity cube (bench/cohesion_dt.py), a
+fixed dt goes unstable at omega_c dt = 2.3-2.9 (cohesion 1-100, curvature 0-3 times cohesion; the
+symplectic Euler limit of one spring is 2), while the force bound alone lets a calm drop reach
+omega_c dt = 2.7-3.9. capillary = 1 keeps every such drop calm.
 """
 
 from __future__ import annotations
@@ -14,7 +30,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baker.reference import cohesion_c_np
 from baker.scene import TimeStep
 
 
@@ -26,13 +41,66 @@ class StepSize:
     capillary_bound: float  # s (inf when disabled)
 
 
-def capillary_frequency(cohesion: float, mass: float, h: float, neighbours: int) -> float:
-    """omega_c (1/s) of a particle held by `neighbours` cohesion springs of stiffness delta m C'."""
-    if cohesion <= 0:
-        return 0.0
-    r = np.linspace(1e-6 * h, h, 4001)
-    slope = np.abs(np.gradient(cohesion_c_np(r, h), r)).max()
-    return math.sqrt(cohesion * mass * neighbours * slope)
+def _lattice_neighbours(spacing: float, h: float) -> np.ndarray:
+    """Offsets (K,3) of the cubic lattice nodes within h of a node, the node itself excluded."""
+    n = int(np.ceil(h / spacing))
+    k = np.arange(-n, n + 1) * spacing
+    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    r = np.linalg.norm(g, axis=1)
+    return g[(r > 0) & (r <= h * (1 + 1e-9))]
+
+
+def cohesion_slope(r: np.ndarray, h: float) -> np.ndarray:
+    """dC/dr of Akinci's cohesion spline (kernels.cohesion_c): > 0 below h/2, < 0 above."""
+    r = np.asarray(r, float)
+    dt = 3.0 * (h - r) ** 2 * r**2 * (h - 2.0 * r)  # d/dr of (h - r)^3 r^3
+    base = 32.0 / (np.pi * h**9)
+    inside = (r > 0) & (r <= h)
+    return np.where(inside, np.where(r > 0.5 * h, base * dt, 2.0 * base * dt), 0.0)
+
+
+def _cubic_hessian(x: np.ndarray, h: float) -> np.ndarray:
+    """Hessians (K,3,3) of the cubic spline W at offsets x (K,3), 0 < |x| <= h."""
+    r = np.linalg.norm(x, axis=1)
+    q = r / h
+    sigma = 8.0 / (np.pi * h**3)
+    d1 = np.where(q <= 0.5, sigma * (18 * q**2 - 12 * q) / h, -6 * sigma * (1 - q) ** 2 / h)
+    d2 = np.where(q <= 0.5, sigma * (36 * q - 12) / h**2, 12 * sigma * (1 - q) / h**2)
+    u = x / r[:, None]
+    uu = u[:, :, None] * u[:, None, :]
+    return d2[:, None, None] * uu + (d1 / r)[:, None, None] * (np.eye(3) - uu)
+
+
+def curvature_eigenvalue(spacing: float, h: float, samples: int = 9) -> float:
+    """lambda_max (1/m^5) of the linearised curvature term on the rest lattice, per chi mu m/rho0:
+    the largest eigenvalue of A(q) B(q) over wave vectors q in [0, pi/spacing]^3."""
+    g = _lattice_neighbours(spacing, h)
+    hess = _cubic_hessian(g, h)
+    axis = np.linspace(0.0, np.pi / spacing, samples)
+    q = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    c = 1.0 - np.cos(q @ g.T)  # (Q,K)
+    b = np.einsum("qk,kab->qab", c, hess)
+    return float((c.sum(1)[:, None] * np.linalg.eigvalsh(b)).max())
+
+
+def capillary_frequency(
+    cohesion: float,
+    curvature: float,
+    mass: float,
+    rest_density: float,
+    h: float,
+    mu: float,
+    spacing: float,
+) -> float:
+    """omega_c (1/s), the fastest surface-tension oscillation on the rest lattice (module doc);
+    0 when both terms are off."""
+    omega2 = 0.0
+    if cohesion > 0:
+        slopes = np.abs(cohesion_slope(np.linalg.norm(_lattice_neighbours(spacing, h), axis=1), h))
+        omega2 += cohesion * mass * float(slopes.sum())
+    if curvature > 0:
+        omega2 += curvature * mu * mass / rest_density * curvature_eigenvalue(spacing, h)
+    return math.sqrt(omega2)
 
 
 def choose(
