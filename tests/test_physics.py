@@ -200,3 +200,21 @@ def test_dam_break_front_against_martin_moyce():
     errors = [abs(np.interp(T, h[:, 0], h[:, 1]) - Z) / Z for T, Z in MARTIN_MOYCE if 1 <= T <= 3]
     assert len(errors) == 8
     assert max(errors) < 0.15, errors
+
+
+def test_dam_break_example_never_leaks_at_a_coarse_resolution():
+    """examples/dam_break at r = 0.2 m (1,740 particles): the surge hits the far wall and climbs
+    it within 1.5 s; no particle ever leaves the 12 m x 12 m x 8 m box."""
+    path = ROOT / "examples/dam_break/scene.toml"
+    _, doc = scene_model.load(path, ["fluid.particle_radius=0.2", "scene.frames=[1, 37]"])
+    tank_lo, tank_hi = np.zeros(3), np.array([12.0, 12.0, 8.0])
+    fronts = []
+
+    def check(f, sim):
+        x = sim.state.x
+        assert np.all((x > tank_lo) & (x < tank_hi)), f"fluid left the tank by frame {f}"
+        fronts.append(x[:, 0].max())
+
+    sim, _ = simulate(doc, 36, path.parent, on_frame=check)
+    assert sim.state.removed == 0 and len(sim.state.x) == 1740
+    assert max(fronts) > 11.0, "the surge never reached the far wall"
