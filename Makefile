@@ -33,3 +33,5 @@ test: setup lint
 bench: setup
 	$(PY) bench/bake.py
 	$(PY) bench/mesh.py
+	$(PY) bench/memory.py
+	$(PY) bench/cohesion_dt.py
