@@ -34,7 +34,7 @@ class MemoryEstimate:
 
 
 def _box_count(lo, hi, spacing: float) -> int:
-    from baker.sources import _axis as lattice_axis
+    from baker.sources import lattice_axis
 
     return math.prod(len(lattice_axis(lo[c], hi[c], spacing)) for c in range(3))
 

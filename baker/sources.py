@@ -21,7 +21,7 @@ from baker.scene import BoxSource, MeshSource, Scene, SceneError, SphereSource
 WALL_GAP = 0.999
 
 
-def _axis(lo: float, hi: float, spacing: float) -> np.ndarray:
+def lattice_axis(lo: float, hi: float, spacing: float) -> np.ndarray:
     """Lattice nodes lo, lo + s, ..., one per spacing of the extent (the box's volume in particles).
 
     Anchored at the box's lower face: against a wall that node layer sits on the boundary particles
@@ -32,7 +32,7 @@ def _axis(lo: float, hi: float, spacing: float) -> np.ndarray:
 
 
 def box_lattice(lo, hi, spacing: float) -> np.ndarray:
-    axes = [_axis(lo[c], hi[c], spacing) for c in range(3)]
+    axes = [lattice_axis(lo[c], hi[c], spacing) for c in range(3)]
     return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
 
 
