@@ -8,6 +8,7 @@ and every `output.checkpoint_every` frames write checkpoint/state.npz (full prec
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import errno
@@ -210,8 +211,7 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
     cause = None
     if not (np.isfinite(x).all() and np.isfinite(v).all()) or not math.isfinite(st.dt):
         cause = "positions or velocities became NaN or infinite"
-    elif max(st.v_max, st.speed_after) > SANE_SPEED:
-        speed = max(st.v_max, st.speed_after)
+    elif (speed := max(st.v_max, st.speed_after)) > SANE_SPEED:
         cause = f"a particle moves at {speed:.3g} m/s (more than {SANE_SPEED:g} m/s)"
     elif sim.scene.time_step.mode == "adaptive" and bound < sim.scene.time_step.dt_min:
         cause = f"the time step fell to {bound:.3g} s, below time_step.dt_min"
@@ -282,7 +282,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             "scene.frames",
             f"--frames {write_from}:{write_to} lies outside the scene's frames {first}:{last}",
         )
-    memory.check_fits(scene, scene_path.parent, scene_path)
+    memory.check_fits(scene, scene_path)
     cache = resolve_cache(scene, scene_path, req.cache)
     sha = scene_model.scene_sha256(scene)
     manifest_file = cache / "manifest.json"
@@ -293,6 +293,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             f"the cache {cache} already exists: pass --resume to continue it, or run "
             f"`capilla free {cache} --all` to start over",
         )
+    created = not cache.exists()
     try:
         cache.mkdir(parents=True, exist_ok=True)
         probe = cache / f".write-test{cache_io.TMP_MARK}{os.getpid()}"
@@ -307,6 +308,18 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
 
         numba.set_num_threads(max(1, min(req.threads, numba.config.NUMBA_NUM_THREADS)))
 
+    try:
+        return _bake_locked(req, scene, scene_path, cache, sha, write_from, write_to, warn)
+    except SceneError:
+        if created:
+            with contextlib.suppress(OSError):
+                cache.rmdir()  # a scene refused before any file was written leaves no folder
+        raise
+
+
+def _bake_locked(req, scene, scene_path, cache, sha, write_from, write_to, warn) -> dict:
+    first, last = scene.scene.frames
+    manifest_file = cache / "manifest.json"
     with CacheLock(cache, warn):
         cache_io.remove_temporaries(cache)
         resumable = checkpoint_path(cache).exists()

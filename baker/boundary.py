@@ -8,7 +8,7 @@ Deviations from Akinci 2012 (scale = 1, no further correction), both made becaus
 next to a wall must read rho0 at t = 0 (a calm start):
 - `wall_volume_scale`: with one layer of boundary particles, fluid on the lattice one spacing from a
   flat wall reads 1.06 rho0 with scale 1, so every bake would start with a push off the walls. The
-  factor (0.71 for h = 4r and wall spacing 2r) gives exactly rho0 there; sources.py keeps fluid that
+  factor (0.70 for h = 4r and wall spacing 2r) gives exactly rho0 there; sources.py keeps fluid that
   far from boundary particles. A scale made for fluid at half a spacing (0.22) was rejected: the
   wall's density gradient became too weak to hold a resting block, which fell through the floor.
 - `calibrate_volumes`: one global factor leaves concave edges 1-3.5 % and corners 5 % below rho0,
@@ -231,7 +231,6 @@ def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) 
     from baker.reference import cubic_w_np
 
     position, h = grid.sorted_points, scene.support_radius
-    lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     tree = cKDTree(position)
     rows, wants = [], []
     for i, (b, mesh) in enumerate(zip(scene.boundary, meshes, strict=True)):
@@ -239,8 +238,6 @@ def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) 
             continue
         anchor = np.array(b.min, float) if isinstance(b, BoxBoundary) else mesh.bounds[0]
         x, want = lattice_targets(scene, meshes, tree, normal, object_index, i, anchor)
-        in_domain = np.all((x > lo) & (x < hi), axis=1)  # as sources.py keeps fluid
-        x, want = x[in_domain], want[in_domain]
         lists = NeighbourLists(x, grid, h)
         pair = np.repeat(np.arange(len(x)), np.diff(lists.start))
         w = cubic_w_np(np.linalg.norm(x[pair] - position[lists.nbr], axis=1), h)
@@ -295,7 +292,9 @@ def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anc
         inside = np.zeros(len(nodes), bool)
         inside[test & in_box] = _contains(b, mesh, nodes[test & in_box])
         keep[test] = inside[test] if b.inside else ~inside[test]
-    nodes, dist = np.ascontiguousarray(nodes[keep]), dist[keep]
+    lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
+    keep &= np.all((nodes > lo) & (nodes < hi), axis=1)  # as sources.py keeps fluid
+    nodes, nearest, dist = np.ascontiguousarray(nodes[keep]), nearest[keep], dist[keep]
     if len(nodes) == 0:
         return nodes, np.zeros(0)
     fgrid = NeighbourGrid(nodes, h)
@@ -303,7 +302,10 @@ def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anc
     fluid_part[fgrid.order] = boundary_volume_sums(
         fgrid.sorted_points, fgrid.cell_start, fgrid.origin, fgrid.dims, h
     ) / lattice_sum_w(spacing, h)
-    near = dist < (1 - 1e-9) * h  # W(h) = 0: nodes h away (up to rounding) are no targets
+    # W(h) = 0: nodes h away (up to rounding) are no targets. Nodes nearest another boundary are
+    # left to that boundary's own lattice: near the edge of this one's blocks their neighbourhood
+    # is cut off, so their fluid share would read low.
+    near = (dist < (1 - 1e-9) * h) & (object_index[nearest] == owner)
     return nodes[near], 1.0 - fluid_part[near]
 
 

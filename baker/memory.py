@@ -53,11 +53,15 @@ def _fluid_count(scene: Scene, scene_dir: Path) -> int:
 
 
 def _boundary_count(scene: Scene, scene_dir: Path) -> int:
-    s = scene.spacing
+    """From the area of each boundary; a box is clipped to the domain (plus h), as boundary.py
+    keeps only the particles fluid can reach. Meshes count whole (an overestimate for a mesh
+    larger than the domain)."""
+    s, h = scene.spacing, scene.support_radius
+    lo, hi = np.array(scene.scene.domain.min) - h, np.array(scene.scene.domain.max) + h
     area = 0.0
     for i, b in enumerate(scene.boundary):
         if isinstance(b, BoxBoundary):
-            e = np.subtract(b.max, b.min)
+            e = np.clip(np.minimum(b.max, hi) - np.maximum(b.min, lo), 0.0, None)
             area += 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2])
         else:
             area += _mesh(scene_dir / b.path, f"boundary[{i}].path").area
@@ -77,26 +81,45 @@ def estimate(scene: Scene, scene_dir: Path) -> MemoryEstimate:
     return MemoryEstimate(nf, nb, BASE_BYTES + FLUID_BYTES * nf + BOUNDARY_BYTES * nb)
 
 
-def available_bytes() -> float:
-    """The machine's physical memory, or the container's limit (cgroup v2 or v1) when lower."""
-    total = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    for limit_file in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(limit_file).read_text().strip()
-        except OSError:
-            continue
+def memory_limit_bytes() -> float:
+    """The machine's physical memory, or the memory limit of this process's cgroup (v2, or v1)
+    when lower: a farm job or container may get less than the machine has."""
+    limit = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    for text in _cgroup_limits():
         if text.isdigit():
-            total = min(total, float(text))
-    return total
+            limit = min(limit, float(text))
+    return limit
 
 
-def check_fits(scene: Scene, scene_dir: Path, scene_path: Path) -> MemoryEstimate:
+def _cgroup_limits():
+    root = Path("/sys/fs/cgroup")
+    try:
+        lines = Path("/proc/self/cgroup").read_text().splitlines()
+    except OSError:
+        lines = []
+    for line in lines:
+        _, controllers, path = line.split(":", 2)
+        if controllers in ("", "memory"):  # v2 unified hierarchy, or the v1 memory controller
+            name, folder = (
+                ("memory.max", root)
+                if controllers == ""
+                else ("memory.limit_in_bytes", root / "memory")
+            )
+            here = Path(path.lstrip("/"))
+            for level in [here, *here.parents]:  # every ancestor's limit applies too
+                try:
+                    yield (folder / level / name).read_text().strip()
+                except OSError:
+                    continue
+
+
+def check_fits(scene: Scene, scene_path: Path) -> MemoryEstimate:
     """Refuse (SceneError, exit 2) a scene that needs more memory than the machine has."""
     try:
-        need = estimate(scene, scene_dir)
+        need = estimate(scene, scene_path.parent)
     except SceneError as e:  # mesh errors know the key, not the file
         raise SceneError(scene_path, e.key, e.problem) from None
-    have = available_bytes()
+    have = memory_limit_bytes()
     if need.bytes > have:
         raise SceneError(
             scene_path,

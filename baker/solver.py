@@ -15,7 +15,7 @@ import numpy as np
 from baker import passes, timestep
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.grid import NeighbourGrid, NeighbourLists
-from baker.scene import Scene
+from baker.scene import Scene, SceneError
 from baker.sources import initial_fluid
 
 # Collision safety net (passes.keep_out_of_solids): the nearest a particle may come to a boundary
@@ -35,8 +35,8 @@ class StepStats:
     cfl_bound: float  # s
     force_bound: float  # s
     removed: int  # particles that left the domain in this step
-    speed_after: float = 0.0  # m/s, fastest particle after the step, those removed included
-    capillary_bound: float = math.inf  # s, time_step.capillary / omega_c (inf when off)
+    speed_after: float  # m/s, fastest particle after the step, those removed included
+    capillary_bound: float  # s, time_step.capillary / omega_c (inf when off)
 
     def as_json(self) -> dict:
         def num(x: float) -> float | None:
@@ -110,6 +110,17 @@ class Simulation:
         self.omega_capillary = timestep.capillary_frequency(
             tension.cohesion, tension.curvature, self.mass, self.rho0, self.h, self.mu, s.spacing
         )
+        ts = s.time_step
+        if ts.mode == "adaptive" and ts.capillary > 0 and self.omega_capillary > 0:
+            bound = ts.capillary / self.omega_capillary
+            if bound < ts.dt_min:
+                raise SceneError(
+                    None,
+                    "time_step.capillary",
+                    f"the capillary bound ({bound:.3g} s for this surface tension and particle "
+                    f"size) is below time_step.dt_min ({ts.dt_min:g} s), so every step would "
+                    "count as unstable: lower dt_min or the surface tension coefficients",
+                )
 
     # -- one step ------------------------------------------------------------------------------
 

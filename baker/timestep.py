@@ -6,7 +6,7 @@ Monaghan's form lambda_f sqrt(h / a_max).
 The capillary bound. Akinci's cohesion and curvature terms are explicit and stiff: a drop that has
 settled has small accelerations, so the force bound lets dt grow until the surface-tension
 oscillations go unstable (symplectic Euler needs omega dt < 2), and it only shrinks dt again once
-the drop has started to boil. The optional bound dt <= capillary / omega_c caps dt at a fixed
+the drop has started to boil. The bound dt <= capillary / omega_c (on by default) caps dt at a fixed
 fraction of that limit, where omega_c is the fastest surface-tension oscillation on the rest
 lattice (spacing, support h; computed once):
 
@@ -53,10 +53,10 @@ def _lattice_neighbours(spacing: float, h: float) -> np.ndarray:
 def cohesion_slope(r: np.ndarray, h: float) -> np.ndarray:
     """dC/dr of Akinci's cohesion spline (kernels.cohesion_c): > 0 below h/2, < 0 above."""
     r = np.asarray(r, float)
-    dt = 3.0 * (h - r) ** 2 * r**2 * (h - 2.0 * r)  # d/dr of (h - r)^3 r^3
+    slope = 3.0 * (h - r) ** 2 * r**2 * (h - 2.0 * r)  # d/dr of (h - r)^3 r^3
     base = 32.0 / (np.pi * h**9)
     inside = (r > 0) & (r <= h)
-    return np.where(inside, np.where(r > 0.5 * h, base * dt, 2.0 * base * dt), 0.0)
+    return np.where(inside, np.where(r > 0.5 * h, base * slope, 2.0 * base * slope), 0.0)
 
 
 def _cubic_hessian(x: np.ndarray, h: float) -> np.ndarray:

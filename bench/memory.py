@@ -97,7 +97,7 @@ def main() -> None:
         print(json.dumps(row), flush=True)
     if not args.no_checkpoint:
         print(json.dumps({"checkpoint": checkpoint_timing()}), flush=True)
-    print(f"machine memory: {memory.available_bytes() / 2**30:.1f} GiB")
+    print(f"machine memory: {memory.memory_limit_bytes() / 2**30:.1f} GiB")
 
 
 if __name__ == "__main__":

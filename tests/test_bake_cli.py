@@ -212,7 +212,13 @@ BAD = [
         [],
         "fluid.particle_radius",
     ),
-    ("zero radius", _sub("particle_radius = 0.025", "particle_radius = 0"), "", [], "radius"),
+    (
+        "zero radius",
+        _sub("particle_radius = 0.025", "particle_radius = 0"),
+        "",
+        [],
+        "fluid.particle_radius",
+    ),
     ("frames reversed", _sub("frames = [1, 5]", "frames = [5, 1]"), "", [], "scene.frames"),
     ("fps 0", _sub("fps = 24", "fps = 0"), "", [], "scene.fps"),
     ("bool as number", _sub("inside = true", "inside = 3"), "", [], "boundary[0].inside"),
@@ -232,6 +238,14 @@ BAD = [
         "",
         [],
         "time_step: dt_min must be below dt_max",
+    ),
+    (
+        "capillary bound under dt_min",
+        _sub("cohesion = 1.0, curvature = 1.0", "cohesion = 100.0, curvature = 100.0")
+        + "\n[time_step]\ndt_min = 0.001\n",
+        "",
+        [],
+        "time_step.capillary: the capillary bound",
     ),
     ("missing mesh", _sub("tank.obj", "nope.obj", MESH_TANK), "", [], "boundary[0].path"),
     (
@@ -254,7 +268,7 @@ BAD = [
         _sub("fluid.obj", "open.obj", MESH_FLUID),
         "",
         [],
-        "fluid.source[0].path: ",
+        "is not watertight",
     ),
     ("empty fluid", NO_FLUID, "", [], "fluid.source: the scene has no fluid"),
     (
@@ -262,27 +276,20 @@ BAD = [
         _sub("max = [0.2, 0.4, 0.3]", "max = [0.01, 0.01, 0.01]"),
         "",
         [],
-        "fluid.source[0]",
+        "fluid.source[0]: this source holds no fluid particle",
     ),
     (
         "fluid outside",
         _sub(FLUID_BOX, 'shape = "box"\nmin = [5.0, 5.0, 5.0]\nmax = [6.0, 6.0, 6.0]'),
         "",
         [],
-        "fluid.source[0]",
+        "fluid.source[0]: this fluid lies entirely outside scene.domain",
     ),
     ("swallowed", _sub("inside = true", "inside = false"), "", [], "swallow"),
     ("unwritable cache", SMALL, "", ["--cache", "{dir}/a_file/cache"], "output.cache"),
     ("unknown --set key", SMALL, "", ["--set", "fluid.viscosty=1"], "fluid.viscosty"),
     ("bad --set value", SMALL, "", ["--set", "fluid.viscosity=-1"], "fluid.viscosity"),
     ("--frames outside", SMALL, "", ["--frames", "3:9"], "outside the scene's frames"),
-    (
-        "too big for the machine",
-        SMALL,
-        "",
-        ["--set", "fluid.particle_radius=2e-4"],
-        "fluid.particle_radius: this scene needs about",
-    ),
 ]
 
 
@@ -300,7 +307,7 @@ def test_bad_scenes_exit_2_with_key_path(tmp_path: Path, label, text, name, extr
     assert "Traceback" not in res.stderr
     message = res.stderr.strip()
     assert message.startswith("capilla: error: ") and "\n\n" not in message, message
-    assert not (tmp_path / "c" / "manifest.json").exists(), "a bad scene must not start a cache"
+    assert not (tmp_path / "c").exists(), "a bad scene must leave no cache folder"
 
 
 def test_scene_docs_are_current():

@@ -77,18 +77,40 @@ def wait_until(condition, proc: subprocess.Popen, timeout: float = 120.0) -> Non
         time.sleep(0.005)
 
 
-def plant_pipe(path: Path) -> int:
+def plant_pipe(path: Path, proc: subprocess.Popen) -> tuple[int, int]:
     """A FIFO at `path` with a one-page buffer, opened for reading but never read: a writer of a
-    longer file blocks after its first page. Returns the reading fd."""
+    longer file blocks after its first page. Returns the reading fd and the pipe's size."""
+    deadline = time.monotonic() + 60
     while True:
         try:
             os.mkfifo(path)
             break
-        except FileExistsError:  # the bake is writing that very file now: wait for its rename
-            time.sleep(0.001)
+        except FileExistsError:  # the bake is writing that very file now: let it finish
+            proc.send_signal(signal.SIGCONT)
+            time.sleep(0.002)
+            proc.send_signal(signal.SIGSTOP)
+            assert time.monotonic() < deadline and proc.poll() is None
     reader = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
-    fcntl.fcntl(reader, fcntl.F_SETPIPE_SZ, PIPE_PAGE)
-    return reader
+    return reader, fcntl.fcntl(reader, fcntl.F_SETPIPE_SZ, PIPE_PAGE)
+
+
+def frozen(proc: subprocess.Popen):
+    """SIGSTOP the bake for the body of a `with`, so that a trap is laid for a write it has not
+    begun (the test would race a running bake otherwise), then SIGCONT."""
+
+    class Frozen:
+        def __enter__(self):
+            proc.send_signal(signal.SIGSTOP)
+            return self
+
+        def __exit__(self, *exc):
+            proc.send_signal(signal.SIGCONT)
+
+    return Frozen()
+
+
+def temporary(final: Path, proc: subprocess.Popen) -> Path:
+    return final.with_name(f"{final.name}{cache_io.TMP_MARK}{proc.pid}")
 
 
 def bytes_in_pipe(fd: int) -> int:
@@ -120,25 +142,30 @@ def resume_and_compare(scene: Path, cache: Path, reference: Path) -> str:
 def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tmp_path, target):
     cache = tmp_path / "cache"
     proc = start_bake(scene_file, cache)
-    wait_until(lambda: cache_io.particles_path(cache, 2).exists(), proc)
-    final = (
-        cache_io.particles_path(cache, 4)
-        if target == "frame"
-        else bake_module.checkpoint_path(cache)
-    )
-    pipe = final.with_name(f"{final.name}{cache_io.TMP_MARK}{proc.pid}")
-    reader = plant_pipe(pipe)
+    wait_until(lambda: bake_module.checkpoint_path(cache).exists(), proc)  # written after frame 1
+    with frozen(proc):
+        # Two frames ahead: the next one may be in its write already.
+        frame = cache_io.baked_frames(cache)[-1] + 2
+        assert frame <= 5, "the bake ran ahead of the test"
+        final = (
+            cache_io.particles_path(cache, frame)
+            if target == "frame"
+            else bake_module.checkpoint_path(cache)
+        )
+        reader, pipe_size = plant_pipe(temporary(final, proc), proc)
     try:
-        wait_until(lambda: bytes_in_pipe(reader) >= PIPE_PAGE, proc)  # blocked mid-write
+        size = bake_module.checkpoint_path(reference).stat().st_size
+        if target == "frame":
+            size = cache_io.particles_path(reference, frame).stat().st_size
+        assert size > pipe_size, "the file would fit in the pipe: nothing half-written"
+        wait_until(lambda: bytes_in_pipe(reader) >= pipe_size, proc)  # blocked mid-write
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     finally:
         os.close(reader)
     done = cache_io.baked_frames(cache)
     if target == "frame":
-        assert done == [1, 2, 3]
-    else:  # the checkpoint after frame 2 or after frame 3
-        assert done in ([1, 2], [1, 2, 3])
+        assert done == list(range(1, frame))
     assert_cache_readable(cache, done)
     _, next_frame, _, _ = bake_module.read_checkpoint(cache)  # the last whole checkpoint loads
     assert next_frame <= done[-1] + 1
@@ -148,14 +175,16 @@ def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tm
 def test_full_disk_stops_with_status_3_and_resumes(scene_file, reference, tmp_path):
     cache = tmp_path / "cache"
     proc = start_bake(scene_file, cache)
-    wait_until(lambda: cache_io.particles_path(cache, 2).exists(), proc)
-    final = cache_io.particles_path(cache, 4)
-    final.with_name(f"{final.name}{cache_io.TMP_MARK}{proc.pid}").symlink_to("/dev/full")
+    wait_until(lambda: cache_io.particles_path(cache, 1).exists(), proc)
+    with frozen(proc):
+        frame = cache_io.baked_frames(cache)[-1] + 2
+        assert frame <= 5, "the bake ran ahead of the test"
+        temporary(cache_io.particles_path(cache, frame), proc).symlink_to("/dev/full")
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 3, err
-    assert "disk is full" in err and "frame 4" in err and "--resume" in err
+    assert "disk is full" in err and f"frame {frame}" in err and "--resume" in err
     assert "Traceback" not in err
-    assert_cache_readable(cache, [1, 2, 3])
+    assert_cache_readable(cache, list(range(1, frame)))
     resume_and_compare(scene_file, cache, reference)
 
 
