@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import reference_sph as ref
 from conftest import ROOT
+from physics_util import principal_axis_ratio
 
 from baker import scene as scene_model
 from baker import timestep
@@ -53,9 +54,7 @@ def run(sim: Simulation):
 
 def shape(x: np.ndarray) -> tuple[float, float]:
     """(principal-axis ratio, largest distance from the centroid in m)."""
-    c = x - x.mean(axis=0)
-    ev = np.linalg.eigvalsh(c.T @ c / len(x))
-    return float(np.sqrt(ev.min() / ev.max())), float(np.linalg.norm(c, axis=1).max())
+    return principal_axis_ratio(x), float(np.linalg.norm(x - x.mean(axis=0), axis=1).max())
 
 
 def test_bound_is_off_without_surface_tension_or_capillary():
