@@ -290,7 +290,7 @@ def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anc
         test = keep & (object_index[nearest] != i)
         in_box = np.all((nodes > mesh.bounds[0]) & (nodes < mesh.bounds[1]), axis=1)
         inside = np.zeros(len(nodes), bool)
-        inside[test & in_box] = _contains(b, mesh, nodes[test & in_box])
+        inside[test & in_box] = contains(b, mesh, nodes[test & in_box])
         keep[test] = inside[test] if b.inside else ~inside[test]
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     keep &= np.all((nodes > lo) & (nodes < hi), axis=1)  # as sources.py keeps fluid
@@ -309,7 +309,8 @@ def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anc
     return nodes[near], 1.0 - fluid_part[near]
 
 
-def _contains(boundary, mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
+def contains(boundary, mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
+    """Which points lie inside the boundary: exact for a box, by trimesh for a mesh."""
     if isinstance(boundary, BoxBoundary):
         return np.all((pts > boundary.min) & (pts < boundary.max), axis=1)
     return mesh.contains(pts) if len(pts) else np.zeros(0, bool)

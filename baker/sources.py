@@ -13,7 +13,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from baker.boundary import BoundarySet, load_mesh
+from baker.boundary import BoundarySet, contains, load_mesh
 from baker.scene import BoxSource, MeshSource, Scene, SceneError, SphereSource
 
 # Fluid nearer than this (in spacings) to a boundary particle is dropped: the boundary volumes are
@@ -66,12 +66,6 @@ def fill_source(source, scene_dir: Path, spacing: float, key: str) -> np.ndarray
     return mesh_lattice(mesh, spacing)
 
 
-def _inside(mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
-    if len(pts) == 0:
-        return np.zeros(0, bool)
-    return mesh.contains(pts)
-
-
 def initial_fluid(
     scene: Scene, scene_dir: Path, boundary: BoundarySet
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -93,7 +87,7 @@ def initial_fluid(
     v = np.concatenate(vs)
     keep = np.ones(len(x), bool)
     for mesh, b in zip(boundary.meshes, scene.boundary, strict=True):
-        inside = _inside(mesh, x)
+        inside = contains(b, mesh, x)
         keep &= inside if b.inside else ~inside
     if boundary.count and keep.any():
         dist, _ = cKDTree(boundary.position).query(x, distance_upper_bound=spacing)
