@@ -308,19 +308,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
 
         numba.set_num_threads(max(1, min(req.threads, numba.config.NUMBA_NUM_THREADS)))
 
-    try:
-        return _bake_locked(req, scene, scene_path, cache, sha, write_from, write_to, warn)
-    except SceneError:
-        if created:
-            with contextlib.suppress(OSError):
-                cache.rmdir()  # a scene refused before any file was written leaves no folder
-        raise
-
-
-def _bake_locked(req, scene, scene_path, cache, sha, write_from, write_to, warn) -> dict:
-    first, last = scene.scene.frames
-    manifest_file = cache / "manifest.json"
-    with CacheLock(cache, warn):
+    with _removed_if_refused(cache, created), CacheLock(cache, warn):
         cache_io.remove_temporaries(cache)
         resumable = checkpoint_path(cache).exists()
         if req.resume and manifest_file.exists() and not resumable:
@@ -350,6 +338,18 @@ def _bake_locked(req, scene, scene_path, cache, sha, write_from, write_to, warn)
             (cache / "stats.jsonl").unlink(missing_ok=True)
             next_frame, acc = first, FrameAccumulator()
         return _run_frames(sim, req, cache, manifest, next_frame, write_from, write_to, acc, sha)
+
+
+@contextlib.contextmanager
+def _removed_if_refused(cache: Path, created: bool):
+    """A scene refused (SceneError) before any file was written leaves no cache folder behind."""
+    try:
+        yield
+    except SceneError:
+        if created:
+            with contextlib.suppress(OSError):
+                cache.rmdir()  # only if empty: never a file that was baked
+        raise
 
 
 def _scene_change_message(manifest: dict, scene: Scene) -> str:

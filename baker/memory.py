@@ -18,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from baker.boundary import load_mesh
 from baker.scene import BoxBoundary, BoxSource, Scene, SceneError, SphereSource
+from baker.sources import lattice_axis
 
 BASE_BYTES = 250e6
 FLUID_BYTES = 3000.0  # per fluid particle
@@ -34,8 +36,6 @@ class MemoryEstimate:
 
 
 def _box_count(lo, hi, spacing: float) -> int:
-    from baker.sources import lattice_axis
-
     return math.prod(len(lattice_axis(lo[c], hi[c], spacing)) for c in range(3))
 
 
@@ -48,7 +48,7 @@ def _fluid_count(scene: Scene, scene_dir: Path) -> int:
         elif isinstance(src, SphereSource):
             n += int(4.0 / 3.0 * math.pi * src.radius**3 / s**3)
         else:
-            n += int(abs(_mesh(scene_dir / src.path, f"fluid.source[{i}].path").volume) / s**3)
+            n += int(abs(load_mesh(scene_dir / src.path, f"fluid.source[{i}].path").volume) / s**3)
     return n
 
 
@@ -64,14 +64,8 @@ def _boundary_count(scene: Scene, scene_dir: Path) -> int:
             e = np.clip(np.minimum(b.max, hi) - np.maximum(b.min, lo), 0.0, None)
             area += 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2])
         else:
-            area += _mesh(scene_dir / b.path, f"boundary[{i}].path").area
+            area += load_mesh(scene_dir / b.path, f"boundary[{i}].path").area
     return int(SAMPLING_OVERHEAD * area / s**2)
-
-
-def _mesh(path: Path, key: str):
-    from baker.boundary import load_mesh
-
-    return load_mesh(path, key)
 
 
 def estimate(scene: Scene, scene_dir: Path) -> MemoryEstimate:

@@ -14,6 +14,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from baker.boundary import BoundarySet, contains, load_mesh
+from baker.reference import lattice_offsets
 from baker.scene import BoxSource, MeshSource, Scene, SceneError, SphereSource
 
 # Fluid nearer than this (in spacings) to a boundary particle is dropped: the boundary volumes are
@@ -37,10 +38,7 @@ def box_lattice(lo, hi, spacing: float) -> np.ndarray:
 
 
 def sphere_lattice(center, radius: float, spacing: float) -> np.ndarray:
-    n = int(np.ceil(radius / spacing))
-    k = np.arange(-n, n + 1) * spacing
-    pts = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
-    return pts[np.linalg.norm(pts, axis=1) <= radius] + np.asarray(center, float)
+    return lattice_offsets(spacing, radius) + np.asarray(center, float)
 
 
 def mesh_lattice(mesh: trimesh.Trimesh, spacing: float) -> np.ndarray:

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from baker.reference import cohesion_slope_np, cubic_hessian_np, lattice_offsets
 from baker.scene import TimeStep
 
 
@@ -43,39 +44,15 @@ class StepSize:
 
 def _lattice_neighbours(spacing: float, h: float) -> np.ndarray:
     """Offsets (K,3) of the cubic lattice nodes within h of a node, the node itself excluded."""
-    n = int(np.ceil(h / spacing))
-    k = np.arange(-n, n + 1) * spacing
-    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
-    r = np.linalg.norm(g, axis=1)
-    return g[(r > 0) & (r <= h * (1 + 1e-9))]
-
-
-def cohesion_slope(r: np.ndarray, h: float) -> np.ndarray:
-    """dC/dr of Akinci's cohesion spline (kernels.cohesion_c): > 0 below h/2, < 0 above."""
-    r = np.asarray(r, float)
-    slope = 3.0 * (h - r) ** 2 * r**2 * (h - 2.0 * r)  # d/dr of (h - r)^3 r^3
-    base = 32.0 / (np.pi * h**9)
-    inside = (r > 0) & (r <= h)
-    return np.where(inside, np.where(r > 0.5 * h, base * slope, 2.0 * base * slope), 0.0)
-
-
-def _cubic_hessian(x: np.ndarray, h: float) -> np.ndarray:
-    """Hessians (K,3,3) of the cubic spline W at offsets x (K,3), 0 < |x| <= h."""
-    r = np.linalg.norm(x, axis=1)
-    q = r / h
-    sigma = 8.0 / (np.pi * h**3)
-    d1 = np.where(q <= 0.5, sigma * (18 * q**2 - 12 * q) / h, -6 * sigma * (1 - q) ** 2 / h)
-    d2 = np.where(q <= 0.5, sigma * (36 * q - 12) / h**2, 12 * sigma * (1 - q) / h**2)
-    u = x / r[:, None]
-    uu = u[:, :, None] * u[:, None, :]
-    return d2[:, None, None] * uu + (d1 / r)[:, None, None] * (np.eye(3) - uu)
+    g = lattice_offsets(spacing, h * (1 + 1e-9))
+    return g[np.linalg.norm(g, axis=1) > 0]
 
 
 def curvature_eigenvalue(spacing: float, h: float, samples: int = 9) -> float:
     """lambda_max (1/m^5) of the linearised curvature term on the rest lattice, per chi mu m/rho0:
     the largest eigenvalue of A(q) B(q) over wave vectors q in [0, pi/spacing]^3."""
     g = _lattice_neighbours(spacing, h)
-    hess = _cubic_hessian(g, h)
+    hess = cubic_hessian_np(g, h)
     axis = np.linspace(0.0, np.pi / spacing, samples)
     q = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
     c = 1.0 - np.cos(q @ g.T)  # (Q,K)
@@ -96,7 +73,8 @@ def capillary_frequency(
     0 when both terms are off."""
     omega2 = 0.0
     if cohesion > 0:
-        slopes = np.abs(cohesion_slope(np.linalg.norm(_lattice_neighbours(spacing, h), axis=1), h))
+        r = np.linalg.norm(_lattice_neighbours(spacing, h), axis=1)
+        slopes = np.abs(cohesion_slope_np(r, h))
         omega2 += cohesion * mass * float(slopes.sum())
     if curvature > 0:
         omega2 += curvature * mu * mass / rest_density * curvature_eigenvalue(spacing, h)

@@ -32,6 +32,19 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "examples/cube_to_sphere/scene.toml"
 
 
+def cube(c: float, curvature: float, overrides: list[str]):
+    """The zero-gravity cube with cohesion c and the given curvature, ready to step."""
+    from baker import scene as scene_model
+    from baker.solver import Simulation
+
+    tension = [
+        f"fluid.surface_tension.cohesion={c}",
+        f"fluid.surface_tension.curvature={curvature}",
+    ]
+    scene, _ = scene_model.load(SCENE, tension + overrides)
+    return Simulation(scene, SCENE.parent)
+
+
 def run(
     c: float,
     capillary: float,
@@ -43,13 +56,8 @@ def run(
 ):
     import numpy as np
 
-    from baker import scene as scene_model
-    from baker.solver import Simulation
-
     frames = round(sim_time * fps)
     overrides = [
-        f"fluid.surface_tension.cohesion={c}",
-        f"fluid.surface_tension.curvature={c if curvature is None else curvature}",
         f"scene.fps={fps}",
         f"scene.frames=[1, {frames + 1}]",
         f"time_step.dt_max={dt_max}",
@@ -57,8 +65,8 @@ def run(
     ]
     if fixed_dt is not None:
         overrides += ['time_step.mode="fixed"', f"time_step.dt={fixed_dt}"]
-    scene, _ = scene_model.load(SCENE, overrides)
-    sim = Simulation(scene, SCENE.parent)
+    sim = cube(c, c if curvature is None else curvature, overrides)
+    scene = sim.scene
     n0 = len(sim.state.x)
     steps, late = [], []  # late: (kinetic energy, fastest particle) per frame, second half
     t0 = time.perf_counter()
@@ -107,7 +115,7 @@ def critical(c: float, curvature: float, sim_time: float) -> tuple[float, float]
     """(stable, unstable) omega_c dt of a fixed dt: bisection on the steps per 0.25 s frame, a
     run being unstable when it loses particles or its late kinetic energy is 3x the reference's."""
     frame = 0.25
-    omega = run(c, 0.0, frame, 1.0, fps=1 / frame, curvature=curvature)["omega_c"]
+    omega = cube(c, curvature, []).omega_capillary
 
     def energy(steps: int) -> float:
         return run(c, 0.0, sim_time, 1.0, frame / steps, 1 / frame, curvature)["ke"]
@@ -140,8 +148,8 @@ def main() -> None:
     factors = [float(c) for c in args.capillary.split(",")]
     rows = []
     for c in coefficients:
-        probe = run(c, 0.0, 1 / 24, args.dt_max)
-        ref = run(c, 0.0, args.time, args.dt_max, fixed_dt=0.5 / probe["omega_c"])
+        omega = cube(c, c, []).omega_capillary
+        ref = run(c, 0.0, args.time, args.dt_max, fixed_dt=0.5 / omega)
         print(f"c={c:g} reference dt={ref['dt_mean'] * 1e3:.3f} ms: {ref}", file=sys.stderr)
         for cap in factors:
             r = run(c, cap, args.time, args.dt_max)

@@ -17,6 +17,7 @@ from physics_util import principal_axis_ratio
 from baker import scene as scene_model
 from baker import timestep
 from baker.boundary import lattice_sum_w
+from baker.reference import cohesion_slope_np
 from baker.solver import Simulation
 
 CUBE = ROOT / "examples/cube_to_sphere/scene.toml"
@@ -80,9 +81,9 @@ def test_omega_c_adds_the_two_terms_and_scales_with_their_coefficients():
     )
     # cohesion: 12 neighbours at sqrt(2) s and 8 at sqrt(3) s are springs; C' = 0 at s and at h
     r = np.array([0.1 * math.sqrt(2)] * 12 + [0.1 * math.sqrt(3)] * 8)
-    assert coh**2 == pytest.approx(np.abs(timestep.cohesion_slope(r, 0.2)).sum())
+    assert coh**2 == pytest.approx(np.abs(cohesion_slope_np(r, 0.2)).sum())
     grid = np.linspace(1e-4, 0.2, 20001)
-    slope = timestep.cohesion_slope(grid, 0.2)
+    slope = cohesion_slope_np(grid, 0.2)
     numeric = np.gradient(ref.cohesion_c_np(grid, 0.2), grid)
     assert np.abs(slope - numeric)[2:-2].max() < 1e-4 * np.abs(slope).max()
 

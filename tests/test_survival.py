@@ -10,6 +10,7 @@ linked in at the temporary's name.
 from __future__ import annotations
 
 import array
+import contextlib
 import fcntl
 import json
 import os
@@ -94,19 +95,15 @@ def plant_pipe(path: Path, proc: subprocess.Popen) -> tuple[int, int]:
     return reader, fcntl.fcntl(reader, fcntl.F_SETPIPE_SZ, PIPE_PAGE)
 
 
+@contextlib.contextmanager
 def frozen(proc: subprocess.Popen):
     """SIGSTOP the bake for the body of a `with`, so that a trap is laid for a write it has not
     begun (the test would race a running bake otherwise), then SIGCONT."""
-
-    class Frozen:
-        def __enter__(self):
-            proc.send_signal(signal.SIGSTOP)
-            return self
-
-        def __exit__(self, *exc):
-            proc.send_signal(signal.SIGCONT)
-
-    return Frozen()
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        yield
+    finally:
+        proc.send_signal(signal.SIGCONT)
 
 
 def temporary(final: Path, proc: subprocess.Popen) -> Path:
@@ -127,12 +124,16 @@ def assert_cache_readable(cache: Path, frames: list[int]) -> None:
     assert not manifest["complete"]
 
 
-def resume_and_compare(scene: Path, cache: Path, reference: Path) -> str:
-    res = capilla("bake", str(scene), "--cache", str(cache), "--resume", "--threads", "2")
-    assert res.returncode == 0, res.stderr
+def assert_frames_identical(cache: Path, reference: Path) -> None:
     for f in range(1, 6):
         a = cache_io.particles_path(reference, f).read_bytes()
         assert a == cache_io.particles_path(cache, f).read_bytes(), f"frame {f} differs"
+
+
+def resume_and_compare(scene: Path, cache: Path, reference: Path) -> str:
+    res = capilla("bake", str(scene), "--cache", str(cache), "--resume", "--threads", "2")
+    assert res.returncode == 0, res.stderr
+    assert_frames_identical(cache, reference)
     assert not [p for p in cache.rglob(f"*{cache_io.TMP_MARK}*")], "temporaries left behind"
     assert cache_io.read_manifest(cache)["complete"]
     return res.stderr
@@ -281,9 +282,7 @@ def test_lock_of_a_dead_bake_is_taken_over(scene_file, reference, tmp_path):
     assert res.returncode == 0, res.stderr
     assert f"taking over the lock of {cache} left by dead process {dead_pid}" in res.stderr
     assert not (cache / "lock").exists()
-    for f in range(1, 6):
-        a = cache_io.particles_path(reference, f).read_bytes()
-        assert a == cache_io.particles_path(cache, f).read_bytes(), f"frame {f} differs"
+    assert_frames_identical(cache, reference)
 
 
 def test_checkpoint_meta_round_trips(scene_file, tmp_path):
