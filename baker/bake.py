@@ -26,23 +26,12 @@ import numpy as np
 from baker import cache as cache_io
 from baker import memory
 from baker import scene as scene_model
+from baker.errors import BakeError, CacheInUse, Interrupted
 from baker.scene import Scene, SceneError
 from baker.solver import FluidState, Simulation, StepStats
 
 STUCK_SOLVER_STEPS = 50  # consecutive steps at max_iterations that count as a failed bake
 SANE_SPEED = 1000.0  # m/s; faster than this is a blown-up state, not a splash
-
-
-class BakeError(Exception):
-    """The simulation failed (instability, disk full): exit status 3."""
-
-
-class CacheInUse(Exception):
-    """Another live process holds the cache's lock (exit 2)."""
-
-
-class Interrupted(Exception):
-    """SIGINT / SIGTERM: a checkpoint was written; the cache resumes (exit 130)."""
 
 
 @dataclass

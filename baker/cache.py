@@ -14,14 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from baker.errors import CacheError
+
 FORMAT = "capilla-cache"
 VERSION = 1
 TMP_MARK = ".tmp-"
 _FRAME_RE = re.compile(r"^fluid_(\d{4,})\.npz$")
-
-
-class CacheError(Exception):
-    """A folder that is not a readable capilla cache, or a missing frame. Exit status 2."""
 
 
 def frame_name(frame: int, ext: str) -> str:

@@ -27,20 +27,11 @@ from pydantic import (
     model_validator,
 )
 
+from baker.errors import SceneError
+
 # Strict scalars: a string "0.5" where a number belongs is a mistake to report, not to guess.
 Float = StrictFloat | StrictInt
 Vec3 = tuple[Float, Float, Float]
-
-
-class SceneError(Exception):
-    """A mistake in a scene: what the user must fix. Exit status 2."""
-
-    def __init__(self, file: str | Path | None, key: str | None, problem: str):
-        self.file = str(file) if file is not None else "<scene>"
-        self.key = key
-        self.problem = problem
-        where = f"{self.file}: {key}: " if key else f"{self.file}: "
-        super().__init__(where + problem)
 
 
 def _param(default: Any, doc: str, unit: str = "", **limits: Any) -> Any:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from baker.bake import BakeError, CacheInUse, Interrupted
-from baker.cache import CacheError
-from baker.scene import SceneError
+from baker.errors import BakeError, CacheError, CacheInUse, Interrupted, SceneError
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -20,7 +18,7 @@ def exit_status(err: BaseException) -> int | None:
     """The exit status for an error the user should see as a message, else None."""
     if isinstance(err, SceneError | CacheError | CacheInUse | UsageError):
         return EXIT_BAD_INPUT
-    if isinstance(err, BakeError):
+    if isinstance(err, BakeError):  # DiskFull included
         return EXIT_FAILED
     if isinstance(err, KeyboardInterrupt | Interrupted):
         return EXIT_INTERRUPTED
