@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from baker import cache as cache_io
-from baker import memory
-from baker import scene as scene_model
-from baker.errors import BakeError, CacheInUse, Interrupted
-from baker.scene import Scene, SceneError
+from baker import memory, scene_io
+from baker.errors import BakeError, CacheInUse, Interrupted, SceneError
+from baker.scene import Scene
 from baker.solver import FluidState, Simulation, StepStats
 
 STUCK_SOLVER_STEPS = 50  # consecutive steps at max_iterations that count as a failed bake
@@ -254,14 +253,14 @@ def _absolute_paths(scene: Scene, scene_dir: Path) -> Scene:
     for item in doc["fluid"]["source"] + doc["boundary"]:
         if item.get("path"):
             item["path"] = str((scene_dir / item["path"]).resolve())
-    return scene_model.validate(doc)
+    return scene_io.validate(doc)
 
 
 def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
     """Run (or resume) a bake; returns the final manifest. Raises SceneError, CacheError,
     CacheInUse, BakeError or Interrupted."""
     scene_path = Path(req.scene_path)
-    scene, _ = scene_model.load(scene_path, req.overrides)
+    scene, _ = scene_io.load(scene_path, req.overrides)
     scene = _absolute_paths(scene, scene_path.parent)
     first, last = scene.scene.frames
     write_from, write_to = req.frames or (first, last)
@@ -273,7 +272,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
         )
     memory.check_fits(scene, scene_path)
     cache = resolve_cache(scene, scene_path, req.cache)
-    sha = scene_model.scene_sha256(scene)
+    sha = scene_io.scene_sha256(scene)
     manifest_file = cache / "manifest.json"
     if manifest_file.exists() and not req.resume:
         raise SceneError(
@@ -322,7 +321,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             _truncate_stats(cache, next_frame)
         else:
             manifest = new_manifest(scene, sha)
-            cache_io.write_text_atomic(cache / "scene.toml", scene_model.resolved_toml(scene))
+            cache_io.write_text_atomic(cache / "scene.toml", scene_io.resolved_toml(scene))
             _write_boundary(cache, sim)
             (cache / "stats.jsonl").unlink(missing_ok=True)
             next_frame, acc = first, FrameAccumulator()

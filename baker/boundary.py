@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from baker.scene import BoxBoundary, MeshBoundary, Scene, SceneError
+from baker.errors import SceneError
+from baker.scene import BoxBoundary, MeshBoundary, Scene
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from baker.boundary import load_mesh
-from baker.scene import BoxBoundary, BoxSource, Scene, SceneError, SphereSource
+from baker.errors import SceneError
+from baker.scene import BoxBoundary, BoxSource, Scene, SphereSource
 from baker.sources import lattice_axis
 
 BASE_BYTES = 250e6

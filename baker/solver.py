@@ -14,8 +14,9 @@ import numpy as np
 
 from baker import passes, timestep
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
+from baker.errors import SceneError
 from baker.grid import NeighbourGrid, NeighbourLists
-from baker.scene import Scene, SceneError
+from baker.scene import Scene
 from baker.sources import initial_fluid
 
 # Collision safety net (passes.keep_out_of_solids): the nearest a particle may come to a boundary

@@ -14,8 +14,7 @@ from pathlib import Path
 
 import numba
 
-from baker import passes
-from baker import scene as scene_model
+from baker import passes, scene_io
 from baker.solver import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,7 +59,7 @@ def run(size: str, mode: str, sim_time: float, dt: float | None) -> dict:
     overrides = list(SIZES[size]) + [f"time_step.mode={json.dumps(mode)}"]
     if dt is not None:
         overrides.append(f"time_step.dt={dt!r}")
-    scene, _ = scene_model.load(SCENE, overrides)
+    scene, _ = scene_io.load(SCENE, overrides)
     t0 = time.perf_counter()
     sim = Simulation(scene, SCENE.parent)
     setup_s = time.perf_counter() - t0

@@ -34,14 +34,14 @@ SCENE = ROOT / "examples/cube_to_sphere/scene.toml"
 
 def cube(c: float, curvature: float, overrides: list[str]):
     """The zero-gravity cube with cohesion c and the given curvature, ready to step."""
-    from baker import scene as scene_model
+    from baker import scene_io
     from baker.solver import Simulation
 
     tension = [
         f"fluid.surface_tension.cohesion={c}",
         f"fluid.surface_tension.curvature={curvature}",
     ]
-    scene, _ = scene_model.load(SCENE, tension + overrides)
+    scene, _ = scene_io.load(SCENE, tension + overrides)
     return Simulation(scene, SCENE.parent)
 
 

@@ -19,8 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from baker import bake as bake_module
-from baker import memory
-from baker import scene as scene_model
+from baker import memory, scene_io
 from baker.solver import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,7 +51,7 @@ def peak_rss_of_bake(overrides: list[str], threads: int) -> float:
 
 
 def checkpoint_timing(repeats: int = 3) -> dict:
-    scene, _ = scene_model.load(SCENE)
+    scene, _ = scene_io.load(SCENE)
     sim = Simulation(scene, SCENE.parent)
     sim.step(scene.frame_time(2))
     acc = bake_module.FrameAccumulator()
@@ -83,7 +82,7 @@ def main() -> None:
     ap.add_argument("--no-checkpoint", action="store_true")
     args = ap.parse_args()
     for case in args.cases.split(","):
-        scene, _ = scene_model.load(SCENE, CASES[case])
+        scene, _ = scene_io.load(SCENE, CASES[case])
         est = memory.estimate(scene, SCENE.parent)
         peak = peak_rss_of_bake(CASES[case], args.threads)
         row = {

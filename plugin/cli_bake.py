@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from baker import scene as scene_model
+from baker import scene_io
 from baker.bake import BakeRequest, bake
 from plugin.cli import add_progress_flag, parse_frames
 from plugin.progress import Progress
@@ -31,12 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run_bake)
 
     d = sub.add_parser("scene-docs", help="print docs/scene.md, generated from the scene model")
-    d.set_defaults(run=lambda _args: print(scene_model.docs_markdown(), end="") or 0)
+    d.set_defaults(run=lambda _args: print(scene_io.docs_markdown(), end="") or 0)
 
 
 def run_bake(args: argparse.Namespace) -> int:
     frames = parse_frames(args.frames) if args.frames else None
-    scene, _ = scene_model.load(args.scene, args.overrides)  # early, clear errors
+    scene, _ = scene_io.load(args.scene, args.overrides)  # early, clear errors
     first, last = frames or scene.scene.frames
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
 

@@ -9,7 +9,7 @@ commands.export_usd("shot010/cache")
 from __future__ import annotations
 
 from baker.bake import BakeRequest, bake
-from baker.scene import docs_markdown as scene_docs
+from baker.scene_io import docs_markdown as scene_docs
 from meshing.run import mesh_cache as mesh
 from plugin.cachetools import format_info, free, info
 from plugin.plot import plot

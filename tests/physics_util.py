@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baker import scene as scene_model
+from baker import scene_io
 from baker.solver import Simulation
 
 
@@ -21,13 +21,13 @@ def tank_scene(r=0.025, fluid_max=(0.6, 0.6, 0.4), tank=(0.6, 0.6, 0.7), **extra
         "boundary": [{"shape": "box", "min": [0, 0, 0], "max": list(tank), "inside": True}],
     }
     for key, value in extra.items():
-        scene_model.apply_override(doc, f"{key}={value}")
+        scene_io.apply_override(doc, f"{key}={value}")
     return doc
 
 
 def simulate(doc: dict, frames: int, scene_dir: Path = Path("."), on_frame=None):
     """Run `frames` frames; returns the simulation and the list of every step's stats."""
-    scene = scene_model.validate(doc)
+    scene = scene_io.validate(doc)
     sim = Simulation(scene, scene_dir)
     steps = []
     first = scene.scene.frames[0]

@@ -16,7 +16,7 @@ from conftest import ROOT
 from conftest import run_capilla as capilla
 
 from baker import cache as cache_io
-from baker import scene as scene_model
+from baker import scene_io
 
 SMALL = """
 [scene]
@@ -62,8 +62,8 @@ def test_bake_writes_the_cache_contract(small_scene: Path):
     assert manifest["complete"] and manifest["frames"] == [1, 5]
     assert manifest["particle_radius"] == 0.025 and manifest["fps"] == 24
     assert sorted(manifest["frame_stats"]) == ["0001", "0002", "0003", "0004", "0005"]
-    assert manifest["scene_sha256"] == scene_model.scene_sha256(
-        scene_model.validate(scene_model.read_document(cache / "scene.toml"))
+    assert manifest["scene_sha256"] == scene_io.scene_sha256(
+        scene_io.validate(scene_io.read_document(cache / "scene.toml"))
     )
     assert cache_io.baked_frames(cache) == [1, 2, 3, 4, 5]
     for f in range(1, 6):
@@ -312,7 +312,7 @@ def test_bad_scenes_exit_2_with_key_path(tmp_path: Path, label, text, name, extr
 
 def test_scene_docs_are_current():
     committed = (ROOT / "docs/scene.md").read_text()
-    assert committed == scene_model.docs_markdown(), "run `make docs` to regenerate docs/scene.md"
+    assert committed == scene_io.docs_markdown(), "run `make docs` to regenerate docs/scene.md"
 
 
 def test_json_scene_and_overrides(tmp_path: Path):
@@ -320,7 +320,7 @@ def test_json_scene_and_overrides(tmp_path: Path):
 
     doc = tomllib.loads(SMALL)
     (tmp_path / "s.json").write_text(json.dumps(doc))
-    scene, _ = scene_model.load(
+    scene, _ = scene_io.load(
         tmp_path / "s.json", ["fluid.viscosity=0.02", "boundary[0].adhesion=2.5"]
     )
     assert scene.fluid.viscosity == 0.02 and scene.boundary[0].adhesion == 2.5

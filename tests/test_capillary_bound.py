@@ -14,8 +14,7 @@ import reference_sph as ref
 from conftest import ROOT
 from physics_util import principal_axis_ratio
 
-from baker import scene as scene_model
-from baker import timestep
+from baker import scene_io, timestep
 from baker.boundary import lattice_sum_w
 from baker.reference import cohesion_slope_np
 from baker.solver import Simulation
@@ -31,7 +30,7 @@ def cube(c: float, sim_time: float, fps: float = 24, **time_step) -> Simulation:
         f"scene.fps={fps}",
         f"scene.frames=[1, {round(sim_time * fps) + 1}]",
     ] + [f"time_step.{k}={v}" for k, v in time_step.items()]
-    scene, _ = scene_model.load(CUBE, overrides)
+    scene, _ = scene_io.load(CUBE, overrides)
     return Simulation(scene, CUBE.parent)
 
 

@@ -7,12 +7,12 @@ import pytest
 from conftest import ROOT
 from physics_util import principal_axis_ratio, simulate, tank_scene
 
-from baker import scene as scene_model
+from baker import scene_io
 from baker.solver import Simulation
 
 
 def test_calm_start_next_to_walls():
-    sim = Simulation(scene_model.validate(tank_scene()), ROOT)
+    sim = Simulation(scene_io.validate(tank_scene()), ROOT)
     rho = sim.fluid_density() / sim.rho0
     x = sim.state.x
     lo, hi, d = x.min(0), x.max(0), sim.scene.spacing
@@ -53,7 +53,7 @@ def test_cube_becomes_round_with_surface_tension():
     path = ROOT / "examples/cube_to_sphere/scene.toml"
     ratios = {}
     for coh in (0.0, 2.0):
-        scene, doc = scene_model.load(
+        scene, doc = scene_io.load(
             path,
             [
                 f"fluid.surface_tension.cohesion={coh}",
@@ -83,7 +83,7 @@ def test_momentum_conserved_without_gravity_and_boundary():
             "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": 0.4}],
         },
     }
-    scene = scene_model.validate(doc)
+    scene = scene_io.validate(doc)
     sim = Simulation(scene, ROOT)
     rng = np.random.default_rng(5)
     sim.state.v = rng.normal(0, 0.3, sim.state.x.shape)
@@ -120,7 +120,7 @@ def drop_runs():
     out = {}
     for name in ("scene.toml", "scene_no_tension.toml"):
         path = ROOT / "examples/drop_on_board" / name
-        _, doc = scene_model.load(path, ["scene.frames=[1, 25]"])
+        _, doc = scene_io.load(path, ["scene.frames=[1, 25]"])
         inside = []
 
         def check(f, sim, inside=inside):
@@ -206,7 +206,7 @@ def test_dam_break_example_never_leaks_at_a_coarse_resolution():
     """examples/dam_break at r = 0.2 m (1,740 particles): the surge hits the far wall and climbs
     it within 1.5 s; no particle ever leaves the 12 m x 12 m x 8 m box."""
     path = ROOT / "examples/dam_break/scene.toml"
-    _, doc = scene_model.load(path, ["fluid.particle_radius=0.2", "scene.frames=[1, 37]"])
+    _, doc = scene_io.load(path, ["fluid.particle_radius=0.2", "scene.frames=[1, 37]"])
     tank_lo, tank_hi = np.zeros(3), np.array([12.0, 12.0, 8.0])
     fronts = []
 

@@ -7,7 +7,8 @@ import json
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from baker import scene as scene_model
+from baker import scene_io
+from baker.errors import SceneError
 
 scalars = st.one_of(
     st.none(),
@@ -69,8 +70,8 @@ documents = st.fixed_dictionaries(
 @given(documents)
 def test_any_document_loads_or_raises_scene_error(doc):
     try:
-        scene = scene_model.validate(doc, "fuzz.toml")
-    except scene_model.SceneError as e:
+        scene = scene_io.validate(doc, "fuzz.toml")
+    except SceneError as e:
         assert str(e).startswith("fuzz.toml: ")
     else:
         assert scene.fluid.particle_radius > 0
@@ -80,11 +81,11 @@ def test_any_document_loads_or_raises_scene_error(doc):
 @given(st.text(max_size=80), st.sampled_from([".toml", ".json"]))
 def test_any_text_parses_or_raises_scene_error(text, suffix):
     try:
-        doc = scene_model.parse_document(text, suffix, "fuzz" + suffix)
-    except scene_model.SceneError:
+        doc = scene_io.parse_document(text, suffix, "fuzz" + suffix)
+    except SceneError:
         return
     try:
-        scene_model.validate(doc, "fuzz" + suffix)
-    except scene_model.SceneError:
+        scene_io.validate(doc, "fuzz" + suffix)
+    except SceneError:
         pass
     json.dumps(doc, default=str)

@@ -29,8 +29,7 @@ from test_bake_cli import SMALL
 
 from baker import bake as bake_module
 from baker import cache as cache_io
-from baker import memory
-from baker import scene as scene_model
+from baker import memory, scene_io
 from baker.solver import Simulation
 
 # A taller block than test_bake_cli's: its frame files (~6 KB) must exceed one pipe page, or the
@@ -221,7 +220,7 @@ def test_instability_stops_with_status_3(scene_file, tmp_path, label, overrides,
 
 
 def test_nan_state_is_caught(scene_file):
-    scene, _ = scene_model.load(scene_file)
+    scene, _ = scene_io.load(scene_file)
     sim = Simulation(scene, scene_file.parent)
     st = sim.step(scene.frame_time(2))
     acc = bake_module.FrameAccumulator()
@@ -244,13 +243,13 @@ def test_scene_too_big_for_the_machine_is_refused(scene_file, tmp_path):
 
 
 def test_memory_estimate_counts_particles(scene_file):
-    scene, _ = scene_model.load(scene_file)
+    scene, _ = scene_io.load(scene_file)
     est = memory.estimate(scene, scene_file.parent)
     sim = Simulation(scene, scene_file.parent)
     # Sources are counted before the wall gap removes their outer layer; boundaries from area.
     assert len(sim.state.x) <= est.fluid_particles <= 2.0 * len(sim.state.x)
     assert 0.8 < est.boundary_particles / sim.boundary.count < 1.5
-    finer, _ = scene_model.load(scene_file, ["fluid.particle_radius=0.0125"])
+    finer, _ = scene_io.load(scene_file, ["fluid.particle_radius=0.0125"])
     finer = memory.estimate(finer, scene_file.parent)
     assert 7.0 < finer.fluid_particles / est.fluid_particles < 9.0  # (2x finer)^3
 
@@ -286,7 +285,7 @@ def test_lock_of_a_dead_bake_is_taken_over(scene_file, reference, tmp_path):
 
 
 def test_checkpoint_meta_round_trips(scene_file, tmp_path):
-    scene, _ = scene_model.load(scene_file)
+    scene, _ = scene_io.load(scene_file)
     sim = Simulation(scene, scene_file.parent)
     sim.step(scene.frame_time(2))
     acc = bake_module.FrameAccumulator(steps=3, dt_min=1e-3, dt_max=2e-3, stuck=4)

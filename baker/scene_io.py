@@ -1,0 +1,331 @@
+"""Reading, overriding and writing scenes: everything around the model in baker/scene.py.
+
+Loading never raises anything but `SceneError`, whose message names the file, the key path
+(`boundary[1].adhesion`) and the problem. `--set KEY=VALUE` overrides, the resolved TOML that a
+cache keeps (and its hash), the JSON schema and docs/scene.md are generated here from the
+model's declarations; nothing here restates a default.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal, get_args, get_origin
+
+from pydantic import BaseModel, ValidationError
+
+from baker.errors import SceneError
+from baker.scene import Scene
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+
+
+def _key_path(loc: tuple) -> str:
+    """('boundary', 1, 'mesh', 'adhesion') -> 'boundary[1].adhesion' (drops union tags)."""
+    tags = {"box", "sphere", "mesh"}
+    scalar_branches = {"float", "int", "bool", "str", "none"}
+    out = ""
+    for i, part in enumerate(loc):
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in tags and i > 0 and isinstance(loc[i - 1], int):
+            continue
+        elif isinstance(part, str) and (part.startswith("function-") or part in scalar_branches):
+            continue
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def _first_error(err: ValidationError) -> tuple[str, str]:
+    errors = err.errors(include_url=False)
+    e = errors[0]
+    loc = first_loc = tuple(e["loc"])
+    msg = e["msg"]
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    if e["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif e["type"] == "missing" and loc and isinstance(loc[-1], int):
+        msg = "too few values (a point needs 3 numbers, a range 2)"
+        loc = loc[:-1]
+    elif e["type"] == "missing":
+        msg = "required key is missing"
+    elif e["type"] == "too_long":
+        msg = "too many values (a point needs 3 numbers, a range 2)"
+    elif e["type"] == "union_tag_invalid":
+        msg = f"shape must be one of {e.get('ctx', {}).get('expected_tags', '')}"
+    elif e["type"] == "union_tag_not_found":
+        msg = "shape is missing"
+    elif e["type"] in ("float_type", "int_type") or msg.startswith("Input should be a valid"):
+        kind = "whole number" if e["type"] == "int_type" else "number"
+        msg = f"must be a {kind} (got {e.get('input')!r})"
+        msg = msg if e["type"] != "bool_type" else f"must be true or false (got {e.get('input')!r})"
+    elif "input" in e and not isinstance(e["input"], dict | list):
+        msg = f"{msg} (got {e['input']!r})"
+    more = len({_key_path(tuple(x["loc"])) for x in errors} - {_key_path(first_loc)})
+    if more:
+        msg += f" (and {more} more problem{'s' if more > 1 else ''})"
+    return _key_path(loc), msg
+
+
+def parse_document(text: str, suffix: str, file: str | Path) -> dict:
+    """TOML or JSON text to a plain dict; syntax errors become SceneError."""
+    if suffix == ".json":
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise SceneError(file, None, f"JSON syntax error at line {e.lineno}: {e.msg}") from None
+    else:
+        try:
+            doc = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise SceneError(file, None, f"TOML syntax error: {e}") from None
+    if not isinstance(doc, dict):
+        raise SceneError(file, None, "the scene must be a table of sections")
+    return doc
+
+
+def validate(doc: dict, file: str | Path = "<scene>") -> Scene:
+    """A plain dict to a Scene; every mistake becomes SceneError with the key path."""
+    try:
+        scene = Scene.model_validate(doc)
+    except ValidationError as err:
+        key, msg = _first_error(err)
+        raise SceneError(file, key, msg) from None
+    except (TypeError, ValueError, RecursionError) as err:
+        raise SceneError(file, None, f"malformed scene: {err}") from None
+    _check_finite(scene.model_dump(), file, "")
+    return scene
+
+
+def _check_finite(value: Any, file: str | Path, path: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise SceneError(file, path, f"must be a finite number (got {value})")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, file, f"{path}.{k}" if path else k)
+    elif isinstance(value, list | tuple):
+        for i, v in enumerate(value):
+            sub = f"{path}[{i}]" if not all(isinstance(x, float) for x in value) else path
+            _check_finite(v, file, sub)
+
+
+def read_document(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(path, None, "scene file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise SceneError(path, None, f"cannot read the scene file: {e}") from None
+    return parse_document(text, path.suffix.lower(), path)
+
+
+def load(path: str | Path, overrides: list[str] | None = None) -> tuple[Scene, dict]:
+    """Read, override (`--set`) and validate a scene. Returns the scene and its raw document."""
+    doc = read_document(path)
+    for item in overrides or []:
+        apply_override(doc, item, path)
+    return validate(doc, path), doc
+
+
+# ---------------------------------------------------------------------------------------------
+# --set KEY=VALUE
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _split_key(key: str) -> list[str | int]:
+    parts: list[str | int] = []
+    for piece in key.split("."):
+        name, _, rest = piece.partition("[")
+        if name:
+            parts.append(name)
+        while rest:
+            idx, _, rest = rest.partition("]")
+            parts.append(int(idx))
+            rest = rest.lstrip("[")
+    return parts
+
+
+def _models_of(ann: Any) -> list[type[BaseModel]]:
+    if get_origin(ann) is Annotated:
+        ann = get_args(ann)[0]
+    return [
+        c for c in (get_args(ann) or (ann,)) if isinstance(c, type) and issubclass(c, BaseModel)
+    ]
+
+
+def _declared(model: type[BaseModel], parts: list[str | int]) -> bool:
+    """Is this key path one the scene model declares?"""
+    current: Any = model
+    for part in parts:
+        if isinstance(part, int):
+            if get_origin(current) is not list:
+                return False
+            current = get_args(current)[0]
+            continue
+        fields = [c.model_fields[part] for c in _models_of(current) if part in c.model_fields]
+        if not fields:
+            return False
+        current = fields[0].annotation
+    return True
+
+
+def apply_override(doc: dict, item: str, file: str | Path = "<scene>") -> None:
+    """Apply one `KEY=VALUE` to the raw document; the value is read as TOML, else as a string."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise SceneError(
+            file, None, f"--set {item!r}: expected KEY=VALUE, e.g. fluid.viscosity=0.02"
+        )
+    try:
+        parts = _split_key(key)
+    except ValueError:
+        raise SceneError(file, key, "--set: malformed key") from None
+    if not _declared(Scene, parts):
+        raise SceneError(file, key, "--set: no such scene key (see docs/scene.md)")
+    node: Any = doc
+    for i, part in enumerate(parts[:-1]):
+        nxt = parts[i + 1]
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                raise SceneError(file, key, f"--set: the scene has no element [{part}] here")
+            node = node[part]
+        else:
+            if part not in node:
+                node[part] = [] if isinstance(nxt, int) else {}
+            node = node[part]
+    last = parts[-1]
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            raise SceneError(file, key, f"--set: the scene has no element [{last}]")
+    node[last] = _parse_value(text.strip())
+
+
+# ---------------------------------------------------------------------------------------------
+# Resolved form, hash and docs
+
+
+def resolved_toml(scene: Scene) -> str:
+    """The scene with every default filled in, as TOML (the cache's scene.toml)."""
+    data = scene.model_dump(mode="json")
+    return _to_toml(data)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return (
+            "{ "
+            + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None)
+            + " }"
+        )
+    raise TypeError(v)
+
+
+def _to_toml(data: dict, prefix: str = "") -> str:
+    lines: list[str] = []
+    tables: list[tuple[str, Any]] = []
+    for k, v in data.items():
+        if v is None:
+            continue
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            tables.append((k, v))
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    out = "\n".join(lines) + ("\n" if lines else "")
+    for k, v in tables:
+        name = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            body = _to_toml(v, name)
+            out += f"\n[{name}]\n{body}"
+        else:
+            for item in v:
+                out += f"\n[[{name}]]\n{_to_toml(item, name)}"
+    return out
+
+
+def scene_sha256(scene: Scene) -> str:
+    return hashlib.sha256(resolved_toml(scene).encode()).hexdigest()
+
+
+def docs_markdown() -> str:
+    """docs/scene.md: every key with type, default, unit and doc, from the model's declarations."""
+    out = [
+        "# Scene keys",
+        "",
+        "Generated by `capilla scene-docs` from `baker/scene.py`; do not edit by hand.",
+        "Lengths are metres, times seconds, SI throughout, Z up. "
+        "Paths are relative to the scene file.",
+        "",
+        "| key | type | default | unit | meaning |",
+        "|---|---|---|---|---|",
+    ]
+
+    def type_name(ann: Any) -> str:
+        if get_origin(ann) is Annotated:
+            ann = get_args(ann)[0]
+        origin = get_origin(ann)
+        if origin is list:
+            return "list of tables"
+        if origin is tuple:
+            return "[" + ", ".join(type_name(a) for a in get_args(ann)) + "]"
+        if origin is Literal:
+            return " \\| ".join(f'"{a}"' for a in get_args(ann))
+        args = [a for a in get_args(ann) if a is not type(None)]
+        if args and origin is not None:
+            return type_name(args[0])
+        return getattr(ann, "__name__", str(ann))
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, field in model.model_fields.items():
+            key = f"{prefix}{name}"
+            ann = field.annotation
+            inner = get_args(ann)[0] if get_origin(ann) is list else None
+            sub_models = _models_of(inner if inner is not None else ann)
+            unit = (field.json_schema_extra or {}).get("unit", "")
+            if sub_models and inner is None and len(sub_models) == 1:
+                walk(sub_models[0], key + ".")
+                continue
+            default = "required" if field.is_required() else json.dumps(field.default)
+            if sub_models:
+                out.append(f"| `{key}` | {type_name(ann)} | {default} | | {field.description} |")
+                for sm in sub_models:
+                    shape = get_args(sm.model_fields["shape"].annotation)[0]
+                    out.append(f'| `{key}[]` shape = "{shape}" | | | | |')
+                    for n2, f2 in sm.model_fields.items():
+                        if n2 == "shape":
+                            continue
+                        d2 = "required" if f2.is_required() else json.dumps(f2.default)
+                        u2 = (f2.json_schema_extra or {}).get("unit", "")
+                        out.append(
+                            f"| `{key}[].{n2}` | {type_name(f2.annotation)} | {d2} | {u2} | "
+                            f"{f2.description} |"
+                        )
+                continue
+            out.append(f"| `{key}` | {type_name(ann)} | {default} | {unit} | {field.description} |")
+
+    walk(Scene, "")
+    out.append("")
+    return "\n".join(out)
