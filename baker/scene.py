@@ -17,6 +17,7 @@ from pydantic import (
     StrictFloat,
     StrictInt,
     StrictStr,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -75,7 +76,7 @@ class SurfaceTension(_Model):
         ge=0,
     )
     curvature: Float = _param(
-        1.0, "chi of seed eq. (3): surface-area minimisation coefficient; 0 disables", "1/s^2", ge=0
+        1.0, "chi of seed eq. (3): surface-area minimisation coefficient; 0 disables", "m/s^2", ge=0
     )
     normal_scale: Float | None = _param(
         None,
@@ -115,15 +116,39 @@ class MeshSource(_Source):
 Source = Annotated[BoxSource | SphereSource | MeshSource, Field(discriminator="shape")]
 
 
+class Keyframe(_Model):
+    time: Float = _param(..., "time of this pose", "s")
+    translation: Vec3 = _param((0.0, 0.0, 0.0), "translation t of world = R x + t", "m")
+    rotation_euler: Vec3 = _param(
+        (0.0, 0.0, 0.0), "rotation R as XYZ Euler angles (Blender's default order)", "degrees"
+    )
+
+
 class _Boundary(_Model):
     name: StrictStr = _param("", "name shown in messages and kept in boundary.npz")
     adhesion: Float = _param(
-        0.0, "gamma of seed eq. (6): adhesion of fluid to this boundary", "m/s^2", ge=0
+        0.0, "gamma of seed eq. (6): adhesion of fluid to this boundary", "m^4/(kg s^2)", ge=0
     )
     friction: Float = _param(
         0.0, "kinematic viscosity between fluid and this boundary", "m^2/s", ge=0
     )
     inside: StrictBool = _param(False, "true: a container whose inside holds the fluid (a tank)")
+    keyframe: list[Keyframe] = _param(
+        [],
+        "rigid motion (baker/motion.py): the shape is in the boundary's own space, world = R x + "
+        "translation; linear translation and slerp rotation between keys, the pose holds outside",
+    )
+
+    @field_validator("keyframe")
+    @classmethod
+    def _keys_in_order(cls, keys: list[Keyframe]) -> list[Keyframe]:
+        for i in range(1, len(keys)):
+            if keys[i].time <= keys[i - 1].time:
+                raise ValueError(
+                    f"keyframe[{i}].time ({keys[i].time}) must be later than keyframe[{i - 1}]"
+                    f".time ({keys[i - 1].time}): keys go in increasing time"
+                )
+        return keys
 
 
 class BoxBoundary(_Boundary):
@@ -148,6 +173,31 @@ class MeshBoundary(_Boundary):
 Boundary = Annotated[BoxBoundary | MeshBoundary, Field(discriminator="shape")]
 
 
+class DiskEmitter(_Model):
+    shape: Literal["disk"]
+    center: Vec3 = _param(..., "centre of the nozzle", "m")
+    normal: Vec3 = _param(..., "flow direction (normalised; must not be zero)")
+    radius: Float = _param(..., "nozzle radius", "m", gt=0)
+    speed: Float = _param(..., "speed of the fluid leaving the nozzle along the normal", "m/s", gt=0)
+    start: Float = _param(0.0, "time the flow starts", "s", ge=0)
+    end: Float | None = _param(None, "time the flow stops; default: it runs to the end", "s")
+
+    @field_validator("normal")
+    @classmethod
+    def _normal_nonzero(cls, n: tuple) -> tuple:
+        if sum(c * c for c in n) < 1e-24:
+            raise ValueError("the normal has zero length: give the flow direction")
+        return n
+
+    @field_validator("end")
+    @classmethod
+    def _end_after_start(cls, end: float | None, info: ValidationInfo) -> float | None:
+        start = info.data.get("start", 0.0)
+        if end is not None and end <= start:
+            raise ValueError(f"end ({end}) must be after start ({start})")
+        return end
+
+
 class Fluid(_Model):
     particle_radius: Float = _param(
         0.05, "particle radius r; spacing is 2r and the kernel support h = 4r", "m", gt=0, le=10
@@ -160,15 +210,23 @@ class Fluid(_Model):
         ge=0,
     )
     surface_tension: SurfaceTension = _param(SurfaceTension(), "Akinci 2013 surface tension")
+    # Before `source`, whose validator sees the emitters: a scene may start empty and fill.
+    emitter: list[DiskEmitter] = _param(
+        [], "inflow during the bake (baker/emitters.py): disk (center, normal, radius, speed)"
+    )
     source: list[Source] = _param(
-        ..., "initial fluid volumes: box (min, max), sphere (center, radius), mesh (path)"
+        [],
+        "initial fluid volumes: box (min, max), sphere (center, radius), mesh (path)",
+        validate_default=True,
     )
 
     @field_validator("source")
     @classmethod
-    def _has_fluid(cls, sources: list) -> list:
-        if not sources:
-            raise ValueError("the scene has no fluid; add at least one [[fluid.source]]")
+    def _has_fluid(cls, sources: list, info: ValidationInfo) -> list:
+        if not sources and not info.data.get("emitter"):
+            raise ValueError(
+                "the scene has no fluid; add at least one [[fluid.source]] or [[fluid.emitter]]"
+            )
         return sources
 
 

@@ -1,0 +1,104 @@
+"""Disk emitters (baker/emitters.py): the layer lattice, the layer schedule, exact spacing whatever
+the steps, and the scene errors."""
+
+import math
+
+import numpy as np
+import pytest
+
+from baker import scene_io
+from baker.emitters import build_nozzles, disk_offsets, emit, emitted_particles, plane_basis
+from baker.errors import SceneError
+
+
+def scene_with(**emitter):
+    e = {"shape": "disk", "center": [0.0, 0.0, 1.0], "normal": [0.0, 0.0, -1.0]}
+    e.update(radius=0.15, speed=1.0)
+    e.update(emitter)
+    doc = {
+        "scene": {"fps": 10, "frames": [1, 11], "domain": {"min": [-1, -1, 0], "max": [1, 1, 2]}},
+        "fluid": {"particle_radius": 0.025, "emitter": [e]},
+    }
+    return scene_io.validate(doc, "scene.toml")
+
+
+def test_disk_layer_is_whole_rings_nearest_the_area():
+    s = 0.05
+    off = disk_offsets(3 * s, s)
+    assert len(off) == 29  # 9 pi = 28.3
+    np.testing.assert_allclose(off.sum(axis=0), 0, atol=1e-12)  # square-symmetric
+    assert np.linalg.norm(off, axis=1).max() <= 3 * s + 1e-12
+    assert len(disk_offsets(0.4 * s, s)) == 1
+    assert len(disk_offsets(1.25 * s, s)) == 5  # 4.9
+    for radius in np.linspace(3, 8, 11) * s:
+        area = math.pi * radius**2 / s**2
+        assert abs(len(disk_offsets(radius, s)) - area) <= 0.1 * area
+
+
+def test_plane_basis_is_right_handed_and_orthonormal():
+    for normal in ([0, 0, -1], [1, 2, 3], [0, 1e-3, 5]):
+        n, u, v = plane_basis(normal)
+        frame = np.stack([u, v, n])
+        np.testing.assert_allclose(frame @ frame.T, np.eye(3), atol=1e-14)
+        assert np.linalg.det(frame) == pytest.approx(1.0)
+        np.testing.assert_allclose(n, np.array(normal) / np.linalg.norm(normal))
+
+
+def test_layer_schedule_start_end():
+    # s = 0.05, v = 0.5: a layer every 0.1 s, the first at start + 0.05.
+    nz = build_nozzles(scene_with(speed=0.5, start=0.2, end=0.5))[0]
+    assert nz.interval == pytest.approx(0.1)
+    expected = {0.0: 0, 0.249: 0, 0.25: 1, 0.349: 1, 0.3501: 2, 0.4501: 3, 0.4999: 3, 0.55: 3, 9: 3}
+    for t, k in expected.items():
+        assert nz.layers_by(t) == k, t
+
+
+def test_layers_leave_one_spacing_apart_whatever_the_steps():
+    """Two step sequences (one even, one ragged) moving the emitted particles ballistically end
+    with the same particles at the same places, and consecutive layers one spacing apart."""
+    scene = scene_with(speed=1.3, normal=[1.0, 0.5, -2.0])
+    nozzles = build_nozzles(scene)
+    p = len(nozzles[0].points)
+
+    def run(steps):
+        x, v, layers, t = np.zeros((0, 3)), np.zeros((0, 3)), (0,), 0.0
+        for dt in steps:
+            t += dt
+            x = x + dt * v
+            xn, vn, layers = emit(nozzles, layers, t)
+            x, v = np.concatenate([x, xn]), np.concatenate([v, vn])
+        return x, v, layers
+
+    even = run(np.full(100, 0.005))
+    ragged = run(np.random.default_rng(3).permutation(np.r_[np.full(50, 0.002), np.full(40, 0.01)]))
+    assert even[2] == ragged[2] == (int(0.5 * 1.3 / 0.05 + 0.5),)
+    np.testing.assert_allclose(even[0], ragged[0], atol=1e-12)
+    layers = even[0].reshape(-1, p, 3)
+    gaps = np.linalg.norm(layers[:-1] - layers[1:], axis=2)
+    np.testing.assert_allclose(gaps, scene.spacing, rtol=1e-9)
+    np.testing.assert_allclose(even[1], np.broadcast_to(1.3 * nozzles[0].direction, even[1].shape))
+
+
+def test_emitted_volume_matches_the_flow():
+    """Over the bake (1 s) the count is within a layer of pi R^2 v t / s^3, times the ring count's
+    own ratio to the area."""
+    scene = scene_with(radius=0.15, speed=0.8)
+    n = emitted_particles(scene)
+    p = len(disk_offsets(0.15, 0.05))
+    layers = 0.8 * 1.0 / 0.05
+    assert n == p * round(layers)
+    assert n == pytest.approx(math.pi * 0.15**2 * 0.8 / 0.05**3, rel=0.03)
+
+
+@pytest.mark.parametrize(
+    "change, key",
+    [
+        ({"center": [0.0, 0.0, 2.5]}, "fluid.emitter[0].center"),
+        ({"center": [0.9, 0.0, 1.0]}, "fluid.emitter[0].center"),  # the rim pokes out
+    ],
+)
+def test_nozzle_outside_domain(change, key):
+    with pytest.raises(SceneError) as err:
+        build_nozzles(scene_with(**change))
+    assert err.value.key == key
+    assert "scene.domain" in str(err.value)
