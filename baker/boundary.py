@@ -228,7 +228,7 @@ def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) 
     from scipy.sparse import csr_matrix, vstack
     from scipy.spatial import cKDTree
 
-    from baker.grid import NeighbourLists
+    from baker.grid import neighbour_pairs
     from baker.reference import cubic_w_np
 
     position, h = grid.sorted_points, scene.support_radius
@@ -239,7 +239,7 @@ def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) 
             continue
         anchor = np.array(b.min, float) if isinstance(b, BoxBoundary) else mesh.bounds[0]
         x, want = lattice_targets(scene, meshes, tree, normal, object_index, i, anchor)
-        lists = NeighbourLists(x, grid, h)
+        lists = neighbour_pairs(x, grid, h)
         pair = np.repeat(np.arange(len(x)), np.diff(lists.start))
         w = cubic_w_np(np.linalg.norm(x[pair] - position[lists.nbr], axis=1), h)
         rows.append(csr_matrix((w, lists.nbr, lists.start), shape=(len(x), len(volume))))

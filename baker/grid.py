@@ -1,12 +1,14 @@
 """Uniform-grid neighbour search with cell size h, built by a counting sort.
 
-`NeighbourGrid` sorts points into cells (stable, so the order is deterministic); `neighbour_lists`
+`NeighbourGrid` sorts points into cells (stable, so the order is deterministic); `neighbour_pairs`
 builds per-particle lists (count, prefix sum, fill) once a step, with the kernel gradient of each
 pair, and every pass of the step reads them. Cells are scanned in a fixed order and points within
 a cell by index, so sums over neighbours are the same on every run and thread count.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -121,36 +123,37 @@ def fill_neighbours(query, points, cell_start, origin, dims, h, offsets, nbr, gr
                         slot += 1
 
 
-class NeighbourLists:
-    """CSR neighbour lists: neighbours of i are nbr[start[i]:start[i+1]], with grad W per pair."""
+class Pairs(NamedTuple):
+    """CSR neighbour lists of one query set against one point set: the neighbours of query i are
+    nbr[start[i]:start[i+1]] (indices into the grid's sorted points), with grad W per pair."""
 
-    def __init__(self, query: np.ndarray, grid: NeighbourGrid, h: float):
-        n = len(query)
-        if grid.sorted_points.shape[0] == 0 or n == 0:
-            self.start = np.zeros(n + 1, np.int64)
-            self.nbr = np.zeros(0, np.int32)
-            self.grad = np.zeros((0, 3))
-            return
-        counts = count_neighbours(
-            query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h
-        )
-        self.start = np.zeros(n + 1, np.int64)
-        np.cumsum(counts, out=self.start[1:])
-        total = int(self.start[-1])
-        self.nbr = np.empty(total, np.int32)
-        self.grad = np.empty((total, 3))
-        fill_neighbours(
-            query,
-            grid.sorted_points,
-            grid.cell_start,
-            grid.origin,
-            grid.dims,
-            h,
-            self.start,
-            self.nbr,
-            self.grad,
-        )
+    start: np.ndarray  # (n+1,) int64
+    nbr: np.ndarray  # (K,) int32
+    grad: np.ndarray  # (K,3) float64, grad W(query_i - point_k)
 
-    @property
-    def pairs(self) -> int:
-        return len(self.nbr)
+
+class Neighbours(NamedTuple):
+    """The lists every pass of a step reads: fluid-fluid and fluid-boundary pairs.
+
+    Numba takes this tuple as one argument; a pass unpacks the arrays before its prange loop
+    (parallel loops cannot index arrays held inside a tuple argument)."""
+
+    ff: Pairs
+    fb: Pairs
+
+
+def neighbour_pairs(query: np.ndarray, grid: NeighbourGrid, h: float) -> Pairs:
+    """Lists of the grid points within h of each query point (count, prefix sum, fill)."""
+    n = len(query)
+    if grid.sorted_points.shape[0] == 0 or n == 0:
+        return Pairs(np.zeros(n + 1, np.int64), np.zeros(0, np.int32), np.zeros((0, 3)))
+    counts = count_neighbours(query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
+    start = np.zeros(n + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    total = int(start[-1])
+    nbr = np.empty(total, np.int32)
+    grad = np.empty((total, 3))
+    fill_neighbours(
+        query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h, start, nbr, grad
+    )
+    return Pairs(start, nbr, grad)

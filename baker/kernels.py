@@ -3,6 +3,7 @@
 - cubic spline W (Monaghan's B-spline normalised to support h) and its gradient,
 - Akinci et al. 2013 cohesion spline C(r), seed eq. (2),
 - the seed's adhesion spline g(r), eq. (7).
+The seed is Liu, Ye, Ban, Wang: "Surface Tension Fluid Simulation with Adapting Time Steps".
 """
 
 from __future__ import annotations

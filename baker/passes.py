@@ -1,17 +1,33 @@
 """The SPH passes of one step, each a parallel gather over the CSR neighbour lists of grid.py.
 
 Every pass writes only its own particle's outputs (no scatter), so results do not depend on thread
-scheduling. Notation: fluid-fluid lists (ff_start, ff_nbr, ff_grad) and fluid-boundary lists
-(fb_start, fb_nbr, fb_grad) with grad W(x_i - x_j); `m` is the fluid particle mass, `psi` the
-boundary particles' rho0 * V_b (Akinci 2012). Plain NumPy references live in tests/reference_sph.py.
+scheduling. Every pass takes the step's lists as one `grid.Neighbours` bundle `nb` (fluid-fluid
+pairs nb.ff and fluid-boundary pairs nb.fb, each with grad W(x_i - x_j)) and the boundary
+particles as one `BoundaryParticles` bundle; `m` is the fluid particle mass, `psi` the boundary
+particles' rho0 * V_b (Akinci 2012). The physics of each non-pressure term is one small pair
+function named after its paper and equation. "Seed" is the paper this method follows: Liu, Ye,
+Ban, Wang, "Surface Tension Fluid Simulation with Adapting Time Steps" (docs/method.md). Plain
+NumPy references live in tests/reference_sph.py.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from baker.kernels import adhesion_g, cohesion_c, cubic_w
+
+
+class BoundaryParticles(NamedTuple):
+    """The boundary particles as the passes read them (in the boundary grid's cell order)."""
+
+    x: np.ndarray  # (M,3) m
+    psi: np.ndarray  # (M,) kg, rho0 * V_b
+    adhesion: np.ndarray  # (M,) gamma of the owning boundary, seed eq. (6)
+    friction: np.ndarray  # (M,) m^2/s, kinematic viscosity against the owning boundary
+    normal: np.ndarray  # (M,3) unit normals towards the fluid; zero for open meshes
 
 
 @njit(cache=True, parallel=True)
@@ -38,8 +54,11 @@ def boundary_volume_sums(points, cell_start, origin, dims, h):
 
 
 @njit(cache=True, parallel=True)
-def density(x, xb, psi, m, h, ff_start, ff_nbr, fb_start, fb_nbr):
+def density(x, bnd, m, h, nb):
     """rho_i = sum_j m W_ij + sum_b psi_b W_ib."""
+    ff_start, ff_nbr, _ = nb.ff
+    fb_start, fb_nbr, _ = nb.fb
+    xb, psi = bnd.x, bnd.psi
     n = x.shape[0]
     rho = np.empty(n)
     for i in prange(n):
@@ -61,8 +80,9 @@ def density(x, xb, psi, m, h, ff_start, ff_nbr, fb_start, fb_nbr):
 
 
 @njit(cache=True, parallel=True)
-def surface_normals(rho, m, mu, ff_start, ff_nbr, ff_grad):
+def surface_normals(rho, m, mu, nb):
     """Seed eq. (4): n_i = mu sum_j m / rho_j grad W_ij."""
+    ff_start, ff_nbr, ff_grad = nb.ff
     n = rho.shape[0]
     out = np.zeros((n, 3))
     for i in prange(n):
@@ -74,81 +94,117 @@ def surface_normals(rho, m, mu, ff_start, ff_nbr, ff_grad):
     return out
 
 
+# -- the non-pressure terms, one pair function each ---------------------------------------------
+# Each returns the acceleration of particle i due to one neighbour, as a 3-tuple; x_ij = x_i - x_j,
+# v_ij = v_i - v_j, grad = grad W(x_ij). nonpressure_acceleration adds them in a fixed order.
+
+VISCOSITY_EPS = 0.01  # eta^2 / h^2 in the denominator |x_ij|^2 + eta^2 (keeps r -> 0 finite)
+
+
+@njit(cache=True, inline="always")
+def viscosity_standard_sph(nu, volume, xij, vij, grad, h):
+    """The standard SPH viscosity (Monaghan 2005; SPlisHSPlasH's "Standard"), DESIGN.md's form:
+    2 (d + 2) nu V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad W_ij with d = 3, for a neighbour
+    of volume V_j = m_j / rho_j."""
+    vdotx = vij[0] * xij[0] + vij[1] * xij[1] + vij[2] * xij[2]
+    r2 = xij[0] * xij[0] + xij[1] * xij[1] + xij[2] * xij[2]
+    f = 2.0 * (3 + 2) * nu * volume * vdotx / (r2 + VISCOSITY_EPS * h * h)
+    return f * grad[0], f * grad[1], f * grad[2]
+
+
+@njit(cache=True, inline="always")
+def friction_standard_sph(nu_b, psi_b, rho0, xib, vib, grad, h):
+    """Friction against a boundary particle: the viscosity of viscosity_standard_sph with the
+    boundary's own kinematic viscosity nu_b and the boundary particle's volume psi_b / rho0
+    (Akinci 2012's boundary mass psi_b = rho0 V_b); v_ib = v_i - v_b."""
+    return viscosity_standard_sph(nu_b, psi_b / rho0, xib, vib, grad, h)
+
+
+@njit(cache=True, inline="always")
+def cohesion_akinci2013(delta, k_ij, m_j, xij, r, h):
+    """Seed eqs. (1), (2) and (5), after Akinci et al. 2013: -delta K_ij m_j C(r) x_ij / r, with
+    Akinci's spline C (kernels.cohesion_c) and K_ij = 2 rho0 / (rho_i + rho_j)."""
+    if r <= 1e-12 * h:
+        return 0.0, 0.0, 0.0
+    c = -delta * k_ij * m_j * cohesion_c(r, h) / r
+    return c * xij[0], c * xij[1], c * xij[2]
+
+
+@njit(cache=True, inline="always")
+def curvature_akinci2013(chi, k_ij, n_i, n_j):
+    """Seed eqs. (3) and (5), after Akinci et al. 2013: -chi K_ij (n_i - n_j), with the surface
+    normals n of seed eq. (4) (surface_normals)."""
+    return (
+        -(chi * k_ij * (n_i[0] - n_j[0])),
+        -(chi * k_ij * (n_i[1] - n_j[1])),
+        -(chi * k_ij * (n_i[2] - n_j[2])),
+    )
+
+
+@njit(cache=True, inline="always")
+def adhesion_liu(gamma, psi_b, xib, r, h):
+    """Seed eqs. (6) and (7) (Liu et al.; Akinci 2013's adhesion form with the seed's own spline g,
+    kernels.adhesion_g): -gamma psi_b g(r) x_ib / r."""
+    if r <= 1e-12 * h:
+        return 0.0, 0.0, 0.0
+    g = -gamma * psi_b * adhesion_g(r, h) / r
+    return g * xib[0], g * xib[1], g * xib[2]
+
+
 @njit(cache=True, parallel=True)
 def nonpressure_acceleration(
-    x,
-    v,
-    rho,
-    normals,
-    xb,
-    psi,
-    b_adhesion,
-    b_friction,
-    m,
-    rho0,
-    h,
-    nu,
-    cohesion,
-    curvature,
-    gravity,
-    ff_start,
-    ff_nbr,
-    ff_grad,
-    fb_start,
-    fb_nbr,
-    fb_grad,
+    x, v, rho, normals, bnd, m, rho0, h, nu, cohesion, curvature, gravity, nb
 ):
-    """Gravity + viscosity (fluid and boundary friction) + Akinci cohesion and curvature with
-    K_ij = 2 rho0 / (rho_i + rho_j) (seed eqs. 1-5) + adhesion to boundaries (seed eqs. 6-7)."""
+    """Gravity + viscosity + cohesion + curvature over fluid neighbours, then friction + adhesion
+    over boundary neighbours (a term whose coefficient is 0 adds nothing)."""
+    ff_start, ff_nbr, ff_grad = nb.ff
+    fb_start, fb_nbr, fb_grad = nb.fb
+    xb, psi, b_adhesion, b_friction = bnd.x, bnd.psi, bnd.adhesion, bnd.friction
     n = x.shape[0]
     a = np.empty((n, 3))
-    visc = 2.0 * (3 + 2)
-    eps = 0.01 * h * h
     for i in prange(n):
         ax, ay, az = gravity[0], gravity[1], gravity[2]
+        n_i = (normals[i, 0], normals[i, 1], normals[i, 2])
         for k in range(ff_start[i], ff_start[i + 1]):
             j = ff_nbr[k]
             if j == i:
                 continue
-            dx = x[i, 0] - x[j, 0]
-            dy = x[i, 1] - x[j, 1]
-            dz = x[i, 2] - x[j, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            r = np.sqrt(r2)
-            vdotx = (v[i, 0] - v[j, 0]) * dx + (v[i, 1] - v[j, 1]) * dy + (v[i, 2] - v[j, 2]) * dz
+            xij = (x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2])
+            vij = (v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2])
+            r = np.sqrt(xij[0] * xij[0] + xij[1] * xij[1] + xij[2] * xij[2])
+            grad = (ff_grad[k, 0], ff_grad[k, 1], ff_grad[k, 2])
             # m / rho_j of the standard form with rho_j -> (rho_i + rho_j) / 2: equal at rest
             # density, and the pair forces become equal and opposite, so momentum is conserved.
-            f = visc * nu * (2.0 * m / (rho[i] + rho[j])) * vdotx / (r2 + eps)
-            ax += f * ff_grad[k, 0]
-            ay += f * ff_grad[k, 1]
-            az += f * ff_grad[k, 2]
-            kij = 2.0 * rho0 / (rho[i] + rho[j])
-            if r > 1e-12 * h:
-                c = -cohesion * kij * m * cohesion_c(r, h) / r
-                ax += c * dx
-                ay += c * dy
-                az += c * dz
-            ax -= curvature * kij * (normals[i, 0] - normals[j, 0])
-            ay -= curvature * kij * (normals[i, 1] - normals[j, 1])
-            az -= curvature * kij * (normals[i, 2] - normals[j, 2])
+            fx, fy, fz = viscosity_standard_sph(nu, 2.0 * m / (rho[i] + rho[j]), xij, vij, grad, h)
+            ax += fx
+            ay += fy
+            az += fz
+            k_ij = 2.0 * rho0 / (rho[i] + rho[j])
+            fx, fy, fz = cohesion_akinci2013(cohesion, k_ij, m, xij, r, h)
+            ax += fx
+            ay += fy
+            az += fz
+            n_j = (normals[j, 0], normals[j, 1], normals[j, 2])
+            fx, fy, fz = curvature_akinci2013(curvature, k_ij, n_i, n_j)
+            ax += fx
+            ay += fy
+            az += fz
         for k in range(fb_start[i], fb_start[i + 1]):
             b = fb_nbr[k]
-            dx = x[i, 0] - xb[b, 0]
-            dy = x[i, 1] - xb[b, 1]
-            dz = x[i, 2] - xb[b, 2]
-            r2 = dx * dx + dy * dy + dz * dz
-            r = np.sqrt(r2)
+            xib = (x[i, 0] - xb[b, 0], x[i, 1] - xb[b, 1], x[i, 2] - xb[b, 2])
             if b_friction[b] > 0.0:
-                vdotx = v[i, 0] * dx + v[i, 1] * dy + v[i, 2] * dz
-                f = visc * b_friction[b] * (psi[b] / rho0) * vdotx / (r2 + eps)
-                ax += f * fb_grad[k, 0]
-                ay += f * fb_grad[k, 1]
-                az += f * fb_grad[k, 2]
-            if b_adhesion[b] > 0.0 and r > 1e-12 * h:
-                g = -b_adhesion[b] * psi[b] * adhesion_g(r, h) / r
-                ax += g * dx
-                ay += g * dy
-                az += g * dz
+                vib = (v[i, 0], v[i, 1], v[i, 2])  # static boundaries: v_b = 0
+                grad = (fb_grad[k, 0], fb_grad[k, 1], fb_grad[k, 2])
+                fx, fy, fz = friction_standard_sph(b_friction[b], psi[b], rho0, xib, vib, grad, h)
+                ax += fx
+                ay += fy
+                az += fz
+            if b_adhesion[b] > 0.0:
+                r = np.sqrt(xib[0] * xib[0] + xib[1] * xib[1] + xib[2] * xib[2])
+                fx, fy, fz = adhesion_liu(b_adhesion[b], psi[b], xib, r, h)
+                ax += fx
+                ay += fy
+                az += fz
         a[i, 0] = ax
         a[i, 1] = ay
         a[i, 2] = az
@@ -156,9 +212,12 @@ def nonpressure_acceleration(
 
 
 @njit(cache=True, parallel=True)
-def predict_advection(v, a, rho, psi, m, dt, ff_start, ff_grad, fb_start, fb_nbr, fb_grad):
+def predict_advection(v, a, rho, bnd, m, dt, nb):
     """v_adv = v + dt a, and IISPH's
     d_ii = -dt^2 (sum_j m/rho_i^2 grad W_ij + sum_b psi_b/rho_i^2 grad W_ib)."""
+    ff_start, _, ff_grad = nb.ff
+    fb_start, fb_nbr, fb_grad = nb.fb
+    psi = bnd.psi
     n = v.shape[0]
     v_adv = np.empty((n, 3))
     d_ii = np.empty((n, 3))
@@ -183,11 +242,12 @@ def predict_advection(v, a, rho, psi, m, dt, ff_start, ff_grad, fb_start, fb_nbr
 
 
 @njit(cache=True, parallel=True)
-def predict_density(
-    v_adv, d_ii, rho, psi, m, dt, ff_start, ff_nbr, ff_grad, fb_start, fb_nbr, fb_grad
-):
+def predict_density(v_adv, d_ii, rho, bnd, m, dt, nb):
     """rho_adv = rho + dt sum (v_adv_i - v_adv_j) . grad W (boundaries static), and IISPH's
     a_ii = sum_j m (d_ii - d_ji) . grad W_ij + sum_b psi_b d_ii . grad W_ib."""
+    ff_start, ff_nbr, ff_grad = nb.ff
+    fb_start, fb_nbr, fb_grad = nb.fb
+    psi = bnd.psi
     n = rho.shape[0]
     rho_adv = np.empty(n)
     a_ii = np.empty(n)
@@ -221,8 +281,9 @@ def predict_density(
 
 
 @njit(cache=True, parallel=True)
-def sum_dij_pj(p, rho, m, dt, ff_start, ff_nbr, ff_grad):
+def sum_dij_pj(p, rho, m, dt, nb):
     """IISPH's sum_j d_ij p_j = -dt^2 sum_j m p_j / rho_j^2 grad W_ij."""
+    ff_start, ff_nbr, ff_grad = nb.ff
     n = p.shape[0]
     out = np.empty((n, 3))
     for i in prange(n):
@@ -240,29 +301,14 @@ def sum_dij_pj(p, rho, m, dt, ff_start, ff_nbr, ff_grad):
 
 
 @njit(cache=True, parallel=True)
-def pressure_jacobi(
-    p,
-    rho,
-    rho_adv,
-    a_ii,
-    d_ii,
-    dij_pj,
-    psi,
-    m,
-    rho0,
-    dt,
-    omega,
-    ff_start,
-    ff_nbr,
-    ff_grad,
-    fb_start,
-    fb_nbr,
-    fb_grad,
-):
+def pressure_jacobi(p, rho, rho_adv, a_ii, d_ii, dij_pj, bnd, m, rho0, dt, omega, nb):
     """One relaxed Jacobi update of IISPH (Ihmsen 2014, eq. 13), pressures clamped to >= 0.
 
     Returns the new pressures and each particle's relative density error predicted with the old
     pressures (counted only where the new pressure is positive, as SPlisHSPlasH does)."""
+    ff_start, ff_nbr, ff_grad = nb.ff
+    fb_start, fb_nbr, fb_grad = nb.fb
+    psi = bnd.psi
     n = p.shape[0]
     p_new = np.empty(n)
     err = np.empty(n)
@@ -296,8 +342,11 @@ def pressure_jacobi(
 
 
 @njit(cache=True, parallel=True)
-def pressure_acceleration(p, rho, psi, m, ff_start, ff_nbr, ff_grad, fb_start, fb_nbr, fb_grad):
+def pressure_acceleration(p, rho, bnd, m, nb):
     """a_p = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - sum_b psi_b p_i/rho_i^2 grad W_ib."""
+    ff_start, ff_nbr, ff_grad = nb.ff
+    fb_start, fb_nbr, fb_grad = nb.fb
+    psi = bnd.psi
     n = p.shape[0]
     a = np.empty((n, 3))
     for i in prange(n):
@@ -335,12 +384,14 @@ def integrate(x, v_adv, a_p, dt):
 
 
 @njit(cache=True, parallel=True)
-def keep_out_of_solids(x, v, xb, nb, min_gap, fb_start, fb_nbr):
+def keep_out_of_solids(x, v, bnd, min_gap, nb):
     """Collision safety net: a particle nearer than min_gap to the surface (along the normal of its
     nearest boundary particle) is moved back to min_gap and loses its velocity into the wall.
 
     Pressure alone lets a fast particle slip through a one-layer wall in a few steps; this keeps
     every particle on the fluid side. It touches only particles already penetrating."""
+    fb_start, fb_nbr, _ = nb.fb
+    xb, normal = bnd.x, bnd.normal
     n = x.shape[0]
     x_new = x.copy()
     v_new = v.copy()
@@ -358,7 +409,7 @@ def keep_out_of_solids(x, v, xb, nb, min_gap, fb_start, fb_nbr):
                 best = b
         if best < 0:
             continue
-        nx, ny, nz = nb[best, 0], nb[best, 1], nb[best, 2]
+        nx, ny, nz = normal[best, 0], normal[best, 1], normal[best, 2]
         if nx == 0.0 and ny == 0.0 and nz == 0.0:
             continue
         s = (

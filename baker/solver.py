@@ -1,4 +1,5 @@
-"""One IISPH step with Akinci surface tension and adaptive dt (seed Algorithm 1).
+"""One IISPH step with Akinci surface tension and adaptive dt (Algorithm 1 of the seed paper, Liu,
+Ye, Ban, Wang: "Surface Tension Fluid Simulation with Adapting Time Steps").
 
 `Simulation.step` reads like the paper: neighbours, density, non-pressure forces, time step,
 pressure solve, integration. Each stage is one pass from passes.py; this file only orchestrates.
@@ -15,7 +16,7 @@ import numpy as np
 from baker import passes, timestep
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.errors import SceneError
-from baker.grid import NeighbourGrid, NeighbourLists
+from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
 from baker.scene import Scene
 from baker.sources import initial_fluid
 
@@ -98,7 +99,10 @@ class Simulation:
         self.domain_min = np.array(s.scene.domain.min, float)
         self.domain_max = np.array(s.scene.domain.max, float)
         self.boundary = build_boundary(s, self.scene_dir)
-        self.psi = self.rho0 * self.boundary.volume
+        b = self.boundary
+        self.walls = passes.BoundaryParticles(
+            b.position, self.rho0 * b.volume, b.adhesion, b.friction, b.normal
+        )
         self.boundary_grid = NeighbourGrid(self.boundary.position, self.h)
         if self.state is None:
             x, v = initial_fluid(s, self.scene_dir, self.boundary)
@@ -129,14 +133,14 @@ class Simulation:
         """Advance one step towards `target_time` (the next frame's time), landing on it exactly."""
         s, st, h, m = self.scene, self.state, self.h, self.mass
         remaining = target_time - st.t
-        order, ff, fb = self._neighbours(st.x)
+        order, nb = self._neighbours(st.x)
         st.permute(order)  # cell order: neighbours sit close in memory
-        xb, psi = self.boundary.position, self.psi
+        walls = self.walls
 
-        rho = passes.density(st.x, xb, psi, m, h, ff.start, ff.nbr, fb.start, fb.nbr)
+        rho = passes.density(st.x, walls, m, h, nb)
         tension = s.fluid.surface_tension
         normals = (
-            passes.surface_normals(rho, m, self.mu, ff.start, ff.nbr, ff.grad)
+            passes.surface_normals(rho, m, self.mu, nb)
             if tension.curvature > 0
             else np.zeros_like(st.x)
         )
@@ -145,10 +149,7 @@ class Simulation:
             st.v,
             rho,
             normals,
-            xb,
-            psi,
-            self.boundary.adhesion,
-            self.boundary.friction,
+            walls,
             m,
             self.rho0,
             h,
@@ -156,12 +157,7 @@ class Simulation:
             tension.cohesion,
             tension.curvature,
             self.gravity,
-            ff.start,
-            ff.nbr,
-            ff.grad,
-            fb.start,
-            fb.nbr,
-            fb.grad,
+            nb,
         )
 
         v_max = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
@@ -170,17 +166,13 @@ class Simulation:
         size = timestep.choose(s.time_step, h, v_max, a_max, remaining, self.omega_capillary)
         dt = size.dt
 
-        v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, ff, fb)
-        a_p = passes.pressure_acceleration(
-            p, rho, psi, m, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
-        )
+        v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, nb)
+        a_p = passes.pressure_acceleration(p, rho, walls, m, nb)
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
         # Before removal: a blown-up state flings particles out of the domain in one step.
         speed_after = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
         if self.boundary.count:
-            st.x, st.v = passes.keep_out_of_solids(
-                st.x, st.v, xb, self.boundary.normal, COLLISION_GAP * s.spacing, fb.start, fb.nbr
-            )
+            st.x, st.v = passes.keep_out_of_solids(st.x, st.v, walls, COLLISION_GAP * s.spacing, nb)
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
         # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.
@@ -201,41 +193,20 @@ class Simulation:
             speed_after=speed_after,
         )
 
-    def _solve_pressure(self, rho, a_np, dt, ff, fb):
+    def _solve_pressure(self, rho, a_np, dt, nb):
         """IISPH: predict advection, then relaxed Jacobi on the pressure Poisson equation."""
-        st, m, solver = self.state, self.mass, self.scene.solver
-        psi = self.psi
+        st, m, solver, walls = self.state, self.mass, self.scene.solver, self.walls
         n = len(st.x)
         if n == 0:
             return st.v.copy(), np.zeros(0), 0, 0.0
-        v_adv, d_ii = passes.predict_advection(
-            st.v, a_np, rho, psi, m, dt, ff.start, ff.grad, fb.start, fb.nbr, fb.grad
-        )
-        rho_adv, a_ii = passes.predict_density(
-            v_adv, d_ii, rho, psi, m, dt, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
-        )
+        v_adv, d_ii = passes.predict_advection(st.v, a_np, rho, walls, m, dt, nb)
+        rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, m, dt, nb)
         p = 0.5 * st.p  # warm start (Ihmsen 2014)
         iterations, error = 0, math.inf
         while iterations < solver.max_iterations:
-            dij_pj = passes.sum_dij_pj(p, rho, m, dt, ff.start, ff.nbr, ff.grad)
+            dij_pj = passes.sum_dij_pj(p, rho, m, dt, nb)
             p, err = passes.pressure_jacobi(
-                p,
-                rho,
-                rho_adv,
-                a_ii,
-                d_ii,
-                dij_pj,
-                psi,
-                m,
-                self.rho0,
-                dt,
-                solver.relaxation,
-                ff.start,
-                ff.nbr,
-                ff.grad,
-                fb.start,
-                fb.nbr,
-                fb.grad,
+                p, rho, rho_adv, a_ii, d_ii, dij_pj, walls, m, self.rho0, dt, solver.relaxation, nb
             )
             iterations += 1
             error = float(err.sum()) / n
@@ -253,27 +224,17 @@ class Simulation:
             st.removed += gone
         return gone
 
-    def _neighbours(self, x: np.ndarray) -> tuple[np.ndarray, NeighbourLists, NeighbourLists]:
+    def _neighbours(self, x: np.ndarray) -> tuple[np.ndarray, Neighbours]:
         """The cell order of `x` and the fluid-fluid and fluid-boundary lists of x in that order."""
         grid = NeighbourGrid(x, self.h)
-        ff = NeighbourLists(grid.sorted_points, grid, self.h)
-        fb = NeighbourLists(grid.sorted_points, self.boundary_grid, self.h)
-        return grid.order, ff, fb
+        ff = neighbour_pairs(grid.sorted_points, grid, self.h)
+        fb = neighbour_pairs(grid.sorted_points, self.boundary_grid, self.h)
+        return grid.order, Neighbours(ff, fb)
 
     def fluid_density(self) -> np.ndarray:
         """Densities of the current state (for tests and diagnostics), in particle order."""
-        order, ff, fb = self._neighbours(self.state.x)
-        rho = passes.density(
-            self.state.x[order],
-            self.boundary.position,
-            self.psi,
-            self.mass,
-            self.h,
-            ff.start,
-            ff.nbr,
-            fb.start,
-            fb.nbr,
-        )
+        order, nb = self._neighbours(self.state.x)
+        rho = passes.density(self.state.x[order], self.walls, self.mass, self.h, nb)
         out = np.empty_like(rho)
         out[order] = rho
         return out

@@ -28,35 +28,66 @@ def normals(x, rho, m, mu, h):
     return mu * (m / rho[None, :, None] * grad(x, x, h)).sum(1)
 
 
-def nonpressure(x, v, rho, n, xb, psi, adh, fric, m, rho0, h, nu, coh, curv, gravity):
+def _unit(d, r):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(r[..., None] > 0, d / r[..., None], 0.0)
+
+
+def _fluid_pairs(x, h):
+    """x_ij, r and grad W for all fluid pairs within h, i != j."""
     d, r, near = pairs(x, x, h)
     np.fill_diagonal(near, False)
-    g = cubic_grad_np(d, h) * near[..., None]
-    vij = v[:, None, :] - v[None, :, :]
-    vdx = (vij * d).sum(2)
-    a = np.tile(np.asarray(gravity, float), (len(x), 1))
-    a += (
-        (10 * nu * (2 * m / (rho[:, None] + rho[None, :])) * vdx / (r**2 + 0.01 * h * h))[..., None]
-        .__mul__(g)
-        .sum(1)
-    )
+    return d, r, near, cubic_grad_np(d, h) * near[..., None]
+
+
+def viscosity(x, v, rho, m, h, nu):
+    """10 nu sum_j 2m/(rho_i+rho_j) (v_ij . x_ij) / (r^2 + 0.01 h^2) grad W_ij."""
+    d, r, _, g = _fluid_pairs(x, h)
+    vdx = ((v[:, None, :] - v[None, :, :]) * d).sum(2)
+    vol = 2 * m / (rho[:, None] + rho[None, :])
+    return ((10 * nu * vol * vdx / (r**2 + 0.01 * h * h))[..., None] * g).sum(1)
+
+
+def cohesion(x, rho, m, rho0, h, delta):
+    """-delta sum_j K_ij m C(r) x_ij / r, K_ij = 2 rho0 / (rho_i + rho_j)."""
+    d, r, near, _ = _fluid_pairs(x, h)
     k = 2 * rho0 / (rho[:, None] + rho[None, :])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = np.where(r[..., None] > 0, d / r[..., None], 0.0)
-    a += (-coh * k * m * cohesion_c_np(r, h) * near)[..., None].__mul__(unit).sum(1)
-    a += (-curv * k * near)[..., None].__mul__(n[:, None, :] - n[None, :, :]).sum(1)
+    return ((-delta * k * m * cohesion_c_np(r, h) * near)[..., None] * _unit(d, r)).sum(1)
+
+
+def curvature(x, rho, n, rho0, h, chi):
+    """-chi sum_j K_ij (n_i - n_j)."""
+    _, _, near, _ = _fluid_pairs(x, h)
+    k = 2 * rho0 / (rho[:, None] + rho[None, :])
+    return ((-chi * k * near)[..., None] * (n[:, None, :] - n[None, :, :])).sum(1)
+
+
+def friction(x, v, xb, psi, fric, rho0, h):
+    """10 sum_b nu_b psi_b/rho0 (v_i . x_ib) / (r^2 + 0.01 h^2) grad W_ib (boundaries at rest)."""
     db, rb, nb = pairs(x, xb, h)
     gb = cubic_grad_np(db, h) * nb[..., None]
-    vdxb = (v[:, None, :] * db).sum(2)
-    a += (
-        (10 * fric[None, :] * (psi[None, :] / rho0) * vdxb / (rb**2 + 0.01 * h * h))[..., None]
-        .__mul__(gb)
-        .sum(1)
+    vdx = (v[:, None, :] * db).sum(2)
+    f = 10 * fric[None, :] * (psi[None, :] / rho0) * vdx / (rb**2 + 0.01 * h * h)
+    return (f[..., None] * gb).sum(1)
+
+
+def adhesion(x, xb, psi, adh, h):
+    """-sum_b gamma_b psi_b g(r) x_ib / r."""
+    db, rb, nb = pairs(x, xb, h)
+    return (
+        (-adh[None, :] * psi[None, :] * adhesion_g_np(rb, h) * nb)[..., None] * _unit(db, rb)
+    ).sum(1)
+
+
+def nonpressure(x, v, rho, n, xb, psi, adh, fric, m, rho0, h, nu, coh, curv, gravity):
+    return (
+        np.asarray(gravity, float)[None, :]
+        + viscosity(x, v, rho, m, h, nu)
+        + cohesion(x, rho, m, rho0, h, coh)
+        + curvature(x, rho, n, rho0, h, curv)
+        + friction(x, v, xb, psi, fric, rho0, h)
+        + adhesion(x, xb, psi, adh, h)
     )
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ub = np.where(rb[..., None] > 0, db / rb[..., None], 0.0)
-    a += (-adh[None, :] * psi[None, :] * adhesion_g_np(rb, h) * nb)[..., None].__mul__(ub).sum(1)
-    return a
 
 
 def iisph_setup(x, v, a, rho, xb, psi, m, dt, h):

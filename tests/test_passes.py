@@ -7,7 +7,7 @@ import pytest
 import reference_sph as ref
 
 from baker import passes
-from baker.grid import NeighbourGrid, NeighbourLists
+from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
 
 H = 0.1
 M = 0.125
@@ -24,17 +24,18 @@ def setup():
     x = grid.sorted_points  # the solver keeps fluid in cell order
     bgrid = NeighbourGrid(xb, H)
     xb = bgrid.sorted_points
-    ff = NeighbourLists(x, grid, H)
-    fb = NeighbourLists(x, bgrid, H)
+    nb = Neighbours(neighbour_pairs(x, grid, H), neighbour_pairs(x, bgrid, H))
     v = rng.normal(0, 0.5, x.shape)
     psi = rng.uniform(0.05, 0.2, len(xb))
     adh = rng.uniform(0, 3, len(xb))
     fric = rng.uniform(0, 0.02, len(xb))
-    return dict(x=x, xb=xb, ff=ff, fb=fb, v=v, psi=psi, adh=adh, fric=fric)
+    normal = np.tile([0.0, 0.0, 1.0], (len(xb), 1))
+    walls = passes.BoundaryParticles(xb, psi, adh, fric, normal)
+    return dict(x=x, xb=xb, nb=nb, v=v, psi=psi, adh=adh, fric=fric, walls=walls)
 
 
 def test_neighbour_lists_equal_all_pairs(setup):
-    x, ff = setup["x"], setup["ff"]
+    x, ff = setup["x"], setup["nb"].ff
     _, _, near = ref.pairs(x, x, H)
     for i in range(len(x)):
         got = set(ff.nbr[ff.start[i] : ff.start[i + 1]].tolist())
@@ -47,9 +48,7 @@ def test_neighbour_lists_equal_all_pairs(setup):
 
 def test_density(setup):
     s = setup
-    got = passes.density(
-        s["x"], s["xb"], s["psi"], M, H, s["ff"].start, s["ff"].nbr, s["fb"].start, s["fb"].nbr
-    )
+    got = passes.density(s["x"], s["walls"], M, H, s["nb"])
     np.testing.assert_allclose(got, ref.density(s["x"], s["xb"], s["psi"], M, H), rtol=1e-12)
 
 
@@ -57,15 +56,65 @@ def _rho(s):
     return ref.density(s["x"], s["xb"], s["psi"], M, H) + 500.0  # keep densities sane
 
 
-def test_normals_and_nonpressure(setup):
+def _normals(s, rho):
+    return passes.surface_normals(rho, M, H, s["nb"])
+
+
+def test_surface_normals(setup):
+    rho = _rho(setup)
+    n_ref = ref.normals(setup["x"], rho, M, H, H)
+    np.testing.assert_allclose(_normals(setup, rho), n_ref, rtol=1e-10, atol=1e-12)
+
+
+# One non-pressure term at a time through the real pass: the other coefficients are 0.
+TERMS = {
+    "viscosity": lambda s, rho, n: ref.viscosity(s["x"], s["v"], rho, M, H, 0.01),
+    "cohesion": lambda s, rho, n: ref.cohesion(s["x"], rho, M, RHO0, H, 1.5),
+    "curvature": lambda s, rho, n: ref.curvature(s["x"], rho, n, RHO0, H, 0.7),
+    "friction": lambda s, rho, n: ref.friction(
+        s["x"], s["v"], s["xb"], s["psi"], s["fric"], RHO0, H
+    ),
+    "adhesion": lambda s, rho, n: ref.adhesion(s["x"], s["xb"], s["psi"], s["adh"], H),
+}
+
+
+def _nonpressure(s, rho, n, nu, coh, curv, walls, gravity=(0.0, 0.0, 0.0)):
+    return passes.nonpressure_acceleration(
+        s["x"], s["v"], rho, n, walls, M, RHO0, H, nu, coh, curv, np.array(gravity), s["nb"]
+    )
+
+
+@pytest.mark.parametrize("term", sorted(TERMS))
+def test_each_nonpressure_term_alone(setup, term):
     s = setup
-    ff, fb = s["ff"], s["fb"]
     rho = _rho(s)
-    n = passes.surface_normals(rho, M, H, ff.start, ff.nbr, ff.grad)
-    n_ref = ref.normals(s["x"], rho, M, H, H)
-    np.testing.assert_allclose(n, n_ref, rtol=1e-10, atol=1e-12)
-    args = (0.01, 1.5, 0.7, np.array([0.0, 0.0, -9.81]))
-    got = passes.nonpressure_acceleration(
+    n = _normals(s, rho)
+    zero = np.zeros(len(s["xb"]))
+    walls = s["walls"]._replace(
+        adhesion=s["adh"] if term == "adhesion" else zero,
+        friction=s["fric"] if term == "friction" else zero,
+    )
+    got = _nonpressure(
+        s,
+        rho,
+        n,
+        0.01 if term == "viscosity" else 0.0,
+        1.5 if term == "cohesion" else 0.0,
+        0.7 if term == "curvature" else 0.0,
+        walls,
+    )
+    want = TERMS[term](s, rho, n)
+    assert np.abs(want).max() > 1e-3  # the term acts on this setup
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+
+
+def test_nonpressure_all_terms(setup):
+    s = setup
+    rho = _rho(s)
+    n = _normals(s, rho)
+    args = (0.01, 1.5, 0.7)
+    got = _nonpressure(s, rho, n, *args, s["walls"], gravity=(0.0, 0.0, -9.81))
+    want = ref.nonpressure(
         s["x"],
         s["v"],
         rho,
@@ -78,30 +127,86 @@ def test_normals_and_nonpressure(setup):
         RHO0,
         H,
         *args,
-        ff.start,
-        ff.nbr,
-        ff.grad,
-        fb.start,
-        fb.nbr,
-        fb.grad,
-    )
-    want = ref.nonpressure(
-        s["x"], s["v"], rho, n, s["xb"], s["psi"], s["adh"], s["fric"], M, RHO0, H, *args
+        [0.0, 0.0, -9.81],
     )
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
+def _pair(rng, lo, hi):
+    """Two particles at a random distance in (lo h, hi h), random direction and velocities."""
+    u = rng.normal(size=3)
+    xi = rng.uniform(0, 1, 3)
+    xj = xi - rng.uniform(lo, hi) * H * u / np.linalg.norm(u)
+    return xi, xj, rng.normal(0, 0.5, 3), rng.normal(0, 0.5, 3)
+
+
+def test_pair_functions_equal_their_formulas():
+    """Each pair function against the all-pairs NumPy formula on two particles (row 0: j on i)."""
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        xi, xj, vi, vj = _pair(rng, 0.05, 1.0)
+        x, v = np.array([xi, xj]), np.array([vi, vj])
+        xij, vij = tuple(xi - xj), tuple(vi - vj)
+        r = float(np.linalg.norm(xi - xj))
+        rho = rng.uniform(900, 1100, 2)
+        n = rng.normal(0, 1, (2, 3))
+        grad = tuple(ref.grad(x, x, H)[0, 1])
+        k_ij = 2 * RHO0 / rho.sum()
+        psi, nu_b, gamma = rng.uniform(0.05, 0.2), rng.uniform(0.001, 0.02), rng.uniform(0.1, 3)
+        checks = [
+            (
+                passes.viscosity_standard_sph(0.01, 2 * M / rho.sum(), xij, vij, grad, H),
+                ref.viscosity(x, v, rho, M, H, 0.01)[0],
+            ),
+            (
+                passes.cohesion_akinci2013(1.5, k_ij, M, xij, r, H),
+                ref.cohesion(x, rho, M, RHO0, H, 1.5)[0],
+            ),
+            (
+                passes.curvature_akinci2013(0.7, k_ij, tuple(n[0]), tuple(n[1])),
+                ref.curvature(x, rho, n, RHO0, H, 0.7)[0],
+            ),
+            (
+                passes.friction_standard_sph(nu_b, psi, RHO0, xij, tuple(vi), grad, H),
+                ref.friction(x[:1], v[:1], x[1:], np.array([psi]), np.array([nu_b]), RHO0, H)[0],
+            ),
+            (
+                passes.adhesion_liu(gamma, psi, xij, r, H),
+                ref.adhesion(x[:1], x[1:], np.array([psi]), np.array([gamma]), H)[0],
+            ),
+        ]
+        for got, want in checks:
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+
+
+def test_pair_terms_act_as_their_papers_say():
+    """Cohesion repels below and attracts above its zero; adhesion only acts beyond h/2 and
+    attracts; viscosity is antisymmetric in the pair, so it conserves momentum."""
+    u = np.array([0.6, 0.0, 0.8])  # x_ij direction, |u| = 1
+    # C(r) = 0 at r = 0.276 h: 2 (h - r)^3 r^3 = h^6 / 64.
+    for q, sign in ((0.1, 1.0), (0.25, 1.0), (0.3, -1.0), (0.7, -1.0), (0.9, -1.0)):
+        a = np.array(passes.cohesion_akinci2013(1.0, 1.0, M, tuple(q * H * u), q * H, H))
+        assert np.sign(a @ u) == sign, q  # + pushes i away from j
+    assert passes.adhesion_liu(1.0, 0.1, tuple(0.4 * H * u), 0.4 * H, H) == (0.0, 0.0, 0.0)
+    a = np.array(passes.adhesion_liu(1.0, 0.1, tuple(0.75 * H * u), 0.75 * H, H))
+    assert a @ u < 0  # towards the boundary particle
+    rng = np.random.default_rng(5)
+    xi, xj, vi, vj = _pair(rng, 0.1, 0.9)
+    g = tuple(ref.grad(np.array([xi, xj]), np.array([xi, xj]), H)[0, 1])
+    a_ij = passes.viscosity_standard_sph(0.01, 1e-4, tuple(xi - xj), tuple(vi - vj), g, H)
+    a_ji = passes.viscosity_standard_sph(
+        0.01, 1e-4, tuple(xj - xi), tuple(vj - vi), tuple(-np.array(g)), H
+    )
+    np.testing.assert_allclose(a_ij, -np.array(a_ji), rtol=1e-14)
+
+
 def test_iisph_passes(setup):
     s = setup
-    ff, fb, x, xb, psi = s["ff"], s["fb"], s["x"], s["xb"], s["psi"]
+    nb, walls, x, xb, psi = s["nb"], s["walls"], s["x"], s["xb"], s["psi"]
     rho = _rho(s)
     a = np.tile([0.0, 0.0, -9.81], (len(x), 1))
-    v_adv, d_ii = passes.predict_advection(
-        s["v"], a, rho, psi, M, DT, ff.start, ff.grad, fb.start, fb.nbr, fb.grad
-    )
-    rho_adv, a_ii = passes.predict_density(
-        v_adv, d_ii, rho, psi, M, DT, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
-    )
+    v_adv, d_ii = passes.predict_advection(s["v"], a, rho, walls, M, DT, nb)
+    rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, M, DT, nb)
     r_v, r_d, r_rho, r_a = ref.iisph_setup(x, s["v"], a, rho, xb, psi, M, DT, H)
     np.testing.assert_allclose(v_adv, r_v, rtol=1e-12)
     np.testing.assert_allclose(d_ii, r_d, rtol=1e-9, atol=1e-15)
@@ -109,35 +214,17 @@ def test_iisph_passes(setup):
     np.testing.assert_allclose(a_ii, r_a, rtol=1e-9, atol=1e-15)
 
     p = np.random.default_rng(3).uniform(0, 2000, len(x))
-    s_dij = passes.sum_dij_pj(p, rho, M, DT, ff.start, ff.nbr, ff.grad)
+    s_dij = passes.sum_dij_pj(p, rho, M, DT, nb)
     np.testing.assert_allclose(s_dij, ref.dij_pj(p, rho, M, DT, x, H), rtol=1e-9, atol=1e-15)
     p_new, err = passes.pressure_jacobi(
-        p,
-        rho,
-        rho_adv,
-        a_ii,
-        d_ii,
-        s_dij,
-        psi,
-        M,
-        RHO0,
-        DT,
-        0.5,
-        ff.start,
-        ff.nbr,
-        ff.grad,
-        fb.start,
-        fb.nbr,
-        fb.grad,
+        p, rho, rho_adv, a_ii, d_ii, s_dij, walls, M, RHO0, DT, 0.5, nb
     )
     r_p, r_err = ref.jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, xb, psi, M, RHO0, DT, 0.5, x, H)
     np.testing.assert_allclose(p_new, r_p, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(err, r_err, rtol=1e-8, atol=1e-12)
     assert (p_new > 0).any() and (p_new == 0).any()  # both branches of the clamp exercised
 
-    ap = passes.pressure_acceleration(
-        p, rho, psi, M, ff.start, ff.nbr, ff.grad, fb.start, fb.nbr, fb.grad
-    )
+    ap = passes.pressure_acceleration(p, rho, walls, M, nb)
     np.testing.assert_allclose(ap, ref.pressure_acc(p, rho, xb, psi, M, x, H), rtol=1e-9, atol=1e-9)
 
     x_new, v_new = passes.integrate(x, v_adv, ap, DT)
