@@ -71,16 +71,19 @@ class SceneSection(_Model):
 class SurfaceTension(_Model):
     cohesion: Float = _param(
         1.0,
-        "delta of seed eq. (1): Akinci 2013 cohesion coefficient; 0 disables",
+        "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables",
         "m^4/(kg s^2)",
         ge=0,
     )
     curvature: Float = _param(
-        1.0, "chi of seed eq. (3): surface-area minimisation coefficient; 0 disables", "m/s^2", ge=0
+        1.0,
+        "chi of Liu et al. eq. (3): surface-area minimisation coefficient; 0 disables",
+        "m/s^2",
+        ge=0,
     )
     normal_scale: Float | None = _param(
         None,
-        "mu of seed eq. (4), scaling the surface normals; default: the support radius h",
+        "mu of Liu et al. eq. (4), scaling the surface normals; default: the support radius h",
         "m",
         gt=0,
     )
@@ -127,7 +130,10 @@ class Keyframe(_Model):
 class _Boundary(_Model):
     name: StrictStr = _param("", "name shown in messages and kept in boundary.npz")
     adhesion: Float = _param(
-        0.0, "gamma of seed eq. (6): adhesion of fluid to this boundary", "m^4/(kg s^2)", ge=0
+        0.0,
+        "gamma of Liu et al. eq. (6): adhesion of fluid to this boundary",
+        "m^4/(kg s^2)",
+        ge=0,
     )
     friction: Float = _param(
         0.0, "kinematic viscosity between fluid and this boundary", "m^2/s", ge=0
@@ -246,11 +252,15 @@ class Solver(_Model):
 
 
 class TimeStep(_Model):
-    mode: Literal["adaptive", "fixed"] = _param("adaptive", "adaptive (seed eq. 10) or fixed dt")
-    cfl: Float = _param(0.2, "lambda_v of seed eq. (8): dt <= cfl * h / v_max", "", gt=0, le=1)
+    mode: Literal["adaptive", "fixed"] = _param(
+        "adaptive", "adaptive (Liu et al. eq. 10) or fixed dt"
+    )
+    cfl: Float = _param(
+        0.2, "lambda_v of Liu et al. eq. (8): dt <= cfl * h / v_max", "", gt=0, le=1
+    )
     force: Float = _param(
         0.25,
-        "lambda_f of seed eq. (9), Monaghan's form: dt <= force * sqrt(h / a_max)",
+        "lambda_f of Liu et al. eq. (9), Monaghan's form: dt <= force * sqrt(h / a_max)",
         "",
         gt=0,
         le=1,
@@ -289,7 +299,7 @@ class Scene(_Model):
     fluid: Fluid = _param(..., "the liquid")
     boundary: list[Boundary] = _param([], "solids and containers, sampled into boundary particles")
     solver: Solver = _param(Solver(), "IISPH pressure solver")
-    time_step: TimeStep = _param(TimeStep(), "time stepping, seed section 3")
+    time_step: TimeStep = _param(TimeStep(), "time stepping, Liu et al. section 3")
     output: Output = _param(Output(), "cache output")
 
     @property

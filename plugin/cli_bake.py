@@ -1,4 +1,8 @@
-"""`capilla bake` and `capilla scene-docs`."""
+"""`capilla bake`, `capilla scene-docs` and `capilla scene-schema`.
+
+The baker (numba, trimesh) and the scene model (pydantic) are imported inside the run functions,
+so that `capilla --help` and the cache commands start without them.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +10,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from baker import scene_io
-from baker.bake import BakeRequest, bake
 from plugin.cli import add_progress_flag, parse_frames
 from plugin.progress import Progress
 
@@ -31,10 +33,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run_bake)
 
     d = sub.add_parser("scene-docs", help="print docs/scene.md, generated from the scene model")
-    d.set_defaults(run=lambda _args: print(scene_io.docs_markdown(), end="") or 0)
+    d.set_defaults(run=run_scene_docs)
+
+    s = sub.add_parser(
+        "scene-schema",
+        help="print the scene model as JSON schema (defaults, units, limits, docs)",
+        description="The JSON schema (draft 2020-12) of a scene file, from the scene model: every "
+        "key with its type, default, limits, `description` (one line) and `unit` (SI). The "
+        "Blender extension generates its properties from it. Keys are sorted, so the output "
+        "changes only when the model does.",
+    )
+    s.set_defaults(run=run_scene_schema)
+
+
+def run_scene_docs(_args: argparse.Namespace) -> int:
+    from baker import scene_io
+
+    print(scene_io.docs_markdown(), end="")
+    return 0
+
+
+def run_scene_schema(_args: argparse.Namespace) -> int:
+    from baker import scene_io
+
+    print(scene_io.schema_json())
+    return 0
 
 
 def run_bake(args: argparse.Namespace) -> int:
+    from baker import scene_io
+    from baker.bake import BakeRequest, bake
+
     frames = parse_frames(args.frames) if args.frames else None
     scene, _ = scene_io.load(args.scene, args.overrides)  # early, clear errors
     first, last = frames or scene.scene.frames

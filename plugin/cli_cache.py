@@ -80,6 +80,11 @@ def _run_info(args: argparse.Namespace) -> int:
 def _run_free(args: argparse.Namespace) -> int:
     from plugin.cachetools import format_ranges, free
 
+    if not (args.all or args.meshes or args.from_frame is not None):
+        raise UsageError(
+            f"free {args.cache}: removed nothing; say what to remove: --all (the whole bake), "
+            "--from-frame N (frame N and later) or --meshes (mesh/ and surface/ only)"
+        )
     if args.from_frame is not None and args.from_frame < 0:
         raise UsageError(f"--from-frame {args.from_frame}: frame numbers are not negative")
     cache = _cache(args.cache)
@@ -149,9 +154,11 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser(
         "free",
-        help="remove bake results (default: all but scene.toml and manifest.json)",
-        description="With no flag, removes every bake product and keeps scene.toml and "
-        "manifest.json. Any free also removes the USD export inside the cache.",
+        help="remove bake results: --all, --from-frame N or --meshes",
+        description="Removes only what capilla wrote into the cache (a file of yours in the "
+        "folder stays, and so does the folder then). One flag says what: --all, --from-frame N "
+        "or --meshes; with none, nothing is removed (exit 2). Any free also removes the USD "
+        "export inside the cache, which would show frames that are gone.",
     )
     p.add_argument("cache", help="cache folder")
     g = p.add_mutually_exclusive_group()

@@ -13,7 +13,7 @@ import pytest
 from matplotlib.image import imread
 
 from baker.cache import baked_frames, read_frame, read_manifest
-from plugin.cachetools import format_ranges, meshed_frames
+from plugin.cachetools import format_ranges, free, meshed_frames
 from plugin.cli import main
 from plugin.usd import export_usd
 
@@ -106,8 +106,10 @@ def test_free_default_keeps_scene_and_manifest(tmp_path, capsys):
     (cache / "notes.txt").write_text("mine")
     export_usd(cache)  # the default stage, then a clip stage that the manifest records last
     export_usd(cache, cache / "clips.usdc", per_frame=True)
-    assert main(["free", str(cache)]) == 0
-    assert "freed" in capsys.readouterr().out
+    capsys.readouterr()
+    assert main(["free", str(cache)]) == 2  # no flag: the CLI removes nothing and names the flags
+    assert "--all" in capsys.readouterr().err and baked_frames(cache) == [1, 2, 3]
+    assert free(cache)["removed"]  # the library's default: every bake product
     left = sorted(p.name for p in cache.iterdir())
     assert left == ["manifest.json", "notes.txt", "obstacle.obj", "scene.toml"]
     manifest = read_manifest(cache)
@@ -127,10 +129,10 @@ def test_free_all_and_refusals(tmp_path, capsys):
     (cache / "lock").unlink()
     assert main(["free", str(cache), "--all"]) == 0
     assert not cache.exists()
-    assert main(["free", str(cache)]) == 2
+    assert main(["free", str(cache), "--all"]) == 2
     plain = tmp_path / "not_a_cache"
     plain.mkdir()
-    assert main(["free", str(plain)]) == 2
+    assert main(["free", str(plain), "--all"]) == 2
     assert "not a capilla cache" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:  # argparse: one flag at most
         main(["free", str(plain), "--all", "--meshes"])
