@@ -17,6 +17,8 @@ depend on the thread count.
 
 from __future__ import annotations
 
+import itertools
+
 import numba as nb
 import numpy as np
 
@@ -113,7 +115,7 @@ def zb_bricks(
 ):
     """Zhu-Bridson phi (world units, clamped to [-clamp, clamp]) on every voxel of every brick,
     and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity) on the
-    voxels of the narrow band |phi| < clamp (0 elsewhere).
+    voxels that a particle reaches (0 elsewhere; band_mask then picks the narrow band).
 
     pos: particles in voxel units sorted by brick; radius_v, rbar_v: kernel radius and surface
     radius in voxels. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and sign
@@ -191,10 +193,9 @@ def zb_bricks(
                         ey = j - sy[row, k] / w
                         ez = k - sz[row, k] / w
                         v = (np.sqrt(ex * ex + ey * ey + ez * ez) - rbar_v) * dx
-                        if -clamp < v < clamp:  # the mean only in the narrow band
-                            mean[q, i, j, k, 0] = s0[row, k] / w
-                            mean[q, i, j, k, 1] = s1[row, k] / w
-                            mean[q, i, j, k, 2] = s2[row, k] / w
+                        mean[q, i, j, k, 0] = s0[row, k] / w
+                        mean[q, i, j, k, 1] = s1[row, k] / w
+                        mean[q, i, j, k, 2] = s2[row, k] / w
                         v = min(clamp, max(-clamp, v))
                     else:
                         v = clamp
@@ -307,6 +308,95 @@ def band_bricks(brick_keys, flags):
 
 
 @nb.njit(cache=True, parallel=True)
+def band_mask(brick_keys, phi, clamp, width):
+    """The narrow band of a level set on bricks (M, 8, 8, 8): OpenVDB's convention (active
+    voxels only near the surface, everything else inactive at +-background) for a field that is
+    not a distance away from the surface (Zhu-Bridson saturates at -rbar inside).
+
+    A voxel is on the crossing when one of its six neighbours has the other sign (phi < 0 against
+    phi >= 0; a neighbour in a brick missing from `brick_keys` is taken to share its sign: such
+    bricks hold one sign throughout, see band_bricks). Active: every crossing voxel (whatever its
+    value: signedFloodFill reads the sign of inactive voxels from their active neighbours, so the
+    crossing must be active on both sides), and every voxel within `width` voxels (Chebyshev) of
+    a crossing voxel whose |phi| < clamp (a clamped value is not a distance). Returns (M, 8, 8, 8)
+    bool. The sign block is gathered from the 27 neighbouring bricks, so each brick writes only
+    its own voxels."""
+    m = brick_keys.shape[0]
+    pad = width + 1
+    size = BRICK + 2 * pad
+    inner = BRICK + 2 * width
+    mask = np.zeros((m, BRICK, BRICK, BRICK), dtype=np.bool_)
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+        bj = ((key >> _BITS) & _MASK) - _OFF
+        bk = (key & _MASK) - _OFF
+        sg = np.full((size, size, size), -1, dtype=np.int8)  # 1: phi < 0, 0: phi >= 0, -1: none
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        continue
+                    for i in range(max(0, -pad - BRICK * di), min(BRICK, size - pad - BRICK * di)):
+                        a = i + pad + BRICK * di
+                        for j in range(
+                            max(0, -pad - BRICK * dj), min(BRICK, size - pad - BRICK * dj)
+                        ):
+                            b = j + pad + BRICK * dj
+                            for k in range(
+                                max(0, -pad - BRICK * dk), min(BRICK, size - pad - BRICK * dk)
+                            ):
+                                sg[a, b, pad + BRICK * dk + k] = 1 if phi[o, i, j, k] < 0 else 0
+        cross = np.zeros((inner, inner, inner), dtype=np.bool_)
+        for a in range(1, size - 1):
+            for b in range(1, size - 1):
+                for c in range(1, size - 1):
+                    s = sg[a, b, c]
+                    if s < 0:
+                        continue
+                    x = False
+                    for t in (
+                        sg[a - 1, b, c],
+                        sg[a + 1, b, c],
+                        sg[a, b - 1, c],
+                        sg[a, b + 1, c],
+                        sg[a, b, c - 1],
+                        sg[a, b, c + 1],
+                    ):
+                        if t >= 0 and t != s:
+                            x = True
+                    cross[a - 1, b - 1, c - 1] = x
+        # Chebyshev dilation by `width`, one axis at a time, down to the brick's own voxels.
+        d1 = np.zeros((BRICK, inner, inner), dtype=np.bool_)
+        for i in range(BRICK):
+            for b in range(inner):
+                for c in range(inner):
+                    x = False
+                    for a in range(i, i + 2 * width + 1):
+                        x = x or cross[a, b, c]
+                    d1[i, b, c] = x
+        d2 = np.zeros((BRICK, BRICK, inner), dtype=np.bool_)
+        for i in range(BRICK):
+            for j in range(BRICK):
+                for c in range(inner):
+                    x = False
+                    for b in range(j, j + 2 * width + 1):
+                        x = x or d1[i, b, c]
+                    d2[i, j, c] = x
+        for i in range(BRICK):
+            for j in range(BRICK):
+                for k in range(BRICK):
+                    near = False
+                    for c in range(k, k + 2 * width + 1):
+                        near = near or d2[i, j, c]
+                    v = phi[q, i, j, k]
+                    on = cross[i + width, j + width, k + width]
+                    mask[q, i, j, k] = on or (near and -clamp < v < clamp)
+    return mask
+
+
+@nb.njit(cache=True, parallel=True)
 def trilinear_bricks(points, brick_keys, values):
     """Trilinear interpolation of brick values (M, 8, 8, 8, C) at points (P, 3) in voxel units
     (voxel centres at integers); corners in bricks missing from `brick_keys` are left out and
@@ -393,3 +483,30 @@ def mesh_volume_reference(vertices, faces):
     v = np.asarray(vertices, dtype=np.float64)
     a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
     return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def band_mask_reference(brick_keys, phi, clamp, width):
+    """band_mask on a dense array over the bricks' bounding box (NumPy, for the tests)."""
+    b = unpack_keys(brick_keys)
+    lo = b.min(0) * BRICK - width - 1
+    shape = tuple((b.max(0) + 1) * BRICK - lo + width + 1)
+    sign = np.full(shape, -1, dtype=np.int8)
+    val = np.zeros(shape)
+    for q, c in enumerate(b * BRICK - lo):
+        sl = tuple(slice(x, x + BRICK) for x in c)
+        sign[sl] = phi[q] < 0
+        val[sl] = phi[q]
+    cross = np.zeros(shape, dtype=bool)
+    for axis in range(3):
+        for step in (-1, 1):
+            t = np.roll(sign, step, axis)  # the wrap-around lands in the unknown border
+            cross |= (sign >= 0) & (t >= 0) & (t != sign)
+    near = np.zeros(shape, dtype=bool)
+    r = range(-width, width + 1)
+    for d in itertools.product(r, r, r):
+        near |= np.roll(cross, d, (0, 1, 2))
+    dense = cross | (near & (np.abs(val) < clamp))
+    out = np.empty(phi.shape, dtype=bool)
+    for q, c in enumerate(b * BRICK - lo):
+        out[q] = dense[tuple(slice(x, x + BRICK) for x in c)]
+    return out

@@ -51,6 +51,8 @@ class Settings:
             "kernel_radius": self.kernel_radius * self.particle_radius,
             "surface_radius": self.surface_radius * self.particle_radius,
             "half_width_voxels": vdb.HALF_WIDTH,
+            "band_voxels": vdb.BAND,
+            "velocity_grid": vdb.VELOCITY,
             "smooth_iterations": self.smooth,
         }
 
@@ -132,8 +134,14 @@ def surface_from_particles(
         )
         t1 = time.perf_counter()
         stats.update(distance_field_s=t1 - t0, bricks=int(len(keys)), candidate_bricks=len(cand))
-        surface = vdb.level_set_grid(keys, phi, dx, settings.background)
-        vel_grid = vdb.velocity_grid(keys, vel_bricks, dx)
+        # The narrow band: voxels off it are written as +background (inactive) and
+        # signedFloodFill gives those inside -background; the velocity grid has the same band.
+        band = sdf.band_mask(keys, phi, clamp, vdb.BAND)
+        stats["band_voxels"] = int(band.sum())
+        surface = vdb.level_set_grid(
+            keys, np.where(band, phi, np.float32(settings.background)), dx, settings.background
+        )
+        vel_grid = vdb.velocity_grid(keys, np.where(band[..., None], vel_bricks, 0), dx)
         t2 = time.perf_counter()
         stats["grid_s"] = t2 - t1
         verts, faces = vdb.to_mesh(surface)

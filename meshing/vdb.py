@@ -18,9 +18,12 @@ import numpy as np
 from baker.cache import TMP_MARK
 from meshing.sdf import BRICK, unpack_keys
 
-HALF_WIDTH = 3  # narrow band half-width in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
+HALF_WIDTH = 3  # background in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
+# Active voxels: the zero crossing and the voxels within BAND voxels of it (sdf.band_mask), so
+# the band reaches about HALF_WIDTH voxels from the surface on either side.
+BAND = HALF_WIDTH - 1
 SURFACE = "surface"
-VELOCITY = "velocity"
+VELOCITY = "vel"  # Houdini's name; Blender reads it as velocity too
 
 
 class VdbUnavailable(RuntimeError):
@@ -62,7 +65,7 @@ def level_set_grid(keys: np.ndarray, phi: np.ndarray, dx: float, background: flo
 
 
 def velocity_grid(keys: np.ndarray, vel: np.ndarray, dx: float):
-    """Vec3SGrid "velocity" (m/s, contravariant relative) from bricks (M, 8, 8, 8, 3)."""
+    """Vec3SGrid "vel" (m/s, contravariant relative) from bricks (M, 8, 8, 8, 3)."""
     vdb = openvdb()
     grid = vdb.Vec3SGrid()
     grid.name = VELOCITY

@@ -12,15 +12,16 @@ import trimesh
 from baker.cache import (
     mesh_path,
     particles_path,
+    read_frame,
     read_manifest,
     surface_path,
     write_manifest,
     write_npz_atomic,
 )
-from meshing import vdb
+from meshing import sdf, vdb
 from meshing.ply import read_ply
 from meshing.run import mesh_cache
-from meshing.surface import Settings, mesh_volume, surface_from_particles
+from meshing.surface import SURFACE_RADIUS, Settings, mesh_volume, surface_from_particles
 from plugin.cli import main
 
 R = 0.05  # particle radius
@@ -145,6 +146,133 @@ def test_mesh_volume_of_unit_cube():
     assert mesh_volume(v.astype(np.float32), np.zeros((0, 3), np.int32)) == 0.0
 
 
+# ---------------------------------------------------------------- a true narrow band
+
+
+def level_set_problems(grid) -> list[str]:
+    """OpenVDB's tools::checkLevelSet (tests 1 to 8, what Houdini's VDB diagnostics also test)
+    on a FloatGrid: float values, level-set class, uniform voxels, a background of at least
+    three voxels, no active tiles, finite active values within [-background, background], and
+    every inactive value (voxel or tile) at +background or -background."""
+    ov = vdb.openvdb()
+    out = []
+    if grid.valueTypeName != "float":
+        out.append(f"value type {grid.valueTypeName}")
+    if grid.gridClass != ov.GridClass.LEVEL_SET:
+        out.append("not of class level set")
+    size = np.array(grid.transform.voxelSize())
+    if np.ptp(size) > 1e-9 * size[0]:
+        out.append(f"voxels not cubic: {size}")
+    bg = grid.background
+    if bg < vdb.HALF_WIDTH * size[0] * (1 - 1e-6):
+        out.append(f"background {bg} is under {vdb.HALF_WIDTH} voxels")
+    on = [(it.value, it.count) for it in grid.iterOnValues()]
+    tiles = sum(c > 1 for _, c in on)
+    if tiles:
+        out.append(f"{tiles} active tiles")
+    values = np.array([v for v, _ in on])
+    if not np.isfinite(values).all():
+        out.append("active values that are not finite")
+    if (np.abs(values) > bg).any():
+        out.append(f"{int((np.abs(values) > bg).sum())} active values beyond the background")
+    off = np.array([it.value for it in grid.iterOffValues()])
+    bad = np.abs(np.abs(off) - bg) > 1e-6 * bg
+    if bad.any():
+        out.append(f"{int(bad.sum())} inactive values not at +-background")
+    return out
+
+
+DROP = """
+[scene]
+name = "splash"
+fps = 24
+frames = [1, 6]
+domain = {{ min = [-0.4, -0.4, -0.1], max = [0.4, 0.4, 0.5] }}
+
+[fluid]
+particle_radius = {r}
+
+[[fluid.source]]
+shape = "sphere"
+center = [0.0, 0.0, 0.17]
+radius = 0.09
+velocity = [0.4, 0.0, -1.0]
+
+[[boundary]]
+name = "board"
+shape = "box"
+min = [-0.3, -0.3, -0.05]
+max = [0.3, 0.3, 0.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def splash(tmp_path_factory):
+    """A real bake: a drop of about 220 particles thrown onto a board, 6 frames, meshed."""
+    from conftest import run_capilla
+
+    folder = tmp_path_factory.mktemp("splash")
+    (folder / "scene.toml").write_text(DROP.format(r=0.012))
+    res = run_capilla("bake", str(folder / "scene.toml"), "--threads", "2", "--progress", "none")
+    assert res.returncode == 0, res.stderr
+    cache = folder / "cache"
+    result = mesh_cache(cache)
+    assert result["meshed"] == [1, 2, 3, 4, 5, 6]
+    return cache, result
+
+
+def test_real_frames_are_true_narrow_bands(splash):
+    """Every meshed frame of a real bake passes checkLevelSet's rules, and its inactive values
+    carry the right side: -background inside the liquid, +background outside."""
+    cache, result = splash
+    ov = vdb.openvdb()
+    r = read_manifest(cache)["particle_radius"]
+    dx = result["settings"]["voxel_size"]
+    bg = vdb.HALF_WIDTH * dx
+    for f in result["meshed"]:
+        grid = ov.read(str(surface_path(cache, f)), "surface")
+        assert level_set_problems(grid) == [], f
+        # Active voxels hug the surface: far fewer than the evaluated bricks hold.
+        assert grid.activeVoxelCount() < 0.5 * result["frames"][f]["bricks"] * 512
+        # Signs against a brute-force Zhu-Bridson field on every voxel around the liquid.
+        pos = read_frame(cache, f)["position"].astype(np.float64) / dx
+        lo = np.floor(pos.min(0)).astype(int) - 12
+        hi = np.ceil(pos.max(0)).astype(int) + 12
+        dense = np.zeros(tuple(hi - lo + 1), np.float32)
+        grid.copyToArray(dense, ijk=tuple(int(x) for x in lo))
+        # 15,000 voxels drawn at random, and all that lie within 2 voxels of a particle.
+        rng = np.random.default_rng(f)
+        near = np.round(pos)[:, None, :] + np.stack(
+            np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), -1
+        ).reshape(1, -1, 3)
+        x = np.unique(
+            np.concatenate([rng.integers(lo, hi + 1, (15000, 3)), near.reshape(-1, 3)]), axis=0
+        )
+        ref = np.concatenate(
+            [
+                sdf.zb_reference(x[i : i + 20000], pos, 4 * r / dx, SURFACE_RADIUS * r / dx)
+                for i in range(0, len(x), 20000)
+            ]
+        )
+        got = dense[tuple((x - lo).astype(int).T)]
+        clear = np.abs(ref) > 1e-3  # voxels: leave values within float noise of zero
+        assert (ref[clear] < 0).sum() > 100 and np.array_equal(got[clear] < 0, ref[clear] < 0), f
+        far = ~np.isfinite(ref)
+        assert far.sum() > 1000 and np.all(got[far] == np.float32(bg)), f
+
+
+def test_narrow_band_keeps_the_mesh(splash):
+    """The mesh is what the full bricks gave: closed, with the particles' volume to 25 %."""
+    cache, result = splash
+    for f in result["meshed"]:
+        verts, faces, _ = read_ply(mesh_path(cache, f).read_bytes())
+        m = trimesh.Trimesh(verts, faces, process=False)
+        assert m.is_watertight and m.volume > 0, f
+        n = len(read_frame(cache, f)["id"])
+        r = read_manifest(cache)["particle_radius"]
+        assert abs(m.volume / (n * (2 * r) ** 3) - 1) < 0.25, f
+
+
 # ---------------------------------------------------------------- files from a cache
 
 
@@ -164,7 +292,7 @@ def test_vdb_reopens(meshed):
     ov = vdb.openvdb()
     path = str(surface_path(cache, 1))
     grids = ov.readAll(path)[0]
-    assert sorted(g.name for g in grids) == ["surface", "velocity"]
+    assert sorted(g.name for g in grids) == ["surface", "vel"]
     s = ov.read(path, "surface")
     assert s.gridClass == ov.GridClass.LEVEL_SET
     assert abs(s.transform.voxelSize()[0] - DX) < 1e-9
@@ -178,15 +306,12 @@ def test_vdb_reopens(meshed):
     assert acc.getValue(out) > 0  # beyond the surface
     far = tuple(int(round(x)) for x in (c + (5.0, 0, 0)) / DX)
     assert acc.getValue(far) == pytest.approx(3 * DX)
-    vel = ov.read(path, "velocity")
-    vacc = vel.getConstAccessor()
-    hits = 0
-    for x in p:
-        val, active = vacc.probeValue(tuple(int(round(t)) for t in x / DX))
-        if active:
-            hits += 1
-            assert np.allclose(val, v[0], atol=1e-5)
-    assert hits > 0.9 * len(p)
+    vel = ov.read(path, "vel")
+    # The velocity lives on the level set's narrow band: the same voxels, the drop's velocity.
+    band = {it.min for it in s.iterOnValues()}
+    on = [(it.min, it.value) for it in vel.iterOnValues()]
+    assert len(on) > 0.9 * len(band) and all(ijk in band for ijk, _ in on)
+    assert np.allclose([val for _, val in on], v[0], atol=1e-5)
 
 
 def test_ply_reloads_with_velocity(meshed):
@@ -251,7 +376,7 @@ def test_empty_frame_gives_empty_mesh_and_grid(tmp_path):
     assert len(verts) == 0 and len(faces) == 0
     ov = vdb.openvdb()
     grids = ov.readAll(str(surface_path(cache, 2)))[0]
-    assert sorted(g.name for g in grids) == ["surface", "velocity"]
+    assert sorted(g.name for g in grids) == ["surface", "vel"]
     assert all(g.activeVoxelCount() == 0 for g in grids)
     assert read_manifest(cache)["meshing"]["frames"]["0002"]["triangles"] == 0
 

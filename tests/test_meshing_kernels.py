@@ -92,11 +92,11 @@ def test_zb_bricks_matches_reference(blob):
     assert (ref < 0).any() and (ref > 0).any()
     mref = sdf.shepard_reference(x, pv, vel.astype(np.float64), R_KERNEL)
     raw = sdf.zb_reference(x, pv, R_KERNEL, RBAR) * DX
-    near = np.isfinite(raw) & (np.abs(raw) < CLAMP)  # the mean is kept in the narrow band only
-    assert near.sum() > 1000
+    reached = np.isfinite(raw)  # the mean wherever a particle's kernel reaches
+    assert reached.sum() > 1000 and (~reached).sum() > 100
     got = mean.reshape(-1, 3)
-    assert np.abs(got[near] - mref[near]).max() < 1e-4
-    assert np.all(got[~near] == 0)
+    assert np.abs(got[reached] - mref[reached]).max() < 1e-4
+    assert np.all(got[~reached] == 0)
     p = phi.reshape(len(keys), -1)
     assert np.array_equal(flags[:, 0], (p < 0).any(1))
     assert np.array_equal(flags[:, 1], (p >= 0).any(1))
@@ -155,6 +155,31 @@ def test_deep_and_band_bricks_match_reference(blob):
         neg = any(flags[o, 0] for o in cells if o is not None)
         pos_ = any(o is None or flags[o, 1] for o in cells)
         assert keep[q] == (neg and pos_)
+
+
+@pytest.mark.parametrize("width", [1, 2])
+def test_band_mask_matches_reference(blob, width):
+    pos, vel, bins = blob
+    cand = bins.candidate_bricks(1)
+    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
+    phi, _, flags = sdf.zb_bricks(cand, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
+    keep = sdf.band_bricks(cand, flags)
+    keys, phi = cand[keep], phi[keep]
+    # Drop a few bricks so that missing neighbours (taken to share the sign) are exercised.
+    keys, phi = keys[::5], phi[::5]
+    got = sdf.band_mask(keys, phi, CLAMP, width)
+    ref = sdf.band_mask_reference(keys, phi, CLAMP, width)
+    assert np.array_equal(got, ref)
+    assert 0.02 < got.mean() < 0.9  # a band, neither empty nor everything
+    clamped = np.abs(phi) >= CLAMP
+    assert clamped.any() and not got[clamped].all()
+    # Every voxel with a neighbour of the other sign inside its brick is in the band.
+    neg = phi < 0
+    for axis in (1, 2, 3):
+        a = np.take(neg, range(7), axis=axis)
+        b = np.take(neg, range(1, 8), axis=axis)
+        assert np.all(np.take(got, range(7), axis=axis)[a != b])
+        assert np.all(np.take(got, range(1, 8), axis=axis)[a != b])
 
 
 def test_trilinear_bricks_matches_reference(blob):
