@@ -34,24 +34,44 @@ import numpy as np
 import trimesh
 
 from baker.errors import SceneError
+from baker.motion import Motion, Pose
 from baker.scene import BoxBoundary, MeshBoundary, Scene
 
 
 @dataclass(frozen=True)
 class BoundarySet:
-    """All boundary particles of a scene, static for the whole bake."""
+    """All boundary particles of a scene: first the static ones (in the cell order of a grid over
+    them alone), then those of each moving boundary, body by body (`moving`).
 
-    position: np.ndarray  # (M,3) float64, m
+    A moving boundary's particles are sampled in its own space (`rest_position`, `rest_normal`)
+    and placed by its motion; `position` and `normal` are their world values at t = 0. Static
+    boundaries are sampled in the world (a boundary with one keyframe, or keys that never change,
+    is placed by that pose first)."""
+
+    position: np.ndarray  # (M,3) float64, m, world at t = 0
     volume: np.ndarray  # (M,) float64, m^3 (already scaled)
     normal: np.ndarray  # (M,3) unit normals towards the fluid side; zero for open meshes
     adhesion: np.ndarray  # (M,) float64, gamma of the owning boundary
     friction: np.ndarray  # (M,) float64, m^2/s
     object_index: np.ndarray  # (M,) int32, index into scene.boundary
-    meshes: tuple[trimesh.Trimesh, ...]  # the source geometry, for containment tests
+    meshes: tuple[trimesh.Trimesh, ...]  # the source geometry (own space), for containment tests
+    motions: tuple[Motion | None, ...] = ()  # per scene boundary; None: no keyframes
+    rest_position: np.ndarray | None = None  # (M,3): own space for moving ones, else = position
+    rest_normal: np.ndarray | None = None  # (M,3), likewise
+    moving: tuple[tuple[int, int, int], ...] = ()  # (boundary index, first, end) per moving body
 
     @property
     def count(self) -> int:
         return len(self.volume)
+
+    @property
+    def n_static(self) -> int:
+        return self.moving[0][1] if self.moving else self.count
+
+    def pose0(self, i: int) -> Pose | None:
+        """The pose of boundary i at t = 0 (None: no keyframes, its mesh is in the world)."""
+        motion = self.motions[i] if self.motions else None
+        return motion.pose(0.0) if motion is not None else None
 
 
 def load_boundary_mesh(
@@ -160,17 +180,22 @@ def wall_volume_scale(spacing: float, h: float) -> float:
 
 
 def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
-    """Sample every boundary of the scene; volumes from the union of all boundary particles."""
+    """Sample every boundary of the scene. Static boundaries: volumes from the union of their
+    particles, calibrated (below). A moving boundary: volumes from its own particles alone, with the
+    flat-wall scale and no calibration, computed once in its own space (rigid motion keeps them;
+    the calibration's virtual fluid lattice would not stay aligned with a moving body)."""
     from baker.grid import NeighbourGrid
-    from baker.passes import boundary_volume_sums
 
     spacing = scene.spacing
     h = scene.support_radius
-    meshes, parts, normals, adhesion, friction, owner = [], [], [], [], [], []
+    meshes, motions = [], []
+    static, moving = [], []  # (boundary index, points, normals)
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     for i, b in enumerate(scene.boundary):
         mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
         meshes.append(mesh)
+        motion = Motion.from_keyframes(b.keyframe) if b.keyframe else None
+        motions.append(motion)
         pts, nrm = sample_triangles(
             np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing
         )
@@ -178,36 +203,69 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         # has no inside, so it gets no normals and no collision projection.
         side = -1.0 if b.inside else 1.0
         nrm = nrm * side if mesh.is_watertight else np.zeros_like(nrm)
-        # Only boundary particles that fluid in the domain can reach matter.
+        if motion is not None and motion.moves:
+            moving.append((i, pts, nrm))
+            continue
+        if motion is not None:
+            pose = motion.pose(0.0)
+            pts, nrm = pose.apply(pts), nrm @ pose.rotation.T
+        # Only static boundary particles that fluid in the domain can reach matter.
         near = np.all((pts >= lo - h) & (pts <= hi + h), axis=1)
-        pts = pts[near]
-        parts.append(pts)
-        normals.append(nrm[near])
-        adhesion.append(np.full(len(pts), b.adhesion))
-        friction.append(np.full(len(pts), b.friction))
-        owner.append(np.full(len(pts), i, dtype=np.int32))
-    if not parts:
-        empty = np.zeros(0)
-        return BoundarySet(
-            np.zeros((0, 3)), empty, np.zeros((0, 3)), empty, empty, np.zeros(0, np.int32), ()
+        static.append((i, pts[near], nrm[near]))
+    # Arrays of every part, in order: world at t = 0, normals, volumes, own space, owner.
+    xs, ns, vols, rest, rest_n, owners = [], [], [], [], [], []
+    if static:
+        # Kept in cell order, so the solver's static grid and these arrays share indices.
+        grid = NeighbourGrid(np.concatenate([p for _, p, _ in static]), h)
+        normal = np.concatenate([n for _, _, n in static])[grid.order]
+        owner = np.concatenate([np.full(len(p), i, np.int32) for i, p, _ in static])[grid.order]
+        flat = wall_volume_scale(spacing, h) / _volume_sums(grid, h)
+        xs.append(grid.sorted_points)
+        ns.append(normal)
+        vols.append(
+            calibrate_volumes(scene, tuple(meshes), tuple(motions), grid, normal, owner, flat)
         )
-    # Kept in cell order, so the solver's boundary grid and these arrays share indices.
-    grid = NeighbourGrid(np.concatenate(parts), h)
-    sums = boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
-    normal = np.concatenate(normals)[grid.order]
-    object_index = np.concatenate(owner)[grid.order]
-    volume = calibrate_volumes(
-        scene, tuple(meshes), grid, normal, object_index, wall_volume_scale(spacing, h) / sums
-    )
+        rest.append(grid.sorted_points)
+        rest_n.append(normal)
+        owners.append(owner)
+    ranges, first = [], sum(len(x) for x in xs)
+    for i, pts, nrm in moving:
+        grid = NeighbourGrid(pts, h)
+        pose = motions[i].pose(0.0)
+        xs.append(pose.apply(grid.sorted_points))
+        ns.append(nrm[grid.order] @ pose.rotation.T)
+        vols.append(wall_volume_scale(spacing, h) / _volume_sums(grid, h))
+        rest.append(grid.sorted_points)
+        rest_n.append(nrm[grid.order])
+        owners.append(np.full(len(pts), i, np.int32))
+        ranges.append((i, first, first + len(pts)))
+        first += len(pts)
+    if not xs:
+        xs, ns, rest, rest_n = ([np.zeros((0, 3))] for _ in range(4))
+        vols, owners = [np.zeros(0)], [np.zeros(0, np.int32)]
+    owner = np.concatenate(owners)
+    adhesion = np.array([b.adhesion for b in scene.boundary] + [0.0], float)[owner]
+    friction = np.array([b.friction for b in scene.boundary] + [0.0], float)[owner]
     return BoundarySet(
-        position=grid.sorted_points,
-        volume=volume,
-        normal=normal,
-        adhesion=np.concatenate(adhesion)[grid.order],
-        friction=np.concatenate(friction)[grid.order],
-        object_index=object_index,
+        position=np.ascontiguousarray(np.concatenate(xs)),
+        volume=np.concatenate(vols),
+        normal=np.ascontiguousarray(np.concatenate(ns)),
+        adhesion=adhesion,
+        friction=friction,
+        object_index=owner,
         meshes=tuple(meshes),
+        motions=tuple(motions),
+        rest_position=np.ascontiguousarray(np.concatenate(rest)),
+        rest_normal=np.ascontiguousarray(np.concatenate(rest_n)),
+        moving=tuple(ranges),
     )
+
+
+def _volume_sums(grid, h: float) -> np.ndarray:
+    """sum_k W(x_b - x_k) over the grid's own points, in its sorted order."""
+    from baker.passes import boundary_volume_sums
+
+    return boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
 
 
 # Calibration of the volumes against a virtual fluid at rest (see the module docstring).
@@ -222,9 +280,11 @@ CALIBRATION_BOUNDS = (0.5, 2.0)  # V_b stays within these factors of the flat-wa
 CALIBRATION_GUARD = 1.25
 
 
-def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) -> np.ndarray:
+def calibrate_volumes(
+    scene: Scene, meshes, motions, grid, normal, object_index, volume
+) -> np.ndarray:
     """Boundary volumes (starting from the flat-wall `volume`) that give rho0 to the virtual fluid
-    within h of every boundary: one per-particle factor, by multiplicative updates."""
+    within h of every static boundary: one per-particle factor, by multiplicative updates."""
     from scipy.sparse import csr_matrix, vstack
     from scipy.spatial import cKDTree
 
@@ -238,7 +298,9 @@ def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) 
         if not (object_index == i).any():
             continue
         anchor = np.array(b.min, float) if isinstance(b, BoxBoundary) else mesh.bounds[0]
-        x, want = lattice_targets(scene, meshes, tree, normal, object_index, i, anchor)
+        if motions[i] is not None:
+            anchor = motions[i].pose(0.0).apply(anchor[None])[0]
+        x, want = lattice_targets(scene, meshes, motions, tree, normal, object_index, i, anchor)
         lists = neighbour_pairs(x, grid, h)
         pair = np.repeat(np.arange(len(x)), np.diff(lists.start))
         w = cubic_w_np(np.linalg.norm(x[pair] - position[lists.nbr], axis=1), h)
@@ -260,11 +322,11 @@ def calibrate_volumes(scene: Scene, meshes, grid, normal, object_index, volume) 
     return v
 
 
-def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anchor):
+def lattice_targets(scene: Scene, meshes, motions, tree, normal, object_index, owner, anchor):
     """Virtual fluid for boundary `owner`: the nodes of the lattice anchored at `anchor` (as a box
     source from there fills it) within 2h of its particles that sources.py would keep (on the fluid
-    side of every boundary, >= WALL_GAP spacings from every boundary particle). Returns the nodes
-    within h of the boundary and the share of rho0 the boundary must give each of them."""
+    side of every static boundary, >= WALL_GAP spacings from every boundary particle). Returns the
+    nodes within h of the boundary and the share of rho0 the boundary must give each of them."""
     from baker.grid import NeighbourGrid
     from baker.passes import boundary_volume_sums
     from baker.sources import WALL_GAP
@@ -287,11 +349,14 @@ def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anc
     # test of sources.py is too slow for this many nodes, so it only runs against other boundaries.
     side = np.einsum("ij,ij->i", nodes - position[nearest], normal[nearest])
     keep = (side > 0) | ~normal[nearest].any(axis=1)
-    for i, (b, mesh) in enumerate(zip(scene.boundary, meshes, strict=True)):
+    for i, (b, mesh, motion) in enumerate(zip(scene.boundary, meshes, motions, strict=True)):
+        if motion is not None and motion.moves:
+            continue  # moving bodies are not where they are at t = 0 for long
         test = keep & (object_index[nearest] != i)
-        in_box = np.all((nodes > mesh.bounds[0]) & (nodes < mesh.bounds[1]), axis=1)
+        local = motion.pose(0.0).to_local(nodes) if motion is not None else nodes
+        in_box = np.all((local > mesh.bounds[0]) & (local < mesh.bounds[1]), axis=1)
         inside = np.zeros(len(nodes), bool)
-        inside[test & in_box] = contains(b, mesh, nodes[test & in_box])
+        inside[test & in_box] = contains(b, mesh, local[test & in_box])
         keep[test] = inside[test] if b.inside else ~inside[test]
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     keep &= np.all((nodes > lo) & (nodes < hi), axis=1)  # as sources.py keeps fluid
@@ -310,8 +375,11 @@ def lattice_targets(scene: Scene, meshes, tree, normal, object_index, owner, anc
     return nodes[near], 1.0 - fluid_part[near]
 
 
-def contains(boundary, mesh: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
-    """Which points lie inside the boundary: exact for a box, by trimesh for a mesh."""
+def contains(boundary, mesh: trimesh.Trimesh, pts: np.ndarray, pose: Pose | None = None):
+    """Which points lie inside the boundary (its mesh in its own space, placed by `pose` when
+    given): exact for a box, by trimesh for a mesh."""
+    if pose is not None:
+        pts = pose.to_local(pts)
     if isinstance(boundary, BoxBoundary):
         return np.all((pts > boundary.min) & (pts < boundary.max), axis=1)
     return mesh.contains(pts) if len(pts) else np.zeros(0, bool)

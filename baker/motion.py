@@ -86,6 +86,10 @@ class Pose:
         """World positions of object-space points x (N,3)."""
         return x @ self.rotation.T + self.translation
 
+    def to_local(self, world: np.ndarray) -> np.ndarray:
+        """Object-space positions of world points (N,3): R^T (p - t)."""
+        return (world - self.translation) @ self.rotation
+
 
 @dataclass(frozen=True)
 class Motion:

@@ -28,6 +28,7 @@ class BoundaryParticles(NamedTuple):
     adhesion: np.ndarray  # (M,) gamma of the owning boundary, seed eq. (6)
     friction: np.ndarray  # (M,) m^2/s, kinematic viscosity against the owning boundary
     normal: np.ndarray  # (M,3) unit normals towards the fluid; zero for open meshes
+    v: np.ndarray  # (M,3) m/s, rigid velocity of moving boundaries (baker/moving.py), else 0
 
 
 @njit(cache=True, parallel=True)
@@ -159,7 +160,7 @@ def nonpressure_acceleration(
     over boundary neighbours (a term whose coefficient is 0 adds nothing)."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
-    xb, psi, b_adhesion, b_friction = bnd.x, bnd.psi, bnd.adhesion, bnd.friction
+    xb, psi, b_adhesion, b_friction, vb = bnd.x, bnd.psi, bnd.adhesion, bnd.friction, bnd.v
     n = x.shape[0]
     a = np.empty((n, 3))
     for i in prange(n):
@@ -193,7 +194,7 @@ def nonpressure_acceleration(
             b = fb_nbr[k]
             xib = (x[i, 0] - xb[b, 0], x[i, 1] - xb[b, 1], x[i, 2] - xb[b, 2])
             if b_friction[b] > 0.0:
-                vib = (v[i, 0], v[i, 1], v[i, 2])  # static boundaries: v_b = 0
+                vib = (v[i, 0] - vb[b, 0], v[i, 1] - vb[b, 1], v[i, 2] - vb[b, 2])
                 grad = (fb_grad[k, 0], fb_grad[k, 1], fb_grad[k, 2])
                 fx, fy, fz = friction_standard_sph(b_friction[b], psi[b], rho0, xib, vib, grad, h)
                 ax += fx
@@ -243,11 +244,12 @@ def predict_advection(v, a, rho, bnd, m, dt, nb):
 
 @njit(cache=True, parallel=True)
 def predict_density(v_adv, d_ii, rho, bnd, m, dt, nb):
-    """rho_adv = rho + dt sum (v_adv_i - v_adv_j) . grad W (boundaries static), and IISPH's
+    """rho_adv = rho + dt (sum_j m (v_adv_i - v_adv_j) . grad W_ij + sum_b psi_b (v_adv_i - v_b)
+    . grad W_ib) (Ihmsen 2014 eq. 4 with moving boundaries, as Akinci 2012), and IISPH's
     a_ii = sum_j m (d_ii - d_ji) . grad W_ij + sum_b psi_b d_ii . grad W_ib."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
-    psi = bnd.psi
+    psi, vb = bnd.psi, bnd.v
     n = rho.shape[0]
     rho_adv = np.empty(n)
     a_ii = np.empty(n)
@@ -271,9 +273,14 @@ def predict_density(v_adv, d_ii, rho, bnd, m, dt, nb):
                 + (d_ii[i, 2] - dji_f * gz) * gz
             )
         for k in range(fb_start[i], fb_start[i + 1]):
-            p = psi[fb_nbr[k]]
+            b = fb_nbr[k]
+            p = psi[b]
             gx, gy, gz = fb_grad[k, 0], fb_grad[k, 1], fb_grad[k, 2]
-            drho += p * (v_adv[i, 0] * gx + v_adv[i, 1] * gy + v_adv[i, 2] * gz)
+            drho += p * (
+                (v_adv[i, 0] - vb[b, 0]) * gx
+                + (v_adv[i, 1] - vb[b, 1]) * gy
+                + (v_adv[i, 2] - vb[b, 2]) * gz
+            )
             aii += p * (d_ii[i, 0] * gx + d_ii[i, 1] * gy + d_ii[i, 2] * gz)
         rho_adv[i] = rho[i] + dt * drho
         a_ii[i] = aii
@@ -386,12 +393,13 @@ def integrate(x, v_adv, a_p, dt):
 @njit(cache=True, parallel=True)
 def keep_out_of_solids(x, v, bnd, min_gap, nb):
     """Collision safety net: a particle nearer than min_gap to the surface (along the normal of its
-    nearest boundary particle) is moved back to min_gap and loses its velocity into the wall.
+    nearest boundary particle) is moved back to min_gap and loses its velocity into the wall
+    (relative to the wall's: a moving wall carries it along its normal).
 
     Pressure alone lets a fast particle slip through a one-layer wall in a few steps; this keeps
     every particle on the fluid side. It touches only particles already penetrating."""
     fb_start, fb_nbr, _ = nb.fb
-    xb, normal = bnd.x, bnd.normal
+    xb, normal, vb = bnd.x, bnd.normal, bnd.v
     n = x.shape[0]
     x_new = x.copy()
     v_new = v.copy()
@@ -422,7 +430,11 @@ def keep_out_of_solids(x, v, bnd, min_gap, nb):
             x_new[i, 0] += push * nx
             x_new[i, 1] += push * ny
             x_new[i, 2] += push * nz
-            vn = v[i, 0] * nx + v[i, 1] * ny + v[i, 2] * nz
+            vn = (
+                (v[i, 0] - vb[best, 0]) * nx
+                + (v[i, 1] - vb[best, 1]) * ny
+                + (v[i, 2] - vb[best, 2]) * nz
+            )
             if vn < 0.0:
                 v_new[i, 0] -= vn * nx
                 v_new[i, 1] -= vn * ny

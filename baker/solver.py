@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from baker import passes, timestep
+from baker import emitters, passes, timestep
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.errors import SceneError
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
+from baker.moving import Walls
 from baker.scene import Scene
 from baker.sources import initial_fluid
 
@@ -71,6 +72,8 @@ class FluidState:
     t: float = 0.0
     steps: int = 0
     removed: int = 0
+    next_id: int = 0  # the id the next emitted particle gets (ids are never reused)
+    emitted: tuple[int, ...] = ()  # layers each emitter has emitted (its phase; emitters.py)
 
     def permute(self, order: np.ndarray) -> None:
         """Apply one permutation to every per-particle array."""
@@ -99,17 +102,21 @@ class Simulation:
         self.domain_min = np.array(s.scene.domain.min, float)
         self.domain_max = np.array(s.scene.domain.max, float)
         self.boundary = build_boundary(s, self.scene_dir)
-        b = self.boundary
-        self.walls = passes.BoundaryParticles(
-            b.position, self.rho0 * b.volume, b.adhesion, b.friction, b.normal
-        )
-        self.boundary_grid = NeighbourGrid(self.boundary.position, self.h)
+        self.nozzles = emitters.build_nozzles(s)
         if self.state is None:
             x, v = initial_fluid(s, self.scene_dir, self.boundary)
             n = len(x)
             self.state = FluidState(
-                x=x, v=v, p=np.zeros(n), a_p=np.zeros((n, 3)), ids=np.arange(n, dtype=np.uint32)
+                x=x,
+                v=v,
+                p=np.zeros(n),
+                a_p=np.zeros((n, 3)),
+                ids=np.arange(n, dtype=np.uint32),
+                next_id=n,
+                emitted=(0,) * len(self.nozzles),
             )
+        # Boundary particles at the state's time (moving ones re-posed every step).
+        self.walls = Walls(self.boundary, self.rho0, self.h, self.state.t)
         tension = s.fluid.surface_tension
         # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
         self.omega_capillary = timestep.capillary_frequency(
@@ -135,7 +142,7 @@ class Simulation:
         remaining = target_time - st.t
         order, nb = self._neighbours(st.x)
         st.permute(order)  # cell order: neighbours sit close in memory
-        walls = self.walls
+        walls = self.walls.particles
 
         rho = passes.density(st.x, walls, m, h, nb)
         tension = s.fluid.surface_tension
@@ -161,6 +168,8 @@ class Simulation:
         )
 
         v_max = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
+        # A moving boundary particle, too, moves less than the CFL fraction of h in a step.
+        v_max = max(v_max, self.walls.max_speed(st.t, st.t + min(remaining, s.time_step.dt_max)))
         a_tot = a_np + st.a_p
         a_max = float(np.sqrt((a_tot**2).sum(axis=1).max())) if len(st.x) else 0.0
         size = timestep.choose(s.time_step, h, v_max, a_max, remaining, self.omega_capillary)
@@ -171,12 +180,17 @@ class Simulation:
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
         # Before removal: a blown-up state flings particles out of the domain in one step.
         speed_after = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
+        # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.
+        t_end = target_time if dt >= remaining * (1 - 1e-12) else st.t + dt
+        if self.walls.moves:
+            self.walls.move_to(t_end)  # in place: `walls` now holds the end pose
         if self.boundary.count:
             st.x, st.v = passes.keep_out_of_solids(st.x, st.v, walls, COLLISION_GAP * s.spacing, nb)
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
-        # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.
-        st.t = target_time if dt >= remaining * (1 - 1e-12) else st.t + dt
+        if self.nozzles:
+            self._emit(t_end)
+        st.t = t_end
         st.steps += 1
         return StepStats(
             t=st.t,
@@ -195,7 +209,7 @@ class Simulation:
 
     def _solve_pressure(self, rho, a_np, dt, nb):
         """IISPH: predict advection, then relaxed Jacobi on the pressure Poisson equation."""
-        st, m, solver, walls = self.state, self.mass, self.scene.solver, self.walls
+        st, m, solver, walls = self.state, self.mass, self.scene.solver, self.walls.particles
         n = len(st.x)
         if n == 0:
             return st.v.copy(), np.zeros(0), 0, 0.0
@@ -214,6 +228,20 @@ class Simulation:
                 break
         return v_adv, p, iterations, error
 
+    def _emit(self, t_end: float) -> None:
+        """Append the layers the emitters release by t_end, with ids after every id given."""
+        st = self.state
+        x, v, st.emitted = emitters.emit(self.nozzles, st.emitted, t_end)
+        n = len(x)
+        if n == 0:
+            return
+        st.x = np.concatenate([st.x, x])
+        st.v = np.concatenate([st.v, v])
+        st.p = np.concatenate([st.p, np.zeros(n)])
+        st.a_p = np.concatenate([st.a_p, np.zeros((n, 3))])
+        st.ids = np.concatenate([st.ids, np.arange(st.next_id, st.next_id + n, dtype=np.uint32)])
+        st.next_id += n
+
     def _remove_outside_domain(self) -> int:
         st = self.state
         inside = np.all((st.x > self.domain_min) & (st.x < self.domain_max), axis=1)
@@ -228,13 +256,13 @@ class Simulation:
         """The cell order of `x` and the fluid-fluid and fluid-boundary lists of x in that order."""
         grid = NeighbourGrid(x, self.h)
         ff = neighbour_pairs(grid.sorted_points, grid, self.h)
-        fb = neighbour_pairs(grid.sorted_points, self.boundary_grid, self.h)
+        fb = self.walls.pairs(grid.sorted_points)
         return grid.order, Neighbours(ff, fb)
 
     def fluid_density(self) -> np.ndarray:
         """Densities of the current state (for tests and diagnostics), in particle order."""
         order, nb = self._neighbours(self.state.x)
-        rho = passes.density(self.state.x[order], self.walls, self.mass, self.h, nb)
+        rho = passes.density(self.state.x[order], self.walls.particles, self.mass, self.h, nb)
         out = np.empty_like(rho)
         out[order] = rho
         return out

@@ -68,8 +68,11 @@ def fill_source(source, scene_dir: Path, spacing: float, key: str) -> np.ndarray
 def initial_fluid(
     scene: Scene, scene_dir: Path, boundary: BoundarySet
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (N,3) and velocities (N,3) of the fluid at t = 0, float64."""
+    """Positions (N,3) and velocities (N,3) of the fluid at t = 0, float64 (none: a scene that
+    starts empty and fills from its emitters). Boundaries that move are where they are at t = 0."""
     spacing = scene.spacing
+    if not scene.fluid.source:
+        return np.zeros((0, 3)), np.zeros((0, 3))
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     xs, vs = [], []
     for i, src in enumerate(scene.fluid.source):
@@ -85,8 +88,8 @@ def initial_fluid(
     x = np.concatenate(xs)
     v = np.concatenate(vs)
     keep = np.ones(len(x), bool)
-    for mesh, b in zip(boundary.meshes, scene.boundary, strict=True):
-        inside = contains(b, mesh, x)
+    for i, (mesh, b) in enumerate(zip(boundary.meshes, scene.boundary, strict=True)):
+        inside = contains(b, mesh, x, boundary.pose0(i))
         keep &= inside if b.inside else ~inside
     if boundary.count and keep.any():
         dist, _ = cKDTree(boundary.position).query(x, distance_upper_bound=spacing)

@@ -30,7 +30,7 @@ def setup():
     adh = rng.uniform(0, 3, len(xb))
     fric = rng.uniform(0, 0.02, len(xb))
     normal = np.tile([0.0, 0.0, 1.0], (len(xb), 1))
-    walls = passes.BoundaryParticles(xb, psi, adh, fric, normal)
+    walls = passes.BoundaryParticles(xb, psi, adh, fric, normal, np.zeros_like(xb))
     return dict(x=x, xb=xb, nb=nb, v=v, psi=psi, adh=adh, fric=fric, walls=walls)
 
 

@@ -1,0 +1,130 @@
+"""Boundary particles during a bake: static ones fixed, moving ones re-posed every step.
+
+`Walls` holds the world state the passes read (`passes.BoundaryParticles`): positions, normals,
+volumes and the rigid velocity of every boundary particle. Static particles never move and keep
+the one grid built at the start; the particles of moving boundaries (keyframed, baker/motion.py)
+are placed at each step's pose and sorted into their own grid, rebuilt each step. A fluid
+particle's boundary neighbours are its static ones, then its moving ones (`merge_pairs`), indexed
+into the one array of all boundary particles (static first, then body by body).
+
+Within a step the boundary velocity is the rigid velocity at the step's start (keys exported one
+per frame change velocity only on frame times, where steps land); the particles end the step at the
+pose of its end time. Volumes were computed once per body in its own space (boundary.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from baker.boundary import BoundarySet
+from baker.grid import NeighbourGrid, Pairs, neighbour_pairs
+from baker.passes import BoundaryParticles
+
+
+@njit(cache=True, parallel=True)
+def merge_pairs(a_start, a_nbr, a_grad, b_start, b_nbr, b_grad, b_index, start, nbr, grad):
+    """Row by row: the pairs of list a, then those of list b with their indices mapped through
+    b_index; `start` is the merged prefix sum (a gather: each row writes only its own slots)."""
+    n = a_start.shape[0] - 1
+    for i in prange(n):
+        slot = start[i]
+        for k in range(a_start[i], a_start[i + 1]):
+            nbr[slot] = a_nbr[k]
+            grad[slot, 0] = a_grad[k, 0]
+            grad[slot, 1] = a_grad[k, 1]
+            grad[slot, 2] = a_grad[k, 2]
+            slot += 1
+        for k in range(b_start[i], b_start[i + 1]):
+            nbr[slot] = b_index[b_nbr[k]]
+            grad[slot, 0] = b_grad[k, 0]
+            grad[slot, 1] = b_grad[k, 1]
+            grad[slot, 2] = b_grad[k, 2]
+            slot += 1
+
+
+def merged(a: Pairs, b: Pairs, b_index: np.ndarray) -> Pairs:
+    """The union of two pair lists of the same queries (a's pairs first in every row)."""
+    start = a.start + b.start
+    nbr = np.empty(int(start[-1]), np.int32)
+    grad = np.empty((int(start[-1]), 3))
+    merge_pairs(a.start, a.nbr, a.grad, b.start, b.nbr, b.grad, b_index, start, nbr, grad)
+    return Pairs(start, nbr, grad)
+
+
+class Walls:
+    """The world state of every boundary particle at the time of the last `move_to`."""
+
+    def __init__(self, boundary: BoundarySet, rest_density: float, h: float, t: float = 0.0):
+        self.boundary = boundary
+        self.h = h
+        b = boundary
+        self.static_grid = NeighbourGrid(b.position[: b.n_static], h)
+        # build_boundary left the static particles in this grid's cell order: indices agree.
+        if not np.array_equal(self.static_grid.order, np.arange(b.n_static)):
+            raise AssertionError("static boundary particles are not in cell order")
+        self.x = b.position.copy()
+        self.normal = b.normal.copy()
+        self.v = np.zeros_like(self.x)
+        self.psi = rest_density * b.volume
+        self.bodies = [(b.motions[i], lo, hi) for i, lo, hi in b.moving]
+        # Farthest particle of each body from its own origin: bounds the speed of rotation.
+        self.reach = [
+            float(np.linalg.norm(b.rest_position[lo:hi], axis=1).max()) for _, lo, hi in self.bodies
+        ]
+        self.moving_grid: NeighbourGrid | None = None
+        self.t = math.nan
+        self.move_to(t)
+
+    @property
+    def moves(self) -> bool:
+        return bool(self.bodies)
+
+    def move_to(self, t: float) -> None:
+        """Place the moving particles at their pose at t, with their rigid velocity at t, and
+        rebuild their grid."""
+        self.t = t
+        if not self.bodies:
+            return
+        rest, rest_n = self.boundary.rest_position, self.boundary.rest_normal
+        for motion, lo, hi in self.bodies:
+            pose = motion.pose(t)
+            self.x[lo:hi] = pose.apply(rest[lo:hi])
+            self.normal[lo:hi] = rest_n[lo:hi] @ pose.rotation.T
+            self.v[lo:hi] = motion.point_velocity(t, self.x[lo:hi])
+        self.moving_grid = NeighbourGrid(self.x[self.boundary.n_static :], self.h)
+
+    @property
+    def particles(self) -> BoundaryParticles:
+        b = self.boundary
+        return BoundaryParticles(self.x, self.psi, b.adhesion, b.friction, self.normal, self.v)
+
+    def pairs(self, query: np.ndarray) -> Pairs:
+        """Boundary neighbours within h of each query point: static ones, then moving ones."""
+        static = neighbour_pairs(query, self.static_grid, self.h)
+        if self.moving_grid is None:
+            return static
+        moving = neighbour_pairs(query, self.moving_grid, self.h)
+        index = (self.boundary.n_static + self.moving_grid.order).astype(np.int32)
+        return merged(static, moving, index)
+
+    def max_speed(self, t0: float, t1: float) -> float:
+        """An upper bound of any boundary particle's speed during [t0, t1] (the CFL bound)."""
+        return max(
+            (m.max_speed(t0, t1, r) for (m, _, _), r in zip(self.bodies, self.reach, strict=True)),
+            default=0.0,
+        )
+
+    def poses(self, t: float) -> dict[str, dict]:
+        """The pose of each moving boundary at t, by scene index (`boundary[i]`), for the cache:
+        world = rotation @ x + translation."""
+        out = {}
+        for (motion, _, _), (i, _, _) in zip(self.bodies, self.boundary.moving, strict=True):
+            pose = motion.pose(t)
+            out[str(i)] = {
+                "rotation": pose.rotation.tolist(),
+                "translation": pose.translation.tolist(),
+            }
+        return out

@@ -1,0 +1,352 @@
+"""Rigidly moving boundaries (baker/moving.py, boundary.py, the passes' boundary velocity): kernels
+against NumPy, boundary particles against their keyframes, and small bakes with numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import reference_sph as ref
+
+from baker import passes, scene_io
+from baker.boundary import build_boundary
+from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
+from baker.moving import Walls, merged
+from baker.solver import Simulation
+
+H = 0.1
+RHO0 = 1000.0
+M = 0.125
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """Fluid in cell order, static boundary points in cell order, moving ones in any order, with
+    random rigid velocities: the lists the solver builds, merged."""
+    rng = np.random.default_rng(11)
+    x = NeighbourGrid(rng.uniform(0, 0.4, (300, 3)), H).sorted_points
+    xs = NeighbourGrid(rng.uniform(-0.05, 0.45, (200, 3)), H).sorted_points
+    xm = rng.uniform(0.0, 0.4, (150, 3))
+    mgrid = NeighbourGrid(xm, H)
+    static = neighbour_pairs(x, NeighbourGrid(xs, H), H)
+    moving = neighbour_pairs(x, mgrid, H)
+    fb = merged(static, moving, (len(xs) + mgrid.order).astype(np.int32))
+    xb = np.concatenate([xs, xm])
+    vb = np.concatenate([np.zeros_like(xs), rng.normal(0, 0.7, xm.shape)])
+    nb = Neighbours(neighbour_pairs(x, NeighbourGrid(x, H), H), fb)
+    psi = rng.uniform(0.05, 0.2, len(xb))
+    normal = rng.normal(size=xb.shape)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    walls = passes.BoundaryParticles(
+        xb, psi, np.zeros(len(xb)), rng.uniform(0, 0.02, len(xb)), normal, vb
+    )
+    v = rng.normal(0, 0.5, x.shape)
+    return dict(x=x, xb=xb, vb=vb, nb=nb, static=static, n_static=len(xs), v=v, walls=walls)
+
+
+def test_merged_lists_are_all_pairs(setup):
+    """Static pairs first, then moving ones mapped to [static | moving] indices: the same sets
+    and gradients as a brute-force search over every boundary point."""
+    x, xb, fb, static = setup["x"], setup["xb"], setup["nb"].fb, setup["static"]
+    _, _, near = ref.pairs(x, xb, H)
+    g = ref.grad(x, xb, H)
+    for i in range(len(x)):
+        row = fb.nbr[fb.start[i] : fb.start[i + 1]]
+        assert sorted(row.tolist()) == np.flatnonzero(near[i]).tolist()
+        first = static.start[i + 1] - static.start[i]
+        assert np.all(row[:first] < setup["n_static"]) and np.all(row[first:] >= setup["n_static"])
+        np.testing.assert_allclose(fb.grad[fb.start[i] : fb.start[i + 1]], g[i, row], atol=1e-9)
+
+
+def test_friction_uses_the_relative_velocity(setup):
+    s, w = setup, setup["walls"]
+    rho = ref.density(s["x"], s["xb"], w.psi, M, H) + 500.0
+    got = passes.nonpressure_acceleration(
+        s["x"],
+        s["v"],
+        rho,
+        np.zeros_like(s["x"]),
+        w,
+        M,
+        RHO0,
+        H,
+        0.0,
+        0.0,
+        0.0,
+        np.zeros(3),
+        s["nb"],
+    )
+    d, r, near = ref.pairs(s["x"], s["xb"], H)
+    vib = s["v"][:, None, :] - s["vb"][None, :, :]
+    f = 10 * w.friction[None, :] * (w.psi[None, :] / RHO0) * (vib * d).sum(2) / (r**2 + 0.01 * H**2)
+    want = (f[..., None] * ref.grad(s["x"], s["xb"], H)).sum(1)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_advected_density_sees_the_boundary_velocity(setup):
+    """rho_adv = rho + dt (sum_j m v_ij . grad W_ij + sum_b psi_b (v_i - v_b) . grad W_ib)."""
+    s, w, dt = setup, setup["walls"], 0.002
+    rho = ref.density(s["x"], s["xb"], w.psi, M, H) + 500.0
+    d_ii = np.zeros_like(s["x"])
+    got, _ = passes.predict_density(s["v"], d_ii, rho, w, M, dt, s["nb"])
+    g, gb = ref.grad(s["x"], s["x"], H), ref.grad(s["x"], s["xb"], H)
+    vij = s["v"][:, None, :] - s["v"][None, :, :]
+    vib = s["v"][:, None, :] - s["vb"][None, :, :]
+    want = rho + dt * ((M * (vij * g).sum(2)).sum(1) + (w.psi * (vib * gb).sum(2)).sum(1))
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_safety_net_keeps_the_wall_normal_velocity(setup):
+    """A particle pushed out of a moving wall leaves with at least the wall's normal speed."""
+    s, w = setup, setup["walls"]
+    x_new, v_new = passes.keep_out_of_solids(s["x"], s["v"], w, 0.5 * H, s["nb"])
+    d, r, near = ref.pairs(s["x"], s["xb"], H)
+    r = np.where(near, r, np.inf)
+    best = np.argmin(r, axis=1)
+    has = np.isfinite(r[np.arange(len(r)), best])
+    n = w.normal[best]
+    gap = ((s["x"] - s["xb"][best]) * n).sum(1)
+    pushed = has & (gap < 0.5 * H)
+    assert pushed.sum() > 20
+    np.testing.assert_allclose(((x_new - s["xb"][best]) * n).sum(1)[pushed], 0.5 * H, rtol=1e-9)
+    rel = ((v_new - s["vb"][best]) * n).sum(1)
+    assert np.all(rel[pushed] >= -1e-12)
+    np.testing.assert_array_equal(x_new[~pushed], s["x"][~pushed])
+
+
+SCENE_DIR = Path(".")
+
+
+def bake_scene(boundaries, fluid=None, **kw):
+    doc = {
+        "scene": {
+            "fps": kw.pop("fps", 20),
+            "frames": [1, kw.pop("frames", 11)],
+            "gravity": kw.pop("gravity", [0.0, 0.0, -9.81]),
+            "domain": kw.pop("domain", {"min": [-0.1, -0.1, -0.1], "max": [1.3, 0.5, 0.8]}),
+        },
+        "fluid": {
+            "particle_radius": kw.pop("r", 0.025),
+            "surface_tension": {"cohesion": 0.0, "curvature": 0.0},
+            "source": fluid or [{"shape": "box", "min": [0.0, 0.0, 0.0], "max": [1.2, 0.4, 0.25]}],
+            **kw.pop("fluid_extra", {}),
+        },
+        "boundary": boundaries,
+        **kw,
+    }
+    return scene_io.validate(doc, "test.toml")
+
+
+PADDLE = {
+    "name": "paddle",
+    "shape": "box",
+    "min": [-0.05, -0.15, -0.2],
+    "max": [0.05, 0.15, 0.2],
+    "keyframe": [
+        {"time": 0.0, "translation": [0.3, 0.2, 0.3], "rotation_euler": [0.0, 0.0, 0.0]},
+        {"time": 1.0, "translation": [0.6, 0.5, 0.3], "rotation_euler": [0.0, 30.0, 90.0]},
+    ],
+}
+TANK = {"name": "tank", "shape": "box", "min": [0.0, 0.0, 0.0], "max": [1.2, 0.4, 0.6]}
+
+
+def test_walls_follow_the_keyframes():
+    """Boundary particles of a moving body sit at R x + t of its own-space samples, move at the
+    rigid velocity, keep their (per-body) volumes; static particles never move."""
+    scene = bake_scene([dict(TANK, inside=True), PADDLE])
+    b = build_boundary(scene, SCENE_DIR)
+    ((i, lo, hi),) = b.moving
+    assert i == 1 and hi == b.count and lo == b.n_static
+    walls = Walls(b, RHO0, scene.support_radius, 0.0)
+    motion = b.motions[1]
+    static_before = walls.x[:lo].copy()
+    volume = walls.psi.copy()
+    for t in (0.25, 0.7, 1.5):
+        walls.move_to(t)
+        pose = motion.pose(t)
+        np.testing.assert_allclose(
+            walls.x[lo:], b.rest_position[lo:] @ pose.rotation.T + pose.translation
+        )
+        np.testing.assert_allclose(walls.normal[lo:], b.rest_normal[lo:] @ pose.rotation.T)
+        np.testing.assert_allclose(walls.v[lo:], motion.point_velocity(t, walls.x[lo:]))
+        np.testing.assert_array_equal(walls.x[:lo], static_before)
+        np.testing.assert_array_equal(walls.psi, volume)
+        assert np.all(walls.v[:lo] == 0)
+    # After the last key it holds.
+    assert not walls.v[lo:].any()
+    # A moving body's volumes are its own: the same body alone gets the same volumes.
+    alone = build_boundary(bake_scene([PADDLE]), SCENE_DIR)
+    np.testing.assert_allclose(np.sort(alone.volume), np.sort(b.volume[lo:]), rtol=1e-12)
+    # The speed bound covers the fastest particle.
+    walls.move_to(0.5)
+    assert np.linalg.norm(walls.v, axis=1).max() <= walls.max_speed(0.4, 0.6) * (1 + 1e-12)
+
+
+def run(scene, on_step=None):
+    """Bake in memory frame by frame; yields (frame time, simulation) after each frame."""
+    sim = Simulation(scene, SCENE_DIR)
+    first, last = scene.scene.frames
+    for frame in range(first + 1, last + 1):
+        target = scene.frame_time(frame)
+        while sim.state.t < target:
+            st = sim.step(target)
+            if on_step:
+                on_step(sim, st)
+        yield target, sim
+
+
+def inside_box(sim, body: int, half) -> np.ndarray:
+    """Which fluid particles lie inside the box of half-extents `half` of moving body `body`."""
+    motion = sim.walls.bodies[body][0]
+    local = motion.pose(sim.state.t).to_local(sim.state.x)
+    return np.all(np.abs(local) < half, axis=1)
+
+
+@pytest.mark.slow
+def test_paddle_drags_the_fluid_in_front_of_it():
+    """A paddle (0.1 x 0.3 x 0.4 m) moved at 0.3 m/s through a resting tank 0.25 m deep (r =
+    0.025): the fluid within h of its front face moves with it (within 20 % over t = 0.3-0.5 s),
+    momentum goes into the fluid, and no particle ever enters the paddle."""
+    speed = 0.3
+    paddle = dict(
+        PADDLE,
+        keyframe=[
+            {"time": 0.0, "translation": [0.3, 0.2, 0.3]},
+            {"time": 1.0, "translation": [0.3 + speed, 0.2, 0.3]},
+        ],
+    )
+    scene = bake_scene([dict(TANK, inside=True), paddle])
+    half = np.array([0.05, 0.15, 0.2])
+    entered = []
+
+    def check(sim, st):
+        entered.append(int(inside_box(sim, 0, half).sum()))
+
+    h = scene.support_radius
+    fronts = []
+    for t, sim in run(scene, check):
+        x, v = sim.state.x, sim.state.v
+        local = sim.walls.bodies[0][0].pose(t).to_local(x)
+        front = (local[:, 0] > half[0]) & (local[:, 0] < half[0] + h)
+        front &= np.all(np.abs(local[:, 1:]) < half[1:], axis=1)
+        assert v[:, 0].mean() > 0, t
+        if t >= 0.3 - 1e-9:
+            assert front.sum() >= 15
+            fronts.append(v[front, 0].mean())
+    assert max(entered) == 0
+    assert len(fronts) == 5
+    # Over the five frames from t = 0.3 s (the fluid at the face itself keeps the paddle's speed,
+    # that a support radius ahead lags; single frames scatter by about 10 %).
+    assert np.mean(fronts) == pytest.approx(speed, rel=0.2)
+    assert min(fronts) > 0.7 * speed
+
+
+def angular_momentum(sim, center) -> float:
+    x, v = sim.state.x, sim.state.v
+    return sim.mass * float(
+        ((x[:, 0] - center[0]) * v[:, 1] - (x[:, 1] - center[1]) * v[:, 0]).sum()
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sense", [1.0, -1.0])
+def test_stirrer_spins_the_pool_its_way(sense):
+    """A blade (0.4 x 0.1 x 0.3 m) turning at 2 pi rad/s about the vertical axis of a square pool
+    (keys every 90 degrees, slerp between): the fluid's angular momentum about that axis takes
+    the blade's sign and grows from frame to frame."""
+    keys = [
+        {
+            "time": 0.25 * k,
+            "translation": [0.4, 0.4, 0.25],
+            "rotation_euler": [0, 0, sense * 90 * k],
+        }
+        for k in range(5)
+    ]
+    blade = {
+        "name": "stirrer",
+        "shape": "box",
+        "min": [-0.2, -0.05, -0.15],
+        "max": [0.2, 0.05, 0.15],
+    }
+    scene = bake_scene(
+        [
+            {
+                "name": "pool",
+                "shape": "box",
+                "min": [0, 0, 0],
+                "max": [0.8, 0.8, 0.5],
+                "inside": True,
+            },
+            dict(blade, keyframe=keys),
+        ],
+        fluid=[{"shape": "box", "min": [0.0, 0.0, 0.0], "max": [0.8, 0.8, 0.25]}],
+        domain={"min": [-0.1, -0.1, -0.1], "max": [0.9, 0.9, 0.7]},
+    )
+    spin = [sense * angular_momentum(sim, (0.4, 0.4)) for _, sim in run(scene)]
+    assert min(spin) > 0
+    assert spin[-1] > 3 * spin[0]
+    # Grows (a frame may lag while the blade pushes the wave it made).
+    assert sum(b > a for a, b in zip(spin, spin[1:], strict=False)) >= 8
+
+
+@pytest.mark.slow
+def test_fast_thin_plate_pushes_no_fluid_through_itself():
+    """A board 0.2 m thick (one support radius at r = 0.05) swept at 2 m/s through a resting pool
+    0.4 m deep, with dt_max large enough that only the CFL bound holds the step: the board moves
+    at most cfl h a step (its speed counts in the bound), no fluid particle is ever inside it, and
+    none crosses it from the front face to the back within its faces' extent."""
+    speed = 2.0
+    board = {
+        "name": "board",
+        "shape": "box",
+        "min": [-0.1, -0.15, -0.3],
+        "max": [0.1, 0.15, 0.3],
+        "keyframe": [
+            {"time": 0.0, "translation": [0.4, 0.3, 0.4]},
+            {"time": 0.6, "translation": [0.4 + 0.6 * speed, 0.3, 0.4]},
+        ],
+    }
+    scene = bake_scene(
+        [
+            {
+                "name": "pool",
+                "shape": "box",
+                "min": [0, 0, 0],
+                "max": [2.4, 0.6, 1.0],
+                "inside": True,
+            },
+            board,
+        ],
+        fluid=[{"shape": "box", "min": [0.0, 0.0, 0.0], "max": [2.4, 0.6, 0.4]}],
+        r=0.05,
+        fps=10,
+        frames=7,
+        domain={"min": [-0.2, -0.2, -0.2], "max": [2.6, 0.8, 1.4]},
+        time_step={"dt_max": 0.05},
+    )
+    half = np.array([0.1, 0.15, 0.3])
+    cfl_step = scene.time_step.cfl * scene.support_radius
+    seen = {"inside": 0, "through": set(), "move": 0.0, "steps": 0}
+    motion = None
+    last = {}
+
+    def check(sim, st):
+        nonlocal motion
+        motion = sim.walls.bodies[0][0]
+        local = motion.pose(sim.state.t).to_local(sim.state.x)
+        seen["inside"] = max(seen["inside"], int(np.all(np.abs(local) < half, axis=1).sum()))
+        seen["move"] = max(seen["move"], speed * st.dt if st.t <= 0.6 else 0.0)
+        seen["steps"] += 1
+        within = np.all(np.abs(local[:, 1:]) < half[1:], axis=1)
+        for i, lx, w in zip(sim.state.ids.tolist(), local[:, 0], within, strict=True):
+            if w and lx < 0 and last.get(i, -1.0) > 0:
+                seen["through"].add(i)
+            last[i] = lx
+
+    for _ in run(scene, check):
+        pass
+    assert seen["steps"] > 30
+    assert seen["move"] <= cfl_step * (1 + 1e-9)
+    assert seen["inside"] == 0
+    assert not seen["through"]
