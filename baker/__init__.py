@@ -7,5 +7,11 @@ import os
 # process (bench/contention.py). OpenMP and workqueue recover at once, so they come first unless
 # the user chose a layer or an order. Set through the environment, read when numba is imported,
 # so that importing baker stays cheap and worker processes inherit the choice.
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    os.environ.setdefault("NUMBA_THREADING_LAYER_PRIORITY", "omp workqueue tbb")
+import sys
+
+if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
+    os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
+    # A program that imported numba before baker has read the environment already (measured: it
+    # then ran on TBB); numba reads the order from its config when it starts its threads.
+    if "numba" in sys.modules:
+        sys.modules["numba"].config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
