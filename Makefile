@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 THREADS ?= 2
 
-.PHONY: setup demo test lint format bench docs
+.PHONY: setup demo test lint format bench docs blender-venvs blender-extension _blender-ext-build test-blender
 
 setup:
 	@bash .ci/setup-env
@@ -29,6 +29,37 @@ docs: setup
 
 test: setup lint
 	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q
+	@$(MAKE) --no-print-directory test-blender
+
+# The Blender extension (plugin/blender/), built with Blender's own extension tool from the bpy
+# wheel, and its tests in a real headless Blender: one venv per release (bpy 4.5 LTS and 5.0).
+BPY_VENVS := .venv-bpy45:4.5.17 .venv-bpy50:5.0.1
+BPY_BUILD := .venv-bpy50
+EXT_VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' plugin/blender/blender_manifest.toml)
+EXT_ZIP := dist/capilla-$(EXT_VERSION).zip
+EXT_STAGE := build/blender-extension
+BLENDER_EXT = $(BPY_BUILD)/bin/python $(wildcard $(BPY_BUILD)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py)
+
+blender-venvs:
+	@for pair in $(BPY_VENVS); do tests/blender/setup-env $${pair%%:*} $${pair##*:} || exit 1; done
+
+# The scene schema goes into the extension at build time: Blender never imports capilla.
+blender-extension: setup blender-venvs
+	@rm -rf $(EXT_STAGE) && mkdir -p $(EXT_STAGE) dist
+	@cp plugin/blender/*.py plugin/blender/blender_manifest.toml $(EXT_STAGE)/
+	$(PY) -m plugin.cli scene-schema > $(EXT_STAGE)/scene_schema.json
+	$(MAKE) --no-print-directory -s _blender-ext-build
+
+_blender-ext-build:
+	$(BLENDER_EXT) build --source-dir $(EXT_STAGE) --output-filepath $(EXT_ZIP)
+	$(BLENDER_EXT) validate $(EXT_ZIP)
+
+test-blender: blender-extension
+	@for pair in $(BPY_VENVS); do \
+	  echo "tests/blender on bpy $${pair##*:}"; \
+	  CAPILLA_EXTENSION_ZIP=$(CURDIR)/$(EXT_ZIP) CAPILLA=$(CURDIR)/.venv/bin/capilla \
+	  NUMBA_NUM_THREADS=$(THREADS) $${pair%%:*}/bin/python -m pytest -q -c tests/blender/pytest.ini tests/blender \
+	  || exit 1; done
 
 bench: setup
 	$(PY) bench/bake.py

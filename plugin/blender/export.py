@@ -1,0 +1,296 @@
+"""The Blender scene as a capilla scene: CACHE/scene.toml (paths relative to it) and the role
+objects' evaluated meshes (modifiers applied, world space, Blender's unit scale honoured) in
+CACHE/input/. The folder is self-contained: `capilla bake CACHE/scene.toml` bakes it anywhere.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+from . import scenefile, schema
+
+INPUT = "input"
+
+
+class ExportError(ValueError):
+    """A scene that cannot become a capilla scene; the message is for the artist."""
+
+
+@dataclass
+class Exported:
+    doc: dict
+    meshes: dict[str, tuple[np.ndarray, np.ndarray]]  # input/NAME.ply -> (vertices, triangles)
+    warnings: list[str] = field(default_factory=list)
+
+
+def unit_scale(scene: bpy.types.Scene) -> float:
+    """Metres per Blender unit."""
+    units = scene.unit_settings
+    return 1.0 if units.system == "NONE" else float(units.scale_length)
+
+
+def fps(scene: bpy.types.Scene) -> float:
+    render = scene.render
+    return render.fps / scenefile.f32_value(render.fps_base)
+
+
+def default_cache_dir() -> str:
+    stem = bpy.path.display_name_from_filepath(bpy.data.filepath) or "untitled"
+    return f"//capilla_{bpy.path.clean_name(stem)}/"
+
+
+def cache_folder(scene: bpy.types.Scene) -> Path:
+    """Scene.capilla.cache_dir, absolute; raises ExportError for an unsaved file whose cache
+    would be relative to it."""
+    text = scene.capilla.cache_dir or default_cache_dir()
+    if text.startswith("//") and not bpy.data.filepath:
+        raise ExportError(
+            "Save the .blend file first: the cache folder is next to it "
+            f"({text}), or set an absolute cache folder"
+        )
+    return Path(bpy.path.abspath(text)).resolve()
+
+
+def is_animated(obj: bpy.types.Object) -> bool:
+    """Does the object (or a parent) move: keyframes, drivers or constraints."""
+    while obj is not None:
+        anim = obj.animation_data
+        if anim is not None and (anim.action is not None or len(anim.drivers)):
+            return True
+        if len(obj.constraints):
+            return True
+        obj = obj.parent
+    return False
+
+
+def role_objects(scene: bpy.types.Scene, role: str) -> list[bpy.types.Object]:
+    return sorted((o for o in scene.objects if o.capilla.role == role), key=lambda o: o.name)
+
+
+def _matrix(m) -> np.ndarray:
+    return np.array([list(row) for row in m], dtype=np.float64)
+
+
+def _mesh_arrays(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray]:
+    """The evaluated mesh (modifiers applied) in object space: vertices (N,3), triangles (M,3)."""
+    evaluated = obj.evaluated_get(depsgraph)
+    try:
+        mesh = evaluated.to_mesh()
+    except RuntimeError:
+        mesh = None
+    if mesh is None:
+        raise ExportError(f"{obj.name}: a {obj.capilla.role.lower()} must be a mesh object")
+    try:
+        mesh.calc_loop_triangles()
+        verts = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
+        mesh.vertices.foreach_get("co", verts)
+        tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tris)
+    finally:
+        evaluated.to_mesh_clear()
+    if len(tris) == 0:
+        raise ExportError(f"{obj.name}: the mesh has no faces")
+    return verts.reshape(-1, 3), tris.reshape(-1, 3)
+
+
+def _transform(m: np.ndarray, verts: np.ndarray) -> np.ndarray:
+    return verts @ m[:3, :3].T + m[:3, 3]
+
+
+def _world_mesh(obj, depsgraph, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    verts, tris = _mesh_arrays(obj, depsgraph)
+    world = _transform(_matrix(obj.evaluated_get(depsgraph).matrix_world), verts) * scale
+    return world.astype(np.float32), tris
+
+
+def _file_name(obj: bpy.types.Object, taken: set[str]) -> str:
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", obj.name) or "object"
+    name, n = f"{INPUT}/{stem}.ply", 1
+    while name in taken:
+        n += 1
+        name = f"{INPUT}/{stem}_{n}.ply"
+    taken.add(name)
+    return name
+
+
+def _value(p: schema.Param, value):
+    if p.kind == "float":
+        return scenefile.f32_value(value)
+    if p.kind == "float_vector":
+        return [scenefile.f32_value(x) for x in value]
+    if p.kind == "int_vector":
+        return [int(x) for x in value]
+    if p.kind == "int":
+        return int(value)
+    if p.kind == "bool":
+        return bool(value)
+    return str(value)
+
+
+def _set(doc: dict, key: str, value) -> None:
+    *parents, last = key.split(".")
+    node = doc
+    for part in parents:
+        node = node.setdefault(part, {})
+    node[last] = value
+
+
+def _item_settings(obj: bpy.types.Object, params: list[schema.Param]) -> dict:
+    out = {}
+    for p in params:
+        value = getattr(obj.capilla, p.prop)
+        if p.required and value == schema.UNSET:
+            raise ExportError(f"{obj.name}: set its {p.label} ({p.description})")
+        if p.nullable and value == schema.UNSET:
+            continue
+        out[p.prop] = _value(p, value)
+    return out
+
+
+def _domain(scene, depsgraph, scale: float) -> dict:
+    domains = role_objects(scene, "DOMAIN")
+    if not domains:
+        raise ExportError("No domain: mark one object (a box around the action) as Domain")
+    if len(domains) > 1:
+        names = ", ".join(o.name for o in domains)
+        raise ExportError(f"More than one domain ({names}): mark exactly one object as Domain")
+    obj = domains[0].evaluated_get(depsgraph)
+    corners = _transform(_matrix(obj.matrix_world), np.array([list(c) for c in obj.bound_box]))
+    corners *= scale
+    return {
+        "min": [scenefile.f32_value(x) for x in corners.min(axis=0)],
+        "max": [scenefile.f32_value(x) for x in corners.max(axis=0)],
+    }
+
+
+def _keyframes(obj, scene, depsgraph, scale: float, first: int, last: int, rate: float):
+    """One keyframe per frame from the evaluated world matrix: the rigid part (translation,
+    XYZ Euler rotation); the object's scale goes into its mesh."""
+    keys = []
+    for frame in range(first, last + 1):
+        scene.frame_set(frame)
+        loc, rot, _ = obj.evaluated_get(depsgraph).matrix_world.decompose()
+        keys.append(
+            {
+                "time": (frame - first) / rate,
+                "translation": [float(x) * scale for x in loc],
+                "rotation_euler": [math.degrees(a) for a in rot.to_euler("XYZ")],
+            }
+        )
+    return keys
+
+
+def build(scene: bpy.types.Scene, table: dict) -> Exported:
+    """The capilla scene of a Blender scene (evaluated at its first frame)."""
+    first, last = scene.frame_start, scene.frame_end
+    if first < 0:
+        raise ExportError(f"The frame range starts at {first}: capilla frames are >= 0")
+    current = scene.frame_current
+    scene.frame_set(first)
+    try:
+        return _build(scene, table, first, last)
+    finally:
+        scene.frame_set(current)
+
+
+def _build(scene, table: dict, first: int, last: int) -> Exported:
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    scale = unit_scale(scene)
+    rate = fps(scene)
+    gravity = [float(g) * scale for g in scene.gravity] if scene.use_gravity else [0.0, 0.0, 0.0]
+    name = bpy.path.display_name_from_filepath(bpy.data.filepath) or scene.name
+    doc: dict = {
+        "scene": {
+            "name": name,
+            "fps": rate,
+            "frames": [first, last],
+            "gravity": [scenefile.f32_value(g) for g in gravity],
+            "domain": _domain(scene, depsgraph, scale),
+        }
+    }
+    for p in schema.scene_params(table):
+        value = getattr(scene.capilla, p.prop)
+        if p.nullable and value == schema.UNSET:
+            continue
+        _set(doc, p.key, _value(p, value))
+    _set(doc, "output.cache", ".")  # the scene file lies in its cache folder
+
+    roles = schema.role_params(table)
+    out = Exported(doc, {})
+    taken: set[str] = set()
+
+    fluids = role_objects(scene, "FLUID")
+    if not fluids:
+        raise ExportError("No fluid: mark a closed mesh as Fluid (Physics > capilla > Role)")
+    sources = []
+    for obj in fluids:
+        path = _file_name(obj, taken)
+        out.meshes[path] = _world_mesh(obj, depsgraph, scale)
+        sources.append({"shape": "mesh", "path": path, **_item_settings(obj, roles["FLUID"])})
+    _set(doc, "fluid.source", sources)
+
+    moving = schema.supports(table, "boundary", "mesh", "keyframe")
+    boundaries = []
+    for obj in role_objects(scene, "OBSTACLE"):
+        path = _file_name(obj, taken)
+        item = {"name": obj.name, "shape": "mesh", "path": path}
+        item.update(_item_settings(obj, roles["OBSTACLE"]))
+        if is_animated(obj) and moving:
+            verts, tris = _mesh_arrays(obj, depsgraph)
+            _, _, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
+            out.meshes[path] = ((verts * np.array(size) * scale).astype(np.float32), tris)
+            item["keyframe"] = _keyframes(obj, scene, depsgraph, scale, first, last, rate)
+            scene.frame_set(first)
+        else:
+            if is_animated(obj):
+                out.warnings.append(
+                    f"{obj.name} is animated, but this capilla bakes static obstacles only: "
+                    f"it stays where it is at frame {first}"
+                )
+            out.meshes[path] = _world_mesh(obj, depsgraph, scale)
+        boundaries.append(item)
+    if boundaries:
+        doc["boundary"] = boundaries
+
+    emitters = role_objects(scene, "EMITTER")
+    if emitters and not schema.supports(table, "fluid.emitter", "disk"):
+        out.warnings.append(
+            f"{', '.join(o.name for o in emitters)}: this capilla has no emitters; ignored"
+        )
+    elif emitters:
+        items = []
+        for obj in emitters:
+            ev = obj.evaluated_get(depsgraph)
+            m = ev.matrix_world
+            axis = (m.to_3x3() @ Vector((0.0, 0.0, 1.0))).normalized()
+            radius = 0.5 * max(ev.dimensions.x, ev.dimensions.y) * scale
+            if radius <= 0:
+                raise ExportError(f"{obj.name}: an emitter needs a size (its radius is half of it)")
+            item = {
+                "shape": "disk",
+                "center": [float(x) * scale for x in m.translation],
+                "normal": [float(x) for x in axis],
+                "radius": radius,
+            }
+            item.update(_item_settings(obj, roles["EMITTER"]))
+            items.append(item)
+        _set(doc, "fluid.emitter", items)
+    return out
+
+
+def write(cache: Path, exported: Exported) -> Path:
+    """CACHE/input/*.ply and CACHE/scene.toml; returns the scene file."""
+    cache.mkdir(parents=True, exist_ok=True)
+    for rel, (verts, tris) in exported.meshes.items():
+        scenefile.write_atomic(cache / rel, scenefile.ply_bytes(verts, tris))
+    scene_file = cache / "scene.toml"
+    header = "# Written by the capilla Blender extension; bake it with `capilla bake scene.toml`.\n"
+    scenefile.write_atomic(scene_file, (header + scenefile.to_toml(exported.doc)).encode("utf-8"))
+    return scene_file

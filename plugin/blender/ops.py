@@ -1,0 +1,334 @@
+"""Operators: capilla.bake, capilla.resume, capilla.cancel, capilla.free, capilla.load and
+capilla.export_scene, the timer that watches running bakes, and the handlers that stop them when
+Blender quits or loads another file."""
+
+from __future__ import annotations
+
+import atexit
+from pathlib import Path
+
+import bpy
+
+from . import export, load, runner
+
+POLL_INTERVAL = 0.25  # s between timer polls while a bake runs
+
+
+class Session:
+    """What the extension holds while it is enabled: the scene model's table, the running bakes
+    and what is known about the configured capilla executable."""
+
+    def __init__(self, table: dict, package: str):
+        self.table = table
+        self.package = package
+        self.jobs = runner.Jobs()
+        self._checked: dict[str, tuple[str, str, str]] = {}  # name -> (path, version, problem)
+
+    def executable_name(self, context) -> str:
+        addon = context.preferences.addons.get(self.package)
+        name = addon.preferences.capilla_executable if addon else "capilla"
+        return bpy.path.abspath(name) if name.startswith("//") else name
+
+    def check(self, context) -> tuple[str, str, str]:
+        """(path, version, problem) for the configured capilla; problem is "" when usable and
+        "warning: ..." when it works but was built for another scene model. Checked once per
+        name."""
+        name = self.executable_name(context)
+        if name not in self._checked:
+            try:
+                path, version, theirs = runner.check_executable(name)
+                problem = (
+                    ""
+                    if theirs == self.table
+                    else "warning: this capilla's scene model differs from the one the "
+                    "extension was built with; rebuild the extension (make blender-extension)"
+                )
+                self._checked[name] = (path, version, problem)
+            except runner.CapillaNotFound as e:
+                self._checked[name] = ("", "", str(e))
+        return self._checked[name]
+
+    def executable(self, context) -> str:
+        path, _, problem = self.check(context)
+        if not path:
+            self._checked.pop(self.executable_name(context), None)  # look again next time
+            raise runner.CapillaNotFound(problem)
+        return path
+
+
+session: Session | None = None
+
+
+def _report_end(op, job: runner.BakeJob) -> set[str]:
+    if job.state == "DONE":
+        op.report({"INFO"}, f"capilla: {job.message}")
+        return {"FINISHED"}
+    if job.state == "CANCELLED":
+        op.report({"WARNING"}, f"capilla: {job.message}")
+        return {"FINISHED"}
+    op.report({"ERROR"}, f"capilla: {job.message}")
+    return {"CANCELLED"}
+
+
+def _notify(job: runner.BakeJob) -> None:
+    """A bake that ended while Blender runs its UI: console, status bar and a popup."""
+    print(f"capilla: {job.message}")
+    wm = bpy.context.window_manager
+    if bpy.app.background or wm is None or not wm.windows:
+        return  # no UI to show a popup in (blender -b, the bpy module)
+    icon = {"DONE": "INFO", "CANCELLED": "CANCEL"}.get(job.state, "ERROR")
+
+    def draw(menu, _context):
+        menu.layout.label(text=job.message)
+
+    with bpy.context.temp_override(window=wm.windows[0]):
+        wm.popup_menu(draw, title="capilla", icon=icon)
+
+
+def _redraw(text: str | None) -> None:
+    wm = bpy.context.window_manager
+    if bpy.app.background or wm is None:
+        return
+    for window in wm.windows:
+        window.workspace.status_text_set(text)
+        for area in window.screen.areas:
+            if area.type in {"PROPERTIES", "VIEW_3D"}:
+                area.tag_redraw()
+
+
+def poll_jobs() -> float | None:
+    """The timer's polling step: read every running bake's progress, report the ones that
+    ended, refresh the panels and the status bar. Returns the next interval, None to stop."""
+    for job in session.jobs.poll_all():
+        if job.state != "FAILED" and load.loaded_objects(job.cache):
+            try:  # the artist has loaded this cache: bring in the new frames
+                load.load(bpy.context.scene, job.proc.args[0], job.cache)
+            except load.LoadError as e:
+                job.message += f" (loading the new frames failed: {e})"
+        _notify(job)
+    running = session.jobs.running()
+    _redraw(" | ".join(j.status_text for j in running) if running else None)
+    return POLL_INTERVAL if running else None
+
+
+def _ensure_timer() -> None:
+    if not bpy.app.timers.is_registered(poll_jobs):
+        bpy.app.timers.register(poll_jobs, first_interval=POLL_INTERVAL)
+
+
+def stop_all() -> None:
+    """Interrupt every running bake (SIGINT: each checkpoints and stays resumable)."""
+    if session is not None:
+        session.jobs.interrupt_all()
+
+
+@bpy.app.handlers.persistent
+def on_load_pre(*_args) -> None:
+    stop_all()
+
+
+class _CacheOperator:
+    def cache(self, context) -> Path:
+        return export.cache_folder(context.scene)
+
+
+class _BakeOperator(_CacheOperator):
+    """Bake and Resume: the same subprocess, with or without --resume (a registered operator
+    class must not be subclassed, so both derive from this one)."""
+
+    resume = False
+
+    def execute(self, context):
+        scene = context.scene
+        try:
+            cache = self.cache(context)
+            current = session.jobs.get(cache)
+            if current is not None and current.running:
+                raise RuntimeError(f"{cache} is being baked; cancel it first")
+            exe = session.executable(context)
+            scene_file = self.prepare(context, scene, cache)
+            argv = [exe, "bake", str(scene_file), "--cache", str(cache), "--progress", "json"]
+            if self.resume:
+                argv.append("--resume")
+            job = session.jobs.start(argv, cache)
+        except (export.ExportError, runner.CapillaNotFound, RuntimeError, OSError) as e:
+            self.report({"ERROR"}, f"capilla: {e}")
+            return {"CANCELLED"}
+        if self.blocking:
+            job.wait()
+            return _report_end(self, job)
+        _ensure_timer()
+        self.report({"INFO"}, f"capilla: baking into {cache}")
+        return {"FINISHED"}
+
+
+_BLOCKING = bpy.props.BoolProperty(
+    name="Blocking",
+    description="Wait for the bake to end (for blender -b, where timers do not run)",
+    default=False,
+    options={"SKIP_SAVE"},
+)
+
+
+class CAPILLA_OT_bake(bpy.types.Operator, _BakeOperator):
+    """Write the scene and meshes into the cache folder and bake it with capilla"""
+
+    bl_idname = "capilla.bake"
+    bl_label = "Bake"
+    blocking: _BLOCKING
+
+    def invoke(self, context, _event):
+        if not bpy.data.filepath and not context.scene.capilla.cache_dir.strip():
+            self.report({"WARNING"}, "Save the .blend file first: the cache goes next to it")
+            bpy.ops.wm.save_as_mainfile("INVOKE_DEFAULT")
+            return {"CANCELLED"}
+        return self.execute(context)
+
+    def prepare(self, context, scene, cache: Path) -> Path:
+        if (cache / "manifest.json").exists():
+            raise RuntimeError(f"{cache} already holds a bake: Resume it, or Free it to bake again")
+        exported = export.build(scene, session.table)
+        for warning in exported.warnings:
+            self.report({"WARNING"}, f"capilla: {warning}")
+        scene_file = export.write(cache, exported)
+        if not scene.capilla.cache_dir.strip():
+            scene.capilla.cache_dir = export.default_cache_dir()
+        return scene_file
+
+
+class CAPILLA_OT_resume(bpy.types.Operator, _BakeOperator):
+    """Continue an interrupted bake from its last checkpoint"""
+
+    bl_idname = "capilla.resume"
+    bl_label = "Resume"
+    blocking: _BLOCKING
+    resume = True
+
+    def prepare(self, context, scene, cache: Path) -> Path:
+        scene_file = cache / "scene.toml"
+        if not (cache / "manifest.json").exists() or not scene_file.exists():
+            raise RuntimeError(f"{cache} holds no bake to resume: Bake first")
+        return scene_file
+
+
+class CAPILLA_OT_cancel(bpy.types.Operator, _CacheOperator):
+    """Interrupt the running bake; it writes a checkpoint, so Resume continues it"""
+
+    bl_idname = "capilla.cancel"
+    bl_label = "Cancel"
+
+    def execute(self, context):
+        try:
+            job = session.jobs.get(self.cache(context))
+        except export.ExportError as e:
+            self.report({"ERROR"}, f"capilla: {e}")
+            return {"CANCELLED"}
+        if job is None or not job.running:
+            self.report({"WARNING"}, "capilla: no bake is running")
+            return {"CANCELLED"}
+        job.cancel()
+        self.report({"INFO"}, "capilla: interrupting the bake (it writes a checkpoint)")
+        return {"FINISHED"}
+
+
+class CAPILLA_OT_free(bpy.types.Operator, _CacheOperator):
+    """Delete the cache folder (every baked frame, mesh and checkpoint)"""
+
+    bl_idname = "capilla.free"
+    bl_label = "Free"
+
+    def invoke(self, context, event):
+        return context.window_manager.invoke_confirm(self, event)
+
+    def execute(self, context):
+        try:
+            cache = self.cache(context)
+            job = session.jobs.get(cache)
+            if job is not None and job.running:
+                raise RuntimeError("the cache is being baked; cancel the bake first")
+            if not cache.exists():
+                raise RuntimeError(f"{cache} does not exist: nothing to free")
+            result = runner.run(session.executable(context), "free", str(cache), "--all")
+            if result.returncode != 0:
+                raise RuntimeError(result.message)
+        except (export.ExportError, runner.CapillaNotFound, RuntimeError, OSError) as e:
+            self.report({"ERROR"}, f"capilla: {e}")
+            return {"CANCELLED"}
+        for obj in load.loaded_objects(cache):
+            bpy.data.objects.remove(obj)
+        self.report({"INFO"}, f"capilla: freed {cache}")
+        return {"FINISHED"}
+
+
+class CAPILLA_OT_load(bpy.types.Operator, _CacheOperator):
+    """Bring the baked surface (VDB volume), mesh and particles into the scene, meshing and
+    exporting first what is missing or stale"""
+
+    bl_idname = "capilla.load"
+    bl_label = "Load"
+
+    def execute(self, context):
+        try:
+            cache = self.cache(context)
+            objects = load.load(context.scene, session.executable(context), cache)
+        except (export.ExportError, runner.CapillaNotFound, load.LoadError, OSError) as e:
+            self.report({"ERROR"}, f"capilla: {e}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"capilla: loaded {len(objects)} objects from {cache}")
+        return {"FINISHED"}
+
+
+class CAPILLA_OT_export_scene(bpy.types.Operator, _CacheOperator):
+    """Write the cache folder's scene.toml and input meshes without baking (for a farm job that
+    runs `capilla bake CACHE/scene.toml`)"""
+
+    bl_idname = "capilla.export_scene"
+    bl_label = "Export Only"
+
+    def execute(self, context):
+        scene = context.scene
+        try:
+            cache = self.cache(context)
+            if (cache / "manifest.json").exists():
+                raise RuntimeError(f"{cache} already holds a bake: Free it before exporting again")
+            exported = export.build(scene, session.table)
+            scene_file = export.write(cache, exported)
+        except (export.ExportError, RuntimeError, OSError) as e:
+            self.report({"ERROR"}, f"capilla: {e}")
+            return {"CANCELLED"}
+        for warning in exported.warnings:
+            self.report({"WARNING"}, f"capilla: {warning}")
+        if not scene.capilla.cache_dir.strip():
+            scene.capilla.cache_dir = export.default_cache_dir()
+        self.report(
+            {"INFO"}, f"capilla: wrote {scene_file}; bake it with `capilla bake {scene_file}`"
+        )
+        return {"FINISHED"}
+
+
+CLASSES = (
+    CAPILLA_OT_bake,
+    CAPILLA_OT_resume,
+    CAPILLA_OT_cancel,
+    CAPILLA_OT_free,
+    CAPILLA_OT_load,
+    CAPILLA_OT_export_scene,
+)
+
+
+def start(table: dict, package: str) -> None:
+    global session
+    session = Session(table, package)
+    bpy.app.handlers.load_pre.append(on_load_pre)
+    atexit.register(stop_all)
+
+
+def stop() -> None:
+    global session
+    stop_all()
+    atexit.unregister(stop_all)
+    if bpy.app.timers.is_registered(poll_jobs):
+        bpy.app.timers.unregister(poll_jobs)
+    if on_load_pre in bpy.app.handlers.load_pre:
+        bpy.app.handlers.load_pre.remove(on_load_pre)
+    session = None

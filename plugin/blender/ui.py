@@ -1,0 +1,142 @@
+"""The capilla panel, in Physics properties and in the 3D view's sidebar (same controls)."""
+
+from __future__ import annotations
+
+import bpy
+
+from . import export, ops, schema
+
+
+def _draw_object(layout, obj) -> None:
+    settings = obj.capilla
+    layout.prop(settings, "role")
+    role = settings.role
+    if role == "NONE":
+        return
+    table = ops.session.table
+    if role in schema.ROLE_LISTS:
+        list_key, shape = schema.ROLE_LISTS[role]
+        if not schema.supports(table, list_key, shape):
+            layout.label(text="This capilla has no emitters: ignored", icon="ERROR")
+            return
+    if obj.type != "MESH" and role != "EMITTER":
+        layout.label(text="Only mesh objects take part", icon="ERROR")
+    for p in schema.role_params(table).get(role, ()):
+        layout.prop(settings, p.prop)
+    if role == "OBSTACLE" and export.is_animated(obj):
+        if schema.supports(table, "boundary", "mesh", "keyframe"):
+            layout.label(text="Animated: its motion is baked (one key a frame)", icon="INFO")
+        else:
+            col = layout.column(align=True)
+            col.label(text="Animated obstacle: this capilla bakes static", icon="ERROR")
+            col.label(text="obstacles only; it stays at the first frame's pose")
+
+
+def _draw_bake(layout, context) -> None:
+    scene = context.scene
+    session = ops.session
+    layout.prop(scene.capilla, "cache_dir")
+    if not scene.capilla.cache_dir.strip():
+        layout.label(text=f"Cache: {export.default_cache_dir()}")
+    path, version, problem = session.check(context)
+    if problem:
+        icon = "INFO" if path else "ERROR"
+        for i, line in enumerate(_wrap(problem, 48)):
+            layout.label(text=line, icon=icon if i == 0 else "BLANK1")
+    try:
+        job = session.jobs.get(export.cache_folder(scene))
+    except export.ExportError:
+        job = None
+    running = job is not None and job.running
+    row = layout.row(align=True)
+    row.enabled = bool(path) and not running
+    row.operator("capilla.bake", icon="PHYSICS")
+    row.operator("capilla.resume", icon="PLAY")
+    row = layout.row(align=True)
+    row.operator("capilla.cancel", icon="CANCEL").enabled = running
+    sub = row.row(align=True)
+    sub.enabled = not running
+    sub.operator("capilla.free", icon="TRASH")
+    row = layout.row(align=True)
+    row.operator("capilla.load", icon="IMPORT")
+    row.operator("capilla.export_scene", icon="EXPORT")
+    if job is not None:
+        icon = {"RUNNING": "TIME", "DONE": "CHECKMARK", "CANCELLED": "PAUSE"}.get(
+            job.state, "ERROR"
+        )
+        for i, line in enumerate(_wrap(job.status_text, 48)):
+            layout.label(text=line, icon=icon if i == 0 else "BLANK1")
+    if version:
+        layout.label(text=version)
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    lines, line = [], ""
+    for word in text.split():
+        if line and len(line) + 1 + len(word) > width:
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}" if line else word
+    return [*lines, line] if line else lines
+
+
+def _draw_settings(layout, context) -> None:
+    settings = context.scene.capilla
+    section = None
+    box = layout
+    for p in schema.scene_params(ops.session.table):
+        head = p.key.split(".", 1)[0]
+        if head != section:
+            section = head
+            box = layout.box()
+            box.label(text=head.replace("_", " ").capitalize())
+        box.prop(settings, p.prop)
+
+
+def panel_classes() -> list[type]:
+    classes = []
+    for space, region, extra in (
+        ("PROPERTIES", "WINDOW", {"bl_context": "physics"}),
+        ("VIEW_3D", "UI", {"bl_category": "capilla"}),
+    ):
+        tag = "PT_physics" if space == "PROPERTIES" else "PT_sidebar"
+
+        def draw_main(self, context):
+            layout = self.layout
+            layout.use_property_split = True
+            if context.object is not None:
+                _draw_object(layout, context.object)
+                layout.separator()
+            _draw_bake(layout, context)
+
+        def draw_settings(self, context):
+            self.layout.use_property_split = True
+            _draw_settings(self.layout, context)
+
+        main = type(
+            f"CAPILLA_{tag}",
+            (bpy.types.Panel,),
+            {
+                "bl_label": "capilla",
+                "bl_space_type": space,
+                "bl_region_type": region,
+                "draw": draw_main,
+                **extra,
+            },
+        )
+        settings = type(
+            f"CAPILLA_{tag}_settings",
+            (bpy.types.Panel,),
+            {
+                "bl_label": "Scene settings",
+                "bl_space_type": space,
+                "bl_region_type": region,
+                "bl_parent_id": main.__name__,
+                "bl_options": {"DEFAULT_CLOSED"},
+                "draw": draw_settings,
+                **extra,
+            },
+        )
+        classes += [main, settings]
+    return classes
