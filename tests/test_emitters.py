@@ -102,3 +102,49 @@ def test_nozzle_outside_domain(change, key):
         build_nozzles(scene_with(**change))
     assert err.value.key == key
     assert "scene.domain" in str(err.value)
+
+
+@pytest.mark.slow
+def test_bake_emits_the_flow_at_the_nozzle_speed():
+    """A nozzle of radius 0.15 m (three spacings at r = 0.025) pointing along +x at 1 m/s, gravity
+    down, in an empty domain: at every frame the count is within 5 % of rho0 pi R^2 v t / m, and
+    the newest layer leaves at the emitter speed (mean velocity along the normal within 5 %)."""
+    from pathlib import Path
+
+    from baker.solver import Simulation
+
+    doc = {
+        "scene": {
+            "fps": 10,
+            "frames": [1, 6],
+            "domain": {"min": [-0.5, -0.5, -1.5], "max": [1.5, 0.5, 1.5]},
+        },
+        "fluid": {
+            "particle_radius": 0.025,
+            "surface_tension": {"cohesion": 0.0, "curvature": 0.0},
+            "emitter": [
+                {
+                    "shape": "disk",
+                    "center": [0.0, 0.0, 1.0],
+                    "normal": [1.0, 0.0, 0.0],
+                    "radius": 0.15,
+                    "speed": 1.0,
+                }
+            ],
+        },
+    }
+    scene = scene_io.validate(doc, "scene.toml")
+    sim = Simulation(scene, Path("."))
+    assert len(sim.state.x) == 0
+    layer = len(sim.nozzles[0].points)
+    for frame in range(2, 7):
+        t = scene.frame_time(frame)
+        while sim.state.t < t:
+            sim.step(t)
+        want = scene.fluid.rest_density * math.pi * 0.15**2 * 1.0 * t / sim.mass
+        assert len(sim.state.x) == pytest.approx(want, rel=0.05)
+        newest = sim.state.ids >= sim.state.next_id - layer
+        assert newest.sum() == layer
+        assert sim.state.v[newest, 0].mean() == pytest.approx(1.0, rel=0.05)
+    # Ids: 0 .. n-1 in emission order, none reused.
+    np.testing.assert_array_equal(np.sort(sim.state.ids), np.arange(len(sim.state.ids)))
