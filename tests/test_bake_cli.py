@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,6 +16,8 @@ from conftest import run_capilla as capilla
 
 from baker import cache as cache_io
 from baker import scene_io
+from baker.errors import SceneError
+from plugin.cli import main
 
 SMALL = """
 [scene]
@@ -92,52 +93,44 @@ def test_bake_writes_the_cache_contract(small_scene: Path):
     assert done.returncode == 0 and "complete" in done.stderr
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_is_bitwise_identical(small_scene: Path, tmp_path: Path):
+    """Killed after its first and after its third frame (not after a delay, which on a slow or
+    busy machine can fall before the first frame and compare two fresh bakes)."""
     ref = tmp_path / "ref"
     assert capilla("bake", str(small_scene), "--cache", str(ref), "--threads", "2").returncode == 0
-    for delay in (1.5, 2.2, 2.9):
-        cache = tmp_path / f"killed{delay}"
+    for after in (1, 3):
+        cache = tmp_path / f"killed{after}"
         proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "plugin.cli",
-                "bake",
-                str(small_scene),
-                "--cache",
-                str(cache),
-                "--threads",
-                "2",
-            ],
+            [sys.executable, "-m", "plugin.cli", "bake", str(small_scene)]
+            + ["--cache", str(cache), "--threads", "2"],
             cwd=ROOT,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
-        time.sleep(delay)
+        deadline = time.monotonic() + 120
+        while len(cache_io.baked_frames(cache)) < after and proc.poll() is None:
+            assert time.monotonic() < deadline, "the bake wrote no frame in 120 s"
+            time.sleep(0.01)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
-        for f in cache_io.baked_frames(cache):
+        if proc.returncode != -signal.SIGKILL:
+            pytest.fail(f"the bake ended ({proc.returncode}) before the kill after frame {after}")
+        baked = cache_io.baked_frames(cache)
+        assert after <= len(baked) < 5, baked
+        for f in baked:
             cache_io.read_frame(cache, f)  # every frame present loads
-        if (cache / "manifest.json").exists():
-            cache_io.read_manifest(cache)
-            res = capilla(
-                "bake", str(small_scene), "--cache", str(cache), "--resume", "--threads", "2"
-            )
-            assert res.returncode == 0, res.stderr
-        else:
-            assert (
-                capilla(
-                    "bake", str(small_scene), "--cache", str(cache), "--threads", "2"
-                ).returncode
-                == 0
-            )
+        cache_io.read_manifest(cache)
+        res = capilla("bake", str(small_scene), "--cache", str(cache), "--resume", "--threads", "2")
+        assert res.returncode == 0, res.stderr
         for f in range(1, 6):
             a = cache_io.particles_path(ref, f).read_bytes()
             b = cache_io.particles_path(cache, f).read_bytes()
-            assert a == b, f"frame {f} differs after a kill at {delay} s"
+            assert a == b, f"frame {f} differs after a kill after frame {after}"
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+@pytest.mark.slow
 def test_stop_signal_checkpoints_and_exits_130(small_scene: Path, tmp_path: Path, signum):
     cache = tmp_path / "term"
     proc = subprocess.Popen(
@@ -290,17 +283,62 @@ BAD = [
     ("unknown --set key", SMALL, "", ["--set", "fluid.viscosty=1"], "fluid.viscosty"),
     ("bad --set value", SMALL, "", ["--set", "fluid.viscosity=-1"], "fluid.viscosity"),
     ("--frames outside", SMALL, "", ["--frames", "3:9"], "outside the scene's frames"),
+    (
+        "--set through a value",
+        "fluid = 3\n[scene]\nname = 'x'\n",
+        "",
+        ["--set", "fluid.viscosity=1"],
+        "fluid.viscosity: --set: fluid is 3 in the scene, not a table",
+    ),
 ]
+# These also run end to end, in a subprocess as a user runs them: syntax, model validation,
+# --set, a mesh on disk, the cache folder, the sources' placement.
+END_TO_END = {
+    "toml syntax",
+    "unknown key",
+    "--set through a value",
+    "missing mesh",
+    "unwritable cache",
+    "fluid outside",
+}
 
 
-@pytest.mark.parametrize("label,text,name,extra,needle", BAD, ids=[b[0] for b in BAD])
-def test_bad_scenes_exit_2_with_key_path(tmp_path: Path, label, text, name, extra, needle):
+assert END_TO_END <= {b[0] for b in BAD}
+
+
+def _bad_case(tmp_path: Path, text: str, name: str, extra: list[str]) -> tuple[Path, list[str]]:
     write_inputs(tmp_path)
     path = tmp_path / (name or "scene.toml")
     path.write_text(text)
     args = [a.replace("{dir}", str(tmp_path)) for a in extra]
     if "--cache" not in args:
         args += ["--cache", str(tmp_path / "c")]
+    return path, args
+
+
+@pytest.mark.parametrize("label,text,name,extra,needle", BAD, ids=[b[0] for b in BAD])
+def test_bad_scenes_exit_2_with_key_path(tmp_path: Path, capsys, label, text, name, extra, needle):
+    """In-process through the CLI's main: the status, and the one-line message on stderr. An
+    error that is not a known one would propagate here (as a traceback would end a process)."""
+    path, args = _bad_case(tmp_path, text, name, extra)
+    capsys.readouterr()
+    assert main(["bake", str(path), *args]) == 2, label
+    captured = capsys.readouterr()
+    message = captured.err.strip()
+    assert needle in message and str(path) in message, message
+    assert message.startswith("capilla: error: ") and "\n\n" not in message, message
+    assert captured.out == ""
+    assert not (tmp_path / "c").exists(), "a bad scene must leave no cache folder"
+
+
+@pytest.mark.parametrize(
+    "label,text,name,extra,needle",
+    [b for b in BAD if b[0] in END_TO_END],
+    ids=[b[0] for b in BAD if b[0] in END_TO_END],
+)
+@pytest.mark.slow
+def test_bad_scenes_exit_2_end_to_end(tmp_path: Path, label, text, name, extra, needle):
+    path, args = _bad_case(tmp_path, text, name, extra)
     res = capilla("bake", str(path), *args)
     assert res.returncode == 2, (label, res.stderr)
     assert needle in res.stderr and str(path) in res.stderr, res.stderr
@@ -320,11 +358,19 @@ def test_json_scene_and_overrides(tmp_path: Path):
 
     doc = tomllib.loads(SMALL)
     (tmp_path / "s.json").write_text(json.dumps(doc))
-    scene, _ = scene_io.load(
-        tmp_path / "s.json", ["fluid.viscosity=0.02", "boundary[0].adhesion=2.5"]
-    )
+    (tmp_path / "s.toml").write_text(SMALL)
+    overrides = ["fluid.viscosity=0.02", "boundary[0].adhesion=2.5"]
+    scene, _ = scene_io.load(tmp_path / "s.json", overrides)
     assert scene.fluid.viscosity == 0.02 and scene.boundary[0].adhesion == 2.5
-    assert os.path.basename(str(tmp_path / "s.json")) == "s.json"
+    # The same keys in JSON and TOML are the same scene, down to the cache's hash.
+    as_toml, _ = scene_io.load(tmp_path / "s.toml", overrides)
+    assert scene == as_toml and scene_io.scene_sha256(scene) == scene_io.scene_sha256(as_toml)
+    # A mistake in the JSON scene names the JSON file and the key.
+    doc["fluid"]["viscosity"] = "thick"
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(SceneError) as err:
+        scene_io.load(tmp_path / "bad.json")
+    assert str(err.value).startswith(f"{tmp_path / 'bad.json'}: fluid.viscosity: ")
 
 
 FALLS_OUT = """
@@ -345,6 +391,7 @@ max = [0.2, 0.2, 0.5]
 """
 
 
+@pytest.mark.slow
 def test_particles_leaving_the_domain_are_removed_and_counted(tmp_path: Path):
     scene = tmp_path / "scene.toml"
     scene.write_text(FALLS_OUT)
@@ -367,3 +414,46 @@ def test_particles_leaving_the_domain_are_removed_and_counted(tmp_path: Path):
         d = cache_io.read_frame(cache, f)
         assert len(d["id"]) == n0 - removed[f] == stats[f"{f:04d}"]["particles"]
         assert set(d["id"]) <= set(range(n0))
+
+
+MESH_SOURCE = """
+[scene]
+name = "mesh_drop"
+fps = 24
+frames = [1, 7]
+domain = { min = [-1.0, -1.0, -1.0], max = [1.0, 1.0, 1.5] }
+
+[fluid]
+particle_radius = 0.025
+
+[[fluid.source]]
+shape = "mesh"
+path = "ball.obj"
+"""
+
+
+@pytest.mark.slow
+def test_a_watertight_mesh_source_fills_with_fluid_that_falls_freely(tmp_path: Path):
+    """An icosphere of radius 0.2 m (r = 25 mm): the lattice inside it, about its volume in
+    particles, and a block in free fall (no boundary: its centre of mass falls g t^2 / 2)."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.2)
+    ball.apply_translation([0.0, 0.0, 1.0])
+    ball.export(tmp_path / "ball.obj")
+    scene = tmp_path / "scene.toml"
+    scene.write_text(MESH_SOURCE)
+    cache = tmp_path / "cache"
+    res = capilla("bake", str(scene), "--cache", str(cache), "--threads", "2")
+    assert res.returncode == 0, res.stderr
+    start, end = cache_io.read_frame(cache, 1), cache_io.read_frame(cache, 7)
+    x0 = start["position"].astype(float)
+    spacing = 0.05
+    assert abs(len(x0) - ball.volume / spacing**3) < 0.1 * ball.volume / spacing**3
+    assert ball.contains(x0).all()
+    gaps = np.linalg.norm(x0[:, None] - x0[None], axis=-1) + np.eye(len(x0))
+    assert abs(gaps.min() - spacing) < 1e-6  # on the particle lattice
+    assert len(end["id"]) == len(x0) and set(end["id"]) == set(start["id"])
+    t = 6 / 24
+    fall = x0[:, 2].mean() - end["position"][:, 2].astype(float).mean()
+    assert abs(fall - 9.81 * t**2 / 2) < 0.01, fall

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from conftest import run_capilla as capilla
 from matplotlib.image import imread
 from pxr import Usd, UsdGeom
@@ -36,6 +37,7 @@ inside = true
 """
 
 
+@pytest.mark.slow
 def test_real_bake_info_export_preview_free_resume(tmp_path):
     scene = tmp_path / "scene.toml"
     scene.write_text(TANK)

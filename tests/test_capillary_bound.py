@@ -108,6 +108,7 @@ def test_curvature_eigenvalue_is_that_of_the_curvature_force():
     assert np.allclose(a[mid], expected, rtol=1e-3, atol=1e-6 * abs(expected[2]))
 
 
+@pytest.mark.slow
 def test_fixed_dt_limit_is_a_few_over_omega_c():
     """omega_c is the right scale: a fixed dt of 1.5 / omega_c keeps the drop, 3.3 / omega_c
     (past the measured limit of 2.7-2.8 at this coefficient) throws particles out."""
@@ -127,6 +128,7 @@ def test_fixed_dt_limit_is_a_few_over_omega_c():
     assert blown_up or late[:, 0].mean() > 10 * results[1.5][1][:, 0].mean()
 
 
+@pytest.mark.slow
 def test_force_bound_alone_lets_a_strong_drop_boil_the_capillary_bound_settles_it():
     """dt_max 0.05 s, so that only the bounds limit dt. The force bound follows the drop's
     accelerations: once the drop is calm it lets dt past the stability limit, the surface

@@ -353,6 +353,7 @@ def test_skip_force_and_new_voxel_size(meshed):
     assert mesh_cache(cache, voxel_size=0.04)["skipped"] == [1]
 
 
+@pytest.mark.slow
 def test_workers_two_same_files_as_one(tmp_path):
     p = resting_drop(1)
     v = np.random.default_rng(2).normal(size=p.shape).astype(np.float32)

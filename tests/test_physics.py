@@ -36,6 +36,7 @@ def test_calm_start_next_to_walls():
     assert rho.max() < 1.02
 
 
+@pytest.mark.slow
 def test_resting_block_in_tank():
     doc = tank_scene(**{"scene.frames": "[1, 25]"})
     sim, steps = simulate(doc, 24)
@@ -49,8 +50,15 @@ def test_resting_block_in_tank():
     assert steps[-1].v_max < 0.3  # settled, no sloshing from the start
 
 
+@pytest.mark.slow
 def test_cube_becomes_round_with_surface_tension():
+    """The 1.2 x 0.8 x 0.8 m block (principal-axis ratio 0.66 at t = 0) in zero gravity: with
+    surface tension it rounds past 0.9 in 1.5 s; without, it keeps its t = 0 shape."""
     path = ROOT / "examples/cube_to_sphere/scene.toml"
+
+    def shape(x):
+        return principal_axis_ratio(x), np.linalg.norm(x - x.mean(0), axis=1).max()
+
     ratios = {}
     for coh in (0.0, 2.0):
         scene, doc = scene_io.load(
@@ -61,14 +69,18 @@ def test_cube_becomes_round_with_surface_tension():
                 "scene.frames=[1, 37]",
             ],
         )
-        sim, _ = simulate(doc, 36, path.parent)
-        x = sim.state.x
-        spread = np.linalg.norm(x - x.mean(0), axis=1).max()
-        ratios[coh] = (principal_axis_ratio(x), spread)
-        assert len(x) == 768
-    assert ratios[0.0][0] < 0.7  # the block keeps its shape without surface tension
-    assert ratios[2.0][0] >= 0.9, ratios
-    assert ratios[2.0][1] < 0.75 * ratios[0.0][1]  # compact: no corner sticks out
+        start = shape(Simulation(scene, path.parent).state.x)
+        sim, steps = simulate(doc, 36, path.parent)
+        assert sim.state.t == pytest.approx(scene.frame_time(37)) and len(steps) >= 36
+        assert len(sim.state.x) == 768 and sim.state.removed == 0
+        ratios[coh] = (start, shape(sim.state.x))
+    (ratio0, spread0), (ratio, spread) = ratios[0.0]
+    assert 0.6 < ratio0 < 0.7  # an elongated block to begin with
+    assert abs(ratio - ratio0) < 0.01 and abs(spread - spread0) < 0.01 * spread0, ratios
+    (tension_ratio0, _), (tension_ratio, tension_spread) = ratios[2.0]
+    assert tension_ratio0 == ratio0
+    assert tension_ratio >= 0.9, ratios
+    assert tension_spread < 0.75 * spread0  # compact: no corner sticks out
 
 
 def test_momentum_conserved_without_gravity_and_boundary():
@@ -135,10 +147,12 @@ def drop_runs():
 
 
 @pytest.mark.parametrize("name", ["scene.toml", "scene_no_tension.toml"])
+@pytest.mark.slow
 def test_drop_on_board_never_leaks(drop_runs, name):
     assert max(drop_runs[name]["inside"]) == 0, "a fluid particle ended up inside the board"
 
 
+@pytest.mark.slow
 def test_drop_stays_on_board_and_spreads_less_with_surface_tension(drop_runs):
     tension = drop_runs["scene.toml"]
     loose = drop_runs["scene_no_tension.toml"]
@@ -167,6 +181,7 @@ MARTIN_MOYCE = [
 ]
 
 
+@pytest.mark.slow
 def test_dam_break_front_against_martin_moyce():
     """A 0.15 m x 0.30 m column in a thin slab (quasi-2D), r = 7.5 mm, nu = 0.01, dt_max 1 ms."""
     a, depth = 0.15, 0.06
@@ -202,6 +217,7 @@ def test_dam_break_front_against_martin_moyce():
     assert max(errors) < 0.15, errors
 
 
+@pytest.mark.slow
 def test_dam_break_example_never_leaks_at_a_coarse_resolution():
     """examples/dam_break at r = 0.2 m (1,740 particles): the surge hits the far wall and climbs
     it within 1.5 s; no particle ever leaves the 12 m x 12 m x 8 m box."""

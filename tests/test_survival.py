@@ -139,6 +139,7 @@ def resume_and_compare(scene: Path, cache: Path, reference: Path) -> str:
 
 
 @pytest.mark.parametrize("target", ["frame", "checkpoint"])
+@pytest.mark.slow
 def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tmp_path, target):
     cache = tmp_path / "cache"
     proc = start_bake(scene_file, cache)
@@ -172,6 +173,7 @@ def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tm
     resume_and_compare(scene_file, cache, reference)
 
 
+@pytest.mark.slow
 def test_full_disk_stops_with_status_3_and_resumes(scene_file, reference, tmp_path):
     cache = tmp_path / "cache"
     proc = start_bake(scene_file, cache)
@@ -208,6 +210,7 @@ UNSTABLE = [
 
 
 @pytest.mark.parametrize("label,overrides,cause", UNSTABLE, ids=[u[0] for u in UNSTABLE])
+@pytest.mark.slow
 def test_instability_stops_with_status_3(scene_file, tmp_path, label, overrides, cause):
     cache = tmp_path / "cache"
     args = [x for o in overrides for x in ("--set", o)]
@@ -230,6 +233,7 @@ def test_nan_state_is_caught(scene_file):
         bake_module._check_state(sim, st, acc, 2)
 
 
+@pytest.mark.slow
 def test_scene_too_big_for_the_machine_is_refused(scene_file, tmp_path):
     cache = tmp_path / "cache"
     res = capilla(
@@ -254,6 +258,7 @@ def test_memory_estimate_counts_particles(scene_file):
     assert 7.0 < finer.fluid_particles / est.fluid_particles < 9.0  # (2x finer)^3
 
 
+@pytest.mark.slow
 def test_live_lock_refuses_a_second_bake(scene_file, tmp_path):
     cache = tmp_path / "cache"
     long_bake = ["--set", "scene.frames=[1, 500]"]
@@ -269,6 +274,7 @@ def test_live_lock_refuses_a_second_bake(scene_file, tmp_path):
     assert f"process {proc.pid}" in second.stderr and "Traceback" not in second.stderr
 
 
+@pytest.mark.slow
 def test_lock_of_a_dead_bake_is_taken_over(scene_file, reference, tmp_path):
     cache = tmp_path / "cache"
     cache.mkdir()
