@@ -204,14 +204,24 @@ class DiskEmitter(_Model):
         return end
 
 
+def default_viscosity(particle_radius: float) -> float:
+    """nu = 0.01 m^2/s (r / 0.05 m)^1.5: the particle-scale Reynolds number h sqrt(g h) / nu of the
+    examples' 0.01 at r = 5 cm, at every size. With it (and Akinci's coefficients, whose surface
+    tension scales as h^2) a scene scaled with its particles is the same simulation in units of h
+    and sqrt(h / g), and the viscous bound stays twice the force bound of fluid at rest."""
+    return 0.01 * (particle_radius / 0.05) ** 1.5
+
+
 class Fluid(_Model):
     particle_radius: Float = _param(
         0.05, "particle radius r; spacing is 2r and the kernel support h = 4r", "m", gt=0, le=10
     )
     rest_density: Float = _param(1000.0, "rest density rho0", "kg/m^3", gt=0)
-    viscosity: Float = _param(
-        0.01,
-        "kinematic viscosity nu (water is 1e-6; SPH at these resolutions needs about 0.01)",
+    viscosity: Float | None = _param(
+        None,
+        "kinematic viscosity nu (water is 1e-6); unset: 0.01 (r / 0.05 m)^1.5, which SPH needs "
+        "to stay smooth and which keeps a scene's behaviour the same at every particle size "
+        "(docs/method.md)",
         "m^2/s",
         ge=0,
     )
@@ -225,6 +235,16 @@ class Fluid(_Model):
         "initial fluid volumes: box (min, max), sphere (center, radius), mesh (path)",
         validate_default=True,
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _viscosity_for_the_radius(cls, data: Any) -> Any:
+        """Fill an unset viscosity from the particle radius, so that the resolved scene shows it."""
+        if isinstance(data, dict) and data.get("viscosity") is None:
+            r = data.get("particle_radius", cls.model_fields["particle_radius"].default)
+            if isinstance(r, int | float) and not isinstance(r, bool) and r > 0:
+                data = {**data, "viscosity": default_viscosity(r)}
+        return data
 
     @field_validator("source")
     @classmethod
@@ -270,6 +290,15 @@ class TimeStep(_Model):
         "safety factor of the capillary bound dt <= capillary / omega_c, omega_c the fastest "
         "cohesion/curvature oscillation of the rest lattice (timestep.py); a fixed dt goes "
         "unstable near omega_c dt = 2.5; 0 disables",
+        "",
+        ge=0,
+        le=1,
+    )
+    viscous: Float = _param(
+        1.0,
+        "safety factor of the viscous bound dt <= viscous / omega_v, omega_v = 57 nu / h^2 the "
+        "fastest viscous decay of the rest lattice, nu the largest of fluid.viscosity and any "
+        "boundary friction (timestep.py); forward Euler's limit is omega_v dt = 2; 0 disables",
         "",
         ge=0,
         le=1,

@@ -40,6 +40,8 @@ class StepStats:
     removed: int  # particles that left the domain in this step
     speed_after: float  # m/s, fastest particle after the step, those removed included
     capillary_bound: float  # s, time_step.capillary / omega_c (inf when off)
+    viscous_bound: float  # s, time_step.viscous / omega_v (inf when off)
+    kept_out: int = 0  # particles the collision safety net moved back out of a boundary
 
     def as_json(self) -> dict:
         def num(x: float) -> float | None:
@@ -56,7 +58,9 @@ class StepStats:
             "cfl_bound": num(self.cfl_bound),
             "force_bound": num(self.force_bound),
             "capillary_bound": num(self.capillary_bound),
+            "viscous_bound": num(self.viscous_bound),
             "removed": self.removed,
+            "kept_out": self.kept_out,
         }
 
 
@@ -122,6 +126,10 @@ class Simulation:
         self.omega_capillary = timestep.capillary_frequency(
             tension.cohesion, tension.curvature, self.mass, self.rho0, self.h, self.mu, s.spacing
         )
+        # The viscous bound's omega_v (1/s; timestep.py): the largest of the fluid viscosity and
+        # the boundary frictions times the rest lattice's fastest viscous decay rate.
+        nu_max = max([s.fluid.viscosity] + [b.friction for b in s.boundary])
+        self.omega_viscous = nu_max * timestep.viscous_rate(self.mass, self.rho0, self.h, s.spacing)
         ts = s.time_step
         if ts.mode == "adaptive" and ts.capillary > 0 and self.omega_capillary > 0:
             bound = ts.capillary / self.omega_capillary
@@ -132,6 +140,16 @@ class Simulation:
                     f"the capillary bound ({bound:.3g} s for this surface tension and particle "
                     f"size) is below time_step.dt_min ({ts.dt_min:g} s), so every step would "
                     "count as unstable: lower dt_min or the surface tension coefficients",
+                )
+        if ts.mode == "adaptive" and ts.viscous > 0 and self.omega_viscous > 0:
+            bound = ts.viscous / self.omega_viscous
+            if bound < ts.dt_min:
+                raise SceneError(
+                    None,
+                    "time_step.viscous",
+                    f"the viscous bound ({bound:.3g} s for viscosity or friction {nu_max:g} m^2/s "
+                    f"at this particle size) is below time_step.dt_min ({ts.dt_min:g} s), so "
+                    "every step would count as unstable: lower dt_min, the viscosity or friction",
                 )
 
     # -- one step ------------------------------------------------------------------------------
@@ -172,7 +190,9 @@ class Simulation:
         v_max = max(v_max, self.walls.max_speed(st.t, st.t + min(remaining, s.time_step.dt_max)))
         a_tot = a_np + st.a_p
         a_max = float(np.sqrt((a_tot**2).sum(axis=1).max())) if len(st.x) else 0.0
-        size = timestep.choose(s.time_step, h, v_max, a_max, remaining, self.omega_capillary)
+        size = timestep.choose(
+            s.time_step, h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
+        )
         dt = size.dt
 
         v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, nb)
@@ -184,8 +204,12 @@ class Simulation:
         t_end = target_time if dt >= remaining * (1 - 1e-12) else st.t + dt
         if self.walls.moves:
             self.walls.move_to(t_end)  # in place: `walls` now holds the end pose
+        kept_out = 0
         if self.boundary.count:
+            free = st.x
             st.x, st.v = passes.keep_out_of_solids(st.x, st.v, walls, COLLISION_GAP * s.spacing, nb)
+            # The pressure solve should keep fluid out; this counts what the net had to catch.
+            kept_out = int((st.x != free).any(axis=1).sum())
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
         if self.nozzles:
@@ -203,7 +227,9 @@ class Simulation:
             cfl_bound=size.cfl_bound,
             force_bound=size.force_bound,
             capillary_bound=size.capillary_bound,
+            viscous_bound=size.viscous_bound,
             removed=removed,
+            kept_out=kept_out,
             speed_after=speed_after,
         )
 

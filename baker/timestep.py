@@ -21,6 +21,18 @@ B = sum_j (1 - cos q.r_j) Hess W(r_j). Measured on a zero-gravity cube (bench/co
 fixed dt goes unstable at omega_c dt = 2.3-2.9 (cohesion 1-100, curvature 0-3 times cohesion; the
 symplectic Euler limit of one spring is 2), while the force bound alone lets a calm drop reach
 omega_c dt = 2.7-3.9. capillary = 1 keeps every such drop calm.
+
+The viscous bound. The viscosity (and the boundary friction) is explicit as well: v_adv = v + dt
+a_visc(v) is forward Euler on a diffusion, stable while dt lambda_max < 2, where lambda_max is the
+fastest decay rate of the viscosity operator. On the rest lattice, a velocity wave v_j = u
+cos(q.r_j) gives a_i = -M(q) u with M(q) = 2(d+2) nu m/rho0 sum_j (1 - cos q.r_j) |W'(r_j)| r_j
+r_j^T / (r_j (r_j^2 + 0.01 h^2)); its largest eigenvalue (at q = pi/spacing along an axis) is
+omega_v = 57.0 nu / h^2 for the cubic spline at h = 4r, so forward Euler's limit is 0.0351 h^2 /
+nu. The adaptive step keeps dt <= viscous / omega_v (on by default), with nu the largest of the
+fluid viscosity and any boundary friction: a wall stands in for the fluid missing on its side
+(that is what the boundary volumes are calibrated for), so a particle next to a wall whose
+friction equals nu sees about the rate of one inside the fluid. Measured with a fixed dt
+(bench/viscous_dt.py): docs/method.md has the limits.
 """
 
 from __future__ import annotations
@@ -30,7 +42,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from baker.reference import cohesion_slope_np, cubic_hessian_np, lattice_offsets
+from baker.reference import (
+    cohesion_slope_np,
+    cubic_dwdr_np,
+    cubic_hessian_np,
+    lattice_offsets,
+)
 from baker.scene import TimeStep
 
 
@@ -40,6 +57,7 @@ class StepSize:
     cfl_bound: float  # s, lambda_v h / v_max (inf at rest)
     force_bound: float  # s, lambda_f sqrt(h / a_max)
     capillary_bound: float  # s (inf when disabled)
+    viscous_bound: float  # s, viscous / omega_v (inf when disabled or without viscosity)
 
 
 def _lattice_neighbours(spacing: float, h: float) -> np.ndarray:
@@ -81,6 +99,20 @@ def capillary_frequency(
     return math.sqrt(omega2)
 
 
+def viscous_rate(mass: float, rest_density: float, h: float, spacing: float) -> float:
+    """omega_v / nu (1/m^2): the fastest decay rate of the viscosity operator on the rest lattice
+    per unit kinematic viscosity (module doc); 57.0 / h^2 for the cubic spline at spacing h / 2."""
+    g = _lattice_neighbours(spacing, h)
+    r = np.linalg.norm(g, axis=1)
+    stiff = 2.0 * (3 + 2) * mass / rest_density * np.abs(cubic_dwdr_np(r, h))
+    stiff /= r * (r * r + 0.01 * h * h)
+    springs = stiff[:, None, None] * g[:, :, None] * g[:, None, :]
+    axis = np.linspace(0.0, np.pi / spacing, 9)
+    q = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    m = np.einsum("qk,kab->qab", 1.0 - np.cos(q @ g.T), springs)
+    return float(np.linalg.eigvalsh(m).max())
+
+
 def choose(
     ts: TimeStep,
     h: float,
@@ -88,17 +120,21 @@ def choose(
     a_max: float,
     remaining: float,
     omega_capillary: float = 0.0,
+    omega_viscous: float = 0.0,
 ) -> StepSize:
     """The next dt: min of the bounds and dt_max, then shortened so that whole steps fill the time
     left to the next frame evenly (no sliver step before a frame)."""
     cfl = ts.cfl * h / v_max if v_max > 0 else math.inf
     force = ts.force * math.sqrt(h / a_max) if a_max > 0 else math.inf
     cap = ts.capillary / omega_capillary if ts.capillary > 0 and omega_capillary > 0 else math.inf
+    visc = ts.viscous / omega_viscous if ts.viscous > 0 and omega_viscous > 0 else math.inf
     if ts.mode == "fixed":
         dt = ts.dt
     else:
-        dt = min(cfl, force, cap, ts.dt_max)
+        dt = min(cfl, force, cap, visc, ts.dt_max)
     if remaining > 0 and math.isfinite(dt) and dt > 0:
         steps = max(1, math.ceil(remaining / dt - 1e-9))
         dt = remaining / steps
-    return StepSize(dt=dt, cfl_bound=cfl, force_bound=force, capillary_bound=cap)
+    return StepSize(
+        dt=dt, cfl_bound=cfl, force_bound=force, capillary_bound=cap, viscous_bound=visc
+    )

@@ -6,54 +6,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import re
 import sys
 
-from plugin.errors import EXIT_INTERRUPTED, UsageError, exit_status
+from plugin.errors import EXIT_INTERRUPTED, exit_status
 from plugin.progress import MODES
 
 SUBCOMMAND_MODULES = ("plugin.cli_bake", "plugin.cli_mesh", "plugin.cli_cache")
-
-
-_SIMPLE_RANGE = re.compile(r"^\s*(\d+)\s*[:-]\s*(\d+)\s*$")
-MAX_FRAME = 1048574  # Blender's last frame; keeps a typo like 1-100000000 from filling memory
-
-
-def parse_frame_set(text: str) -> list[int]:
-    """Frames named on the command line, sorted: `A:B` (inclusive), `N`, or a VFX frame set as
-    fileseq reads it (`1-72`, `1-72x2` every second frame, `1-10,20-30`)."""
-    if any(int(n) > MAX_FRAME for n in re.findall(r"\d+", text)):
-        raise UsageError(f"--frames {text!r}: frame numbers go up to {MAX_FRAME}")
-    simple = _SIMPLE_RANGE.match(text)
-    if simple:
-        first, last = int(simple[1]), int(simple[2])
-        if first > last:
-            raise UsageError(f"--frames {text!r}: the first frame is after the last")
-        return list(range(first, last + 1))
-    import fileseq  # only commands given a frame set pay for it
-
-    try:
-        named = set(fileseq.FrameSet(text.strip()))
-    except (fileseq.ParseException, ValueError, TypeError):
-        named = set()  # fileseq's own message quotes its grammar: too long to be of use
-    if not named or "." in text or any(f != int(f) for f in named):
-        raise UsageError(
-            f"--frames {text!r}: expected A:B, N or a frame set of whole frames such as 1-72x2 "
-            "(every second frame) or 1-10,20-30"
-        )
-    frames = sorted(int(f) for f in named)
-    if frames[0] < 0:
-        raise UsageError(f"--frames {text!r}: frame numbers are not negative")
-    return frames
-
-
-def parse_frames(text: str) -> tuple[int, int]:
-    """A contiguous range (`A:B`, `N`, `A-B`) as (first, last), for commands that need every
-    frame between two (a bake cannot skip frames)."""
-    frames = parse_frame_set(text)
-    if frames != list(range(frames[0], frames[-1] + 1)):
-        raise UsageError(f"--frames {text!r}: needs a range without gaps, e.g. 1:48")
-    return frames[0], frames[-1]
 
 
 def add_progress_flag(parser: argparse.ArgumentParser) -> None:

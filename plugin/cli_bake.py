@@ -10,7 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from plugin.cli import add_progress_flag, parse_frames
+from plugin.cli import add_progress_flag
+from plugin.frames import parse_frames
 from plugin.progress import Progress
 
 

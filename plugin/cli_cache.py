@@ -11,10 +11,10 @@ from pathlib import Path
 from plugin.errors import UsageError
 
 
-def _frames(text: str | None) -> tuple[int, int] | None:
-    from plugin.cli import parse_frames
+def _frames(text: str | None) -> tuple[int, int] | frozenset[int] | None:
+    from plugin.frames import parse_frame_selection
 
-    return None if text is None else parse_frames(text)
+    return None if text is None else parse_frame_selection(text)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -138,7 +138,9 @@ def register(subparsers) -> None:
     )
     p.add_argument("cache", help="cache folder")
     p.add_argument("--usd", help="stage to write, .usdc or .usda (default CACHE/fluid.usdc)")
-    p.add_argument("--frames", help="A:B, inclusive (default: every baked frame)")
+    p.add_argument(
+        "--frames", help="A:B inclusive, or a frame set such as 1-72x2 (default: every baked frame)"
+    )
     p.add_argument(
         "--per-frame",
         action="store_true",
@@ -185,11 +187,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("cache", help="cache folder")
     p.add_argument("--frame", type=int, help="frame to render (default: the last baked frame)")
-    p.add_argument("--frames", help="A:B: render a sequence into the -o folder")
+    p.add_argument("--frames", help="A:B or a frame set such as 1-72x2: render a sequence (see -o)")
     p.add_argument(
         "-o",
         "--output",
-        help="PNG for one frame, folder for --frames (default CACHE/preview/fluid_####.png)",
+        help="PNG for one frame; for --frames a folder, or a name with a frame pattern "
+        "($F4, #### or %%04d: shot/f_$F4.png); default CACHE/preview/fluid_####.png",
     )
     p.add_argument("--size", default="960x540", help="WIDTHxHEIGHT in pixels (default 960x540)")
     p.add_argument(

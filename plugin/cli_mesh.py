@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from plugin.cli import add_progress_flag, parse_frames
+from plugin.cli import add_progress_flag
 from plugin.errors import UsageError
+from plugin.frames import parse_frame_selection
 from plugin.progress import Progress
 
 
@@ -18,7 +19,11 @@ def register(subparsers) -> None:
         "'surface' and 'velocity') and a closed triangle mesh (binary PLY with vertex velocity).",
     )
     p.add_argument("cache", help="cache folder (with manifest.json)")
-    p.add_argument("--frames", metavar="A:B", help="inclusive frame range (default: all baked)")
+    p.add_argument(
+        "--frames",
+        metavar="A:B",
+        help="inclusive range, or a frame set such as 1-72x2 (default: all baked)",
+    )
     p.add_argument(
         "--voxel-size",
         type=float,
@@ -48,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from meshing.run import frames_to_mesh, mesh_cache, settings_for
     from meshing.vdb import VdbUnavailable
 
-    frames = parse_frames(args.frames) if args.frames else None
+    frames = parse_frame_selection(args.frames) if args.frames else None
     if args.voxel_size is not None and not (args.voxel_size > 0 and math.isfinite(args.voxel_size)):
         raise UsageError(f"--voxel-size {args.voxel_size}: must be a positive length in metres")
     if args.workers < 1:

@@ -8,14 +8,23 @@ import subprocess
 import sys
 import tomllib
 from importlib.metadata import version
+from pathlib import Path
 
 import jsonschema
 import pytest
 from conftest import ROOT
 from conftest import run_capilla as capilla
 
-from plugin.cli import MAX_FRAME, main, parse_frame_set, parse_frames
+from plugin.cli import main
 from plugin.errors import UsageError
+from plugin.frames import (
+    MAX_FRAME,
+    frame_path,
+    has_frame_pattern,
+    parse_frame_selection,
+    parse_frame_set,
+    parse_frames,
+)
 
 try:
     from tests.test_cache_synthetic import build_cache
@@ -214,3 +223,61 @@ def test_schema_agrees_with_the_model_on_scenes(schema):
         bad = json.loads(json.dumps(doc))
         bad["fluid"][key] = value
         assert list(validator.iter_errors(bad)), (key, value)
+
+
+def test_frame_selections_are_ranges_or_sets():
+    assert parse_frame_selection("2:6") == (2, 6)
+    assert parse_frame_selection("1-9x4") == frozenset({1, 5, 9})
+    assert parse_frame_selection("1-3,5") == frozenset({1, 2, 3, 5})
+
+
+@pytest.mark.parametrize(
+    "pattern,path",
+    [
+        ("out/f_$F4.png", "out/f_0012.png"),
+        ("out/f_$F.png", "out/f_12.png"),
+        ("out/shot.####.png", "out/shot.0012.png"),
+        ("out/f#.png", "out/f12.png"),
+        ("out/f_%04d.png", "out/f_0012.png"),
+        ("out/f_%d.png", "out/f_12.png"),
+        ("out/f_$F6.png", "out/f_000012.png"),
+    ],
+)
+def test_frame_patterns(pattern, path):
+    assert has_frame_pattern(pattern)
+    assert frame_path(pattern, 12) == Path(path)
+
+
+def test_bad_frame_patterns():
+    assert not has_frame_pattern("out/f.png") and not has_frame_pattern("out_####/f.png")
+    with pytest.raises(UsageError, match="once"):
+        frame_path("out/f_##_%04d.png", 3)
+    with pytest.raises(UsageError, match="no frame pattern"):
+        frame_path("out/f.png", 3)
+
+
+def test_stepped_frames_and_patterns_end_to_end(tmp_path, capsys):
+    """`mesh --frames 1-5x2` meshes frames 1, 3 and 5 only; `preview --frames 1-5x2 -o
+    f_$F4.png` names each picture after its frame; `export --frames 1-5x2` exports those three."""
+    from baker.cache import read_manifest
+    from plugin.cachetools import meshed_frames
+
+    cache = build_cache(tmp_path / "c", n_frames=5, meshed=())
+    assert meshed_frames(cache) == []
+    assert main(["mesh", str(cache), "--frames", "1-5x2"]) == 0
+    assert meshed_frames(cache) == [1, 3, 5]
+    out = tmp_path / "shots"
+    assert main(["preview", str(cache), "--frames", "1-5x2", "-o", str(out / "f_$F4.png")]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["f_0001.png", "f_0003.png", "f_0005.png"]
+    assert main(["preview", str(cache), "--frame", "4", "-o", str(out / "one.%03d.png")]) == 0
+    assert (out / "one.004.png").is_file()
+    assert main(["export", str(cache), "--frames", "1-5x2", "--usd", str(tmp_path / "x.usda")]) == 0
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(tmp_path / "x.usda"))
+    points = UsdGeom.Points(stage.GetPrimAtPath("/Fluid/Particles"))
+    assert points.GetPointsAttr().GetTimeSamples() == [1.0, 3.0, 5.0]
+    assert read_manifest(cache)["frame_stats"]  # the cache itself is untouched
+    capsys.readouterr()
+    assert main(["preview", str(cache), "--frames", "1-3", "-o", str(out / "f_$F4.exr")]) == 2
+    assert "PNG" in capsys.readouterr().err
