@@ -2,7 +2,7 @@
 through the capilla extension in a headless Blender, rendered by Cycles on the CPU.
 
     make blender-extension
-    .venv-bpy50/bin/python docs/blender_demo.py [--frame 48] [--samples 16] [-o docs/blender_drop.png]
+    .venv-bpy50/bin/python docs/blender_demo.py [--frame 48] [--samples 16] [-o FILE.png]
 
 It installs dist/capilla-*.zip into a private user folder, builds the scene the way an artist
 would (the board as an Obstacle, a sphere as the Fluid, a box as the Domain, the scene settings of
