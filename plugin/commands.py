@@ -4,12 +4,14 @@ from plugin import commands
 commands.bake(commands.BakeRequest(scene_path="shot010/scene.toml", threads=8))
 commands.mesh("shot010/cache", workers=4)
 commands.export_usd("shot010/cache")
+commands.scene_schema()  # the scene model as JSON schema, as `capilla scene-schema` prints it
 """
 
 from __future__ import annotations
 
 from baker.bake import BakeRequest, bake
 from baker.scene_io import docs_markdown as scene_docs
+from baker.scene_io import schema as scene_schema
 from meshing.run import mesh_cache as mesh
 from plugin.cachetools import format_info, free, info
 from plugin.plot import plot
@@ -27,4 +29,5 @@ __all__ = [
     "plot",
     "preview",
     "scene_docs",
+    "scene_schema",
 ]

@@ -150,6 +150,9 @@ def test_scene_schema_is_a_stable_valid_json_schema(schema_run, schema):
     jsonschema.Draft202012Validator.check_schema(schema)
     assert schema_run.stdout == json.dumps(schema, indent=2, sort_keys=True) + "\n"
     assert capilla("scene-schema").stdout == schema_run.stdout
+    from plugin import commands
+
+    assert commands.scene_schema() == schema  # the Python API gives the same
 
 
 def _fields(schema: dict):
