@@ -9,6 +9,12 @@ import os
 # so that importing baker stays cheap and worker processes inherit the choice.
 import sys
 
+# OpenMP threads that spin at the end of each parallel loop (GNU OpenMP's default) are ruinous on
+# a shared machine: measured with bench/bake.py at load 12 on 2 cores, the 515-particle drop took
+# 96 ms a step on 2 threads, 4.0 ms with passive waiting (workqueue 8.9 ms). Set before numba
+# loads its OpenMP runtime (at the first parallel call); a user's choice is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
     os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
     # A program that imported numba before baker has read the environment already (measured: it
