@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
-import errno
 import json
 import math
 import os
@@ -23,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from baker import cache as cache_io
 from baker import memory, scene_io
-from baker.errors import BakeError, CacheInUse, Interrupted, SceneError
+from baker.cache import TMP_MARK, Cache, Manifest, atomic_write, damaged, frame_key
+from baker.errors import BakeError, DiskFull, Interrupted, SceneError
 from baker.scene import Scene
 from baker.solver import FluidState, Simulation, StepStats
 
@@ -43,7 +42,6 @@ class FrameAccumulator:
     iterations: int = 0
     density_error: float = 0.0
     stuck: int = 0  # consecutive steps at max_iterations (carried across frames)
-    kept_out: int = 0  # particles the collision safety net moved, summed over the frame's steps
     lines: list[dict] = field(default_factory=list)
 
     def add(self, frame: int, st: StepStats, max_iterations: int) -> None:
@@ -52,7 +50,6 @@ class FrameAccumulator:
         self.dt_max = max(self.dt_max, st.dt)
         self.iterations += st.iterations
         self.density_error += st.density_error
-        self.kept_out += st.kept_out
         self.stuck = self.stuck + 1 if st.iterations >= max_iterations else 0
         self.lines.append({"frame": frame, **st.as_json()})
 
@@ -64,7 +61,6 @@ class FrameAccumulator:
             "dt_max": self.dt_max if self.steps else None,
             "mean_iterations": self.iterations / n,
             "mean_density_error": self.density_error / n,
-            "kept_out": self.kept_out,
         }
 
     def to_meta(self) -> dict:
@@ -96,61 +92,13 @@ def resolve_cache(scene: Scene, scene_path: Path, cache: Path | None) -> Path:
     return Path(cache) if cache is not None else (scene_path.parent / scene.output.cache)
 
 
-# -- lock ----------------------------------------------------------------------------------------
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-class CacheLock:
-    """`CACHE/lock` holding the owner's pid; a lock whose owner is dead is taken over."""
-
-    def __init__(self, cache: Path, warn: Callable[[str], None]):
-        self.path = cache / "lock"
-        self.warn = warn
-
-    def __enter__(self) -> CacheLock:
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                try:
-                    pid = int(self.path.read_text().strip() or 0)
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and pid != os.getpid() and pid_alive(pid):
-                    raise CacheInUse(
-                        f"{self.path.parent}: the cache is being baked by process {pid}; wait for "
-                        "it to finish or stop it first"
-                    ) from None
-                self.warn(f"taking over the lock of {self.path.parent} left by dead process {pid}")
-                self.path.unlink(missing_ok=True)
-                continue
-            with os.fdopen(fd, "w") as f:
-                f.write(str(os.getpid()))
-            return self
-        raise CacheInUse(f"{self.path}: could not take the lock")
-
-    def __exit__(self, *exc: object) -> None:
-        self.path.unlink(missing_ok=True)
-
-
 # -- checkpoints ---------------------------------------------------------------------------------
 
-
-def checkpoint_path(cache: Path) -> Path:
-    return cache / "checkpoint" / "state.npz"
+_STATE_ARRAYS = ("x", "v", "p", "a_p", "ids")
 
 
 def write_checkpoint(
-    cache: Path, state: FluidState, next_frame: int, acc: FrameAccumulator, sha: str
+    cache: Cache, state: FluidState, next_frame: int, acc: FrameAccumulator, sha: str
 ) -> None:
     meta = {
         "next_frame": next_frame,
@@ -160,28 +108,17 @@ def write_checkpoint(
         "scene_sha256": sha,
         "frame_accumulator": acc.to_meta(),
     }
-    cache_io.write_npz_atomic(
-        checkpoint_path(cache), meta=np.array(json.dumps(meta)), **state.arrays()
-    )
+    cache.write_checkpoint(state.arrays(), meta)
 
 
-def read_checkpoint(cache: Path) -> tuple[FluidState, int, FrameAccumulator, str]:
-    path = checkpoint_path(cache)
+def read_checkpoint(cache: Cache) -> tuple[FluidState, int, FrameAccumulator, str]:
+    arrays, meta = cache.read_checkpoint(_STATE_ARRAYS)
     try:
-        with np.load(path) as data:
-            meta = json.loads(str(data["meta"]))
-            arrays = {k: data[k] for k in ("x", "v", "p", "a_p", "ids")}
-    except FileNotFoundError:
-        raise cache_io.CacheError(f"{cache}: no checkpoint to resume from") from None
-    except (OSError, ValueError, KeyError) as e:
-        raise cache_io.CacheError(f"{path}: unreadable checkpoint: {e}") from None
-    state = FluidState(**arrays, t=meta["t"], steps=meta["steps"], removed=meta["removed"])
-    return (
-        state,
-        meta["next_frame"],
-        FrameAccumulator.from_meta(meta["frame_accumulator"]),
-        meta["scene_sha256"],
-    )
+        state = FluidState(**arrays, t=meta["t"], steps=meta["steps"], removed=meta["removed"])
+        acc = FrameAccumulator.from_meta(meta["frame_accumulator"])
+        return state, meta["next_frame"], acc, meta["scene_sha256"]
+    except (KeyError, TypeError) as e:
+        raise damaged(cache.checkpoint_path, "checkpoint", f"its meta lacks {e}") from None
 
 
 # -- the bake ------------------------------------------------------------------------------------
@@ -198,13 +135,7 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
     """Stop a bake that has blown up, before it writes garbage."""
     x, v = sim.state.x, sim.state.v
     # The bounds, not st.dt: landing on a frame may shorten a step below them, harmlessly.
-    bound = min(
-        st.cfl_bound,
-        st.force_bound,
-        st.capillary_bound,
-        st.viscous_bound,
-        sim.scene.time_step.dt_max,
-    )
+    bound = min(st.cfl_bound, st.force_bound, st.capillary_bound, sim.scene.time_step.dt_max)
     cause = None
     if not (np.isfinite(x).all() and np.isfinite(v).all()) or not math.isfinite(st.dt):
         cause = "positions or velocities became NaN or infinite"
@@ -228,49 +159,116 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
 def _write_or_fail(write: Callable[[], None], what: str) -> None:
     try:
         write()
-    except OSError as e:
-        if e.errno == errno.ENOSPC:
-            raise BakeError(
-                f"the disk is full: could not write {what}. Every frame before it is intact; free "
-                "space and run the bake again with --resume."
-            ) from None
-        raise
+    except DiskFull as e:
+        raise DiskFull(
+            f"{e} ({what}). Every frame before it is intact; free space and run the bake again "
+            "with --resume."
+        ) from None
 
 
-def new_manifest(scene: Scene, sha: str) -> dict:
-    return {
-        "format": cache_io.FORMAT,
-        "version": cache_io.VERSION,
-        "scene_name": scene.scene.name,
-        "scene": scene.model_dump(mode="json"),
-        "scene_sha256": sha,
-        "fps": scene.scene.fps,
-        "frames": list(scene.scene.frames),
-        "particle_radius": scene.fluid.particle_radius,
-        "rest_density": scene.fluid.rest_density,
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "complete": False,
-        "removed_particles": 0,
-        "wall_s": 0.0,
-        "frame_stats": {},
-    }
+def new_manifest(scene: Scene, sha: str) -> Manifest:
+    return Manifest(
+        fps=scene.scene.fps,
+        frames=list(scene.scene.frames),
+        particle_radius=scene.fluid.particle_radius,
+        scene_name=scene.scene.name,
+        scene=scene.model_dump(mode="json"),
+        scene_sha256=sha,
+        rest_density=scene.fluid.rest_density,
+        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    )
 
 
-def _absolute_paths(scene: Scene, scene_dir: Path) -> Scene:
-    """The same scene with mesh paths absolute, so the cache's copy is valid where it lies."""
+@dataclass(frozen=True)
+class _Input:
+    key: str  # e.g. boundary[0].path
+    source: Path  # the scene's file (absolute); it may be gone when the cache has travelled
+    name: str  # its copy: CACHE/input/NAME
+
+
+def _inputs(scene: Scene, scene_dir: Path) -> list[_Input]:
+    """The mesh files a scene uses, each with a unique copy name (the file's own name, numbered
+    when two differ only in their folder), in scene order so a resume finds the same names."""
     doc = scene.model_dump(mode="json")
+    items = [(f"fluid.source[{i}]", s) for i, s in enumerate(doc["fluid"]["source"])]
+    items += [(f"boundary[{i}]", b) for i, b in enumerate(doc["boundary"])]
+    out: list[_Input] = []
+    names: dict[str, Path] = {}
+    for key, item in items:
+        if not item.get("path"):
+            continue
+        src = (scene_dir / item["path"]).resolve()
+        name = src.name
+        n = 1
+        while name in names and names[name] != src:
+            name = f"{src.stem}_{n}{src.suffix}"
+            n += 1
+        names[name] = src
+        out.append(_Input(f"{key}.path", src, name))
+    return out
+
+
+def _with_paths(scene: Scene, paths: list[str], **changes: str) -> Scene:
+    """The scene with its mesh paths replaced in scene order, and output keys changed."""
+    doc = scene.model_dump(mode="json")
+    it = iter(paths)
     for item in doc["fluid"]["source"] + doc["boundary"]:
         if item.get("path"):
-            item["path"] = str((scene_dir / item["path"]).resolve())
+            item["path"] = next(it)
+    doc["output"].update(changes)
     return scene_io.validate(doc)
 
 
+def _check_inputs(cache: Cache, inputs: list[_Input], scene_path: Path, resume: bool) -> list[str]:
+    """Where each input mesh is read from: the scene's file, or the cache's copy when the
+    scene's is gone (a cache that travelled). A resume refuses a mesh that changed."""
+    where = []
+    for inp in inputs:
+        copy, _ = cache.input_file(inp.name)
+        if resume and not inp.source.exists() and copy.is_file():
+            where.append(str(copy.resolve()))
+            continue
+        if resume and inp.source.is_file() and copy.is_file() and copy.resolve() != inp.source:
+            if copy.read_bytes() != inp.source.read_bytes():
+                raise SceneError(
+                    scene_path,
+                    inp.key,
+                    f"{inp.source} changed since this cache was baked (its copy is {copy}); "
+                    "bake into a new cache, or run `capilla free CACHE --all` first",
+                )
+        where.append(str(inp.source))  # a missing or unreadable mesh: load_mesh says why
+    return where
+
+
+def _check_folder(cache: Cache, scene_path: Path, inputs: list[_Input]) -> None:
+    """A fresh bake goes only into a new or empty folder, or one holding only what the format
+    owns (a scene and its input meshes written by the Blender extension, a dead bake's lock):
+    never into a folder of the user's."""
+    if not cache.root.exists():
+        return
+    if not cache.root.is_dir():
+        raise SceneError(scene_path, "output.cache", f"{cache.root} is a file, not a folder")
+    foreign = cache.foreign(None, {cache.input_file(i.name)[1] for i in inputs})
+    if foreign:
+        more = f" and {len(foreign) - 8} more" if len(foreign) > 8 else ""
+        shown = ", ".join(foreign[:8]) + more
+        raise SceneError(
+            scene_path,
+            "output.cache",
+            f"{cache.root} is not empty and is not a capilla cache (it holds {shown}); bake into "
+            "a new or empty folder",
+        )
+
+
 def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
-    """Run (or resume) a bake; returns the final manifest. Raises SceneError, CacheError,
-    CacheInUse, BakeError or Interrupted."""
+    """Run (or resume) a bake; returns the final manifest (its JSON document). Raises
+    SceneError, CacheError, CacheInUse, BakeError (DiskFull) or Interrupted.
+
+    The cache gets a copy of every mesh the scene uses (CACHE/input/) and a scene.toml that
+    refers to those copies, so it meshes, exports, previews and resumes wherever it is moved;
+    a resume reads the copies when the scene's own meshes are gone."""
     scene_path = Path(req.scene_path)
     scene, _ = scene_io.load(scene_path, req.overrides)
-    scene = _absolute_paths(scene, scene_path.parent)
     first, last = scene.scene.frames
     write_from, write_to = req.frames or (first, last)
     if write_from < first or write_to > last:
@@ -279,62 +277,77 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             "scene.frames",
             f"--frames {write_from}:{write_to} lies outside the scene's frames {first}:{last}",
         )
-    memory.check_fits(scene, scene_path)
-    cache = resolve_cache(scene, scene_path, req.cache)
-    sha = scene_io.scene_sha256(scene)
-    manifest_file = cache / "manifest.json"
-    if manifest_file.exists() and not req.resume:
+    cache = Cache(resolve_cache(scene, scene_path, req.cache))
+    inputs = _inputs(scene, scene_path.parent)
+    if cache.is_cache() and not req.resume:
         raise SceneError(
             scene_path,
             None,
-            f"the cache {cache} already exists: pass --resume to continue it, or run "
-            f"`capilla free {cache} --all` to start over",
+            f"the cache {cache.root} already exists: pass --resume to continue it, or run "
+            f"`capilla free {cache.root} --all` to start over",
         )
-    created = not cache.exists()
+    resume = req.resume and cache.is_cache()
+    if not resume:
+        _check_folder(cache, scene_path, inputs)
+    sources = _check_inputs(cache, inputs, scene_path, resume)
+    readable = _with_paths(scene, sources)  # meshes read from where they are now
+    memory.check_fits(readable, scene_path)
+    # The cache's own scene: meshes in input/, the cache where the scene file is.
+    scene = _with_paths(scene, [cache.input_file(i.name)[1] for i in inputs], cache=".")
+    sha = scene_io.scene_sha256(scene)
+    created = not cache.root.exists()
     try:
-        cache.mkdir(parents=True, exist_ok=True)
-        probe = cache / f".write-test{cache_io.TMP_MARK}{os.getpid()}"
+        cache.root.mkdir(parents=True, exist_ok=True)
+        probe = cache.root / f".write-test{TMP_MARK}{os.getpid()}"
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as e:
         raise SceneError(
-            scene_path, "output.cache", f"cannot write the cache folder {cache}: {e.strerror}"
+            scene_path, "output.cache", f"cannot write the cache folder {cache.root}: {e.strerror}"
         ) from None
     if req.threads:
         import numba
 
         numba.set_num_threads(max(1, min(req.threads, numba.config.NUMBA_NUM_THREADS)))
 
-    with _removed_if_refused(cache, created), CacheLock(cache, warn):
-        cache_io.remove_temporaries(cache)
-        resumable = checkpoint_path(cache).exists()
-        if req.resume and manifest_file.exists() and not resumable:
-            warn(f"{cache}: no checkpoint left (freed?); baking again from frame {first}")
+    with _removed_if_refused(cache.root, created), cache.bake_lock(warn):
+        cache.remove_temporaries()
+        resumable = cache.has_checkpoint()
+        if resume and not resumable:
+            warn(f"{cache.root}: no checkpoint left (freed?); baking again from frame {first}")
         state = None
-        if req.resume and manifest_file.exists() and resumable:
-            manifest = cache_io.read_manifest(cache)
-            if manifest.get("scene_sha256") != sha:
-                raise SceneError(scene_path, None, _scene_change_message(manifest, scene))
-            if manifest.get("complete") and req.frames is None:
-                warn(f"{cache}: the bake is already complete ({first}:{last}); nothing to do")
-                return manifest
+        if resume and resumable:
+            manifest = cache.manifest()
+            if manifest.scene_sha256 != sha:
+                raise SceneError(scene_path, None, _scene_change_message(manifest.scene, scene))
+            if manifest.complete and req.frames is None:
+                warn(f"{cache.root}: the bake is already complete ({first}:{last}); nothing to do")
+                return manifest.to_json()
             state, next_frame, acc, _ = read_checkpoint(cache)
         try:
-            sim = Simulation(scene, scene_path.parent, state)
+            sim = Simulation(readable, scene_path.parent, state)
         except SceneError as e:  # geometry errors know the key, not the file
             raise SceneError(scene_path, e.key, e.problem) from None
         if state is not None:
-            manifest["frame_stats"] = {
-                k: v for k, v in manifest["frame_stats"].items() if int(k) < next_frame
-            }
-            _truncate_stats(cache, next_frame)
+            cache.truncate_stats(next_frame)
+            with cache.update_manifest() as m:
+                m.frame_stats = {k: v for k, v in m.frame_stats.items() if int(k) < next_frame}
+                wall_before = m.wall_s
         else:
-            manifest = new_manifest(scene, sha)
-            cache_io.write_text_atomic(cache / "scene.toml", scene_io.resolved_toml(scene))
-            _write_boundary(cache, sim)
-            (cache / "stats.jsonl").unlink(missing_ok=True)
-            next_frame, acc = first, FrameAccumulator()
-        return _run_frames(sim, req, cache, manifest, next_frame, write_from, write_to, acc, sha)
+            for inp, src in zip(inputs, sources, strict=True):
+                _write_or_fail(lambda i=inp, s=src: cache.write_input(i.name, Path(s)), inp.key)
+            text = scene_io.resolved_toml(scene).encode("utf-8")
+            _write_or_fail(lambda: atomic_write(cache.scene_path, text), "scene.toml")
+            b = sim.boundary
+            _write_or_fail(
+                lambda: cache.write_boundary(b.position, b.volume, b.object_index), "boundary.npz"
+            )
+            cache.clear_stats()
+            _write_or_fail(lambda: cache.write_manifest(new_manifest(scene, sha)), "manifest.json")
+            next_frame, acc, wall_before = first, FrameAccumulator(), 0.0
+        return _run_frames(
+            sim, req, cache, next_frame, write_from, write_to, acc, sha, wall_before
+        ).to_json()
 
 
 @contextlib.contextmanager
@@ -349,8 +362,8 @@ def _removed_if_refused(cache: Path, created: bool):
         raise
 
 
-def _scene_change_message(manifest: dict, scene: Scene) -> str:
-    old, new = manifest.get("scene", {}), scene.model_dump(mode="json")
+def _scene_change_message(old: dict, scene: Scene) -> str:
+    new = scene.model_dump(mode="json")
     changed = []
 
     def walk(a: object, b: object, path: str) -> None:
@@ -376,47 +389,23 @@ def _scene_change_message(manifest: dict, scene: Scene) -> str:
     )
 
 
-def _write_boundary(cache: Path, sim: Simulation) -> None:
-    b = sim.boundary
-    cache_io.write_npz_atomic(
-        cache / "boundary.npz",
-        position=b.position.astype(np.float32),
-        volume=b.volume.astype(np.float32),
-        object=b.object_index.astype(np.int32),
-    )
-
-
-def _truncate_stats(cache: Path, next_frame: int) -> None:
-    path = cache / "stats.jsonl"
-    if not path.exists():
-        return
-    keep = []
-    for line in path.read_text().splitlines():
-        try:
-            if json.loads(line)["frame"] < next_frame:
-                keep.append(line)
-        except (ValueError, KeyError):
-            continue  # a line torn by a kill
-    cache_io.write_text_atomic(path, "".join(k + "\n" for k in keep))
-
-
 def _run_frames(
     sim: Simulation,
     req: BakeRequest,
-    cache: Path,
-    manifest: dict,
+    cache: Cache,
     next_frame: int,
     write_from: int,
     write_to: int,
     acc: FrameAccumulator,
     sha: str,
-) -> dict:
+    wall_before: float,
+) -> Manifest:
     scene = sim.scene
     stop: dict = {}
     handler = _stop_handler(stop)
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     started = time.monotonic()
-    wall_before = manifest.get("wall_s", 0.0)
+    manifest = None
     try:
         frame = next_frame
         while frame <= write_to:
@@ -442,15 +431,19 @@ def _run_frames(
                 "wall_s": round(time.monotonic() - frame_started, 4),
             }
             if frame >= write_from:
-                _write_or_fail(lambda f=frame: _write_frame(cache, f, sim.state), f"frame {frame}")
-            _write_or_fail(lambda a=acc: _append_stats(cache, a.lines), "stats.jsonl")
-            manifest["frame_stats"][f"{frame:04d}"] = stats
-            manifest["removed_particles"] = sim.state.removed
-            manifest["complete"] = frame == scene.scene.frames[1]
-            manifest["wall_s"] = round(wall_before + time.monotonic() - started, 3)
+                _write_or_fail(
+                    lambda f=frame, s=sim.state: cache.write_frame(f, s.x, s.v, s.ids),
+                    f"frame {frame}",
+                )
+            _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")
             acc = FrameAccumulator(stuck=acc.stuck)
             # Manifest before checkpoint: a kill between them only repeats frames on resume.
-            _write_or_fail(lambda: cache_io.write_manifest(cache, manifest), "manifest.json")
+            # Locked read-modify-write: a mesher or an export may be recording meanwhile.
+            with cache.update_manifest() as manifest:
+                manifest.frame_stats[frame_key(frame)] = stats
+                manifest.removed_particles = sim.state.removed
+                manifest.complete = frame == scene.scene.frames[1]
+                manifest.wall_s = round(wall_before + time.monotonic() - started, 3)
             if (
                 frame == write_to
                 or (frame - scene.scene.frames[0]) % scene.output.checkpoint_every == 0
@@ -465,21 +458,4 @@ def _run_frames(
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-    return manifest
-
-
-def _write_frame(cache: Path, frame: int, state: FluidState) -> None:
-    cache_io.write_npz_atomic(
-        cache_io.particles_path(cache, frame),
-        position=state.x.astype(np.float32),
-        velocity=state.v.astype(np.float32),
-        id=state.ids.astype(np.uint32),
-    )
-
-
-def _append_stats(cache: Path, lines: list[dict]) -> None:
-    if not lines:
-        return
-    with open(cache / "stats.jsonl", "a", encoding="utf-8") as f:
-        f.write("".join(json.dumps(line) + "\n" for line in lines))
-        f.flush()
+    return manifest if manifest is not None else cache.manifest()

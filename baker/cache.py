@@ -1,149 +1,864 @@
-"""The cache folder of DESIGN.md: paths, atomic writes and readers shared by every part.
+"""The cache folder of DESIGN.md ("Cache folder"): the one owner of its format.
 
-Every file is written to a temporary name in its own folder and renamed into place, so a killed
-bake never leaves a truncated frame; readers ignore the temporary names (`*.tmp-*`).
+Everything that knows a cache's file names, frame keys, manifest fields, step-statistics lines,
+checkpoint layout or lock lives here; the baker, meshing and the plugin read and write a cache
+only through `Cache` (and `atomic_write` for their own products):
+
+    cache = Cache("shot010/cache")
+    cache.particles(12)                      # Path of particles/fluid_0012.npz
+    with cache.update_manifest() as m:       # locked read-modify-write: concurrent bake, mesh
+        m.meshing["frames"][frame_key(12)] = stats   # and export lose nothing
+    cache.read_frame(12)["position"]         # CacheError naming the file if it is damaged
+
+Rules the whole format keeps:
+- Every file is written to `NAME.tmp-PID` in its own folder, fsynced, renamed into place and the
+  folder fsynced, so a killed writer never leaves a truncated file under a final name; readers
+  ignore the temporaries. A full disk (ENOSPC, EDQUOT) becomes DiskFull (exit 3).
+- Every read of a cache file that fails raises CacheError naming the file (exit 2).
+- stats.jsonl has one torn-line rule: only its last line may be torn (a writer killed mid-line);
+  it is skipped when read and dropped when truncated. A bad line elsewhere is a damaged file.
+- `free` removes only what `owned` says the format wrote; anything else in the folder stays.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import errno
+import fcntl
 import io
 import json
 import os
 import re
+import zipfile
+import zlib
+from collections.abc import Callable, Iterator
+from collections.abc import Set as AbstractSet
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from baker.errors import CacheError
+from baker.errors import CacheError, CacheInUse, DiskFull
 
 FORMAT = "capilla-cache"
 VERSION = 1
 TMP_MARK = ".tmp-"
-_FRAME_RE = re.compile(r"^fluid_(\d{4,})\.npz$")
+MESSAGE_LIMIT = 300  # characters of a library's error text quoted in a message
+
+# Top-level names of the format.
+MANIFEST = "manifest.json"
+SCENE = "scene.toml"
+INPUT = "input"
+PARTICLES = "particles"
+SURFACE = "surface"
+MESH = "mesh"
+BOUNDARY = "boundary.npz"
+CHECKPOINT = "checkpoint"
+CHECKPOINT_FILE = "state.npz"
+STATS = "stats.jsonl"
+LOCK = "lock"  # the bake's lock: holds the owner's pid
+MANIFEST_LOCK = ".manifest.lock"  # flocked around every read-modify-write of the manifest
+PREVIEW = "preview"
+PLOT = "stats.png"
+USD = "fluid.usdc"  # export's default stage
+USD_SUFFIXES = (".usdc", ".usda", ".usd")
+
+# Per-frame files: folder -> extension, named fluid_####.EXT.
+FRAME_FOLDERS = {PARTICLES: "npz", SURFACE: "vdb", MESH: "ply", PREVIEW: "png"}
+_FRAME_FILE = re.compile(r"^fluid_(\d{4,})\.([a-z]+)$")
+
+# Exceptions that numpy's np.load and zipfile raise for a truncated, empty or garbled .npz.
+_NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
+
+
+# ---------------------------------------------------------------------------------------------
+# Frame keys
+
+
+def frame_key(frame: int) -> str:
+    """The manifest's key of a frame, zero-padded to 4 digits: 12 -> "0012"."""
+    return f"{int(frame):04d}"
 
 
 def frame_name(frame: int, ext: str) -> str:
-    return f"fluid_{frame:04d}.{ext}"
+    """File name of a frame: fluid_0012.EXT (4 digits, so DCCs see a sequence)."""
+    return f"fluid_{frame_key(frame)}.{ext}"
 
 
-def particles_path(cache: str | Path, frame: int) -> Path:
-    return Path(cache) / "particles" / frame_name(frame, "npz")
+def frame_of(name: str, ext: str) -> int | None:
+    """The frame number in a frame file name `fluid_####.EXT`, None for any other name."""
+    m = _FRAME_FILE.match(name)
+    return int(m.group(1)) if m and m.group(2) == ext else None
 
 
-def surface_path(cache: str | Path, frame: int) -> Path:
-    return Path(cache) / "surface" / frame_name(frame, "vdb")
+# Which frames a command works on: None every frame, a (first, last) tuple an inclusive range, or
+# any other collection of frame numbers (a set, a range: the CLI's `--frames 1-72x2`).
+FrameSelection = tuple[int, int] | AbstractSet[int] | range | None
 
 
-def mesh_path(cache: str | Path, frame: int) -> Path:
-    return Path(cache) / "mesh" / frame_name(frame, "ply")
+def frames_in(available: list[int], selection: FrameSelection) -> list[int]:
+    """The frames of `available` that `selection` names, in the order of `available`."""
+    if selection is None:
+        return list(available)
+    if isinstance(selection, tuple):
+        first, last = selection
+        return [f for f in available if first <= f <= last]
+    return [f for f in available if f in selection]
 
 
-def _tmp_name(path: Path) -> Path:
-    return path.with_name(f"{path.name}{TMP_MARK}{os.getpid()}")
+def describe_frames(selection: FrameSelection) -> str:
+    """A selection as a message names it: `3:9`, or the set's count and bounds."""
+    if selection is None:
+        return "all frames"
+    if isinstance(selection, tuple):
+        return f"{selection[0]}:{selection[1]}"
+    frames = sorted(selection)
+    if not frames:
+        return "no frames"
+    return f"the {len(frames)} frames asked for ({frames[0]} to {frames[-1]})"
+
+
+def damaged(path: str | Path, what: str, err: BaseException | str) -> CacheError:
+    """The CacheError for a file that cannot be read, quoting at most MESSAGE_LIMIT characters of
+    the library's reason (OpenVDB quotes the garbage it read)."""
+    reason = str(err)
+    if len(reason) > MESSAGE_LIMIT:
+        reason = reason[:MESSAGE_LIMIT] + "..."
+    return CacheError(f"{path}: unreadable {what} (damaged or truncated?): {reason}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Atomic writes
 
 
 def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
+    fd = os.open(folder, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    """Write to `name.tmp-PID`, fsync, rename over `name`."""
+def _disk_full(e: OSError) -> bool:
+    return e.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
+def temporary(path: str | Path, pid: int | None = None) -> Path:
+    """The temporary name `path` is written under before its rename: NAME.tmp-PID."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
+    return path.with_name(f"{path.name}{TMP_MARK}{os.getpid() if pid is None else pid}")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path next to `path` for a writer that needs a file name (OpenVDB); when
+    the body ends without an exception the temporary is fsynced, renamed over `path` and the
+    folder fsynced. Raise inside the body (e.g. after checking what was written) and nothing is
+    renamed. ENOSPC / EDQUOT become DiskFull; the temporary never stays behind."""
+    path = Path(path)
+    tmp = temporary(path)
     try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+        path.parent.mkdir(parents=True, exist_ok=True)
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
+    except BaseException as e:
+        # Only a failed write removes its temporary: after the rename the name may already
+        # belong to this process's next write of the same file.
+        if tmp.is_symlink() or tmp.exists():
+            tmp.unlink()
+        if isinstance(e, OSError) and _disk_full(e):
+            raise DiskFull(f"the disk is full: could not write {path}") from None
         raise
     _fsync_dir(path.parent)
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
-    write_bytes_atomic(path, text.encode("utf-8"))
+def atomic_write(path: str | Path, data: bytes) -> None:
+    """Write `data` to `path` atomically (see atomic_path)."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
 
 
-def write_json_atomic(path: str | Path, obj: object) -> None:
-    write_text_atomic(path, json.dumps(obj, indent=1, sort_keys=False) + "\n")
-
-
-def write_npz_atomic(path: str | Path, **arrays: np.ndarray) -> None:
+def _npz_bytes(**arrays: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.savez(buf, **arrays)
-    write_bytes_atomic(path, buf.getvalue())
+    return buf.getvalue()
 
 
-def remove_temporaries(cache: str | Path) -> int:
-    """Delete `*.tmp-*` files a killed writer left behind; returns how many."""
-    n = 0
-    for p in Path(cache).rglob(f"*{TMP_MARK}*"):
-        if not p.is_dir():  # a file, or a link or pipe left in its place
-            p.unlink(missing_ok=True)
-            n += 1
-    return n
+def _load_npz(path: Path, what: str, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """Arrays of an .npz (all, or `names`); FileNotFoundError passes through for the caller's
+    own message, every other failure is CacheError naming the file."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if not isinstance(data, np.lib.npyio.NpzFile):
+                raise ValueError("not an .npz archive")
+            keys = data.files if names is None else names
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise KeyError(f"no array {missing[0]!r}")
+            return {k: data[k] for k in keys}
+    except FileNotFoundError:
+        raise
+    except _NPZ_ERRORS as e:
+        raise damaged(path, what, e) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# The manifest
+
+
+@dataclass
+class Manifest:
+    """manifest.json, typed. The one set of defaults: a field without one must be in the file.
+
+    frame_stats: frame key -> the bake's record of that frame (time, particles, steps, dt_min,
+    dt_max, mean_iterations, mean_density_error, removed_total, wall_s). meshing: the meshing
+    settings and "frames": frame key -> meshing stats. export: the latest USD export's record.
+    extra: keys this version does not know, kept as they were.
+    """
+
+    fps: float
+    frames: list[int]  # [first, last], inclusive
+    particle_radius: float  # m
+    scene_name: str = ""
+    scene: dict = field(default_factory=dict)  # the resolved scene (JSON form)
+    scene_sha256: str = ""
+    rest_density: float | None = None  # kg/m^3; None in caches not written by the baker
+    created: str = ""
+    complete: bool = False
+    removed_particles: int = 0
+    wall_s: float = 0.0
+    frame_stats: dict[str, dict] = field(default_factory=dict)
+    meshing: dict = field(default_factory=dict)
+    export: dict | None = None
+    extra: dict = field(default_factory=dict)
+    format: str = FORMAT
+    version: int = VERSION
+
+    _TYPES = {
+        "fps": (int, float),
+        "frames": list,
+        "particle_radius": (int, float),
+        "scene_name": str,
+        "scene": dict,
+        "scene_sha256": str,
+        "rest_density": (int, float, type(None)),
+        "created": str,
+        "complete": bool,
+        "removed_particles": int,
+        "wall_s": (int, float),
+        "frame_stats": dict,
+        "meshing": dict,
+        "export": (dict, type(None)),
+        "version": int,
+    }
+
+    @classmethod
+    def from_json(cls, doc: object, path: str | Path) -> Manifest:
+        """Validate a parsed manifest.json; CacheError names the file and the key."""
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+            raise CacheError(f"{path}: not a capilla cache manifest (format is not {FORMAT!r})")
+        known = {f.name for f in dataclasses.fields(cls)} - {"extra"}
+        values = {}
+        for f in dataclasses.fields(cls):
+            if f.name == "extra" or f.name not in doc:
+                continue
+            v = doc[f.name]
+            types = cls._TYPES.get(f.name)
+            if types is not None and (
+                not isinstance(v, types) or (isinstance(v, bool) and bool not in _tuple(types))
+            ):
+                raise CacheError(f"{path}: {f.name}: {json.dumps(v)[:80]} has the wrong type")
+            values[f.name] = v
+        try:
+            m = cls(**values, extra={k: v for k, v in doc.items() if k not in known})
+        except TypeError:
+            need = [
+                f.name
+                for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING
+                and f.default_factory is dataclasses.MISSING
+                and f.name not in values
+            ]
+            raise CacheError(f"{path}: no {need[0]} (a key every manifest has)") from None
+        if not (m.particle_radius > 0 and np.isfinite(m.particle_radius)):
+            raise CacheError(f"{path}: particle_radius {m.particle_radius} is not positive")
+        if not m.fps > 0:
+            raise CacheError(f"{path}: fps {m.fps} is not positive")
+        if len(m.frames) != 2 or not all(isinstance(x, int) for x in m.frames):
+            raise CacheError(f"{path}: frames {m.frames} is not [first, last]")
+        for key, value in m.frame_stats.items():
+            if not (key.isdigit() and isinstance(value, dict)):
+                raise CacheError(f"{path}: frame_stats.{key} is not a frame record")
+        if not isinstance(m.meshing.get("frames", {}), dict):
+            raise CacheError(f"{path}: meshing.frames is not a table of frames")
+        return m
+
+    def to_json(self) -> dict:
+        doc = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if f.name not in ("extra", "format", "version")
+        }
+        if not self.meshing:
+            del doc["meshing"]
+        if self.export is None:
+            del doc["export"]
+        return {"format": self.format, "version": self.version, **doc, **self.extra}
+
+    def frame_time(self, frame: int) -> float:
+        """Simulated time of an output frame: as baked, else t = (frame - first) / fps."""
+        stats = self.frame_stats.get(frame_key(frame))
+        if stats is not None and isinstance(stats.get("time"), int | float):
+            return float(stats["time"])
+        return (frame - self.frames[0]) / float(self.fps)
+
+    def meshed(self) -> dict[str, dict]:
+        """meshing.frames: frame key -> meshing stats (created empty when missing)."""
+        return self.meshing.setdefault("frames", {})
+
+
+def _tuple(types) -> tuple:
+    return types if isinstance(types, tuple) else (types,)
+
+
+# ---------------------------------------------------------------------------------------------
+# The lock
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class BakeLock:
+    """CACHE/lock holding the owner's pid, taken with O_EXCL; a lock whose owner is dead is taken
+    over (with a warning). A second bake into a cache being baked gets CacheInUse."""
+
+    def __init__(self, cache: Cache, warn: Callable[[str], None]):
+        self.cache = cache
+        self.path = cache.root / LOCK
+        self.warn = warn
+
+    def __enter__(self) -> BakeLock:
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid = self.cache.lock_pid()
+                if pid and pid != os.getpid() and pid_alive(pid):
+                    raise CacheInUse(
+                        f"{self.cache.root}: the cache is being baked by process {pid}; wait for "
+                        "it to finish or stop it first"
+                    ) from None
+                self.warn(f"taking over the lock of {self.cache.root} left by dead process {pid}")
+                self.path.unlink(missing_ok=True)
+                continue
+            with os.fdopen(fd, "w") as f:
+                f.write(str(os.getpid()))
+            return self
+        raise CacheInUse(f"{self.path}: could not take the lock")
+
+    def __exit__(self, *exc: object) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# The cache
+
+
+class Cache:
+    """A cache folder. Paths, frame files, the manifest, step statistics, checkpoint, lock and
+    what the format owns. Creating one touches nothing on disk."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def __repr__(self) -> str:
+        return f"Cache({str(self.root)!r})"
+
+    # -- paths ---------------------------------------------------------------------------------
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / MANIFEST
+
+    @property
+    def scene_path(self) -> Path:
+        """scene.toml: the resolved scene, mesh paths relative to the cache (input/...)."""
+        return self.root / SCENE
+
+    @property
+    def input_dir(self) -> Path:
+        return self.root / INPUT
+
+    @property
+    def boundary_path(self) -> Path:
+        return self.root / BOUNDARY
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.root / CHECKPOINT / CHECKPOINT_FILE
+
+    @property
+    def stats_path(self) -> Path:
+        return self.root / STATS
+
+    @property
+    def plot_path(self) -> Path:
+        return self.root / PLOT
+
+    @property
+    def usd_path(self) -> Path:
+        return self.root / USD
+
+    def frame_path(self, folder: str, frame: int) -> Path:
+        return self.root / folder / frame_name(frame, FRAME_FOLDERS[folder])
+
+    def particles(self, frame: int) -> Path:
+        return self.frame_path(PARTICLES, frame)
+
+    def surface(self, frame: int) -> Path:
+        return self.frame_path(SURFACE, frame)
+
+    def mesh(self, frame: int) -> Path:
+        return self.frame_path(MESH, frame)
+
+    def preview(self, frame: int) -> Path:
+        return self.frame_path(PREVIEW, frame)
+
+    def input_file(self, name: str) -> tuple[Path, str]:
+        """(path, the scene's relative path "input/NAME") of an input mesh copy."""
+        return self.input_dir / name, f"{INPUT}/{name}"
+
+    # -- frames on disk ------------------------------------------------------------------------
+
+    def frames(self, folder: str = PARTICLES) -> list[int]:
+        """Frames with a file in `folder` (particles, surface, mesh, preview), ascending;
+        temporaries and other names ignored."""
+        d = self.root / folder
+        if not d.is_dir():
+            return []
+        ext = FRAME_FOLDERS[folder]
+        return sorted(f for p in d.iterdir() if (f := frame_of(p.name, ext)) is not None)
+
+    # -- manifest ------------------------------------------------------------------------------
+
+    def is_cache(self) -> bool:
+        return self.manifest_path.is_file()
+
+    def manifest(self) -> Manifest:
+        path = self.manifest_path
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise CacheError(f"{self.root}: not a capilla cache (no {MANIFEST})") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise damaged(path, "manifest", e) from None
+        try:
+            doc = json.loads(text)
+        except ValueError as e:
+            raise damaged(path, "manifest", e) from None
+        return Manifest.from_json(doc, path)
+
+    @contextlib.contextmanager
+    def _manifest_lock(self) -> Iterator[None]:
+        self.root.mkdir(parents=True, exist_ok=True)
+        with open(self.root / MANIFEST_LOCK, "a") as f:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+    def write_manifest(self, manifest: Manifest) -> None:
+        """Replace the manifest (a new bake, or tests). Stages that add to an existing one use
+        update_manifest, which cannot lose another writer's update."""
+        with self._manifest_lock():
+            self._write_manifest(manifest)
+
+    def _write_manifest(self, manifest: Manifest) -> None:
+        text = json.dumps(manifest.to_json(), indent=1) + "\n"
+        atomic_write(self.manifest_path, text.encode("utf-8"))
+
+    @contextlib.contextmanager
+    def update_manifest(self) -> Iterator[Manifest]:
+        """Read-modify-write of the manifest under an exclusive flock of CACHE/.manifest.lock,
+        re-reading inside the lock: a bake, a mesher and an export running at once each keep
+        the others' records. Keep the body short (no meshing or simulating inside)."""
+        with self._manifest_lock():
+            m = self.manifest()
+            yield m
+            self._write_manifest(m)
+
+    # -- frames --------------------------------------------------------------------------------
+
+    def write_frame(
+        self, frame: int, position: np.ndarray, velocity: np.ndarray, ids: np.ndarray
+    ) -> None:
+        atomic_write(
+            self.particles(frame),
+            _npz_bytes(
+                position=np.asarray(position, np.float32),
+                velocity=np.asarray(velocity, np.float32),
+                id=np.asarray(ids, np.uint32),
+            ),
+        )
+
+    def read_frame(self, frame: int) -> dict[str, np.ndarray]:
+        """One frame's particles: position (N,3) float32 m, velocity (N,3) float32 m/s, id (N,)
+        uint32. CacheError if it is not baked or cannot be read."""
+        path = self.particles(frame)
+        try:
+            d = _load_npz(path, "particle file", ("position", "velocity", "id"))
+        except FileNotFoundError:
+            raise CacheError(f"{path}: frame {frame} is not baked") from None
+        n = len(d["id"])
+        if d["id"].ndim != 1 or d["position"].shape != (n, 3) or d["velocity"].shape != (n, 3):
+            raise damaged(path, "particle file", "arrays of mismatched shapes")
+        return d
+
+    def frame_count(self, frame: int) -> int:
+        """A frame's particle count from the .npy header in its archive, without the data."""
+        path = self.particles(frame)
+        try:
+            with zipfile.ZipFile(path) as z, z.open("id.npy") as f:
+                version = np.lib.format.read_magic(f)
+                shape, _, _ = np.lib.format._read_array_header(f, version)
+                return int(shape[0])
+        except _NPZ_ERRORS as e:
+            raise damaged(path, "particle file", e) from None
+
+    def write_boundary(self, position: np.ndarray, volume: np.ndarray, obj: np.ndarray) -> None:
+        atomic_write(
+            self.boundary_path,
+            _npz_bytes(
+                position=np.asarray(position, np.float32),
+                volume=np.asarray(volume, np.float32),
+                object=np.asarray(obj, np.int32),
+            ),
+        )
+
+    def read_boundary(self) -> dict[str, np.ndarray]:
+        """Boundary particles: position (M,3) float32 m, volume (M,) float32 m^3, object (M,)
+        int32 (index of the scene's boundary)."""
+        try:
+            return _load_npz(self.boundary_path, "boundary file")
+        except FileNotFoundError:
+            raise CacheError(f"{self.boundary_path}: no boundary file") from None
+
+    # -- step statistics -----------------------------------------------------------------------
+
+    def append_stats(self, lines: list[dict]) -> None:
+        """Append one JSON line per step to stats.jsonl."""
+        if not lines:
+            return
+        try:
+            with open(self.stats_path, "a", encoding="utf-8") as f:
+                f.write("".join(json.dumps(line) + "\n" for line in lines))
+                f.flush()
+        except OSError as e:
+            if _disk_full(e):
+                raise DiskFull(f"the disk is full: could not write {self.stats_path}") from None
+            raise
+
+    def _stats_lines(self) -> list[tuple[str, dict]]:
+        """(text, parsed) per step line. The one torn-line rule: the writer ends every line
+        with a newline, so a last line without one is a writer killed mid-line and is left out;
+        any other line that is not a step record makes the file damaged. Missing file: []."""
+        path = self.stats_path
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            return []
+        except OSError as e:
+            raise damaged(path, "step statistics", e) from None
+        lines = raw.split(b"\n")[:-1]  # the last piece is b"" or a torn line
+        out = []
+        for number, line in enumerate(lines, 1):
+            try:
+                text = line.decode("utf-8")
+                d = json.loads(text)
+                if not isinstance(d, dict) or not isinstance(d.get("frame"), int):
+                    raise ValueError("not a step record with a frame number")
+            except ValueError as e:  # UnicodeDecodeError and JSONDecodeError included
+                raise damaged(f"{path}, line {number}", "step statistics", e) from None
+            out.append((text, d))
+        return out
+
+    def read_stats(self) -> list[dict]:
+        """stats.jsonl's steps, in order: {"frame", "t", "dt", "iterations", "density_error",
+        "v_max", "a_max", "n", ...}. CacheError if a line other than a torn last one is bad."""
+        return [d for _, d in self._stats_lines()]
+
+    def truncate_stats(self, before_frame: int) -> int:
+        """Keep the steps of frames before `before_frame` (and drop a torn last line); returns
+        how many steps were dropped."""
+        if not self.stats_path.exists():
+            return 0
+        lines = self._stats_lines()
+        keep = [text for text, d in lines if d["frame"] < before_frame]
+        atomic_write(self.stats_path, "".join(t + "\n" for t in keep).encode("utf-8"))
+        return len(lines) - len(keep)
+
+    def clear_stats(self) -> None:
+        self.stats_path.unlink(missing_ok=True)
+
+    # -- checkpoint ----------------------------------------------------------------------------
+
+    def write_checkpoint(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        """checkpoint/state.npz: full-precision `arrays` and a JSON `meta` whose "next_frame" is
+        the frame a resume bakes first."""
+        if not isinstance(meta.get("next_frame"), int):
+            raise ValueError("a checkpoint's meta needs next_frame")
+        atomic_write(self.checkpoint_path, _npz_bytes(meta=np.array(json.dumps(meta)), **arrays))
+
+    def has_checkpoint(self) -> bool:
+        return self.checkpoint_path.is_file()
+
+    def read_checkpoint(self, names: tuple[str, ...]) -> tuple[dict[str, np.ndarray], dict]:
+        """(arrays `names`, meta) of the checkpoint; CacheError if there is none or it is
+        damaged."""
+        path = self.checkpoint_path
+        try:
+            data = _load_npz(path, "checkpoint", ("meta", *names))
+        except FileNotFoundError:
+            raise CacheError(f"{self.root}: no checkpoint to resume from") from None
+        return data, self._meta(path, data.pop("meta"))
+
+    def checkpoint_next_frame(self) -> int | None:
+        """The frame the checkpoint resumes with; None without a checkpoint."""
+        try:
+            data = _load_npz(self.checkpoint_path, "checkpoint", ("meta",))
+        except FileNotFoundError:
+            return None
+        return self._meta(self.checkpoint_path, data["meta"])["next_frame"]
+
+    @staticmethod
+    def _meta(path: Path, arr: np.ndarray) -> dict:
+        try:
+            meta = json.loads(str(arr))
+            if not isinstance(meta, dict) or not isinstance(meta.get("next_frame"), int):
+                raise ValueError("its meta has no next_frame")
+        except ValueError as e:
+            raise damaged(path, "checkpoint", e) from None
+        return meta
+
+    # -- the bake's lock -----------------------------------------------------------------------
+
+    def bake_lock(self, warn: Callable[[str], None]) -> BakeLock:
+        return BakeLock(self, warn)
+
+    def lock_pid(self) -> int | None:
+        """The pid in CACHE/lock (None without a readable one)."""
+        try:
+            text = (self.root / LOCK).read_text(errors="replace").strip()
+        except OSError:
+            return None
+        return int(text) if text.isdigit() else None
+
+    def baking_pid(self) -> int | None:
+        """The pid of a live process baking this cache, else None."""
+        pid = self.lock_pid()
+        return pid if pid and pid != os.getpid() and pid_alive(pid) else None
+
+    def check_not_baking(self, action: str) -> None:
+        pid = self.baking_pid()
+        if pid is not None:
+            raise CacheInUse(
+                f"{self.root}: the cache is being baked by process {pid}; stop it before {action}"
+            )
+
+    # -- input meshes --------------------------------------------------------------------------
+
+    def write_input(self, name: str, source: Path) -> str:
+        """Copy a mesh the scene uses into input/NAME (unless it is that file already); returns
+        the scene's relative path to it."""
+        dest, rel = self.input_file(name)
+        if not (dest.exists() and dest.resolve() == source.resolve()):
+            atomic_write(dest, source.read_bytes())
+        return rel
+
+    # -- what the format owns ------------------------------------------------------------------
+
+    def _inputs(self, manifest: Manifest | None) -> set[str]:
+        """input/ files the resolved scene refers to."""
+        if manifest is None:
+            return set()
+        scene = manifest.scene
+        items = list((scene.get("fluid") or {}).get("source") or []) + list(
+            scene.get("boundary") or []
+        )
+        return {
+            item["path"]
+            for item in items
+            if isinstance(item, dict) and str(item.get("path", "")).startswith(INPUT + "/")
+        }
+
+    def _export_files(self, manifest: Manifest | None) -> tuple[set[Path], set[Path]]:
+        """(files, folders) of USD exports inside the cache: the recorded one and the default
+        names, with their clip layers."""
+        files: set[Path] = set()
+        folders: set[Path] = set()
+        stages = [self.root / f"fluid{s}" for s in USD_SUFFIXES]
+        rec = manifest.export if manifest is not None else None
+        if isinstance(rec, dict):
+            for key in ("usd", "topology", "clip_manifest"):
+                if isinstance(rec.get(key), str):
+                    files.add(self.root / rec[key])
+            if isinstance(rec.get("usd"), str):
+                stages.append(self.root / rec["usd"])
+            if isinstance(rec.get("layers_folder"), str):
+                folders.add(self.root / rec["layers_folder"])
+        for stage in stages:
+            files |= {
+                stage,
+                stage.with_name(f"{stage.stem}.topology{stage.suffix}"),
+                stage.with_name(f"{stage.stem}.manifest{stage.suffix}"),
+            }
+            folders.add(stage.with_name(f"{stage.stem}_frames"))
+        root = self.root.resolve()
+        inside = {p for p in files if _within(p, root)}
+        return inside, {p for p in folders if _within(p, root) and p.resolve() != root}
+
+    def owned(self, manifest: Manifest | None = None, inputs: set[str] | None = None) -> list[Path]:
+        """Every file on disk that the format wrote (or may write), deepest first: frame files,
+        checkpoint, stats, boundary, manifest, scene, input meshes the scene uses, lock files,
+        previews, the plot, USD exports inside the cache and temporaries. Folders are not
+        listed; `remove` deletes a folder once nothing is left in it."""
+        inputs = self._inputs(manifest) if inputs is None else inputs
+        out: list[Path] = []
+        export_files, export_folders = self._export_files(manifest)
+        for dirpath, dirnames, filenames in os.walk(self.root):
+            d = Path(dirpath)
+            rel_dir = d.relative_to(self.root).as_posix()
+            for name in filenames + [n for n in dirnames if (d / n).is_symlink()]:
+                p = d / name
+                rel = f"{rel_dir}/{name}" if rel_dir != "." else name
+                if TMP_MARK in name or self._owns(rel, p, inputs, export_files, export_folders):
+                    out.append(p)
+        return sorted(out, key=lambda p: (-len(p.parts), str(p)))
+
+    def _owns(self, rel: str, p: Path, inputs, export_files, export_folders) -> bool:
+        parts = rel.split("/")
+        if len(parts) == 1:
+            return rel in (MANIFEST, SCENE, BOUNDARY, STATS, LOCK, MANIFEST_LOCK, PLOT) or (
+                p in export_files
+            )
+        if len(parts) == 2:
+            folder, name = parts
+            if folder in FRAME_FOLDERS:
+                return frame_of(name, FRAME_FOLDERS[folder]) is not None
+            if folder == CHECKPOINT:
+                return name == CHECKPOINT_FILE
+            if folder == INPUT:
+                return rel in inputs
+        if p.parent in export_folders:
+            stem = p.parent.name[: -len("_frames")]
+            return re.fullmatch(rf"{re.escape(stem)}_\d{{4,}}\.usd[ac]?", p.name) is not None
+        return p in export_files
+
+    def foreign(
+        self, manifest: Manifest | None = None, inputs: set[str] | None = None
+    ) -> list[str]:
+        """Files (and empty folders) in the cache that the format did not write, relative."""
+        owned = set(self.owned(manifest, inputs))
+        out = []
+        for dirpath, dirnames, filenames in os.walk(self.root):
+            d = Path(dirpath)
+            for name in filenames + [n for n in dirnames if (d / n).is_symlink()]:
+                if d / name not in owned:
+                    out.append((d / name).relative_to(self.root).as_posix())
+            if d != self.root and not dirnames and not filenames:
+                out.append(d.relative_to(self.root).as_posix() + "/")
+        return sorted(out)
+
+    def remove(self, paths: list[Path]) -> list[str]:
+        """Delete `paths` (owned files), then every folder of theirs left empty, up to and
+        including the cache folder itself; returns the relative paths removed."""
+        removed = []
+        folders = set()
+        for p in paths:
+            if p.is_symlink() or p.exists():
+                p.unlink()
+                removed.append(p.relative_to(self.root).as_posix())
+            folders |= {q for q in p.parents if _within(q, self.root.resolve())}
+        for d in sorted(folders, key=lambda q: -len(q.parts)):
+            with contextlib.suppress(FileNotFoundError, OSError):
+                d.rmdir()  # only when empty: a foreign file keeps its folder
+        return removed
+
+    def remove_temporaries(self) -> int:
+        """Delete `*.tmp-*` files a killed writer left behind; returns how many."""
+        n = 0
+        for p in self.root.rglob(f"*{TMP_MARK}*"):
+            if not p.is_dir() or p.is_symlink():
+                p.unlink(missing_ok=True)
+                n += 1
+        return n
+
+
+def _within(p: Path, root: Path) -> bool:
+    try:
+        p.resolve().relative_to(root)
+        return True
+    except ValueError:
+        return False
+
+
+# ---------------------------------------------------------------------------------------------
+# Shortcuts over Cache for scripts, benchmarks and tests.
 
 
 def read_manifest(cache: str | Path) -> dict:
-    path = Path(cache) / "manifest.json"
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CacheError(f"{cache}: not a capilla cache (no manifest.json)") from None
-    except (OSError, ValueError) as e:
-        raise CacheError(f"{path}: unreadable manifest: {e}") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        raise CacheError(f"{path}: not a capilla cache manifest (format is not {FORMAT!r})")
-    return manifest
+    """The manifest as its JSON document (validated)."""
+    return Cache(cache).manifest().to_json()
 
 
-def write_manifest(cache: str | Path, manifest: dict) -> None:
-    write_json_atomic(Path(cache) / "manifest.json", manifest)
+def write_manifest(cache: str | Path, doc: dict) -> None:
+    """Write a manifest given as its JSON document (validated first)."""
+    c = Cache(cache)
+    c.write_manifest(Manifest.from_json(doc, c.manifest_path))
 
 
 def baked_frames(cache: str | Path) -> list[int]:
-    """Frame numbers with a particle file on disk, ascending (temporaries ignored)."""
-    folder = Path(cache) / "particles"
-    if not folder.is_dir():
-        return []
-    frames = []
-    for p in folder.iterdir():
-        m = _FRAME_RE.match(p.name)
-        if m:
-            frames.append(int(m.group(1)))
-    return sorted(frames)
+    return Cache(cache).frames(PARTICLES)
 
 
 def read_frame(cache: str | Path, frame: int) -> dict[str, np.ndarray]:
-    """One frame's particles: position (N,3) float32 m, velocity (N,3) float32 m/s,
-    id (N,) uint32."""
-    path = particles_path(cache, frame)
-    try:
-        with np.load(path) as data:
-            return {k: data[k] for k in ("position", "velocity", "id")}
-    except FileNotFoundError:
-        raise CacheError(f"{path}: frame {frame} is not baked") from None
-    except (OSError, ValueError, KeyError) as e:
-        raise CacheError(f"{path}: unreadable particle file: {e}") from None
+    return Cache(cache).read_frame(frame)
 
 
 def read_boundary(cache: str | Path) -> dict[str, np.ndarray]:
-    """Boundary particles: position (M,3) float32 m, volume (M,) float32 m^3, object (M,) int32."""
-    path = Path(cache) / "boundary.npz"
-    try:
-        with np.load(path) as data:
-            return {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise CacheError(f"{path}: no boundary file") from None
-    except (OSError, ValueError) as e:
-        raise CacheError(f"{path}: unreadable boundary file: {e}") from None
+    return Cache(cache).read_boundary()
+
+
+def particles_path(cache: str | Path, frame: int) -> Path:
+    return Cache(cache).particles(frame)
+
+
+def surface_path(cache: str | Path, frame: int) -> Path:
+    return Cache(cache).surface(frame)
+
+
+def mesh_path(cache: str | Path, frame: int) -> Path:
+    return Cache(cache).mesh(frame)
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> None:
+    atomic_write(path, data)
+
+
+def write_npz_atomic(path: str | Path, **arrays: np.ndarray) -> None:
+    atomic_write(path, _npz_bytes(**arrays))

@@ -20,6 +20,7 @@ import numpy as np
 
 from baker import bake as bake_module
 from baker import memory, scene_io
+from baker.cache import Cache
 from baker.solver import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,7 +57,7 @@ def checkpoint_timing(repeats: int = 3) -> dict:
     sim.step(scene.frame_time(2))
     acc = bake_module.FrameAccumulator()
     with tempfile.TemporaryDirectory() as tmp:
-        cache = Path(tmp)
+        cache = Cache(tmp)
         writes, reads = [], []
         for _ in range(repeats):
             t0 = time.perf_counter()
@@ -66,7 +67,7 @@ def checkpoint_timing(repeats: int = 3) -> dict:
             state, *_ = bake_module.read_checkpoint(cache)
             reads.append(time.perf_counter() - t0)
         assert np.array_equal(state.x, sim.state.x)
-        size = bake_module.checkpoint_path(cache).stat().st_size
+        size = cache.checkpoint_path.stat().st_size
     return {
         "particles": len(sim.state.x),
         "checkpoint_mb": round(size / 1e6, 1),

@@ -17,32 +17,18 @@ from pathlib import Path
 import numpy as np
 
 from baker.cache import (
-    CacheError,
-    baked_frames,
-    mesh_path,
-    read_frame,
-    read_manifest,
-    surface_path,
-    write_bytes_atomic,
-    write_manifest,
+    Cache,
+    FrameSelection,
+    atomic_write,
+    describe_frames,
+    frame_key,
+    frames_in,
 )
+from baker.errors import CacheError
 from meshing import surface, vdb
 from meshing.ply import ply_bytes
 
 MAX_VOXELS_PER_RADIUS = 16.0  # finer voxels cost (r / dx)^3 and show nothing new
-
-
-def particle_radius(manifest: dict, cache: str | Path) -> float:
-    r = manifest.get("particle_radius")
-    if r is None:
-        r = manifest.get("scene", {}).get("fluid", {}).get("particle_radius")
-    try:
-        r = float(r)
-    except (TypeError, ValueError):
-        raise CacheError(f"{cache}: manifest.json has no particle_radius") from None
-    if not r > 0:
-        raise CacheError(f"{cache}: manifest.json particle_radius {r} is not positive")
-    return r
 
 
 def settings_for(
@@ -53,7 +39,7 @@ def settings_for(
         raise ValueError(f"voxel size must be a positive length in metres, not {voxel_size}")
     if smooth < 0:
         raise ValueError(f"smoothing iterations must be 0 or more, not {smooth}")
-    r = particle_radius(read_manifest(cache), cache)
+    r = Cache(cache).manifest().particle_radius
     if voxel_size is not None and not (r / MAX_VOXELS_PER_RADIUS <= voxel_size <= 2 * r):
         raise ValueError(
             f"voxel size {voxel_size:g} m is outside [{r / MAX_VOXELS_PER_RADIUS:g}, {2 * r:g}] m "
@@ -73,9 +59,10 @@ _KERNELS = threading.Lock()  # Numba's default threading layer takes one caller 
 def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dict:
     """Mesh one frame and write its two files; returns its stats (times in seconds)."""
     t0 = time.perf_counter()
-    data = read_frame(cache, frame)
+    c = Cache(cache)
+    data = c.read_frame(frame)
     if not np.isfinite(data["position"]).all():
-        raise CacheError(f"{cache}: frame {frame} has non-finite particle positions")
+        raise CacheError(f"{c.particles(frame)}: frame {frame} has non-finite particle positions")
     with _KERNELS:  # one frame at a time per process: each uses every core
         fs = surface.surface_from_particles(data["position"], data["velocity"], settings)
     t1 = time.perf_counter()
@@ -83,10 +70,8 @@ def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dic
         grid["voxel_size"] = settings.voxel_size
         grid["particle_radius"] = settings.particle_radius
         grid["capilla_method"] = surface.METHOD
-    vdb.write_vdb(surface_path(cache, frame), [fs.surface, fs.velocity])
-    write_bytes_atomic(
-        mesh_path(cache, frame), ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
-    )
+    vdb.write_vdb(c.surface(frame), [fs.surface, fs.velocity])
+    atomic_write(c.mesh(frame), ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity))
     st = fs.stats
     stats = {
         "particles": st["particles"],
@@ -114,43 +99,36 @@ def _init_worker(threads: int) -> None:
 
 
 def _record(cache: str | Path, settings: surface.Settings, frame: int, stats: dict) -> None:
-    """Read-modify-write of the manifest's "meshing" entry (other keys are left alone)."""
-    manifest = read_manifest(cache)
-    meshing = manifest.get("meshing")
-    if not isinstance(meshing, dict):
-        meshing = {}
-    frames = meshing.get("frames") if isinstance(meshing.get("frames"), dict) else {}
-    frames[f"{frame:04d}"] = stats
-    meshing.update(settings.record())
-    meshing["frames"] = dict(sorted(frames.items()))
-    manifest["meshing"] = meshing
-    write_manifest(cache, manifest)
+    """Add one frame to the manifest's "meshing" record (a locked read-modify-write: a bake or
+    an export writing the manifest meanwhile keeps its own records)."""
+    with Cache(cache).update_manifest() as m:
+        frames = m.meshed()
+        frames[frame_key(frame)] = stats
+        m.meshing.update(settings.record())
+        m.meshing["frames"] = dict(sorted(frames.items()))
 
 
 def frames_to_mesh(
     cache: str | Path,
     settings: surface.Settings,
-    frames: tuple[int, int] | None = None,
+    frames: FrameSelection = None,
     force: bool = False,
 ) -> tuple[list[int], list[int]]:
-    """(to do, already meshed with the same settings) among the baked frames in the range."""
-    baked = baked_frames(cache)
-    if frames is not None:
-        first, last = frames
-        baked = [f for f in baked if first <= f <= last]
-        if not baked:
-            raise CacheError(f"{cache}: no baked frames in {first}:{last}")
-    meshed = read_manifest(cache).get("meshing", {})
-    meshed = meshed.get("frames", {}) if isinstance(meshed, dict) else {}
+    """(to do, already meshed with the same settings) among the baked frames selected."""
+    c = Cache(cache)
+    baked = frames_in(c.frames(), frames)
+    if not baked:
+        raise CacheError(f"{cache}: no baked frames in {describe_frames(frames)}")
+    meshed = c.manifest().meshed()
     sid = settings_id(settings)
     todo, skip = [], []
     for f in baked:
-        rec = meshed.get(f"{f:04d}")
+        rec = meshed.get(frame_key(f))
         done = (
             isinstance(rec, dict)
             and rec.get("settings") == sid
-            and surface_path(cache, f).is_file()
-            and mesh_path(cache, f).is_file()
+            and c.surface(f).is_file()
+            and c.mesh(f).is_file()
         )
         (skip if done and not force else todo).append(f)
     return todo, skip
@@ -158,7 +136,7 @@ def frames_to_mesh(
 
 def mesh_cache(
     cache: str | Path,
-    frames: tuple[int, int] | None = None,
+    frames: FrameSelection = None,
     voxel_size: float | None = None,
     workers: int = 1,
     force: bool = False,
@@ -166,7 +144,7 @@ def mesh_cache(
     smooth: int = 0,
     scheduler: str | None = None,
 ) -> dict:
-    """Mesh the baked frames of `cache` (all, or the inclusive range `frames`).
+    """Mesh the baked frames of `cache` (all, the inclusive range `frames` or a set of frames).
 
     voxel_size: metres (default: half the particle radius). workers: local processes, one frame
     each at a time (1: in this process). smooth: Taubin smoothing iterations on the mesh.

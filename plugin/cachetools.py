@@ -7,83 +7,60 @@ The cache layout is DESIGN.md's "Cache folder"; files are read through baker.cac
 
 from __future__ import annotations
 
-import json
+import contextlib
 import os
-import re
-import shutil
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from baker.bake import pid_alive
 from baker.cache import (
-    CacheError,
-    baked_frames,
-    frame_name,
-    mesh_path,
-    particles_path,
-    read_manifest,
-    remove_temporaries,
-    surface_path,
-    write_bytes_atomic,
-    write_manifest,
+    BOUNDARY,
+    CHECKPOINT,
+    INPUT,
+    LOCK,
+    MANIFEST,
+    MANIFEST_LOCK,
+    MESH,
+    PARTICLES,
+    PREVIEW,
+    SCENE,
+    STATS,
+    SURFACE,
+    TMP_MARK,
+    Cache,
+    FrameSelection,
+    Manifest,
+    damaged,
+    describe_frames,
+    frame_key,
+    frames_in,
 )
-
-# Folders and files a bake, meshing, export, plot or preview writes into a cache. `free` (no flag)
-# removes exactly these and keeps scene.toml, manifest.json and anything it does not know (a user's
-# own notes in the folder are not ours to delete).
-BAKE_FOLDERS = ("particles", "checkpoint")
-MESH_FOLDERS = ("mesh", "surface")
-DERIVED_FOLDERS = ("preview",)
-BAKE_FILES = ("stats.jsonl", "boundary.npz")
-DERIVED_FILES = ("stats.png",)
-KEPT_FILES = ("scene.toml", "manifest.json")
-# Names the baker may use for its "a bake is running" lock (a file holding the owner's pid).
-LOCK_NAMES = ("lock", ".lock", "bake.lock", "capilla.lock")
-
-_FRAME_IN_NAME = re.compile(r"(\d{4,})")
-_MESH_RE = re.compile(r"^fluid_(\d{4,})\.ply$")
-_VDB_RE = re.compile(r"^fluid_(\d{4,})\.vdb$")
-
+from baker.errors import CacheError
 
 # ---------------------------------------------------------------------------------------------
 # Frames
 
 
-def _frames_in(folder: Path, pattern: re.Pattern) -> list[int]:
-    if not folder.is_dir():
-        return []
-    out = []
-    for p in folder.iterdir():
-        m = pattern.match(p.name)
-        if m:
-            out.append(int(m.group(1)))
-    return sorted(out)
-
-
 def meshed_frames(cache: str | Path) -> list[int]:
     """Frames with a surface mesh (mesh/fluid_####.ply), ascending."""
-    return _frames_in(Path(cache) / "mesh", _MESH_RE)
+    return Cache(cache).frames(MESH)
 
 
 def surface_frames(cache: str | Path) -> list[int]:
     """Frames with a level set (surface/fluid_####.vdb), ascending."""
-    return _frames_in(Path(cache) / "surface", _VDB_RE)
+    return Cache(cache).frames(SURFACE)
 
 
-def select_frames(cache: str | Path, frames: tuple[int, int] | None) -> list[int]:
-    """Baked frames within `frames` (inclusive; None: all). Raises CacheError when none are."""
-    baked = baked_frames(cache)
+def select_frames(cache: str | Path, frames: FrameSelection) -> list[int]:
+    """Baked frames that `frames` selects (a (first, last) range inclusive, a set of frames, or
+    None: all). Raises CacheError when none are."""
+    baked = Cache(cache).frames(PARTICLES)
     if not baked:
         raise CacheError(f"{cache}: no baked frames (particles/ is empty)")
-    if frames is None:
-        return baked
-    first, last = frames
-    chosen = [f for f in baked if first <= f <= last]
+    chosen = frames_in(baked, frames)
     if not chosen:
         raise CacheError(
-            f"{cache}: no baked frames in {first}:{last} (baked: {format_ranges(baked)})"
+            f"{cache}: no baked frames in {describe_frames(frames)} (baked: {format_ranges(baked)})"
         )
     return chosen
 
@@ -104,15 +81,6 @@ def format_ranges(frames: list[int]) -> str:
     return ", ".join(parts)
 
 
-def frame_time_s(manifest: dict, frame: int) -> float:
-    """Simulated time of an output frame, t = (frame - first) / fps, as the scene defines it."""
-    stats = manifest.get("frame_stats", {}).get(f"{frame:04d}")
-    if isinstance(stats, dict) and "time" in stats:
-        return float(stats["time"])
-    first = int(manifest.get("frames", [frame])[0])
-    return (frame - first) / float(manifest.get("fps", 24.0))
-
-
 # ---------------------------------------------------------------------------------------------
 # Geometry readers
 
@@ -122,13 +90,15 @@ def read_surface_mesh(cache: str | Path, frame: int) -> dict[str, np.ndarray]:
     m/s (zeros when the file has no vx vy vz)."""
     import trimesh
 
-    path = mesh_path(cache, frame)
+    path = Cache(cache).mesh(frame)
     if not path.is_file():
         raise CacheError(f"{path}: frame {frame} is not meshed")
     try:
         mesh = trimesh.load(path, process=False, force="mesh")
     except Exception as e:  # noqa: BLE001 - any parser failure is a bad file for the user
-        raise CacheError(f"{path}: unreadable mesh: {e}") from None
+        raise damaged(path, "mesh", e) from None
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise damaged(path, "mesh", "no triangle mesh in it")
     vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float32).reshape(-1, 3)
     faces = np.ascontiguousarray(mesh.faces, dtype=np.int32).reshape(-1, 3)
     velocity = np.zeros_like(vertices)
@@ -164,7 +134,7 @@ def box_mesh(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     return corners, np.array(faces, dtype=np.int32)
 
 
-def colliders(cache: str | Path, manifest: dict | None = None) -> list[dict]:
+def colliders(cache: str | Path, manifest: Manifest | dict | None = None) -> list[dict]:
     """The scene's boundaries as meshes: [{"name", "vertices" (V,3) float32, "faces" (F,3) int32,
     "inside" bool, "shape"}]. Boxes become 8-vertex boxes; mesh paths are used as the resolved
     scene gives them (absolute), relative ones are taken relative to the cache folder (where the
@@ -172,9 +142,12 @@ def colliders(cache: str | Path, manifest: dict | None = None) -> list[dict]:
     "skipped", since colliders are context, not the product."""
     import trimesh
 
-    cache = Path(cache)
-    manifest = read_manifest(cache) if manifest is None else manifest
-    scene = manifest.get("scene") or {}
+    c = Cache(cache)
+    if manifest is None:
+        manifest = c.manifest()
+    elif isinstance(manifest, dict):
+        manifest = Manifest.from_json(manifest, c.manifest_path)
+    scene = manifest.scene
     out: list[dict] = []
     for i, b in enumerate(scene.get("boundary") or []):
         name = str(b.get("name") or f"boundary_{i}")
@@ -184,7 +157,7 @@ def colliders(cache: str | Path, manifest: dict | None = None) -> list[dict]:
             v, f = box_mesh(b["min"], b["max"])
         elif shape == "mesh":
             path = Path(b["path"])
-            path = path if path.is_absolute() else cache / path
+            path = path if path.is_absolute() else c.root / path
             try:
                 m = trimesh.load(path, process=False, force="mesh")
                 v = np.ascontiguousarray(m.vertices, dtype=np.float32).reshape(-1, 3)
@@ -203,110 +176,99 @@ def colliders(cache: str | Path, manifest: dict | None = None) -> list[dict]:
 # info
 
 
-def _npz_count(path: Path) -> int:
-    """Particle count of a frame from the .npy header inside the zip, without reading the data."""
-    try:
-        with zipfile.ZipFile(path) as z, z.open("id.npy") as f:
-            version = np.lib.format.read_magic(f)
-            shape, _, _ = np.lib.format._read_array_header(f, version)
-            return int(shape[0])
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
-        raise CacheError(f"{path}: unreadable particle file: {e}") from None
-
-
 def _folder_bytes(path: Path) -> int:
     if path.is_file():
         return path.stat().st_size
     total = 0
     for root, _, files in os.walk(path):
         for name in files:
-            try:
+            with contextlib.suppress(FileNotFoundError):  # a writer's temporary, renamed away
                 total += os.lstat(os.path.join(root, name)).st_size
-            except OSError:
-                pass
     return total
 
 
-def _export_record(cache: Path, manifest: dict) -> dict | None:
-    rec = manifest.get("export")
-    if not isinstance(rec, dict) or "usd" not in rec:
+def _export_record(c: Cache, m: Manifest) -> dict | None:
+    rec = m.export
+    if not isinstance(rec, dict) or not isinstance(rec.get("usd"), str):
         return None
     usd = Path(rec["usd"])
-    usd = usd if usd.is_absolute() else cache / usd
+    usd = usd if usd.is_absolute() else c.root / usd
     return {**rec, "exists": usd.is_file()}
 
 
+def _weighted_mean(records: list[dict], key: str) -> float | None:
+    """Mean over steps, not over frames: a frame of 40 small steps weighs more than one of 4."""
+    rows = [s for s in records if s.get(key) is not None and s.get("steps")]
+    w = sum(int(s["steps"]) for s in rows)
+    return sum(float(s[key]) * int(s["steps"]) for s in rows) / w if w else None
+
+
 def info(cache: str | Path) -> dict:
-    """What a cache holds, as a JSON-ready dict: scene, frames baked / meshed / exported, particle
-    counts, dt range, mean solver iterations, bake wall time, disk bytes by folder, and
-    `problems` (disagreements between the manifest and the files on disk)."""
-    cache = Path(cache)
-    manifest = read_manifest(cache)
-    baked = baked_frames(cache)
-    meshed = meshed_frames(cache)
-    surfaced = surface_frames(cache)
-    stats = manifest.get("frame_stats") or {}
+    """What a cache holds, as a JSON-ready dict: scene, frames baked / missing / meshed /
+    exported, particle counts, dt range, mean solver iterations, bake wall time, disk bytes by
+    folder, and `problems` (disagreements between the manifest and the files on disk)."""
+    c = Cache(cache)
+    m = c.manifest()
+    baked = c.frames(PARTICLES)
+    meshed = c.frames(MESH)
+    surfaced = c.frames(SURFACE)
+    stats = m.frame_stats
     problems: list[str] = []
 
     counts: dict[str, int] = {}
     for f in baked:
-        s = stats.get(f"{f:04d}")
-        if isinstance(s, dict) and "particles" in s:
-            counts[f"{f:04d}"] = int(s["particles"])
+        s = stats.get(frame_key(f))
+        if s is not None and isinstance(s.get("particles"), int):
+            counts[frame_key(f)] = s["particles"]
         else:
             problems.append(f"frame {f}: particle file without a manifest entry")
-            counts[f"{f:04d}"] = _npz_count(particles_path(cache, f))
+            counts[frame_key(f)] = c.frame_count(f)
+    baked_set = set(baked)
     for key in stats:
-        if key.isdigit() and int(key) not in set(baked):
+        if int(key) not in baked_set:
             problems.append(f"frame {int(key)}: manifest entry without a particle file")
+    recorded = sorted(int(k) for k in m.meshing.get("frames", {}))
+    both = sorted(set(meshed) & set(surfaced))
+    if recorded != both:
+        problems.append(
+            f"meshing record ({format_ranges(recorded)}) differs from the meshed files on disk "
+            f"({format_ranges(both)}); `capilla mesh` re-meshes the difference"
+        )
 
-    on_disk = [stats[f"{f:04d}"] for f in baked if isinstance(stats.get(f"{f:04d}"), dict)]
-    steps = sum(int(s.get("steps", 0)) for s in on_disk)
+    on_disk = [stats[frame_key(f)] for f in baked if frame_key(f) in stats]
     dt_mins = [float(s["dt_min"]) for s in on_disk if s.get("dt_min") is not None]
     dt_maxs = [float(s["dt_max"]) for s in on_disk if s.get("dt_max") is not None]
-    # Means over steps, not over frames: a frame of 40 small steps weighs more than one of 4.
-    weighted = [s for s in on_disk if s.get("mean_iterations") is not None and s.get("steps")]
-    w = sum(int(s["steps"]) for s in weighted)
-    mean_iter = (
-        sum(float(s["mean_iterations"]) * int(s["steps"]) for s in weighted) / w if w else None
-    )
-    weighted = [s for s in on_disk if s.get("mean_density_error") is not None and s.get("steps")]
-    w = sum(int(s["steps"]) for s in weighted)
-    mean_err = (
-        sum(float(s["mean_density_error"]) * int(s["steps"]) for s in weighted) / w if w else None
-    )
-    frame_wall = sum(float(s.get("wall_s", 0.0)) for s in on_disk)
 
-    meshing = manifest.get("meshing") if isinstance(manifest.get("meshing"), dict) else {}
-    exported = _export_record(cache, manifest)
+    exported = _export_record(c, m)
     if exported is not None and not exported["exists"]:
         problems.append(f"export {exported['usd']}: recorded in the manifest but missing")
 
     disk: dict[str, int] = {}
-    for name in BAKE_FOLDERS + MESH_FOLDERS + DERIVED_FOLDERS:
-        if (cache / name).exists():
-            disk[name] = _folder_bytes(cache / name)
+    for name in (PARTICLES, CHECKPOINT, MESH, SURFACE, PREVIEW, INPUT):
+        if (c.root / name).exists():
+            disk[name] = _folder_bytes(c.root / name)
     counted = set(disk)
-    disk["other"] = sum(_folder_bytes(p) for p in cache.iterdir() if p.name not in counted)
+    disk["other"] = sum(_folder_bytes(p) for p in c.root.iterdir() if p.name not in counted)
     disk["total"] = sum(disk.values())
 
-    first_last = manifest.get("frames") or [None, None]
+    first, last = m.frames
     values = list(counts.values())
+    ex_frames = exported.get("frames") if exported else None
     return {
-        "cache": str(cache),
-        "scene_name": manifest.get("scene_name")
-        or (manifest.get("scene") or {}).get("scene", {}).get("name"),
-        "scene_sha256": manifest.get("scene_sha256"),
-        "fps": manifest.get("fps"),
-        "frame_range": list(first_last),
-        "particle_radius_m": manifest.get("particle_radius"),
-        "complete": bool(manifest.get("complete", False)),
+        "cache": str(c.root),
+        "scene_name": m.scene_name or (m.scene.get("scene") or {}).get("name"),
+        "scene_sha256": m.scene_sha256,
+        "fps": m.fps,
+        "frame_range": [first, last],
+        "particle_radius_m": m.particle_radius,
+        "complete": m.complete,
         "frames": {
             "baked": baked,
+            "missing": [f for f in range(first, last + 1) if f not in baked_set],
             "meshed": meshed,
             "surface": surfaced,
-            "exported": list(range(exported["frames"][0], exported["frames"][1] + 1))
-            if exported and exported.get("frames")
+            "exported": list(range(ex_frames[0], ex_frames[1] + 1))
+            if isinstance(ex_frames, list) and len(ex_frames) == 2
             else [],
         },
         "particles": {
@@ -315,15 +277,20 @@ def info(cache: str | Path) -> dict:
             "max": max(values) if values else None,
             "last": values[-1] if values else None,
         },
-        "steps": steps,
+        "steps": sum(int(s.get("steps", 0)) for s in on_disk),
         "dt_s": {
             "min": min(dt_mins) if dt_mins else None,
             "max": max(dt_maxs) if dt_maxs else None,
         },
-        "mean_iterations": mean_iter,
-        "mean_density_error": mean_err,
-        "bake_wall_s": manifest.get("wall_s", frame_wall),
-        "meshing": {k: v for k, v in meshing.items() if k != "frames"},
+        "mean_iterations": _weighted_mean(on_disk, "mean_iterations"),
+        "mean_density_error": _weighted_mean(on_disk, "mean_density_error"),
+        # Particles the collision safety net moved back out of a boundary (baker/solver.py),
+        # summed over steps; None for caches baked before it was counted.
+        "kept_out": sum(int(s["kept_out"]) for s in on_disk if s.get("kept_out") is not None)
+        if any(s.get("kept_out") is not None for s in on_disk)
+        else None,
+        "bake_wall_s": m.wall_s,
+        "meshing": {k: v for k, v in m.meshing.items() if k != "frames"},
         "export": exported,
         "disk_bytes": disk,
         "problems": problems,
@@ -346,7 +313,7 @@ def format_info(d: dict) -> str:
 
     fr = d["frames"]
     rng = d["frame_range"]
-    n_frames = rng[1] - rng[0] + 1 if None not in rng else None
+    n_frames = rng[1] - rng[0] + 1
     p = d["particles"]
     err = d["mean_density_error"]
     err_pct = None if err is None else 100 * err
@@ -356,6 +323,10 @@ def format_info(d: dict) -> str:
         f"r = {num(d['particle_radius_m'], 'g')} m)",
         f"baked      {len(fr['baked'])}/{n_frames} frames: {format_ranges(fr['baked'])}"
         + ("   complete" if d["complete"] else ""),
+    ]
+    if fr["missing"]:
+        lines.append(f"missing    {len(fr['missing'])} frames: {format_ranges(fr['missing'])}")
+    lines += [
         f"meshed     {len(fr['meshed'])} frames: {format_ranges(fr['meshed'])}"
         + (f"   (voxel {d['meshing']['voxel_size']:g} m)" if "voxel_size" in d["meshing"] else ""),
         f"exported   {format_ranges(fr['exported'])}"
@@ -365,6 +336,8 @@ def format_info(d: dict) -> str:
         f"steps      {d['steps']}, dt {num(d['dt_s']['min'], '.3g')} to "
         f"{num(d['dt_s']['max'], '.3g')} s, mean iterations {num(d['mean_iterations'], '.1f')}, "
         f"mean density error {num(err_pct, '.3f')} %",
+        f"walls      the safety net moved {num(d['kept_out'], 'd')} particles back out "
+        "(summed over steps; the pressure solve should leave it nothing)",
         f"bake time  {num(d['bake_wall_s'], '.1f')} s",
         "disk       "
         + ", ".join(f"{k} {_human_bytes(v)}" for k, v in d["disk_bytes"].items() if k != "total")
@@ -378,61 +351,25 @@ def format_info(d: dict) -> str:
 # ---------------------------------------------------------------------------------------------
 # free
 
-
-def _check_not_baking(cache: Path) -> None:
-    for name in LOCK_NAMES:
-        lock = cache / name
-        if not lock.is_file():
-            continue
-        text = lock.read_text(errors="replace").strip()
-        m = re.search(r"\d+", text)
-        if m and int(m.group(0)) != os.getpid() and pid_alive(int(m.group(0))):
-            raise CacheError(
-                f"{lock}: the cache is being baked by process {m.group(0)}; stop it before freeing"
-            )
+# What each part of the format is, for free: kept by every free but --all, the bake's products,
+# the meshing stage's, and what is derived from frames (previews, the plot, USD exports, and
+# writers' temporaries), which goes whenever frames go.
+_KEPT = (MANIFEST, SCENE, INPUT, LOCK, MANIFEST_LOCK)
+_BAKED = (PARTICLES, CHECKPOINT, BOUNDARY, STATS)
+_MESHED = (MESH, SURFACE)
 
 
-def _remove(path: Path, removed: list[str], cache: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    elif path.exists() or path.is_symlink():
-        path.unlink()
-    else:
-        return
-    removed.append(str(path.relative_to(cache)))
-
-
-def _inside(path: Path, folder: Path) -> bool:
-    try:
-        path.resolve().relative_to(folder.resolve())
-        return True
-    except ValueError:
-        return False
-
-
-def _remove_export(cache: Path, manifest: dict, removed: list[str]) -> None:
-    """An export is derived from the frames: when any of them goes, the stage would show frames
-    that are gone (or point at VDBs that are), so it goes too. Files outside the cache are the
-    user's and stay; the record goes either way."""
-    rec = manifest.pop("export", None)
-    paths = []
-    if isinstance(rec, dict):
-        for key in ("usd", "layers_folder", "topology", "clip_manifest"):
-            if rec.get(key):
-                p = Path(rec[key])
-                paths.append(p if p.is_absolute() else cache / p)
-    # The manifest records the latest export only; the default stage of an earlier one is ours
-    # too (export's default name, with its clip layers, topology and clip manifest).
-    for ext in (".usdc", ".usda", ".usd"):
-        paths += [
-            cache / f"fluid{ext}",
-            cache / f"fluid.topology{ext}",
-            cache / f"fluid.manifest{ext}",
-        ]
-    paths.append(cache / "fluid_frames")
-    for p in paths:
-        if _inside(p, cache) and p.resolve() != cache.resolve():
-            _remove(p, removed, cache)
+def _part(c: Cache, p: Path) -> str:
+    top = p.relative_to(c.root).parts[0]
+    if TMP_MARK in p.name:
+        return "derived"
+    if top in _KEPT:
+        return "kept"
+    if top in _BAKED:
+        return "baked"
+    if top in _MESHED:
+        return "meshed"
+    return "derived"
 
 
 def free(
@@ -442,134 +379,119 @@ def free(
     from_frame: int | None = None,
     meshes: bool = False,
 ) -> dict:
-    """Remove what is asked and keep the manifest true. Returns {"removed": [relative paths],
-    "frames_left": [...], "freed_bytes": n}.
+    """Remove what is asked, only ever files the cache format owns (Cache.owned), and keep the
+    manifest true. Returns {"removed": [relative paths], "kept": [relative paths of files that
+    are not the cache's, left in place], "folder_removed": bool, "everything": bool,
+    "frames_left": [...],
+    "freed_bytes": n}.
 
-    - no flag: every bake product (particles, checkpoints, stats, boundary samples, meshes, level
-      sets, export, previews, plot); scene.toml and manifest.json stay, so the cache can be baked
-      again from its own scene copy.
-    - `from_frame=N`: frames N and later (particles, meshes, level sets, checkpoints, stats
-      lines), so `bake --resume` continues from frame N - 1.
+    - no flag: every bake product (particles, checkpoint, stats, boundary samples, meshes, level
+      sets, export, previews, plot); scene.toml, input/ and manifest.json stay, so the cache can
+      be baked again from its own scene copy.
+    - `from_frame=N`: frames N and later (particles, meshes, level sets, a checkpoint past N,
+      stats lines), so `bake --resume` continues from frame N - 1.
     - `meshes=True`: mesh/, surface/ and the "meshing" record; particles stay.
-    - `everything=True`: the whole cache folder, scene copy and manifest included.
-    Any of these also removes the USD export, which would show frames that are gone.
+    - `everything=True`: every file of the cache, then the folder itself if nothing else is in
+      it.
+    Any of these also removes previews, the plot and the USD export, which show frames.
     """
-    cache = Path(cache)
-    manifest = read_manifest(cache)  # refuses folders that are not capilla caches
+    c = Cache(cache)
+    m = c.manifest()  # refuses folders that are not capilla caches
     if sum([everything, from_frame is not None, meshes]) > 1:
         raise CacheError("free: choose one of everything (--all), from_frame, meshes")
-    _check_not_baking(cache)
-    before = _folder_bytes(cache)
-    removed: list[str] = []
+    c.check_not_baking("freeing")
+    before = _folder_bytes(c.root)
+    owned = c.owned(m)
+    notes: list[str] = []
 
     if everything:
-        shutil.rmtree(cache)
-        return {"removed": ["."], "frames_left": [], "freed_bytes": before}
-
-    remove_temporaries(cache)
-    _remove_export(cache, manifest, removed)
-    for name in DERIVED_FOLDERS + DERIVED_FILES:
-        _remove(cache / name, removed, cache)
-
-    if meshes:
-        for name in MESH_FOLDERS:
-            _remove(cache / name, removed, cache)
-        manifest.pop("meshing", None)
-    elif from_frame is not None:
-        _free_from_frame(cache, manifest, int(from_frame), removed)
+        targets = owned
     else:
-        for name in BAKE_FOLDERS + MESH_FOLDERS + BAKE_FILES:
-            _remove(cache / name, removed, cache)
-        manifest["frame_stats"] = {}
-        manifest.pop("meshing", None)
-        manifest["complete"] = False
-        manifest["wall_s"] = 0.0
+        parts = {"derived"} | ({"meshed"} if meshes else set())
+        if from_frame is None and not meshes:
+            parts |= {"baked", "meshed"}
+        targets = [p for p in owned if _part(c, p) in parts]
+        if from_frame is not None:
+            targets += _past_frame(c, owned, int(from_frame), notes)
 
-    write_manifest(cache, manifest)
+    removed = c.remove(targets) + notes
+    folder_removed = not c.root.exists()
+    if not everything:
+        with c.update_manifest() as m:
+            m.export = None
+            if meshes:
+                m.meshing = {}
+            elif from_frame is not None:
+                _forget_from(m, int(from_frame))
+            else:
+                m.frame_stats, m.meshing = {}, {}
+                m.complete, m.wall_s, m.removed_particles = False, 0.0, 0
     return {
         "removed": removed,
-        "frames_left": baked_frames(cache),
-        "freed_bytes": before - _folder_bytes(cache),
+        "kept": [] if folder_removed else c.foreign(None if everything else m),
+        "folder_removed": folder_removed,
+        "everything": everything,
+        "frames_left": c.frames(PARTICLES),
+        "freed_bytes": before - (0 if folder_removed else _folder_bytes(c.root)),
     }
 
 
-def _checkpoint_next_frame(path: Path) -> int | None:
-    """The frame a checkpoint resumes with (its meta's next_frame), None if it has none."""
-    if path.suffix != ".npz":
-        return None
+def format_free(cache: str | Path, result: dict) -> str:
+    """free()'s result as what a person reads: what went, what stayed and why."""
+    mib = result["freed_bytes"] / 2**20
+    if result["folder_removed"]:
+        return f"removed {cache} ({mib:.1f} MiB)"
+    kept = result["kept"]
+    shown = ", ".join(kept[:10]) + (f" and {len(kept) - 10} more" if len(kept) > 10 else "")
+    if result["everything"]:
+        return (
+            f"removed the cache's files from {cache} ({mib:.1f} MiB); the folder stays, holding "
+            f"{len(kept)} file(s) that capilla did not write: {shown}"
+        )
+    text = (
+        f"freed {mib:.1f} MiB in {cache}: {len(result['removed'])} items; "
+        f"baked frames left: {format_ranges(result['frames_left'])}"
+    )
+    if kept:
+        text += f"\nkept {len(kept)} file(s) that capilla did not write: {shown}"
+    return text
+
+
+def _past_frame(c: Cache, owned: list[Path], first_removed: int, notes: list[str]) -> list[Path]:
+    """Frame files of frames >= first_removed, the checkpoint if it resumes past them (or cannot
+    be read), and the stats lines of those frames (truncated here, listed in `notes`)."""
+    out = []
+    for folder in (PARTICLES, MESH, SURFACE):
+        out += [c.frame_path(folder, f) for f in c.frames(folder) if f >= first_removed]
     try:
-        with np.load(path) as data:
-            if "meta" not in data.files:
-                return None
-            return int(json.loads(str(data["meta"]))["next_frame"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
+        next_frame = c.checkpoint_next_frame()
+    except CacheError:
+        next_frame = first_removed + 1  # a damaged checkpoint resumes nothing
+    # A checkpoint past frame N would let a resume skip the frames just removed.
+    if next_frame is not None and next_frame > first_removed and c.checkpoint_path in owned:
+        out.append(c.checkpoint_path)
+    dropped = c.truncate_stats(first_removed)
+    if dropped:
+        notes.append(f"{STATS} ({dropped} lines)")
+    return out
 
 
-def _free_from_frame(cache: Path, manifest: dict, first_removed: int, removed: list[str]) -> None:
-    for f in baked_frames(cache):
-        if f >= first_removed:
-            _remove(particles_path(cache, f), removed, cache)
-    for f in meshed_frames(cache):
-        if f >= first_removed:
-            _remove(mesh_path(cache, f), removed, cache)
-    for f in surface_frames(cache):
-        if f >= first_removed:
-            _remove(surface_path(cache, f), removed, cache)
-    # A checkpoint past frame N would let a resume skip the frames just removed: the baker's
-    # checkpoint/state.npz says in its meta which frame it continues with; other files are
-    # judged by a frame number (4+ digits) in their name.
-    ckpt = cache / "checkpoint"
-    if ckpt.is_dir():
-        for p in sorted(ckpt.rglob("*")):
-            if not p.is_file():
-                continue
-            next_frame = _checkpoint_next_frame(p)
-            if next_frame is None:
-                m = _FRAME_IN_NAME.search(p.name)
-                next_frame = int(m.group(1)) + 1 if m else None
-            if next_frame is not None and next_frame > first_removed:
-                _remove(p, removed, cache)
-    stats_file = cache / "stats.jsonl"
-    if stats_file.is_file():
-        kept = []
-        dropped = 0
-        for line in stats_file.read_text(encoding="utf-8").splitlines():
-            try:
-                frame = int(json.loads(line).get("frame", -1))
-            except (ValueError, AttributeError):
-                continue  # a torn last line from a killed bake: not a step to keep
-            if frame >= first_removed:
-                dropped += 1
-            else:
-                kept.append(line)
-        if dropped:
-            write_bytes_atomic(stats_file, ("\n".join(kept) + ("\n" if kept else "")).encode())
-            removed.append(f"stats.jsonl ({dropped} lines)")
-    stats = manifest.get("frame_stats") or {}
-    manifest["frame_stats"] = {
-        k: v for k, v in stats.items() if not (k.isdigit() and int(k) >= first_removed)
-    }
-    meshing = manifest.get("meshing")
-    if isinstance(meshing, dict) and isinstance(meshing.get("frames"), dict):
-        meshing["frames"] = {
-            k: v
-            for k, v in meshing["frames"].items()
-            if not (k.isdigit() and int(k) >= first_removed)
-        }
-    last = (manifest.get("frames") or [None, None])[1]
-    if last is None or first_removed <= int(last):
-        manifest["complete"] = False
+def _forget_from(m: Manifest, first_removed: int) -> None:
+    m.frame_stats = {k: v for k, v in m.frame_stats.items() if int(k) < first_removed}
+    if "frames" in m.meshing:
+        m.meshing["frames"] = {k: v for k, v in m.meshed().items() if int(k) < first_removed}
+    if first_removed <= m.frames[1]:
+        m.complete = False
     # The bake's wall time now counts only the frames that are left.
-    manifest["wall_s"] = sum(float(v.get("wall_s", 0.0)) for v in manifest["frame_stats"].values())
+    m.wall_s = sum(float(v.get("wall_s", 0.0)) for v in m.frame_stats.values())
 
 
 __all__ = [
     "box_mesh",
     "colliders",
+    "format_free",
     "format_info",
     "format_ranges",
-    "frame_name",
     "free",
     "info",
     "meshed_frames",

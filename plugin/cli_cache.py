@@ -78,7 +78,7 @@ def _run_info(args: argparse.Namespace) -> int:
 
 
 def _run_free(args: argparse.Namespace) -> int:
-    from plugin.cachetools import format_ranges, free
+    from plugin.cachetools import format_free, free
 
     if not (args.all or args.meshes or args.from_frame is not None):
         raise UsageError(
@@ -89,14 +89,7 @@ def _run_free(args: argparse.Namespace) -> int:
         raise UsageError(f"--from-frame {args.from_frame}: frame numbers are not negative")
     cache = _cache(args.cache)
     result = free(cache, everything=args.all, from_frame=args.from_frame, meshes=args.meshes)
-    mib = result["freed_bytes"] / 2**20
-    if args.all:
-        print(f"removed {cache} ({mib:.1f} MiB)")
-    else:
-        print(
-            f"freed {mib:.1f} MiB in {cache}: {len(result['removed'])} items; "
-            f"baked frames left: {format_ranges(result['frames_left'])}"
-        )
+    print(format_free(cache, result))
     return 0
 
 

@@ -5,42 +5,32 @@ frames marked - drawn from stats.jsonl (one line per step)."""
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 
 import numpy as np
 
-from baker.cache import CacheError, read_manifest, write_bytes_atomic
-from plugin.cachetools import frame_time_s
+from baker.cache import Cache, atomic_write
+from baker.errors import CacheError
 
 DPI = 100
+STAT_KEYS = ("frame", "t", "dt", "iterations", "density_error", "v_max", "a_max", "n")
 
 
 def read_stats(cache: str | Path) -> dict[str, np.ndarray]:
     """stats.jsonl as arrays: frame, t (s), dt (s), iterations, density_error (fraction), v_max
-    (m/s), a_max (m/s^2), n. A torn last line (killed bake) is skipped."""
-    path = Path(cache) / "stats.jsonl"
-    keys = ("frame", "t", "dt", "iterations", "density_error", "v_max", "a_max", "n")
-    rows: dict[str, list] = {k: [] for k in keys}
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise CacheError(f"{path}: no step statistics (the cache has no baked steps)") from None
-    for number, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            d = json.loads(line)
-        except ValueError:
-            if number == len(lines):
-                continue
-            raise CacheError(f"{path}:{number}: not a JSON line") from None
-        for k in keys:
-            v = d.get(k)
-            rows[k].append(np.nan if v is None else float(v))
-    if not rows["t"]:
-        raise CacheError(f"{path}: no steps recorded")
-    return {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
+    (m/s), a_max (m/s^2), n; a key a step lacks is NaN."""
+    c = Cache(cache)
+    if not c.stats_path.is_file():
+        raise CacheError(f"{c.stats_path}: no step statistics (the cache has no baked steps)")
+    steps = c.read_stats()
+    if not steps:
+        raise CacheError(f"{c.stats_path}: no steps recorded")
+
+    def value(d: dict, k: str) -> float:
+        v = d.get(k)
+        return float(v) if isinstance(v, int | float) else np.nan
+
+    return {k: np.array([value(d, k) for d in steps], dtype=np.float64) for k in STAT_KEYS}
 
 
 def _figure(size: tuple[int, int]):
@@ -57,7 +47,7 @@ def save_png(fig, path: Path) -> Path:
     """Render to memory and write atomically (a half-written PNG is never left behind)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI)
-    write_bytes_atomic(path, buf.getvalue())
+    atomic_write(path, buf.getvalue())
     return path
 
 
@@ -66,14 +56,14 @@ def plot(
 ) -> Path:
     """Write the statistics figure of `cache` as a PNG of `size` (width, height) pixels to
     `output` (default CACHE/stats.png); returns its path."""
-    cache = Path(cache)
-    manifest = read_manifest(cache)
-    s = read_stats(cache)
-    out = cache / "stats.png" if output is None else Path(output)
+    c = Cache(cache)
+    manifest = c.manifest()
+    s = read_stats(c.root)
+    out = c.plot_path if output is None else Path(output)
     order = np.argsort(s["t"], kind="stable")
     s = {k: v[order] for k, v in s.items()}
     t = s["t"]
-    scene = manifest.get("scene") or {}
+    scene = manifest.scene
     solver = scene.get("solver") or {}
     time_step = scene.get("time_step") or {}
     tol = solver.get("max_density_error")
@@ -120,10 +110,10 @@ def plot(
     # Frame boundaries: thin lines at each output frame's time; with many frames, every k-th is
     # drawn so the lines stay readable, and the top axis names the frames.
     frames_done = sorted({int(f) for f in s["frame"][np.isfinite(s["frame"])]})
-    first = int((manifest.get("frames") or [1])[0])
+    first = manifest.frames[0]
     frame_list = sorted(set([first] + frames_done))
     step = max(1, int(np.ceil(len(frame_list) / 60)))
-    marks = [(f, frame_time_s(manifest, f)) for f in frame_list[::step]]
+    marks = [(f, manifest.frame_time(f)) for f in frame_list[::step]]
     for a in axes:
         for _, tf in marks:
             a.axvline(tf, color="0.82", lw=0.6, zorder=0)
@@ -141,10 +131,8 @@ def plot(
     top.set_xlabel("frame", fontsize=9)
 
     steps = len(t)
-    wall = manifest.get("wall_s")
-    title = (
-        f"{manifest.get('scene_name', cache.name)}: {steps} steps over {len(frames_done)} frames"
-    )
+    wall = manifest.wall_s
+    title = f"{manifest.scene_name or c.root.name}: {steps} steps over {len(frames_done)} frames"
     title += f", dt {np.nanmin(s['dt']) * 1e3:.3g} to {np.nanmax(s['dt']) * 1e3:.3g} ms"
     title += f", mean {np.nanmean(s['iterations']):.1f} iterations"
     if wall:

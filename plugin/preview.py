@@ -16,16 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from baker.cache import CacheError, read_frame, read_manifest, write_bytes_atomic
-from plugin.cachetools import (
-    box_mesh,
-    colliders,
-    frame_time_s,
-    meshed_frames,
-    read_surface_mesh,
-    select_frames,
-)
+from baker.cache import MESH, Cache, atomic_write, frame_name
+from baker.errors import CacheError
+from plugin.cachetools import box_mesh, colliders, read_surface_mesh, select_frames
 from plugin.errors import UsageError
+from plugin.frames import frame_path, has_frame_pattern
 from plugin.plot import DPI
 
 FLUID_RGB = np.array([0.16, 0.45, 0.82])
@@ -416,7 +411,7 @@ def _save_supersampled(fig, path: Path, size: tuple[int, int]) -> Path:
     rgba = rgba[: h * k, : w * k].reshape(h, k, w, k, 4).mean(axis=(1, 3))
     buf = io.BytesIO()
     imsave(buf, np.clip(rgba + 0.5, 0, 255).astype(np.uint8), format="png")
-    write_bytes_atomic(path, buf.getvalue())
+    atomic_write(path, buf.getvalue())
     return path
 
 
@@ -490,31 +485,37 @@ def _overlay(fig, ax, labels: dict, fluid: dict, speed_max: float) -> None:
 # Command
 
 
-def _fluid_for(cache: Path, frame: int, show: str, meshed: set[int]) -> dict:
-    p = read_frame(cache, frame)
+def _fluid_for(cache: Cache, frame: int, show: str, meshed: set[int]) -> dict:
+    p = cache.read_frame(frame)
     pos = np.asarray(p["position"], dtype=np.float64).reshape(-1, 3)
     speed = np.linalg.norm(np.asarray(p["velocity"], dtype=np.float64).reshape(-1, 3), axis=1)
     mode = "surface" if (show == "surface" or (show == "auto" and frame in meshed)) else "particles"
     out = {"mode": mode, "particles": pos, "speed": speed}
     if mode == "surface":
         if frame not in meshed:
-            raise CacheError(f"{cache}: frame {frame} is not meshed (run `capilla mesh` first)")
-        m = read_surface_mesh(cache, frame)
+            raise CacheError(
+                f"{cache.root}: frame {frame} is not meshed (run `capilla mesh` first)"
+            )
+        m = read_surface_mesh(cache.root, frame)
         out["vertices"], out["faces"] = m["vertices"], m["faces"]
     return out
 
 
-def _outputs(cache: Path, output, frames: list[int], sequence: bool) -> list[Path]:
+def _outputs(cache: Cache, output, frames: list[int], sequence: bool) -> list[Path]:
+    if output is None:
+        return [cache.preview(f) for f in frames]
+    if has_frame_pattern(output):  # shot/f_$F4.png, f_####.png, f_%04d.png
+        if Path(output).suffix.lower() != ".png":
+            raise UsageError(f"-o {output}: preview writes PNG; name the files *.png")
+        return [frame_path(output, f) for f in frames]
     if sequence:
-        folder = cache / "preview" if output is None else Path(output)
+        folder = Path(output)
         if folder.suffix.lower() == ".png":
             raise UsageError(f"-o {output}: --frames writes one PNG per frame; give a folder")
-        return [folder / f"fluid_{f:04d}.png" for f in frames]
-    if output is None:
-        return [cache / "preview" / f"fluid_{frames[0]:04d}.png"]
+        return [folder / frame_name(f, "png") for f in frames]
     out = Path(output)
     if out.is_dir() or str(output).endswith(("/", "\\")):
-        return [out / f"fluid_{frames[0]:04d}.png"]
+        return [out / frame_name(frames[0], "png")]
     if out.suffix.lower() != ".png":
         raise UsageError(f"-o {output}: preview writes PNG; name the file *.png")
     return [out]
@@ -537,22 +538,22 @@ def preview(
     "surface" or "particles". Returns the paths written."""
     from plugin.progress import Progress
 
-    cache = Path(cache)
-    manifest = read_manifest(cache)
+    cache = Cache(cache)
+    manifest = cache.manifest()
     if show not in ("auto", "surface", "particles"):
         raise UsageError(f"show {show!r}: expected auto, surface or particles")
     if frame is not None and frames is not None:
         raise UsageError("preview: give frame or frames, not both")
     sequence = frames is not None
     if frame is not None:
-        chosen = select_frames(cache, (frame, frame))
+        chosen = select_frames(cache.root, (frame, frame))
     elif frames is not None:
-        chosen = select_frames(cache, frames)
+        chosen = select_frames(cache.root, frames)
     else:
-        chosen = select_frames(cache, None)[-1:]
+        chosen = select_frames(cache.root, None)[-1:]
     paths = _outputs(cache, output, chosen, sequence)
-    radius_m = float(manifest.get("particle_radius") or 0.05)
-    meshed = set(meshed_frames(cache))
+    radius_m = manifest.particle_radius
+    meshed = set(cache.frames(MESH))
     aspect = size[0] / size[1]
 
     fluids = {}
@@ -564,7 +565,7 @@ def preview(
     for f in chosen:
         fl = fluids[f]
         if fl is None:
-            p = read_frame(cache, f)
+            p = cache.read_frame(f)
             pos = np.asarray(p["position"], np.float64)
             spd = np.linalg.norm(np.asarray(p["velocity"], np.float64), axis=1)
         else:
@@ -574,13 +575,13 @@ def preview(
     all_speed = np.concatenate(speeds) if speeds else np.zeros(0)
     speed_max = float(np.percentile(all_speed, 99)) if len(all_speed) else 1.0
     speed_max = speed_max if speed_max > 1e-6 else 1.0
-    raw_colliders = colliders(cache, manifest)
+    raw_colliders = colliders(cache.root, manifest)
     solid = [c for c in raw_colliders if "skipped" not in c]
     lo, hi = _frame_box(_fluid_bounds(pts), solid, radius_m)
     cam = Camera(lo, hi, aspect)
     tiles = _clip_colliders(solid, lo, hi)
 
-    name = manifest.get("scene_name") or cache.name
+    name = manifest.scene_name or cache.root.name
     bar = Progress(progress, len(chosen), "preview")
     try:
         for f, path in zip(chosen, paths, strict=True):
@@ -591,7 +592,7 @@ def preview(
             counts += f"  ·  r = {radius_m * 1000:g} mm"
             labels = {
                 "title": str(name),
-                "time": f"frame {f}   t = {frame_time_s(manifest, f):.3f} s",
+                "time": f"frame {f}   t = {manifest.frame_time(f):.3f} s",
                 "counts": counts,
             }
             fig = _render(cam, size, fl, tiles, radius_m, labels, speed_max)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baker.cache import CacheError, read_frame, read_manifest, surface_path, write_manifest
+from baker.cache import Cache, CacheError, damaged, read_frame, read_manifest, surface_path
 from plugin.cachetools import (
     colliders,
     meshed_frames,
@@ -58,7 +58,7 @@ def _vdb_grid_names(path: Path) -> list[str]:
     try:
         return [g.name for g in vdb.readAllGridMetadata(str(path))]
     except Exception as e:  # noqa: BLE001 - the binding raises plain RuntimeError/KeyError
-        raise CacheError(f"{path}: unreadable VDB file: {e}") from None
+        raise damaged(path, "VDB file", e) from None
 
 
 def _relative_asset(target: Path, layer_dir: Path) -> str:
@@ -369,7 +369,6 @@ def export_usd(
         ):
             r = os.path.relpath(p.resolve(), cache.resolve())
             record[key] = r if inside else str(p.resolve())
-    manifest = read_manifest(cache)  # re-read: a mesher may have added frames meanwhile
-    manifest["export"] = record
-    write_manifest(cache, manifest)
+    with Cache(cache).update_manifest() as m:  # locked: a bake or a mesher may be recording
+        m.export = record
     return summary

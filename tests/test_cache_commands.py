@@ -111,7 +111,7 @@ def test_free_default_keeps_scene_and_manifest(tmp_path, capsys):
     assert "--all" in capsys.readouterr().err and baked_frames(cache) == [1, 2, 3]
     assert free(cache)["removed"]  # the library's default: every bake product
     left = sorted(p.name for p in cache.iterdir())
-    assert left == ["manifest.json", "notes.txt", "obstacle.obj", "scene.toml"]
+    assert left == [".manifest.lock", "input", "manifest.json", "notes.txt", "scene.toml"]
     manifest = read_manifest(cache)
     assert manifest["frame_stats"] == {} and manifest["complete"] is False
     assert manifest["scene"]["boundary"]  # the resolved scene stays, to bake again

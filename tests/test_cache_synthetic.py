@@ -101,12 +101,13 @@ def build_cache(
     meshed = tuple(range(1, n_frames)) if meshed is None else meshed
     obstacle = trimesh.creation.cylinder(radius=0.15, height=0.4)
     obstacle.apply_translation([0.55, 0.3, 0.2])
-    obstacle.export(folder / "obstacle.obj")
+    (folder / "input").mkdir(exist_ok=True)  # the cache's copies of the scene's meshes
+    obstacle.export(folder / "input" / "obstacle.obj")
     scene = {
         "scene": {"name": "t", "fps": FPS, "frames": [1, n_frames]},
         "fluid": {"particle_radius": RADIUS_M},
         "solver": {"max_density_error": 0.001},
-        "boundary": [BOARD, {"shape": "mesh", "name": "post", "path": "obstacle.obj"}],
+        "boundary": [BOARD, {"shape": "mesh", "name": "post", "path": "input/obstacle.obj"}],
     }
     (folder / "scene.toml").write_text('[scene]\nname = "t"\n')
     frame_stats = {}

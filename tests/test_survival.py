@@ -143,7 +143,8 @@ def resume_and_compare(scene: Path, cache: Path, reference: Path) -> str:
 def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tmp_path, target):
     cache = tmp_path / "cache"
     proc = start_bake(scene_file, cache)
-    wait_until(lambda: bake_module.checkpoint_path(cache).exists(), proc)  # written after frame 1
+    # The first checkpoint is written after frame 1.
+    wait_until(lambda: cache_io.Cache(cache).checkpoint_path.exists(), proc)
     with frozen(proc):
         # Two frames ahead: the next one may be in its write already.
         frame = cache_io.baked_frames(cache)[-1] + 2
@@ -151,11 +152,11 @@ def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tm
         final = (
             cache_io.particles_path(cache, frame)
             if target == "frame"
-            else bake_module.checkpoint_path(cache)
+            else cache_io.Cache(cache).checkpoint_path
         )
         reader, pipe_size = plant_pipe(temporary(final, proc), proc)
     try:
-        size = bake_module.checkpoint_path(reference).stat().st_size
+        size = cache_io.Cache(reference).checkpoint_path.stat().st_size
         if target == "frame":
             size = cache_io.particles_path(reference, frame).stat().st_size
         assert size > pipe_size, "the file would fit in the pipe: nothing half-written"
@@ -168,7 +169,8 @@ def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tm
     if target == "frame":
         assert done == list(range(1, frame))
     assert_cache_readable(cache, done)
-    _, next_frame, _, _ = bake_module.read_checkpoint(cache)  # the last whole checkpoint loads
+    # The last whole checkpoint loads.
+    _, next_frame, _, _ = bake_module.read_checkpoint(cache_io.Cache(cache))
     assert next_frame <= done[-1] + 1
     resume_and_compare(scene_file, cache, reference)
 
@@ -295,8 +297,9 @@ def test_checkpoint_meta_round_trips(scene_file, tmp_path):
     sim = Simulation(scene, scene_file.parent)
     sim.step(scene.frame_time(2))
     acc = bake_module.FrameAccumulator(steps=3, dt_min=1e-3, dt_max=2e-3, stuck=4)
-    bake_module.write_checkpoint(tmp_path, sim.state, 2, acc, "abc")
-    state, next_frame, acc2, sha = bake_module.read_checkpoint(tmp_path)
+    cache = cache_io.Cache(tmp_path)
+    bake_module.write_checkpoint(cache, sim.state, 2, acc, "abc")
+    state, next_frame, acc2, sha = bake_module.read_checkpoint(cache)
     assert (next_frame, sha, acc2) == (2, "abc", acc)
     for name, arr in sim.state.arrays().items():
         assert np.array_equal(getattr(state, name), arr) and getattr(state, name).dtype == arr.dtype
