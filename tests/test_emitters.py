@@ -148,3 +148,88 @@ def test_bake_emits_the_flow_at_the_nozzle_speed():
         assert sim.state.v[newest, 0].mean() == pytest.approx(1.0, rel=0.05)
     # Ids: 0 .. n-1 in emission order, none reused.
     np.testing.assert_array_equal(np.sort(sim.state.ids), np.arange(len(sim.state.ids)))
+
+
+def airborne_clusters(x, above: float, link: float) -> np.ndarray:
+    """Sizes of the connected clusters (particles within `link` chained) of the fluid above
+    height `above`, largest first."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    x = x[x[:, 2] > above]
+    if len(x) == 0:
+        return np.zeros(0, int)
+    tree = cKDTree(x)
+    _, label = connected_components(
+        tree.sparse_distance_matrix(tree, link, output_type="coo_matrix"), directed=False
+    )
+    return np.sort(np.bincount(label))[::-1]
+
+
+def drip(cohesion: float) -> list[np.ndarray]:
+    """A slow tap (radius 1.5 cm, 0.3 m/s, r = 5 mm) 0.28 m above a board with adhesion; the
+    airborne cluster sizes at every frame (10 fps) from 0.2 s to 0.8 s."""
+    from pathlib import Path
+
+    from baker.solver import Simulation
+
+    doc = {
+        "scene": {
+            "fps": 10,
+            "frames": [1, 9],
+            "domain": {"min": [-0.15, -0.15, -0.05], "max": [0.15, 0.15, 0.4]},
+        },
+        "fluid": {
+            "particle_radius": 0.005,
+            "surface_tension": {"cohesion": cohesion, "curvature": cohesion},
+            "emitter": [
+                {
+                    "shape": "disk",
+                    "center": [0.0, 0.0, 0.3],
+                    "normal": [0.0, 0.0, -1.0],
+                    "radius": 0.015,
+                    "speed": 0.3,
+                }
+            ],
+        },
+        "boundary": [
+            {
+                "name": "board",
+                "shape": "box",
+                "min": [-0.1, -0.1, 0.0],
+                "max": [0.1, 0.1, 0.02],
+                "adhesion": 0.5,
+            }
+        ],
+    }
+    scene = scene_io.validate(doc, "scene.toml")
+    sim = Simulation(scene, Path("."))
+    out = []
+    for frame in range(2, 10):
+        t = scene.frame_time(frame)
+        while sim.state.t < t:
+            sim.step(t)
+        if t >= 0.2:
+            out.append(
+                airborne_clusters(
+                    sim.state.x, 0.02 + 2 * scene.support_radius, scene.support_radius
+                )
+            )
+    return out
+
+
+@pytest.mark.slow
+def test_slow_tap_drips_with_surface_tension_and_not_without():
+    """With surface tension the layers leaving a slow tap gather into drops (clusters of two
+    layers and more, 9 particles a layer) that fall apart from each other (more than one
+    airborne cluster at every frame); without it no layer ever joins the next: the column falls
+    as separate sheets of one layer (gravity pulls each away from the next faster than the
+    0.3 m/s nozzle refills the gap). Deviation from the issue's wording: in this model the slow
+    tap without surface tension does not stream as one column; at 1 m/s both stream."""
+    layer = 9
+    wet = drip(1.0)
+    assert all(len(sizes) > 1 for sizes in wet)
+    assert sum(int(sizes[0]) >= 2 * layer for sizes in wet) >= len(wet) - 1
+    dry = drip(0.0)
+    assert all(len(sizes) > 1 for sizes in dry)
+    assert max(int(sizes[0]) for sizes in dry) <= layer + 2
