@@ -221,6 +221,7 @@ def splash(tmp_path_factory):
     return cache, result
 
 
+@pytest.mark.slow
 def test_real_frames_are_true_narrow_bands(splash):
     """Every meshed frame of a real bake passes checkLevelSet's rules, and its inactive values
     carry the right side: -background inside the liquid, +background outside."""
