@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from baker.boundary import load_mesh
+from baker.emitters import emitted_particles
 from baker.errors import SceneError
 from baker.scene import BoxBoundary, BoxSource, Scene, SphereSource
 from baker.sources import lattice_axis
@@ -41,8 +42,9 @@ def _box_count(lo, hi, spacing: float) -> int:
 
 
 def _fluid_count(scene: Scene, scene_dir: Path) -> int:
+    """The sources' particles plus all that the emitters add over the bake (none leaves)."""
     s = scene.spacing
-    n = 0
+    n = emitted_particles(scene)
     for i, src in enumerate(scene.fluid.source):
         if isinstance(src, BoxSource):
             n += _box_count(src.min, src.max, s)
@@ -61,7 +63,10 @@ def _boundary_count(scene: Scene, scene_dir: Path) -> int:
     lo, hi = np.array(scene.scene.domain.min) - h, np.array(scene.scene.domain.max) + h
     area = 0.0
     for i, b in enumerate(scene.boundary):
-        if isinstance(b, BoxBoundary):
+        if isinstance(b, BoxBoundary) and b.keyframe:  # placed or moving: counted whole
+            e = np.subtract(b.max, b.min)
+            area += 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2])
+        elif isinstance(b, BoxBoundary):
             e = np.clip(np.minimum(b.max, hi) - np.maximum(b.min, lo), 0.0, None)
             area += 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2])
         else:

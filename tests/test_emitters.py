@@ -2,6 +2,7 @@
 the steps, and the scene errors."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -233,3 +234,47 @@ def test_slow_tap_drips_with_surface_tension_and_not_without():
     dry = drip(0.0)
     assert all(len(sizes) > 1 for sizes in dry)
     assert max(int(sizes[0]) for sizes in dry) <= layer + 2
+
+
+def test_memory_estimate_counts_what_the_emitters_add():
+    from baker import memory
+
+    scene = scene_with(radius=0.15, speed=0.8)
+    est = memory.estimate(scene, Path("."))
+    assert est.fluid_particles == emitted_particles(scene) > 300
+
+
+BAD_EMITTERS = [
+    ("center = [0.0, 0.0, 5.0]", "fluid.emitter[0].center", "scene.domain"),
+    ("radius = 0.0", "fluid.emitter[0].radius", "greater than 0"),
+    ("radius = -0.1", "fluid.emitter[0].radius", "greater than 0"),
+    ("speed = 0.0", "fluid.emitter[0].speed", "greater than 0"),
+    ("end = 0.1", "fluid.emitter[0].end", "must be after start"),
+    ("normal = [0.0, 0.0, 0.0]", "fluid.emitter[0].normal", "zero length"),
+]
+
+
+@pytest.mark.parametrize("line, key, needle", BAD_EMITTERS)
+def test_bad_emitter_is_exit_2_naming_the_key(tmp_path, line, key, needle):
+    from conftest import run_capilla
+
+    emitter = {
+        "center": "center = [0.0, 0.0, 1.0]",
+        "radius": "radius = 0.1",
+        "speed": "speed = 1.0",
+        "end": "end = 0.5",
+        "normal": "normal = [0.0, 0.0, -1.0]",
+    }
+    emitter[line.split(" =")[0]] = line
+    text = (
+        "[scene]\nframes = [1, 3]\ndomain = { min = [-1.0, -1.0, 0.0], max = [1.0, 1.0, 2.0] }\n"
+        '[fluid]\nparticle_radius = 0.05\n[[fluid.emitter]]\nshape = "disk"\nstart = 0.2\n'
+        + "\n".join(emitter.values())
+        + "\n"
+    )
+    (tmp_path / "scene.toml").write_text(text)
+    res = run_capilla("bake", str(tmp_path / "scene.toml"), "--progress", "none")
+    assert res.returncode == 2, res.stderr
+    assert f"{key}:" in res.stderr and needle in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr
+    assert not (tmp_path / "cache").exists()
