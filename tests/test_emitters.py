@@ -278,3 +278,38 @@ def test_bad_emitter_is_exit_2_naming_the_key(tmp_path, line, key, needle):
     assert f"{key}:" in res.stderr and needle in res.stderr, res.stderr
     assert "Traceback" not in res.stderr
     assert not (tmp_path / "cache").exists()
+
+
+@pytest.mark.slow
+def test_tap_drip_example_bakes_at_a_coarse_size(tmp_path):
+    """examples/tap_drip at r = 5 mm for 1.2 s: every layer emitted is still there (none leaves
+    the domain), most of the water has landed on the board and the layer ids run 0..n-1."""
+    from conftest import ROOT, run_capilla
+
+    from baker.cache import Cache
+
+    cache = tmp_path / "cache"
+    res = run_capilla(
+        "bake",
+        str(ROOT / "examples/tap_drip/scene.toml"),
+        "--cache",
+        str(cache),
+        "--progress",
+        "none",
+        "--set",
+        "fluid.particle_radius=0.005",
+        "--set",
+        "scene.frames=[1, 30]",
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr
+    c = Cache(cache)
+    assert c.frames() == list(range(1, 31))
+    last = c.read_frame(30)
+    scene = scene_io.validate(c.manifest().scene)
+    nozzle = build_nozzles(scene)[0]
+    assert len(last["id"]) == len(nozzle.points) * nozzle.layers_by(scene.frame_time(30))
+    np.testing.assert_array_equal(np.sort(last["id"]), np.arange(len(last["id"])))
+    assert c.manifest().removed_particles == 0
+    on_board = last["position"][:, 2] < 0.02 + 2 * scene.support_radius
+    assert on_board.mean() > 0.5

@@ -350,3 +350,43 @@ def test_fast_thin_plate_pushes_no_fluid_through_itself():
     assert seen["move"] <= cfl_step * (1 + 1e-9)
     assert seen["inside"] == 0
     assert not seen["through"]
+
+
+@pytest.mark.slow
+def test_spoon_example_bakes_at_a_coarse_size(tmp_path):
+    """examples/spoon at r = 2.5 mm until the spoon has been dragged 6 cm: no fluid particle is
+    inside the spoon at any frame, and the pool is pushed the way the spoon goes."""
+    from conftest import ROOT, run_capilla
+
+    from baker.cache import Cache
+    from baker.motion import Motion
+
+    cache = tmp_path / "cache"
+    res = run_capilla(
+        "bake",
+        str(ROOT / "examples/spoon/scene.toml"),
+        "--cache",
+        str(cache),
+        "--progress",
+        "none",
+        "--set",
+        "fluid.particle_radius=0.0025",
+        "--set",
+        "scene.frames=[1, 17]",
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr
+    c = Cache(cache)
+    scene = scene_io.validate(c.manifest().scene)
+    spoon = scene.boundary[1]
+    motion = Motion.from_keyframes(spoon.keyframe)
+    import trimesh
+
+    mesh = trimesh.load(ROOT / "examples/spoon/spoon.obj", force="mesh")
+    drift = []
+    for frame in c.frames():
+        data = c.read_frame(frame)
+        local = motion.pose(scene.frame_time(frame)).to_local(data["position"].astype(float))
+        assert not mesh.contains(local).any(), frame
+        drift.append(float(data["velocity"][:, 0].mean()))
+    assert np.mean(drift[6:]) > 0  # dragging from t = 0.2 s
