@@ -4,8 +4,10 @@ THREADS ?= 2
 
 .PHONY: setup demo test lint format bench docs blender-venvs blender-extension _blender-ext-build test-blender
 
+# setup also compiles the Numba kernels once (seconds when they are cached already).
 setup:
 	@bash .ci/setup-env
+	@$(PY) -m baker.warmup
 
 # The demo re-bakes from scratch: it frees its own earlier cache first.
 DEMO_CACHE := examples/drop_on_board/cache

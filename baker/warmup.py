@@ -1,0 +1,68 @@
+"""Compile every Numba kernel once, so that the first bake or mesh of a fresh install does not.
+
+`make setup` runs `python -m baker.warmup`: a drop of a few hundred particles on a box with
+cohesion, curvature, adhesion and friction takes a few steps (every pass of the step, with the
+argument types a bake uses), and its particles are meshed once. The kernels are cached on disk
+(cache=True): in the package's __pycache__ folders, or where NUMBA_CACHE_DIR points when the
+package is installed read-only (README). With a warm cache this takes a few seconds.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SCENE = """
+[scene]
+name = "warmup"
+fps = 100
+frames = [1, 2]
+domain = { min = [-0.5, -0.5, -0.2], max = [0.5, 0.5, 0.8] }
+
+[fluid]
+particle_radius = 0.025
+surface_tension = { cohesion = 1.0, curvature = 1.0 }
+
+[[fluid.source]]
+shape = "sphere"
+center = [0.0, 0.0, 0.2]
+radius = 0.12
+
+[[boundary]]
+name = "floor"
+shape = "box"
+min = [-0.3, -0.3, -0.1]
+max = [0.3, 0.3, 0.0]
+adhesion = 1.0
+friction = 0.01
+"""
+
+
+def main() -> int:
+    t0 = time.perf_counter()
+    from baker import scene_io
+    from baker.solver import Simulation
+
+    with tempfile.TemporaryDirectory(prefix="capilla-warmup-") as tmp:
+        path = Path(tmp) / "scene.toml"
+        path.write_text(SCENE)
+        scene, _ = scene_io.load(path)
+        sim = Simulation(scene, path.parent)
+        for _ in range(3):
+            sim.step(0.01)
+        baked = time.perf_counter() - t0
+        from meshing import surface
+
+        settings = surface.Settings.default(scene.fluid.particle_radius)
+        surface.surface_from_particles(sim.state.x, sim.state.v, settings)
+    print(
+        f"warmup: baker kernels ready in {baked:.1f} s, meshing in "
+        f"{time.perf_counter() - t0 - baked:.1f} s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
