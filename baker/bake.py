@@ -42,6 +42,7 @@ class FrameAccumulator:
     iterations: int = 0
     density_error: float = 0.0
     stuck: int = 0  # consecutive steps at max_iterations (carried across frames)
+    kept_out: int = 0  # particles the collision safety net moved, summed over the frame's steps
     lines: list[dict] = field(default_factory=list)
 
     def add(self, frame: int, st: StepStats, max_iterations: int) -> None:
@@ -50,6 +51,7 @@ class FrameAccumulator:
         self.dt_max = max(self.dt_max, st.dt)
         self.iterations += st.iterations
         self.density_error += st.density_error
+        self.kept_out += st.kept_out
         self.stuck = self.stuck + 1 if st.iterations >= max_iterations else 0
         self.lines.append({"frame": frame, **st.as_json()})
 
@@ -61,6 +63,7 @@ class FrameAccumulator:
             "dt_max": self.dt_max if self.steps else None,
             "mean_iterations": self.iterations / n,
             "mean_density_error": self.density_error / n,
+            "kept_out": self.kept_out,
         }
 
     def to_meta(self) -> dict:
@@ -135,7 +138,13 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
     """Stop a bake that has blown up, before it writes garbage."""
     x, v = sim.state.x, sim.state.v
     # The bounds, not st.dt: landing on a frame may shorten a step below them, harmlessly.
-    bound = min(st.cfl_bound, st.force_bound, st.capillary_bound, sim.scene.time_step.dt_max)
+    bound = min(
+        st.cfl_bound,
+        st.force_bound,
+        st.capillary_bound,
+        st.viscous_bound,
+        sim.scene.time_step.dt_max,
+    )
     cause = None
     if not (np.isfinite(x).all() and np.isfinite(v).all()) or not math.isfinite(st.dt):
         cause = "positions or velocities became NaN or infinite"
