@@ -7,16 +7,15 @@ needs signedFloodFill, and convertToPolygons returns inward-facing quads.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
-import tempfile
 import uuid
 from pathlib import Path
 
 import numpy as np
 
-from baker.cache import TMP_MARK
-from meshing.sdf import BRICK, unpack_keys
+from baker.cache import atomic_path
 
 HALF_WIDTH = 3  # background in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
 # Active voxels: the zero crossing and the voxels within BAND voxels of it (sdf.band_mask), so
@@ -90,6 +89,8 @@ def _runs(b: np.ndarray) -> list[tuple[int, int]]:
 
 def _copy_bricks(grid, keys: np.ndarray, values: np.ndarray) -> None:
     """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k)."""
+    from meshing.sdf import BRICK, unpack_keys  # numba: not for the readers of this module
+
     b = unpack_keys(keys)
     for s, e in _runs(b):
         block = values[s:e]  # (n, 8, 8, 8[, 3]) -> (8, 8, 8n[, 3])
@@ -122,6 +123,7 @@ def to_mesh(grid) -> tuple[np.ndarray, np.ndarray]:
 
 
 _UUID = slice(21, 57)  # header: magic 8, file version 4, library version 8, offsets flag 1
+_MAGIC = b" BDV\x00\x00\x00\x00"  # OpenVDB's file magic number, little-endian
 
 
 def _content_uuid(data: bytes) -> bytes:
@@ -139,37 +141,36 @@ def _has_uuid(data: bytes) -> bool:
     return True
 
 
-def write_vdb(path: str | Path, grids: list) -> None:
-    """Write `grids` to `path` through a temporary name in the same folder (renamed into place),
-    with the header UUID derived from the content, so the same grids always give the same bytes."""
-    vdb = openvdb()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}{TMP_MARK}{os.getpid()}")
-    try:
-        vdb.write(str(tmp), grids)
-        with open(tmp, "r+b") as f:
-            data = f.read()
-            if _has_uuid(data):
-                f.seek(_UUID.start)
-                f.write(_content_uuid(data))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def vdb_bytes(grids: list) -> bytes:
-    """The bytes `write_vdb` would write."""
-    fd, tmp = tempfile.mkstemp(suffix=".vdb")
-    os.close(fd)
+    """The .vdb file of `grids` as bytes, with the header UUID derived from the content (so the
+    same grids always give the same bytes). OpenVDB writes into an in-memory file (memfd), never
+    to the disk: its writer does not always report a short write, Python's does. The file is
+    read back (its grid descriptors) before the bytes are returned."""
+    ov = openvdb()
+    fd = os.memfd_create("capilla-vdb", os.MFD_CLOEXEC)
     try:
-        openvdb().write(tmp, grids)
-        data = bytearray(Path(tmp).read_bytes())
+        name = f"/proc/self/fd/{fd}"
+        ov.write(name, grids)
+        names = [g.name for g in ov.readAllGridMetadata(name)]
+        size = os.fstat(fd).st_size
+        data = bytearray(os.pread(fd, size, 0))
     finally:
-        os.unlink(tmp)
+        os.close(fd)
+    if len(data) != size or not data.startswith(_MAGIC) or names != [g.name for g in grids]:
+        raise RuntimeError(f"OpenVDB wrote a file that does not read back ({len(data)} bytes)")
     if _has_uuid(data):
         data[_UUID] = _content_uuid(bytes(data))
     return bytes(data)
+
+
+def write_vdb(path: str | Path, grids: list) -> None:
+    """Write `grids` to `path` atomically (baker.cache.atomic_path: a temporary name, fsync,
+    rename, folder fsync; a full disk is DiskFull). The temporary's size is checked against the
+    bytes before the rename, so a frame is never left looking done when it is not."""
+    data = vdb_bytes(grids)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+        written = tmp.stat().st_size
+        if written != len(data):
+            raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))

@@ -43,13 +43,23 @@ def _run_export(args: argparse.Namespace) -> int:
     from plugin.progress import Progress
     from plugin.usd import export_usd
 
+    if args.scheduler is not None and not args.per_frame:
+        raise UsageError("--scheduler spreads the per-frame layers: add --per-frame")
     cache = _cache(args.cache)
     frames = _frames(args.frames)
     from plugin.cachetools import select_frames
 
     progress = Progress(args.progress, len(select_frames(cache, frames)), "export")
     try:
-        summary = export_usd(cache, args.usd, frames, per_frame=args.per_frame, progress=progress)
+        summary = export_usd(
+            cache,
+            args.usd,
+            frames,
+            per_frame=args.per_frame,
+            progress=progress,
+            up_axis=args.up_axis,
+            scheduler=args.scheduler,
+        )
     except BaseException:
         progress.close(ok=False)
         raise
@@ -138,6 +148,17 @@ def register(subparsers) -> None:
         "--per-frame",
         action="store_true",
         help="one layer per frame under <stem>_frames/, stitched as value clips by the stage",
+    )
+    p.add_argument(
+        "--up-axis",
+        choices=("Z", "Y"),
+        default="Z",
+        help="Z (default, the cache's own) or Y (Houdini, Maya): the stage turns the data Y-up",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="with --per-frame: a Dask scheduler whose workers write the frame layers",
     )
     add_progress_flag(p)
     p.set_defaults(run=_run_export)

@@ -5,26 +5,38 @@ One stage, default CACHE/fluid.usdc (.usda is accepted):
                     (the schema's own `ids`, and a primvar `id` that DCCs import as an attribute)
   /Fluid/Surface    UsdGeom.Mesh from mesh/*.ply: points, faceVertexCounts, faceVertexIndices,
                     velocities; every frame has its own topology sample
-  /Fluid/Volume     UsdVol.Volume with OpenVDBAsset fields "surface" (and "velocity" when the
-                    VDB holds it) whose filePath is time-sampled to surface/fluid_####.vdb
-  /Colliders/*      the scene's boundaries as static meshes, for context
-all sampled at timeCode = frame number, timeCodesPerSecond = fps, upAxis Z, metersPerUnit 1.
+  /Fluid/Volume     UsdVol.Volume with OpenVDBAsset fields "surface" (fieldClass levelSet) and
+                    "vel" (when the VDB holds it) whose filePath is time-sampled to
+                    surface/fluid_####.vdb
+  /Colliders/*      the scene's boundaries as static meshes, for context (define_colliders)
+all sampled at timeCode = frame number, timeCodesPerSecond = fps, metersPerUnit 1, upAxis Z; with
+up_axis="Y" the stage says Y and /Fluid and /Colliders carry a -90 degree rotation about X (the
+VDB files cannot be rotated, so the data stays Z-up and the transform turns it), which is how
+Houdini, Maya and other Y-up tools see it standing the right way.
 Asset paths are relative to the layer that holds them, so a cache folder can move.
 
 `per_frame=True` writes one layer per frame under `<stem>_frames/` and a top stage that stitches
-them as value clips (UsdUtils.StitchClips): a DCC then reads only the frames it shows.
+them as value clips (UsdUtils.StitchClips): a DCC then reads only the frames it shows. With a
+Dask scheduler the frame layers are written by its workers (write_frame_layer), the same bytes.
+
+Each layer is written under a temporary name, read back and renamed into place; a full disk ends
+in DiskFull (exit 3) and leaves the layers written before it as they were.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
 
-from baker.cache import Cache, CacheError, damaged, read_frame, read_manifest, surface_path
+from baker.cache import USD_SUFFIXES, Cache, Manifest, atomic_path, damaged, frame_key
+from baker.errors import CacheError, DiskFull
+from meshing import vdb
 from plugin.cachetools import (
     colliders,
     meshed_frames,
@@ -35,7 +47,9 @@ from plugin.cachetools import (
 
 FLUID_COLOR = (0.25, 0.55, 0.9)
 COLLIDER_COLOR = (0.6, 0.6, 0.6)
+UP_AXES = ("Z", "Y")
 _INT32_MAX = 2**31 - 1
+_NO_SPACE = (os.strerror(errno.ENOSPC), os.strerror(errno.EDQUOT))
 
 
 def _pxr():
@@ -47,16 +61,14 @@ def _pxr():
 
 
 def _vdb_grid_names(path: Path) -> list[str]:
-    """Grid names in a VDB file, from its metadata only; ["surface"] when no binding is there."""
+    """Grid names in a VDB file, from its metadata only; the level set's alone when no OpenVDB
+    binding is there to look."""
     try:
-        import openvdb as vdb
-    except ImportError:
-        try:
-            import pyopenvdb as vdb
-        except ImportError:
-            return ["surface"]
+        ov = vdb.openvdb()
+    except vdb.VdbUnavailable:
+        return [vdb.SURFACE]
     try:
-        return [g.name for g in vdb.readAllGridMetadata(str(path))]
+        return [g.name for g in ov.readAllGridMetadata(str(path))]
     except Exception as e:  # noqa: BLE001 - the binding raises plain RuntimeError/KeyError
         raise damaged(path, "VDB file", e) from None
 
@@ -76,45 +88,52 @@ def _extent(Vt, points: np.ndarray, pad: float = 0.0):
     return Vt.Vec3fArray.FromNumpy(np.stack([lo, hi]).astype(np.float32))
 
 
-def _set_stage_metadata(stage, first: int, last: int, fps: float, manifest: dict, cache: Path):
+def _set_stage_metadata(stage, first: int, last: int, plan: _Plan) -> None:
     _, _, _, _, UsdGeom, _, _, _ = _pxr()
-    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y if plan.up_axis == "Y" else UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     stage.SetStartTimeCode(first)
     stage.SetEndTimeCode(last)
-    stage.SetTimeCodesPerSecond(fps)
+    stage.SetTimeCodesPerSecond(plan.fps)
     # framesPerSecond is what DCCs use for playback; timeCode = frame, so they are equal.
-    stage.SetFramesPerSecond(fps)
+    stage.SetFramesPerSecond(plan.fps)
     layer = stage.GetRootLayer()
     layer.customLayerData = {
         "capilla": {
-            "scene_name": str(manifest.get("scene_name", "")),
-            "scene_sha256": str(manifest.get("scene_sha256", "")),
-            "particle_radius_m": float(manifest.get("particle_radius", 0.0)),
+            "scene_name": plan.manifest.scene_name,
+            "scene_sha256": plan.manifest.scene_sha256,
+            "particle_radius_m": float(plan.manifest.particle_radius),
         }
     }
 
 
-class _Plan:
-    """What one export writes, shared by the single-file and per-frame paths."""
+def _orient(xformable, up_axis: str) -> None:
+    """Turn Z-up data Y-up: a -90 degree rotation about X takes +Z to +Y (and +Y to -Z)."""
+    if up_axis == "Y":
+        xformable.AddRotateXOp().Set(-90.0)
 
-    def __init__(self, cache: Path, frames: list[int], manifest: dict):
+
+class _Plan:
+    """What one export writes, shared by the single-file and per-frame paths (and sent to Dask
+    workers, so it holds only plain data)."""
+
+    def __init__(self, cache: Path, frames: list[int], manifest: Manifest, up_axis: str):
+        if up_axis not in UP_AXES:
+            raise ValueError(f"up axis must be one of {', '.join(UP_AXES)}, not {up_axis!r}")
         self.cache = cache
         self.frames = frames
         self.manifest = manifest
-        self.radius_m = float(manifest.get("particle_radius") or 0.0)
-        if self.radius_m <= 0:
-            raise CacheError(f"{cache / 'manifest.json'}: particle_radius missing or not positive")
-        self.fps = float(manifest.get("fps") or 0.0)
-        if self.fps <= 0:
-            raise CacheError(f"{cache / 'manifest.json'}: fps missing or not positive")
+        self.up_axis = up_axis
+        self.radius_m = float(manifest.particle_radius)
+        self.fps = float(manifest.fps)
         chosen = set(frames)
         self.meshed = [f for f in meshed_frames(cache) if f in chosen]
         self.surfaced = [f for f in surface_frames(cache) if f in chosen]
+        c = Cache(cache)
         self.vdb_grids: dict[int, list[str]] = {
-            f: _vdb_grid_names(surface_path(cache, f)) for f in self.surfaced
+            f: _vdb_grid_names(c.surface(f)) for f in self.surfaced
         }
-        self.has_velocity_grid = any("velocity" in g for g in self.vdb_grids.values())
+        self.has_velocity_grid = any(vdb.VELOCITY in g for g in self.vdb_grids.values())
 
 
 def _define_prims(stage, plan: _Plan):
@@ -122,6 +141,7 @@ def _define_prims(stage, plan: _Plan):
     prims, and a frame without a mesh still has a Surface prim with empty arrays)."""
     _, _, _, _, UsdGeom, _, UsdVol, _ = _pxr()
     fluid = UsdGeom.Xform.Define(stage, "/Fluid")
+    _orient(fluid, plan.up_axis)
     stage.SetDefaultPrim(fluid.GetPrim())
     pts = UsdGeom.Points.Define(stage, "/Fluid/Particles")
     pts.CreateDisplayColorAttr([FLUID_COLOR])
@@ -137,14 +157,19 @@ def _define_prims(stage, plan: _Plan):
     if plan.surfaced:
         vol = UsdVol.Volume.Define(stage, "/Fluid/Volume")
         fields = {}
-        for name, dtype, role in (("surface", "float", None), ("velocity", "float3", "Vector")):
-            if name == "velocity" and not plan.has_velocity_grid:
+        for name, dtype, role, cls in (
+            (vdb.SURFACE, "float", None, "levelSet"),
+            (vdb.VELOCITY, "float3", "Vector", None),
+        ):
+            if name == vdb.VELOCITY and not plan.has_velocity_grid:
                 continue
             asset = UsdVol.OpenVDBAsset.Define(stage, f"/Fluid/Volume/{name}")
             asset.CreateFieldNameAttr(name)
             asset.CreateFieldDataTypeAttr(dtype)
             if role:
                 asset.CreateVectorDataRoleHintAttr(role)
+            if cls:
+                asset.CreateFieldClassAttr(cls)
             vol.CreateFieldRelationship(name, asset.GetPath())
             fields[name] = asset
         out["volume"] = vol
@@ -156,7 +181,8 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
     """Author one frame's samples at timeCode = frame; returns counts for the summary."""
     _, Sdf, _, _, UsdGeom, _, _, Vt = _pxr()
     t = float(frame)
-    p = read_frame(plan.cache, frame)
+    c = Cache(plan.cache)
+    p = c.read_frame(frame)
     pos = np.ascontiguousarray(p["position"], dtype=np.float32).reshape(-1, 3)
     vel = np.ascontiguousarray(p["velocity"], dtype=np.float32).reshape(-1, 3)
     ids = np.asarray(p["id"]).astype(np.int64)
@@ -198,7 +224,7 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
     if "volume" in prims:
         vol = prims["volume"]
         if frame in plan.vdb_grids:
-            asset = Sdf.AssetPath(_relative_asset(surface_path(plan.cache, frame), layer_dir))
+            asset = Sdf.AssetPath(_relative_asset(c.surface(frame), layer_dir))
             grids = plan.vdb_grids[frame]
         else:
             asset, grids = Sdf.AssetPath(""), []
@@ -210,9 +236,14 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
     return counts
 
 
-def _define_colliders(stage, cache: Path, manifest: dict) -> tuple[int, list[str]]:
+def define_colliders(
+    stage, cache: Path, manifest: Manifest, up_axis: str = "Z"
+) -> tuple[int, list[str]]:
+    """/Colliders/<name>: each boundary of the scene as a mesh in world space (its rest pose),
+    under one /Colliders Xform that carries the up-axis rotation. Returns (how many, the
+    skipped ones' reasons)."""
     _, _, Tf, _, UsdGeom, _, _, Vt = _pxr()
-    UsdGeom.Xform.Define(stage, "/Colliders")
+    _orient(UsdGeom.Xform.Define(stage, "/Colliders"), up_axis)
     used: set[str] = set()
     n = 0
     skipped = []
@@ -241,23 +272,102 @@ def _define_colliders(stage, cache: Path, manifest: dict) -> tuple[int, list[str
     return n, skipped
 
 
+def _write_error(path: Path, reason: str) -> Exception:
+    if any(text in reason for text in _NO_SPACE):
+        return DiskFull(f"the disk is full: could not write {path}")
+    return damaged(path, "USD layer (USD could not write it)", reason)
+
+
 def _export_layer(stage, path: Path) -> None:
-    """Write an in-memory stage's root layer to `path` (USD writes it to a temporary file and
-    renames it), and refresh a copy of that layer this process may already hold open."""
-    _, Sdf, _, _, _, _, _, _ = _pxr()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not stage.GetRootLayer().Export(str(path)):
-        raise CacheError(f"{path}: USD could not write the layer")
+    """Write an in-memory stage's root layer to `path`: USD exports it under a temporary name
+    with the same extension (USD picks the format by it), the file is opened back (a crate file
+    cut short does not open), then renamed into place. A copy of that layer this process already
+    holds open is refreshed."""
+    _, Sdf, Tf, _, _, _, _, _ = _pxr()
+    with atomic_path(path) as tmp:
+        staged = tmp.with_name(tmp.name + path.suffix)
+        try:
+            try:
+                ok = stage.GetRootLayer().Export(str(staged))
+            except Tf.ErrorException as e:
+                raise _write_error(path, str(e)) from None
+            if not ok:
+                raise _write_error(path, "Export returned false")
+            try:
+                back = Sdf.Layer.OpenAsAnonymous(str(staged))
+            except Tf.ErrorException as e:
+                raise _write_error(path, str(e)) from None
+            if back is None:
+                raise _write_error(path, "the written layer does not open")
+            os.replace(staged, tmp)
+        finally:
+            staged.unlink(missing_ok=True)
     held = Sdf.Layer.Find(str(path))
     if held is not None:
         held.Reload(True)
 
 
+def write_frame_layer(plan: _Plan, frame: int, layer: Path) -> dict:
+    """One frame's clip layer at `layer` (per-frame export; runs on a Dask worker too). Returns
+    the frame's counts."""
+    _, _, _, Usd, _, _, _, _ = _pxr()
+    stage = Usd.Stage.CreateInMemory()
+    _set_stage_metadata(stage, frame, frame, plan)
+    prims = _define_prims(stage, plan)
+    counts = _write_frame(prims, plan, frame, layer.parent)
+    _export_layer(stage, layer)
+    return counts
+
+
 def _usd_path(cache: Path, usd: str | Path | None) -> Path:
-    path = cache / "fluid.usdc" if usd is None else Path(usd)
-    if path.suffix not in (".usdc", ".usda", ".usd"):
-        raise CacheError(f"{path}: the USD file must end in .usdc, .usda or .usd")
+    path = Cache(cache).usd_path if usd is None else Path(usd)
+    if path.suffix not in USD_SUFFIXES:
+        raise CacheError(f"{path}: the USD file must end in {', '.join(USD_SUFFIXES)}")
     return path
+
+
+def _frame_layers(plan: _Plan, clips: dict[int, Path], scheduler: str | None, advance) -> None:
+    """Write every frame's clip layer, here or on the workers of a Dask scheduler (which must
+    see the cache at the same path); `advance(frame, counts)` as each one is done."""
+    if scheduler is None:
+        for f, clip in clips.items():
+            advance(f, write_frame_layer(plan, f, clip))
+        return
+    from plugin.farm import connect, finished
+
+    run = uuid.uuid4().hex[:8]  # keys of this export only: a scheduler keeps finished keys
+    with connect(scheduler) as client:
+        futures = {
+            client.submit(write_frame_layer, plan, f, clip, key=f"capilla-usd-{run}-{f}"): f
+            for f, clip in clips.items()
+        }
+        for fut, counts in finished(futures):
+            advance(futures[fut], counts)
+
+
+def _stitch(path: Path, clip_files: list[str], first: int, last: int, plan: _Plan):
+    """The top stage of a per-frame export: the clips stitched under /Fluid (UsdUtils writes
+    the top and topology layers in place), plus the stage metadata and the colliders."""
+    _, Sdf, Tf, Usd, _, UsdUtils, _, _ = _pxr()
+    try:
+        top = Sdf.Layer.Find(str(path))
+        if top is not None:
+            top.Clear()
+        else:
+            path.unlink(missing_ok=True)
+            top = Sdf.Layer.CreateNew(str(path))
+            if top is None:
+                raise CacheError(f"{path}: USD could not create the layer")
+        UsdUtils.StitchClips(top, clip_files, Sdf.Path("/Fluid"), first, last)
+        stage = Usd.Stage.Open(top)
+        _set_stage_metadata(stage, first, last, plan)
+        stage.SetDefaultPrim(stage.GetPrimAtPath("/Fluid"))
+        colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis)
+        if not top.Save():
+            raise _write_error(path, "Save returned false")
+    except Tf.ErrorException as e:
+        raise _write_error(path, str(e)) from None
+    return colliders
 
 
 def export_usd(
@@ -266,18 +376,26 @@ def export_usd(
     frames: tuple[int, int] | None = None,
     per_frame: bool = False,
     progress=None,
+    up_axis: str = "Z",
+    scheduler: str | None = None,
 ) -> dict:
     """Export the baked frames of `cache` (within `frames`, inclusive; None: all) to a USD stage
     at `usd` (default CACHE/fluid.usdc). `progress`: an object with advance(**fields), e.g.
-    plugin.progress.Progress. Returns a summary: {"usd", "frames", "particles_frames",
-    "surface_frames", "volume_frames", "colliders", "layers", "wall_s", "skipped"}; records it
-    under the manifest's "export" key."""
-    Gf, Sdf, Tf, Usd, UsdGeom, UsdUtils, UsdVol, Vt = _pxr()
+    plugin.progress.Progress. up_axis: "Z" (the cache's own) or "Y". scheduler: a Dask
+    scheduler address whose workers write the per-frame layers (per_frame only). Returns a
+    summary: {"usd", "frames", "particles_frames", "surface_frames", "volume_frames",
+    "colliders", "layers", "wall_s", "skipped", "up_axis"}; records it under the manifest's
+    "export" key. Raises CacheError (not a cache, no such frames, a damaged file), DiskFull,
+    ValueError (a bad up axis, a scheduler without per_frame)."""
+    _pxr()
+    if scheduler is not None and not per_frame:
+        raise ValueError("a scheduler spreads the per-frame layers: it needs per_frame")
     started = time.monotonic()
     cache = Path(cache)
-    manifest = read_manifest(cache)
+    c = Cache(cache)
+    manifest = c.manifest()
     chosen = select_frames(cache, frames)
-    plan = _Plan(cache, chosen, manifest)
+    plan = _Plan(cache, chosen, manifest, up_axis)
     path = _usd_path(cache, usd)
     path.parent.mkdir(parents=True, exist_ok=True)
     first, last = chosen[0], chosen[-1]
@@ -291,46 +409,27 @@ def export_usd(
             progress.advance(frame=frame, status=f"frame {frame}")
 
     if not per_frame:
+        _, _, _, Usd, _, _, _, _ = _pxr()
         stage = Usd.Stage.CreateInMemory()
-        _set_stage_metadata(stage, first, last, plan.fps, manifest, cache)
+        _set_stage_metadata(stage, first, last, plan)
         prims = _define_prims(stage, plan)
         for f in chosen:
             advance(f, _write_frame(prims, plan, f, path.parent))
-        n_colliders, skipped = _define_colliders(stage, cache, manifest)
+        n_colliders, skipped = define_colliders(stage, cache, manifest, up_axis)
         _export_layer(stage, path)
         clip_folder = None
     else:
         clip_folder = path.parent / f"{path.stem}_frames"
-        clip_files = []
-        for f in chosen:
-            stage = Usd.Stage.CreateInMemory()
-            _set_stage_metadata(stage, f, f, plan.fps, manifest, cache)
-            prims = _define_prims(stage, plan)
-            counts = _write_frame(prims, plan, f, clip_folder)
-            clip = clip_folder / f"{path.stem}_{f:04d}{path.suffix}"
-            _export_layer(stage, clip)
-            clip_files.append(str(clip))
-            layers.append(_relative_asset(clip, path.parent))
-            advance(f, counts)
+        clips = {f: clip_folder / f"{path.stem}_{frame_key(f)}{path.suffix}" for f in chosen}
+        _frame_layers(plan, clips, scheduler, advance)
+        clip_files = [str(clips[f]) for f in chosen]
+        layers = [_relative_asset(clips[f], path.parent) for f in chosen]
         # Clip layers from an earlier, longer export would sit there unused: remove them.
-        keep = {Path(c).name for c in clip_files}
+        keep = {p.name for p in clips.values()}
         for old in clip_folder.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]*{path.suffix}"):
             if old.name not in keep:
                 old.unlink()
-        top = Sdf.Layer.Find(str(path))
-        if top is not None:
-            top.Clear()
-        else:
-            path.unlink(missing_ok=True)
-            top = Sdf.Layer.CreateNew(str(path))
-            if top is None:
-                raise CacheError(f"{path}: USD could not create the layer")
-        UsdUtils.StitchClips(top, clip_files, Sdf.Path("/Fluid"), first, last)
-        stage = Usd.Stage.Open(top)
-        _set_stage_metadata(stage, first, last, plan.fps, manifest, cache)
-        stage.SetDefaultPrim(stage.GetPrimAtPath("/Fluid"))
-        n_colliders, skipped = _define_colliders(stage, cache, manifest)
-        top.Save()
+        n_colliders, skipped = _stitch(path, clip_files, first, last, plan)
 
     for s in skipped:
         print(f"capilla: warning: collider left out of the USD: {s}", file=sys.stderr)
@@ -343,6 +442,7 @@ def export_usd(
         "volume_frames": len(plan.surfaced),
         "colliders": n_colliders,
         "per_frame": bool(per_frame),
+        "up_axis": up_axis,
         "layers": layers,
         "particle_samples": totals["particles"],
         "triangle_samples": totals["triangles"],
@@ -356,6 +456,7 @@ def export_usd(
         "usd": rel if inside else str(path.resolve()),
         "frames": [first, last],
         "per_frame": bool(per_frame),
+        "up_axis": up_axis,
         "surface_frames": len(plan.meshed),
         "volume_frames": len(plan.surfaced),
         "wall_s": summary["wall_s"],
@@ -369,6 +470,6 @@ def export_usd(
         ):
             r = os.path.relpath(p.resolve(), cache.resolve())
             record[key] = r if inside else str(p.resolve())
-    with Cache(cache).update_manifest() as m:  # locked: a bake or a mesher may be recording
+    with c.update_manifest() as m:  # locked: a bake or a mesher may be recording
         m.export = record
     return summary

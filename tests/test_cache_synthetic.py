@@ -71,7 +71,7 @@ def write_level_set(path: Path, center: np.ndarray, radius: float, voxel: float 
         ijk=tuple(int(x) for x in ijk0),
     )
     v.transform = vdb.createLinearTransform(voxelSize=voxel)
-    v.name = "velocity"
+    v.name = "vel"
     path.parent.mkdir(parents=True, exist_ok=True)
     vdb.write(str(path), grids=[g, v])
 

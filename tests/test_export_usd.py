@@ -19,8 +19,10 @@ from plugin.usd import export_usd
 
 try:
     from tests.test_cache_synthetic import RADIUS_M, build_cache
+    from tests.test_meshing import folder_bytes, grow, small_disk
 except ImportError:  # pytest's rootdir-relative import when tests/ is not a package
     from test_cache_synthetic import RADIUS_M, build_cache
+    from test_meshing import folder_bytes, grow, small_disk
 
 N_FRAMES = 4
 MESHED = (1, 2, 3)  # frame 4 is particles only
@@ -107,9 +109,13 @@ def _volume_paths(stage_path: Path):
     vol = UsdVol.Volume(stage.GetPrimAtPath("/Fluid/Volume"))
     assert vol.GetPrim().IsA(UsdVol.Volume)
     fields = vol.GetFieldPaths()
-    assert set(fields) == {"surface", "velocity"}
+    assert set(fields) == {"surface", "vel"}
     asset = UsdVol.OpenVDBAsset(stage.GetPrimAtPath(fields["surface"]))
     assert asset.GetFieldNameAttr().Get() == "surface"
+    assert asset.GetFieldClassAttr().Get() == "levelSet"
+    vel = UsdVol.OpenVDBAsset(stage.GetPrimAtPath(fields["vel"]))
+    assert vel.GetFieldNameAttr().Get() == "vel" and vel.GetFieldDataTypeAttr().Get() == "float3"
+    assert vel.GetVectorDataRoleHintAttr().Get() == "Vector"
     out = {}
     attr = asset.GetFilePathAttr()
     assert len(attr.GetTimeSamples()) == N_FRAMES
@@ -211,3 +217,84 @@ def test_cli_export_and_bad_input(exported, tmp_path, capsys):
     assert main(["export", str(cache), "--usd", str(tmp_path / "x.abc")]) == 2
     assert ".usdc, .usda" in capsys.readouterr().err
     assert main(["export", str(cache), "--frames", "x"]) == 2
+
+
+def _world_points(stage, path: str, t: float) -> np.ndarray:
+    prim = stage.GetPrimAtPath(path)
+    m = np.array(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(t))  # row vectors
+    p = np.array(UsdGeom.PointBased(prim).GetPointsAttr().Get(t), dtype=np.float64)
+    return p @ m[:3, :3] + m[3, :3]
+
+
+@pytest.mark.parametrize("per_frame", [False, True])
+def test_up_axis_y_turns_the_data_and_says_so(exported, tmp_path, per_frame):
+    """--up-axis Y: the stage says Y, and every point seen in world space is the Z-up point
+    turned so that Z becomes Y (x, y, z) -> (x, z, -y): gravity pulls along -Y."""
+    cache, single, _ = exported
+    out = tmp_path / "y.usda"
+    assert (
+        main(
+            ["export", str(cache), "--usd", str(out), "--up-axis", "Y", "--progress", "none"]
+            + (["--per-frame"] if per_frame else [])
+        )
+        == 0
+    )
+    y = Usd.Stage.Open(str(out))
+    z = Usd.Stage.Open(single["usd"])
+    assert UsdGeom.GetStageUpAxis(y) == UsdGeom.Tokens.y
+    for f in (1, N_FRAMES):
+        for path in ("/Fluid/Particles", "/Colliders/board"):
+            pz = _world_points(z, path, f)
+            py = _world_points(y, path, f)
+            np.testing.assert_allclose(py, pz[:, [0, 2, 1]] * (1, 1, -1), atol=1e-6)
+    # The drop falls: its mean height drops along world Y, not Z.
+    a, b = (_world_points(y, "/Fluid/Particles", f).mean(0) for f in (1, N_FRAMES))
+    assert b[1] < a[1] - 0.01 and abs(b[2] - a[2]) < abs(b[1] - a[1])
+    assert read_manifest(cache)["export"]["up_axis"] == "Y"
+    with pytest.raises(SystemExit) as exit_:
+        main(["export", str(cache), "--up-axis", "X"])
+    assert exit_.value.code == 2
+    with pytest.raises(ValueError, match="up axis"):
+        export_usd(cache, tmp_path / "x.usda", up_axis="x")
+
+
+def test_full_disk_while_exporting(exported, tmp_path):
+    """`capilla export` on a small tmpfs: a second export that does not fit ends with exit 3
+    and "the disk is full", and the first one's stage is left as it was; per-frame layers
+    written before the disk filled open whole; with room again the export completes."""
+    from conftest import run_capilla
+
+    source, single, _ = exported
+    usd_bytes = -(-Path(single["usd"]).stat().st_size // 4096) * 4096  # whole tmpfs pages
+    disk = tmp_path / "disk"
+    with small_disk(disk, 64 * 2**20):
+        cache = disk / "cache"
+        shutil.copytree(
+            source, cache, ignore=shutil.ignore_patterns("fluid.usdc", "clips*", "part.usda")
+        )
+        # Room for the cache and one and a half stages: one export fits, a second next to it
+        # does not.
+        grow(disk, folder_bytes(cache) + 3 * usd_bytes // 2)
+        res = run_capilla("export", str(cache), "--progress", "none")
+        assert res.returncode == 0, res.stderr
+        first = (cache / "fluid.usdc").read_bytes()
+        res = run_capilla("export", str(cache), "--up-axis", "Y", "--progress", "none")
+        assert res.returncode == 3, res.stderr
+        assert "the disk is full" in res.stderr and "Traceback" not in res.stderr
+        assert len(res.stderr) < 1000
+        assert (cache / "fluid.usdc").read_bytes() == first
+        assert not [p for p in cache.rglob("*") if ".tmp-" in p.name]
+        res = run_capilla(
+            "export", str(cache), "--usd", str(cache / "big.usda"), "--per-frame",
+            "--progress", "none",
+        )  # fmt: skip
+        assert res.returncode == 3 and "the disk is full" in res.stderr, res.stderr
+        layers = sorted((cache / "big_frames").glob("*.usda"))
+        assert len(layers) < N_FRAMES
+        for layer in layers:
+            assert Sdf.Layer.FindOrOpen(str(layer)) is not None
+        assert not [p for p in cache.rglob("*") if ".tmp-" in p.name]
+        grow(disk, 64 * 2**20)
+        res = run_capilla("export", str(cache), "--up-axis", "Y", "--progress", "none")
+        assert res.returncode == 0, res.stderr
+        assert UsdGeom.GetStageUpAxis(Usd.Stage.Open(str(cache / "fluid.usdc"))) == "Y"

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from baker.cache import (
     read_frame,
     read_manifest,
     surface_path,
+    temporary,
     write_manifest,
     write_npz_atomic,
 )
@@ -262,6 +265,7 @@ def test_real_frames_are_true_narrow_bands(splash):
         assert far.sum() > 1000 and np.all(got[far] == np.float32(bg)), f
 
 
+@pytest.mark.slow
 def test_narrow_band_keeps_the_mesh(splash):
     """The mesh is what the full bricks gave: closed, with the particles' volume to 25 %."""
     cache, result = splash
@@ -272,6 +276,108 @@ def test_narrow_band_keeps_the_mesh(splash):
         n = len(read_frame(cache, f)["id"])
         r = read_manifest(cache)["particle_radius"]
         assert abs(m.volume / (n * (2 * r) ** 3) - 1) < 0.25, f
+
+
+# ---------------------------------------------------------------- a full disk
+
+
+@contextlib.contextmanager
+def small_disk(folder, size: int):
+    """A tmpfs of `size` bytes mounted at `folder` (root only; the test skips elsewhere)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    res = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
+        capture_output=True,
+        text=True,
+    )
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", "-l", str(folder)], check=True)
+
+
+def grow(folder, size: int) -> None:
+    subprocess.run(["mount", "-o", f"remount,size={size}", str(folder)], check=True)
+
+
+def folder_bytes(path) -> int:
+    """What the files take on a tmpfs (whole 4 KiB pages)."""
+    return sum(-(-p.stat().st_size // 4096) * 4096 for p in path.rglob("*") if p.is_file())
+
+
+def assert_frames_whole(cache, baked: dict) -> list[int]:
+    """Every surface and mesh file under its final name reads back in full, the particles are
+    untouched, no temporary is left; returns the frames meshed."""
+    ov = vdb.openvdb()
+    assert not [p for p in cache.rglob("*") if ".tmp-" in p.name]
+    for f, data in baked.items():
+        assert particles_path(cache, f).read_bytes() == data
+    meshed = []
+    for f in baked:
+        s, m = surface_path(cache, f), mesh_path(cache, f)
+        if s.exists():
+            grids = ov.readAll(str(s))[0]
+            assert sorted(g.name for g in grids) == ["surface", "vel"]
+        if m.exists():
+            verts, faces, _ = read_ply(m.read_bytes())
+            assert len(faces) > 0
+        if s.exists() and m.exists():
+            meshed.append(f)
+    recorded = sorted(int(k) for k in read_manifest(cache).get("meshing", {}).get("frames", {}))
+    assert set(recorded) <= set(meshed)
+    return meshed
+
+
+@pytest.mark.slow
+def test_full_disk_while_meshing(splash, tmp_path):
+    """`capilla mesh` on a small tmpfs that fills up: exit 3, "the disk is full", a short
+    message, every file under its final name whole; with room again it finishes, the same
+    files as on a roomy disk."""
+    from conftest import run_capilla
+
+    source, _ = splash
+    reference = tmp_path / "reference"
+    shutil.copytree(source, reference)
+    need = folder_bytes(source / "surface") + folder_bytes(source / "mesh")
+    disk = tmp_path / "disk"
+    base = folder_bytes(source) - need
+    with small_disk(disk, (base + need // 2) // 4096 * 4096 + 4096):
+        cache = disk / "cache"
+        shutil.copytree(source, cache, ignore=shutil.ignore_patterns("surface", "mesh"))
+        man = read_manifest(cache)
+        del man["meshing"]
+        write_manifest(cache, man)
+        baked = {f: particles_path(cache, f).read_bytes() for f in range(1, 7)}
+        res = run_capilla("mesh", str(cache), "--progress", "none")
+        assert res.returncode == 3, res.stderr
+        assert "the disk is full" in res.stderr and "Traceback" not in res.stderr
+        assert len(res.stderr) < 1000
+        meshed = assert_frames_whole(cache, baked)
+        assert 0 < len(meshed) < 6
+        grow(disk, 64 * 2**20)
+        res = run_capilla("mesh", str(cache), "--progress", "none")
+        assert res.returncode == 0, res.stderr
+        assert assert_frames_whole(cache, baked) == list(range(1, 7))
+        for f in range(1, 7):
+            assert surface_path(cache, f).read_bytes() == surface_path(reference, f).read_bytes()
+            assert mesh_path(cache, f).read_bytes() == mesh_path(reference, f).read_bytes()
+
+
+def test_full_disk_at_a_vdb_is_disk_full(tmp_path, capsys):
+    """The kernel's own ENOSPC (/dev/full linked in at the VDB's temporary name)."""
+    p = lattice_sphere(0.3)
+    cache = make_cache(tmp_path, {1: (p, np.zeros_like(p)), 2: (p, np.zeros_like(p))})
+    assert main(["mesh", str(cache), "--frames", "1", "--progress", "none"]) == 0
+    temporary(surface_path(cache, 2)).symlink_to("/dev/full")
+    assert main(["mesh", str(cache), "--progress", "none"]) == 3
+    err = capsys.readouterr().err
+    assert "the disk is full" in err and str(surface_path(cache, 2)) in err
+    assert not surface_path(cache, 2).exists() and not temporary(surface_path(cache, 2)).exists()
+    assert set(read_manifest(cache)["meshing"]["frames"]) == {"0001"}
+    assert main(["mesh", str(cache), "--progress", "none"]) == 0
+    assert set(read_manifest(cache)["meshing"]["frames"]) == {"0001", "0002"}
 
 
 # ---------------------------------------------------------------- files from a cache
