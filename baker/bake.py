@@ -108,6 +108,8 @@ def write_checkpoint(
         "t": state.t,
         "steps": state.steps,
         "removed": state.removed,
+        "next_id": state.next_id,
+        "emitted": list(state.emitted),
         "scene_sha256": sha,
         "frame_accumulator": acc.to_meta(),
     }
@@ -117,7 +119,14 @@ def write_checkpoint(
 def read_checkpoint(cache: Cache) -> tuple[FluidState, int, FrameAccumulator, str]:
     arrays, meta = cache.read_checkpoint(_STATE_ARRAYS)
     try:
-        state = FluidState(**arrays, t=meta["t"], steps=meta["steps"], removed=meta["removed"])
+        state = FluidState(
+            **arrays,
+            t=meta["t"],
+            steps=meta["steps"],
+            removed=meta["removed"],
+            next_id=meta["next_id"],
+            emitted=tuple(meta["emitted"]),
+        )
         acc = FrameAccumulator.from_meta(meta["frame_accumulator"])
         return state, meta["next_frame"], acc, meta["scene_sha256"]
     except (KeyError, TypeError) as e:
@@ -348,8 +357,10 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             text = scene_io.resolved_toml(scene).encode("utf-8")
             _write_or_fail(lambda: atomic_write(cache.scene_path, text), "scene.toml")
             b = sim.boundary
+            # Rest pose: a moving boundary's particles in its own space (its poses are per frame).
             _write_or_fail(
-                lambda: cache.write_boundary(b.position, b.volume, b.object_index), "boundary.npz"
+                lambda: cache.write_boundary(b.rest_position, b.volume, b.object_index),
+                "boundary.npz",
             )
             cache.clear_stats()
             _write_or_fail(lambda: cache.write_manifest(new_manifest(scene, sha)), "manifest.json")
@@ -449,7 +460,9 @@ def _run_frames(
             # Manifest before checkpoint: a kill between them only repeats frames on resume.
             # Locked read-modify-write: a mesher or an export may be recording meanwhile.
             with cache.update_manifest() as manifest:
-                manifest.frame_stats[frame_key(frame)] = stats
+                # Moving boundaries' poses by boundary index: world = rotation @ x + translation.
+                poses = {"poses": sim.walls.poses(target)} if sim.walls.moves else {}
+                manifest.frame_stats[frame_key(frame)] = {**stats, **poses}
                 manifest.removed_particles = sim.state.removed
                 manifest.complete = frame == scene.scene.frames[1]
                 manifest.wall_s = round(wall_before + time.monotonic() - started, 3)

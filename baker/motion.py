@@ -161,3 +161,40 @@ class Motion:
             linear, omega = self.velocity(float(self.times[k]))
             best = max(best, float(np.linalg.norm(linear) + np.linalg.norm(omega) * reach))
         return best
+
+
+def matrix(rotation, translation) -> np.ndarray:
+    """The 4x4 homogeneous transform (column vectors: world = M @ [x, 1]) of a pose."""
+    m = np.eye(4)
+    m[:3, :3] = rotation
+    m[:3, 3] = translation
+    return m
+
+
+def collider_transforms(scene: dict, frame_stats: dict, frames) -> dict[int, dict]:
+    """Transforms of the scene's keyframed boundaries for an export, by boundary index: a moving
+    one gets {"frames": {frame: 4x4}} from the poses the bake stored with each frame
+    (frame_stats[key]["poses"][str(index)]; frames without them are left out), a boundary whose
+    keys never change gets {"static": 4x4}. Boundaries without keys are absent (their meshes are
+    in the world)."""
+    from types import SimpleNamespace
+
+    from baker.cache import frame_key
+
+    out: dict[int, dict] = {}
+    for i, b in enumerate(scene.get("boundary") or []):
+        keys = b.get("keyframe") or []
+        if not keys:
+            continue
+        motion = Motion.from_keyframes([SimpleNamespace(**k) for k in keys])
+        if not motion.moves:
+            pose = motion.pose(0.0)
+            out[i] = {"static": matrix(pose.rotation, pose.translation)}
+            continue
+        samples = {}
+        for frame in frames:
+            pose = (frame_stats.get(frame_key(frame)) or {}).get("poses", {}).get(str(i))
+            if pose is not None:
+                samples[frame] = matrix(pose["rotation"], pose["translation"])
+        out[i] = {"frames": samples}
+    return out

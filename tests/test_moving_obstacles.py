@@ -11,6 +11,7 @@ import reference_sph as ref
 
 from baker import passes, scene_io
 from baker.boundary import build_boundary
+from baker.emitters import build_nozzles
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
 from baker.moving import Walls, merged
 from baker.solver import Simulation
@@ -390,3 +391,111 @@ def test_spoon_example_bakes_at_a_coarse_size(tmp_path):
         assert not mesh.contains(local).any(), frame
         drift.append(float(data["velocity"][:, 0].mean()))
     assert np.mean(drift[6:]) > 0  # dragging from t = 0.2 s
+
+
+RESUME_SCENE = """
+[scene]
+fps = 20
+frames = [1, 9]
+domain = { min = [-0.1, -0.1, -0.1], max = [0.7, 0.5, 0.7] }
+
+[fluid]
+particle_radius = 0.025
+surface_tension = { cohesion = 0.5, curvature = 0.5 }
+
+[[fluid.source]]
+shape = "box"
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.4, 0.15]
+
+[[fluid.emitter]]
+shape = "disk"
+center = [0.45, 0.2, 0.45]
+normal = [0.0, 0.0, -1.0]
+radius = 0.05
+speed = 1.0
+
+[[boundary]]
+name = "tank"
+shape = "box"
+min = [0.0, 0.0, 0.0]
+max = [0.6, 0.4, 0.6]
+inside = true
+
+[[boundary]]
+name = "paddle"
+shape = "box"
+min = [-0.04, -0.1, -0.1]
+max = [0.04, 0.1, 0.1]
+friction = 0.01
+adhesion = 1.0
+
+[[boundary.keyframe]]
+time = 0.0
+translation = [0.15, 0.2, 0.15]
+
+[[boundary.keyframe]]
+time = 0.4
+translation = [0.3, 0.2, 0.15]
+rotation_euler = [0.0, 0.0, 60.0]
+"""
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_with_a_moving_obstacle_and_an_emitter_is_bitwise(tmp_path):
+    """Killed (SIGKILL) after its checkpoint of frame 4, a bake with a keyframed paddle and an
+    emitter resumes to the same bytes in every frame file as an uninterrupted bake: the paddle's
+    pose comes from the time, the emitter's phase and the next id from the checkpoint. The
+    manifest holds the paddle's pose per frame and boundary.npz its rest pose."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT, run_capilla
+
+    from baker.cache import Cache
+    from baker.motion import Motion
+
+    scene = tmp_path / "scene.toml"
+    scene.write_text(RESUME_SCENE)
+    ref = Cache(tmp_path / "ref")
+    res = run_capilla("bake", str(scene), "--cache", str(ref.root), "--threads", "2")
+    assert res.returncode == 0, res.stderr
+    c = Cache(tmp_path / "killed")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(c.root)]
+        + ["--threads", "2", "--progress", "none"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 300
+    while c.checkpoint_next_frame() is None or c.checkpoint_next_frame() < 5:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert c.frames() != ref.frames()  # killed before the end
+    res = run_capilla("bake", str(scene), "--cache", str(c.root), "--resume", "--threads", "2")
+    assert res.returncode == 0, res.stderr
+    assert c.frames() == ref.frames() == list(range(1, 10))
+    for f in ref.frames():
+        assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
+    last = ref.read_frame(9)
+    doc = scene_io.validate(ref.manifest().scene)
+    emitted = len(build_nozzles(doc)[0].points) * build_nozzles(doc)[0].layers_by(0.4)
+    assert emitted > 0 and len(np.unique(last["id"])) == len(last["id"])
+    assert last["id"].max() >= emitted  # emitted ids come after the source's
+    # Poses per frame in the manifest, equal to the keyframes'; boundary.npz in the rest pose.
+    motion = Motion.from_keyframes(doc.boundary[1].keyframe)
+    stats = c.manifest().frame_stats
+    for f in ref.frames():
+        pose = motion.pose(doc.frame_time(f))
+        stored = stats[f"{f:04d}"]["poses"]["1"]
+        np.testing.assert_allclose(stored["rotation"], pose.rotation, atol=1e-12)
+        np.testing.assert_allclose(stored["translation"], pose.translation, atol=1e-12)
+    b = c.read_boundary()
+    paddle = b["position"][b["object"] == 1]
+    assert np.abs(paddle).max() <= 0.1 + 1e-6
