@@ -137,7 +137,7 @@ def load_usd(scene, cache: Path, coll) -> list[bpy.types.Object]:
         import_volumes=False,
         import_cameras=False,
         import_lights=False,
-        prim_path_mask="/Fluid",
+        prim_path_mask="/Fluid/Particles,/Fluid/Surface",
         relative_path=bool(bpy.data.filepath),
     )
     if "FINISHED" not in result:

@@ -81,8 +81,11 @@ def _notify(job: runner.BakeJob) -> None:
     def draw(menu, _context):
         menu.layout.label(text=job.message)
 
-    with bpy.context.temp_override(window=wm.windows[0]):
-        wm.popup_menu(draw, title="capilla", icon=icon)
+    try:
+        with bpy.context.temp_override(window=wm.windows[0]):
+            wm.popup_menu(draw, title="capilla", icon=icon)
+    except RuntimeError as e:  # the message is on the console and in the panel already
+        print(f"capilla: no popup ({e})")
 
 
 def _redraw(text: str | None) -> None:
@@ -99,15 +102,16 @@ def _redraw(text: str | None) -> None:
 def poll_jobs() -> float | None:
     """The timer's polling step: read every running bake's progress, report the ones that
     ended, refresh the panels and the status bar. Returns the next interval, None to stop."""
-    for job in session.jobs.poll_all():
+    ended = session.jobs.poll_all()
+    running = session.jobs.running()
+    _redraw(" | ".join(j.status_text for j in running) if running else None)
+    for job in ended:
         if job.state != "FAILED" and load.loaded_objects(job.cache):
             try:  # the artist has loaded this cache: bring in the new frames
                 load.load(bpy.context.scene, job.proc.args[0], job.cache)
             except load.LoadError as e:
                 job.message += f" (loading the new frames failed: {e})"
         _notify(job)
-    running = session.jobs.running()
-    _redraw(" | ".join(j.status_text for j in running) if running else None)
     return POLL_INTERVAL if running else None
 
 

@@ -7,6 +7,7 @@ venv, where there is no bpy, nothing here is collected."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -18,11 +19,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
-try:
+if importlib.util.find_spec("bpy") is not None:
     # Blender reads its user folder when bpy is imported: make it private before that.
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="capilla-bur-"))
     import bpy
-except ImportError:
+else:  # the main venv: these tests run in the bpy venvs (make test-blender)
     bpy = None
     collect_ignore_glob = ["test_*.py"]
 

@@ -5,7 +5,6 @@ stopped when another file loads or Blender exits, and loading the results."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import textwrap
@@ -30,6 +29,15 @@ def _ply_vertices(path: Path) -> int:
             if line.startswith(b"element vertex"):
                 return int(line.split()[2])
     raise AssertionError(f"{path}: no vertex element")
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie that nobody reaped has exited: it counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 def _start(ext, scene) -> object:
@@ -131,9 +139,11 @@ def test_loading_another_file_interrupts_the_bake(ext, tmp_path):
     assert (tmp_path / "capilla_drop" / "checkpoint").is_dir()
 
 
-def test_blender_exiting_interrupts_the_bake(tmp_path, installed):
+@pytest.mark.parametrize("how", ["exits", "is_killed"])
+def test_blender_going_away_interrupts_the_bake(tmp_path, installed, how):
     """A Blender that quits (here: a Python process with bpy that returns) stops its bake with a
-    checkpoint; no capilla process is left behind."""
+    checkpoint; one that is killed outright (SIGKILL: no handler runs) takes it down too, through
+    the kernel's parent-death signal. No capilla process is left behind."""
     script = textwrap.dedent(
         f"""
         import sys, time
@@ -150,16 +160,22 @@ def test_blender_exiting_interrupts_the_bake(tmp_path, installed):
         while job.poll() and job.frames_done < 1:
             time.sleep(0.01)
         print("PID", job.proc.pid, flush=True)
+        if {how!r} == "is_killed":
+            import os, signal
+            os.kill(os.getpid(), signal.SIGKILL)
         """
     )
     result = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, timeout=300
     )
-    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.returncode == (0 if how == "exits" else -9), result.stderr[-3000:]
     pid = int(result.stdout.split("PID", 1)[1].split()[0])
-    with pytest.raises(ProcessLookupError):
-        os.kill(pid, 0)
-    assert (tmp_path / "capilla_drop" / "checkpoint").is_dir()
+    cache = tmp_path / "capilla_drop"
+    if how == "is_killed":  # nobody waits for it: it checkpoints, exits and is reaped by init
+        poll_until(lambda: not (cache / "lock").exists(), timeout=120, interval=0.1)
+        poll_until(lambda: not _alive(pid), timeout=30, interval=0.1)
+    assert not _alive(pid), "capilla outlived Blender"
+    assert (cache / "checkpoint").is_dir()
     manifest = json.loads((tmp_path / "capilla_drop" / "manifest.json").read_text())
     assert manifest["complete"] is False
 

@@ -229,12 +229,21 @@ def test_an_emitter_needs_its_speed_and_is_exported_from_the_object(ext, tmp_pat
     nozzle.rotation_euler.x = np.pi  # local Z points down: the flow goes down
     with pytest.raises(RuntimeError, match="Nozzle: set its Speed"):
         bpy.ops.capilla.export_scene()
-    nozzle.capilla.speed = 0.5
+    nozzle.capilla.speed = 1.0
     nozzle.capilla.end = 0.05
     assert bpy.ops.capilla.export_scene() == {"FINISHED"}
-    doc = tomllib.loads((tmp_path / "capilla_drop" / "scene.toml").read_text())
+    cache = tmp_path / "capilla_drop"
+    doc = tomllib.loads((cache / "scene.toml").read_text())
     (item,) = doc["fluid"]["emitter"]
-    assert item["shape"] == "disk" and item["speed"] == 0.5 and item["end"] == 0.05
+    assert item["shape"] == "disk" and item["speed"] == 1.0 and item["end"] == 0.05
     assert item["center"] == pytest.approx([0.1, 0.0, 0.6])
     assert item["normal"] == pytest.approx([0.0, 0.0, -1.0], abs=1e-6)
     assert item["radius"] == pytest.approx(0.05, rel=1e-5)
+    # capilla takes it, and the nozzle adds fluid while the bake runs.
+    result = run_capilla("bake", str(cache / "scene.toml"), "--progress", "none")
+    assert result.returncode == 0, result.stderr
+    counts = []
+    for frame in (1, 3):
+        with np.load(cache / "particles" / f"fluid_{frame:04d}.npz") as data:
+            counts.append(len(data["position"]))
+    assert counts[1] > counts[0]
