@@ -11,7 +11,7 @@ import sys
 from plugin.errors import EXIT_INTERRUPTED, exit_status
 from plugin.progress import MODES
 
-SUBCOMMAND_MODULES = ("plugin.cli_bake", "plugin.cli_mesh", "plugin.cli_cache")
+SUBCOMMAND_MODULES = ("plugin.cli_bake", "plugin.cli_mesh", "plugin.cli_cache", "plugin.cli_farm")
 
 
 def add_progress_flag(parser: argparse.ArgumentParser) -> None:

@@ -16,7 +16,7 @@ def register(subparsers) -> None:
         "mesh",
         help="mesh baked frames: surface/fluid_####.vdb and mesh/fluid_####.ply",
         description="Turn each baked frame's particles into an OpenVDB level set (grids "
-        "'surface' and 'velocity') and a closed triangle mesh (binary PLY with vertex velocity).",
+        "'surface' and 'vel') and a closed triangle mesh (binary PLY with vertex velocity).",
     )
     p.add_argument("cache", help="cache folder (with manifest.json)")
     p.add_argument(
@@ -65,6 +65,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError(f"--voxel-size: {err}") from None
     todo, _ = frames_to_mesh(args.cache, settings, frames, args.force)
+    if args.scheduler is not None and todo:
+        from plugin.farm import connect
+
+        with connect(args.scheduler):  # an unreachable one: exit 2 within seconds
+            pass
     progress = Progress(args.progress, len(todo), "mesh")
 
     def on_frame(frame: int, stats: dict) -> None:
