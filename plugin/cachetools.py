@@ -168,7 +168,9 @@ def colliders(cache: str | Path, manifest: Manifest | dict | None = None) -> lis
         else:
             out.append({"name": name, "skipped": f"boundary[{i}]: unknown shape {shape!r}"})
             continue
-        out.append({"name": name, "vertices": v, "faces": f, "inside": inside, "shape": shape})
+        out.append(
+            {"name": name, "vertices": v, "faces": f, "inside": inside, "shape": shape, "index": i}
+        )
     return out
 
 

@@ -8,7 +8,8 @@ One stage, default CACHE/fluid.usdc (.usda is accepted):
   /Fluid/Volume     UsdVol.Volume with OpenVDBAsset fields "surface" (fieldClass levelSet) and
                     "vel" (when the VDB holds it) whose filePath is time-sampled to
                     surface/fluid_####.vdb
-  /Colliders/*      the scene's boundaries as static meshes, for context (define_colliders)
+  /Colliders/*      the scene's boundaries as meshes, for context (define_colliders); keyframed
+                    ones in their own space under a transform, time-sampled when they move
 all sampled at timeCode = frame number, timeCodesPerSecond = fps, metersPerUnit 1, upAxis Z; with
 up_axis="Y" the stage says Y and /Fluid and /Colliders carry a -90 degree rotation about X (the
 VDB files cannot be rotated, so the data stays Z-up and the transform turns it), which is how
@@ -36,6 +37,7 @@ import numpy as np
 
 from baker.cache import USD_SUFFIXES, Cache, Manifest, atomic_path, damaged, frame_key
 from baker.errors import CacheError, DiskFull
+from baker.motion import collider_transforms
 from meshing import vdb
 from plugin.cachetools import (
     colliders,
@@ -237,13 +239,15 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
 
 
 def define_colliders(
-    stage, cache: Path, manifest: Manifest, up_axis: str = "Z"
+    stage, cache: Path, manifest: Manifest, up_axis: str = "Z", frames: list[int] = ()
 ) -> tuple[int, list[str]]:
-    """/Colliders/<name>: each boundary of the scene as a mesh in world space (its rest pose),
-    under one /Colliders Xform that carries the up-axis rotation. Returns (how many, the
-    skipped ones' reasons)."""
-    _, _, Tf, _, UsdGeom, _, _, Vt = _pxr()
+    """/Colliders/<name>: each boundary of the scene as a mesh, under one /Colliders Xform that
+    carries the up-axis rotation. A static boundary's mesh is in world space; a keyframed one's
+    is in its own space with a transform op, time-sampled at each of `frames` for a moving one
+    (the poses the bake stored). Returns (how many, the skipped ones' reasons)."""
+    Gf, _, Tf, _, UsdGeom, _, _, Vt = _pxr()
     _orient(UsdGeom.Xform.Define(stage, "/Colliders"), up_axis)
+    placed = collider_transforms(manifest.scene, manifest.frame_stats, frames)
     used: set[str] = set()
     n = 0
     skipped = []
@@ -268,6 +272,14 @@ def define_colliders(
         mesh.CreateDoubleSidedAttr(True)
         mesh.CreateDisplayColorAttr([COLLIDER_COLOR])
         mesh.GetPrim().SetCustomDataByKey("capilla:inside", bool(c["inside"]))
+        if c["index"] in placed:
+            # USD multiplies row vectors: its matrix is the transpose of world = M @ [x, 1].
+            op = mesh.AddTransformOp()
+            where = placed[c["index"]]
+            if "static" in where:
+                op.Set(Gf.Matrix4d(where["static"].T.tolist()))
+            for frame, m in where.get("frames", {}).items():
+                op.Set(Gf.Matrix4d(m.T.tolist()), frame)
         n += 1
     return n, skipped
 
@@ -362,7 +374,7 @@ def _stitch(path: Path, clip_files: list[str], first: int, last: int, plan: _Pla
         stage = Usd.Stage.Open(top)
         _set_stage_metadata(stage, first, last, plan)
         stage.SetDefaultPrim(stage.GetPrimAtPath("/Fluid"))
-        colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis)
+        colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis, plan.frames)
         if not top.Save():
             raise _write_error(path, "Save returned false")
     except Tf.ErrorException as e:
@@ -415,7 +427,7 @@ def export_usd(
         prims = _define_prims(stage, plan)
         for f in chosen:
             advance(f, _write_frame(prims, plan, f, path.parent))
-        n_colliders, skipped = define_colliders(stage, cache, manifest, up_axis)
+        n_colliders, skipped = define_colliders(stage, cache, manifest, up_axis, chosen)
         _export_layer(stage, path)
         clip_folder = None
     else:

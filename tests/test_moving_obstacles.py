@@ -499,3 +499,38 @@ def test_resume_after_sigkill_with_a_moving_obstacle_and_an_emitter_is_bitwise(t
     b = c.read_boundary()
     paddle = b["position"][b["object"] == 1]
     assert np.abs(paddle).max() <= 0.1 + 1e-6
+
+
+@pytest.mark.slow
+def test_usd_colliders_move_with_their_keyframes(tmp_path):
+    """`capilla export`: /Colliders/paddle carries a transform time-sampled at every frame that
+    equals its keyframed pose there (world = R x + t); the static tank has none."""
+    from conftest import run_capilla
+    from pxr import Gf, Usd, UsdGeom
+
+    from baker.motion import Motion, matrix
+
+    scene = tmp_path / "scene.toml"
+    scene.write_text(RESUME_SCENE.replace("frames = [1, 9]", "frames = [1, 5]"))
+    cache = tmp_path / "cache"
+    res = run_capilla("bake", str(scene), "--cache", str(cache), "--progress", "none")
+    assert res.returncode == 0, res.stderr
+    res = run_capilla("export", str(cache))
+    assert res.returncode == 0, res.stderr
+    stage = Usd.Stage.Open(str(cache / "fluid.usdc"))
+    doc = scene_io.validate(scene_io.read_document(scene), scene)
+    motion = Motion.from_keyframes(doc.boundary[1].keyframe)
+    paddle = UsdGeom.Xformable(stage.GetPrimAtPath("/Colliders/paddle"))
+    ops = paddle.GetOrderedXformOps()
+    assert len(ops) == 1
+    assert ops[0].GetTimeSamples() == [1.0, 2.0, 3.0, 4.0, 5.0]
+    corner = np.array([0.04, 0.1, 0.1])
+    for frame in range(1, 6):
+        pose = motion.pose(doc.frame_time(frame))
+        m = np.array(paddle.GetLocalTransformation(Usd.TimeCode(frame)))
+        np.testing.assert_allclose(m.T, matrix(pose.rotation, pose.translation), atol=1e-12)
+        moved = m.T @ np.r_[corner, 1.0]
+        np.testing.assert_allclose(moved[:3], pose.apply(corner[None])[0], atol=1e-12)
+        assert Gf.Matrix4d(m.tolist()) == paddle.GetLocalTransformation(Usd.TimeCode(frame))
+    tank = UsdGeom.Xformable(stage.GetPrimAtPath("/Colliders/tank"))
+    assert not tank.GetOrderedXformOps()
