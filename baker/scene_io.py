@@ -343,6 +343,16 @@ def docs_markdown() -> str:
                             f"| `{key}[].{n2}` | {type_name(f2.annotation)} | {d2} | {u2} | "
                             f"{f2.description} |"
                         )
+                        # A list of tables inside (boundary[].keyframe[]): its keys too.
+                        listed = get_origin(f2.annotation) is list
+                        for m3 in _models_of(get_args(f2.annotation)[0]) if listed else []:
+                            for n3, f3 in m3.model_fields.items():
+                                d3 = "required" if f3.is_required() else json.dumps(f3.default)
+                                u3 = (f3.json_schema_extra or {}).get("unit", "")
+                                out.append(
+                                    f"| `{key}[].{n2}[].{n3}` | {type_name(f3.annotation)} | "
+                                    f"{d3} | {u3} | {f3.description} |"
+                                )
                 continue
             out.append(f"| `{key}` | {type_name(ann)} | {default} | {unit} | {field.description} |")
 
