@@ -534,3 +534,23 @@ def test_usd_colliders_move_with_their_keyframes(tmp_path):
         assert Gf.Matrix4d(m.tolist()) == paddle.GetLocalTransformation(Usd.TimeCode(frame))
     tank = UsdGeom.Xformable(stage.GetPrimAtPath("/Colliders/tank"))
     assert not tank.GetOrderedXformOps()
+
+
+def test_one_keyframe_places_a_static_boundary():
+    """A boundary with one keyframe (or keys that never change) is static, sampled where its pose
+    puts it: the same particles as the same box given in world coordinates, and fluid placement
+    keeps out of it there."""
+    placed = dict(
+        PADDLE,
+        keyframe=[{"time": 0.0, "translation": [0.6, 0.2, 0.3], "rotation_euler": [0, 0, 90]}],
+    )
+    world = dict(PADDLE, min=[0.45, 0.15, 0.1], max=[0.75, 0.25, 0.5])
+    world.pop("keyframe")
+    a = build_boundary(bake_scene([placed]), SCENE_DIR)
+    b = build_boundary(bake_scene([world]), SCENE_DIR)
+    assert not a.moving and a.n_static == a.count == b.count
+    key = lambda x: np.round(x, 9).tolist()  # noqa: E731
+    assert sorted(map(key, a.position)) == sorted(map(key, b.position))
+    sim = Simulation(bake_scene([dict(TANK, inside=True), placed]), SCENE_DIR)
+    assert not np.all(np.abs(sim.state.x - [0.6, 0.2, 0.3]) < [0.15, 0.05, 0.2], axis=1).any()
+    assert len(sim.state.x) > 0
