@@ -184,7 +184,9 @@ class DiskEmitter(_Model):
     center: Vec3 = _param(..., "centre of the nozzle", "m")
     normal: Vec3 = _param(..., "flow direction (normalised; must not be zero)")
     radius: Float = _param(..., "nozzle radius", "m", gt=0)
-    speed: Float = _param(..., "speed of the fluid leaving the nozzle along the normal", "m/s", gt=0)
+    speed: Float = _param(
+        ..., "speed of the fluid leaving the nozzle along the normal", "m/s", gt=0
+    )
     start: Float = _param(0.0, "time the flow starts", "s", ge=0)
     end: Float | None = _param(None, "time the flow stops; default: it runs to the end", "s")
 
