@@ -31,12 +31,20 @@ class CapillaNotFound(RuntimeError):
     pass
 
 
-def _die_with_parent() -> None:
-    """In the child before exec (Linux): if Blender dies without stopping the bake (a crash, a
-    kill), the kernel sends the bake SIGINT, so it checkpoints and exits instead of running on as
-    an orphan."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+def _die_with_parent():
+    """A function for the child to run before exec (Linux): if Blender dies without stopping the
+    bake (a crash, a kill), the kernel sends the bake SIGINT, so it checkpoints and exits instead
+    of running on as an orphan. libc is looked up here, in the parent: the child between fork and
+    exec should do as little as it can."""
+    prctl = ctypes.CDLL(None, use_errno=True).prctl
+    parent = os.getpid()
+
+    def in_child() -> None:
+        prctl(_PR_SET_PDEATHSIG, signal.SIGINT)
+        if os.getppid() != parent:  # Blender died before the request took effect
+            os._exit(EXIT_INTERRUPTED)
+
+    return in_child
 
 
 def resolve_executable(name: str) -> str:
@@ -128,7 +136,7 @@ class BakeJob:
             stdout=subprocess.PIPE,
             stderr=self._stderr,
             stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            preexec_fn=_die_with_parent() if sys.platform.startswith("linux") else None,
         )
         os.set_blocking(self.proc.stdout.fileno(), False)
 

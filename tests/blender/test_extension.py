@@ -3,9 +3,11 @@ scene export, and the bad inputs that must come back as reports."""
 
 from __future__ import annotations
 
+import ast
 import json
 import sys
 import tomllib
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -83,6 +85,25 @@ def test_installs_and_every_class_registers_and_unregisters(ext):
     bpy.ops.preferences.addon_enable(module=MODULE)
     assert all(cls.is_registered for cls in _classes(sys.modules[MODULE]))
     assert "numba" not in sys.modules and "baker" not in sys.modules
+
+
+def test_the_extension_needs_only_what_blenders_python_has(ext):
+    """Its modules import the standard library, Blender's own modules and NumPy (which Blender
+    bundles), never the solver: Blender runs `capilla` instead."""
+    source = Path(ext.__file__).parent
+    allowed = set(sys.stdlib_module_names) | {"bpy", "mathutils", "numpy"}
+    modules = sorted(source.glob("*.py"))
+    assert len(modules) >= 8
+    for path in modules:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                assert name.split(".")[0] in allowed, f"{path.name} imports {name}"
 
 
 def test_every_artist_key_has_a_property_and_every_property_a_key(ext, model_schema):
@@ -190,6 +211,14 @@ def test_missing_capilla_is_a_clear_message(ext, tmp_path):
     prefs.capilla_executable = "capilla-not-installed-here"
     with pytest.raises(RuntimeError, match="is not on PATH"):
         bpy.ops.capilla.bake(blocking=True)
+    # A capilla from before `scene-schema` (as argparse answers an unknown command).
+    old = tmp_path / "old-capilla"
+    old.write_text("#!/bin/sh\necho \"capilla: error: invalid choice: '$1'\" >&2\nexit 2\n")
+    old.chmod(0o755)
+    prefs.capilla_executable = str(old)
+    with pytest.raises(RuntimeError, match="is too old for this extension"):
+        bpy.ops.capilla.bake(blocking=True)
+    assert not (tmp_path / "capilla_drop" / "manifest.json").exists()
 
 
 def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, model_schema):
