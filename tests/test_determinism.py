@@ -46,6 +46,23 @@ def test_one_and_two_threads_bake_the_same_bits(reference, tmp_path):
     assert len(stats1) > 5  # many steps, each of which had to agree
 
 
+def test_one_and_two_threads_agree_on_the_drop_on_board(tmp_path):
+    """The demo scene, coarse (r = 8 cm, 16 frames): a mesh board with adhesion and friction,
+    cohesion and curvature; the coarse drop starts just above the board and lands on it."""
+    scene = ROOT / "examples/drop_on_board/scene.toml"
+    args = ["--set", "fluid.particle_radius=0.08", "--set", "scene.frames=[1, 16]"]
+    for n in (1, 2):
+        res = capilla(
+            "bake", str(scene), "--cache", str(tmp_path / f"t{n}"), "--threads", str(n), *args
+        )
+        assert res.returncode == 0, res.stderr
+    one, two = _frames_bytes(tmp_path / "t1"), _frames_bytes(tmp_path / "t2")
+    assert sorted(one) == list(range(1, 17)) and one == two
+    first = cache_io.read_frame(tmp_path / "t2", 1)["position"][:, 2].min()
+    last = cache_io.read_frame(tmp_path / "t2", 16)["position"][:, 2].min()
+    assert 1.1 < last < first - 0.03  # pressed onto the board (its top at z = 1.1 m)
+
+
 def test_resume_with_checkpoints_every_third_frame(reference, tmp_path):
     """Killed (SIGKILL, no chance to checkpoint) after frame 3 with checkpoint_every = 3: the
     last checkpoint is frame 1's (checkpoints follow frames 1, 4, ...), so the resume redoes
