@@ -170,19 +170,26 @@ def _domain(scene, depsgraph, scale: float) -> dict:
     }
 
 
-def _keyframes(obj, scene, depsgraph, scale: float, first: int, last: int, rate: float):
+def _keyframes(obj, scene, depsgraph, scale: float, first: int, last: int, rate: float, warn):
     """One keyframe per frame from the evaluated world matrix: the rigid part (translation,
-    XYZ Euler rotation); the object's scale goes into its mesh."""
-    keys = []
+    XYZ Euler rotation); the object's scale at the first frame goes into its mesh, so a scale
+    that changes cannot be followed (a rigid body keeps its size): say so."""
+    keys, sizes = [], []
     for frame in range(first, last + 1):
         scene.frame_set(frame)
-        loc, rot, _ = obj.evaluated_get(depsgraph).matrix_world.decompose()
+        loc, rot, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
+        sizes.append(np.array(size))
         keys.append(
             {
                 "time": (frame - first) / rate,
-                "translation": [float(x) * scale for x in loc],
+                "translation": [scenefile.f32_value(x) * scale for x in loc],
                 "rotation_euler": [math.degrees(a) for a in rot.to_euler("XYZ")],
             }
+        )
+    if np.ptp(np.array(sizes), axis=0).max() > 1e-6 * max(1.0, np.abs(sizes[0]).max()):
+        warn(
+            f"{obj.name}'s scale changes during the frame range; capilla moves obstacles as "
+            f"rigid bodies, at their frame {first} size"
         )
     return keys
 
@@ -246,7 +253,9 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
             verts, tris = _mesh_arrays(obj, depsgraph)
             _, _, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
             out.meshes[path] = ((verts * np.array(size) * scale).astype(np.float32), tris)
-            item["keyframe"] = _keyframes(obj, scene, depsgraph, scale, first, last, rate)
+            item["keyframe"] = _keyframes(
+                obj, scene, depsgraph, scale, first, last, rate, out.warnings.append
+            )
             scene.frame_set(first)
         else:
             if is_animated(obj):

@@ -221,7 +221,7 @@ def test_missing_capilla_is_a_clear_message(ext, tmp_path):
     assert not (tmp_path / "capilla_drop" / "manifest.json").exists()
 
 
-def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, model_schema):
+def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, model_schema, capfd):
     if "keyframe" not in model_schema["$defs"]["MeshBoundary"]["properties"]:
         pytest.skip("this capilla has no moving obstacles")
     drop_on_plane(tmp_path, frames=3)
@@ -243,6 +243,12 @@ def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, mo
     body = (cache / "input" / "Board.ply").read_bytes().partition(b"end_header\n")[2]
     verts = np.frombuffer(body[: 4 * 12], dtype="<f4").reshape(4, 3)
     assert np.ptp(verts[:, 0]) == pytest.approx(1.6) and verts[:, 2] == pytest.approx(0.0)
+    assert "scale changes" not in capfd.readouterr().out
+    board.keyframe_insert("scale", frame=1)
+    board.scale.x = 3.0
+    board.keyframe_insert("scale", frame=3)
+    assert bpy.ops.capilla.export_scene() == {"FINISHED"}
+    assert "Board's scale changes during the frame range" in capfd.readouterr().out
     result = run_capilla("bake", str(cache / "scene.toml"), "--progress", "none")
     assert result.returncode == 0, result.stderr
 
