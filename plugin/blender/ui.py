@@ -53,10 +53,12 @@ def _draw_bake(layout, context) -> None:
     row.operator("capilla.bake", icon="PHYSICS")
     row.operator("capilla.resume", icon="PLAY")
     row = layout.row(align=True)
-    row.operator("capilla.cancel", icon="CANCEL").enabled = running
-    sub = row.row(align=True)
-    sub.enabled = not running
-    sub.operator("capilla.free", icon="TRASH")
+    cancel = row.row(align=True)
+    cancel.enabled = running
+    cancel.operator("capilla.cancel", icon="CANCEL")
+    free = row.row(align=True)
+    free.enabled = not running
+    free.operator("capilla.free", icon="TRASH")
     row = layout.row(align=True)
     row.operator("capilla.load", icon="IMPORT")
     row.operator("capilla.export_scene", icon="EXPORT")

@@ -12,7 +12,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
-from conftest import MODULE, run_capilla
+from conftest import MODULE, poll_until, run_capilla
 from scenes import ADHESION, RADIUS, drop_on_plane
 
 # Scene keys that come from Blender itself (DESIGN.md "Blender extension"): the blend's name, fps
@@ -282,3 +282,78 @@ def test_an_emitter_needs_its_speed_and_is_exported_from_the_object(ext, tmp_pat
         with np.load(cache / "particles" / f"fluid_{frame:04d}.npz") as data:
             counts.append(len(data["position"]))
     assert counts[1] > counts[0]
+
+
+class RecordingLayout:
+    """Stands in for bpy.types.UILayout, which only Blender's UI creates: records what a panel
+    draws and checks each call as UILayout would (property names, operator ids, icon names)."""
+
+    ICONS = {
+        i.identifier
+        for i in bpy.types.UILayout.bl_rna.functions["label"].parameters["icon"].enum_items
+    }
+
+    def __init__(self, log: list):
+        self.log = log
+        self.enabled = True
+        self.use_property_split = False
+
+    def prop(self, data, name: str, **_kw) -> None:
+        assert name in data.bl_rna.properties, name
+        self.log.append(("prop", name))
+
+    def label(self, text: str = "", icon: str = "NONE") -> None:
+        assert icon in self.ICONS, icon
+        self.log.append(("label", text))
+
+    def operator(self, idname: str, icon: str = "NONE", **_kw) -> None:
+        group, name = idname.split(".")
+        assert hasattr(bpy.types, f"{group.upper()}_OT_{name}"), idname
+        assert icon in self.ICONS, icon
+        self.log.append(("operator", idname, self.enabled))
+
+    def row(self, align: bool = False) -> RecordingLayout:
+        return RecordingLayout(self.log)
+
+    column = box = row
+
+    def separator(self) -> None:
+        pass
+
+
+def _draw(ext, name: str) -> list:
+    log: list = []
+    (panel,) = [c for c in ext._registered if c.__name__ == f"CAPILLA_{name}"]
+    panel.draw(type("Panel", (), {"layout": RecordingLayout(log)})(), bpy.context)
+    return log
+
+
+def test_the_panels_draw_every_setting_and_the_bake_state(ext, tmp_path):
+    scene = drop_on_plane(tmp_path, frames=40)
+    board = bpy.data.objects["Board"]
+    board.keyframe_insert("location", frame=1)
+    bpy.context.view_layer.objects.active = board
+    main = _draw(ext, "PT_physics")
+    props = {e[1] for e in main if e[0] == "prop"}
+    assert {"role", "adhesion", "friction", "inside", "cache_dir"} <= props
+    assert "velocity" not in props  # a fluid's setting, not an obstacle's
+    labels = [e[1] for e in main if e[0] == "label"]
+    assert any("motion is baked" in t for t in labels)
+    ops_drawn = {e[1]: e[2] for e in main if e[0] == "operator"}
+    assert set(ops_drawn) == {f"capilla.{op}" for op in OPERATORS}
+    assert ops_drawn["capilla.bake"] and not ops_drawn["capilla.cancel"]
+    settings = {e[1] for e in _draw(ext, "PT_sidebar_settings") if e[0] == "prop"}
+    assert settings == {p.prop for p in ext.schema.scene_params(ext.ops.session.table)}
+    assert "fluid_particle_radius" in settings
+
+    assert bpy.ops.capilla.bake() == {"FINISHED"}  # while it runs, the panel shows it
+    job = ext.ops.session.jobs.get(tmp_path / "capilla_drop")
+    poll_until(lambda: not job.poll() or job.frames_done >= 2, interval=0.005)
+    assert job.running
+    running = _draw(ext, "PT_sidebar")
+    ops_drawn = {e[1]: e[2] for e in running if e[0] == "operator"}
+    assert ops_drawn["capilla.cancel"] and not ops_drawn["capilla.bake"]
+    assert any(e[0] == "label" and e[1].startswith("capilla: frame ") for e in running)
+    bpy.ops.capilla.cancel()
+    job.wait()
+    assert scene.capilla.cache_dir == "//capilla_drop/"
