@@ -99,6 +99,16 @@ def _redraw(text: str | None) -> None:
                 area.tag_redraw()
 
 
+def _follow(job: runner.BakeJob) -> None:
+    """A bake that ended (or stopped) whose cache the artist has loaded: load its new frames."""
+    if job.state == "FAILED" or not load.loaded_objects(job.cache):
+        return
+    try:
+        load.load(bpy.context.scene, job.proc.args[0], job.cache)
+    except load.LoadError as e:
+        job.message += f" (loading the new frames failed: {e})"
+
+
 def poll_jobs() -> float | None:
     """The timer's polling step: read every running bake's progress, report the ones that
     ended, refresh the panels and the status bar. Returns the next interval, None to stop."""
@@ -106,11 +116,7 @@ def poll_jobs() -> float | None:
     running = session.jobs.running()
     _redraw(" | ".join(j.status_text for j in running) if running else None)
     for job in ended:
-        if job.state != "FAILED" and load.loaded_objects(job.cache):
-            try:  # the artist has loaded this cache: bring in the new frames
-                load.load(bpy.context.scene, job.proc.args[0], job.cache)
-            except load.LoadError as e:
-                job.message += f" (loading the new frames failed: {e})"
+        _follow(job)
         _notify(job)
     return POLL_INTERVAL if running else None
 
@@ -160,6 +166,7 @@ class _BakeOperator(_CacheOperator):
             return {"CANCELLED"}
         if self.blocking:
             job.wait()
+            _follow(job)
             return _report_end(self, job)
         _ensure_timer()
         self.report({"INFO"}, f"capilla: baking into {cache}")

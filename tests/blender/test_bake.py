@@ -216,3 +216,24 @@ def test_load_brings_the_volume_the_mesh_and_the_particles(ext, tmp_path):
     assert bpy.ops.capilla.free() == {"FINISHED"}
     assert not cache.exists()
     assert not [o for o in bpy.data.objects if o.get("capilla_cache") == str(cache)]
+
+
+def test_loaded_results_follow_the_bake_as_it_goes_on(ext, tmp_path):
+    scene = drop_on_plane(tmp_path, frames=10)
+    job = _start(ext, scene)
+    poll_until(lambda: not job.poll() or job.frames_done >= 3, interval=0.005)
+    bpy.ops.capilla.cancel()
+    poll_until(lambda: ext.ops.poll_jobs() is None)
+    assert job.state == "CANCELLED"
+    baked = job.frames_done
+    assert bpy.ops.capilla.load() == {"FINISHED"}
+    cache = tmp_path / "capilla_drop"
+    (volume,) = [o for o in bpy.data.objects if o.type == "VOLUME"]
+    assert volume.data.frame_duration == baked < 10
+    assert bpy.ops.capilla.resume(blocking=True) == {"FINISHED"}
+    (volume,) = [o for o in bpy.data.objects if o.type == "VOLUME"]
+    assert volume.data.frame_duration == 10
+    (cloud,) = [o for o in bpy.data.objects if o.type == "POINTCLOUD"]
+    scene.frame_set(10)
+    n = len(_particles(cache, 10)["position"])
+    assert len(cloud.evaluated_get(bpy.context.evaluated_depsgraph_get()).data.points) == n
