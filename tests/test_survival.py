@@ -166,6 +166,7 @@ def test_sigkill_inside_a_write_then_resume_is_bitwise(scene_file, reference, tm
     finally:
         os.close(reader)
     done = cache_io.baked_frames(cache)
+    assert done, "the kill came before any frame: the resume would compare two fresh bakes"
     if target == "frame":
         assert done == list(range(1, frame))
     assert_cache_readable(cache, done)
