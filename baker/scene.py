@@ -19,6 +19,7 @@ from pydantic import (
     StrictStr,
     ValidationInfo,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -87,6 +88,41 @@ class SurfaceTension(_Model):
         "m",
         gt=0,
     )
+    sigma: Float | None = _param(
+        None,
+        "surface tension in N/m (water 0.072): sets cohesion and curvature from the model's "
+        "measured effective surface tension (baker/tension.py, docs/method.md); excludes them",
+        "N/m",
+        ge=0,
+    )
+
+    @model_validator(mode="after")
+    def _sigma_or_coefficients(self) -> SurfaceTension:
+        given = sorted({"cohesion", "curvature"} & self.model_fields_set)
+        if self.sigma is not None and given:
+            keys = " and ".join(f"fluid.surface_tension.{k}" for k in given)
+            raise ValueError(
+                f"fluid.surface_tension.sigma and {keys} exclude each other: give the surface "
+                "tension in N/m or Akinci's coefficients, not both"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump_what_was_chosen(self, handler: Any) -> dict:
+        """With sigma, the resolved scene keeps sigma alone, so that it loads again."""
+        data = handler(self)
+        if self.sigma is not None:
+            data.pop("cohesion", None)
+            data.pop("curvature", None)
+        return data
+
+    def coefficients(self, rest_density: float, h: float) -> tuple[float, float]:
+        """(cohesion delta, curvature chi) to use: as given, or from sigma (baker/tension.py)."""
+        if self.sigma is None:
+            return float(self.cohesion), float(self.curvature)
+        from baker.tension import coefficients
+
+        return coefficients(self.sigma, rest_density, h, self.normal_scale or h)
 
 
 class _Source(_Model):

@@ -121,10 +121,11 @@ class Simulation:
             )
         # Boundary particles at the state's time (moving ones re-posed every step).
         self.walls = Walls(self.boundary, self.rho0, self.h, self.state.t)
-        tension = s.fluid.surface_tension
+        # Akinci's cohesion and curvature coefficients: as given, or from sigma (baker/tension.py).
+        self.cohesion, self.curvature = s.fluid.surface_tension.coefficients(self.rho0, self.h)
         # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
         self.omega_capillary = timestep.capillary_frequency(
-            tension.cohesion, tension.curvature, self.mass, self.rho0, self.h, self.mu, s.spacing
+            self.cohesion, self.curvature, self.mass, self.rho0, self.h, self.mu, s.spacing
         )
         # The viscous bound's omega_v (1/s; timestep.py): the largest of the fluid viscosity and
         # the boundary frictions times the rest lattice's fastest viscous decay rate.
@@ -163,10 +164,9 @@ class Simulation:
         walls = self.walls.particles
 
         rho = passes.density(st.x, walls, m, h, nb)
-        tension = s.fluid.surface_tension
         normals = (
             passes.surface_normals(rho, m, self.mu, nb)
-            if tension.curvature > 0
+            if self.curvature > 0
             else np.zeros_like(st.x)
         )
         a_np = passes.nonpressure_acceleration(
@@ -179,8 +179,8 @@ class Simulation:
             self.rho0,
             h,
             s.fluid.viscosity,
-            tension.cohesion,
-            tension.curvature,
+            self.cohesion,
+            self.curvature,
             self.gravity,
             nb,
         )

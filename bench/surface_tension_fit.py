@@ -1,0 +1,391 @@
+"""The model's effective surface tension in N/m, measured two ways, and its fit.
+
+Akinci's coefficients have units that fix how sigma scales: cohesion delta (m^4/(kg s^2)) gives an
+acceleration delta rho0 (m/s^2) and curvature chi (m/s^2) one of chi mu / h (normals are mu/h at
+a surface); a pressure jump over a surface layer of thickness ~h at curvature 1/R is then
+rho0 h^2 (.) / R, so
+
+    sigma_eff = rho0 h^2 (a_c delta rho0 + a_k chi mu / h)
+
+with dimensionless a_c and a_k that may depend only on the resolution R / h. Each case is a
+zero-gravity drop of radius R = 5 mm (rho0 = 1000) at one particle size, measured twice:
+
+- Laplace: a ball filled on the lattice settles (nu = 5e-5 m^2/s, 0.4 s); then the mechanical
+  pressure of the particles within R/2 of the centre (IISPH pressure plus the cohesion pairs'
+  virial, -(rho_i m delta / 6) sum_j K_ij C(r_ij) r_ij), averaged over 0.4-0.5 s, is 2 sigma / R.
+  The virial matters: cohesion pulls the bulk together, so IISPH holds a positive pressure even
+  behind a flat surface; only the total is zero there.
+- Rayleigh: a prolate ellipsoid (semi-axes R (1 + e), R / sqrt(1 + e), e = 0.15) filled on the
+  lattice oscillates (nu = 1e-5); twice the time from the release to the first minimum of its
+  quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3). Only the first cycle is
+  used: at small amplitudes the drop, a particle packing held by cohesion, stops like a soft
+  solid rather than ringing down.
+
+R is the volume-equivalent radius N m / rho0. Fluid particles at three sizes (R / r = 8, 12, 16:
+about 270, 900, 2100 particles); cohesion alone, curvature alone and both, at two strengths each;
+one case at R = 5 cm checks that the dimensionless form is scale-free.
+
+    python bench/surface_tension_fit.py [--quick] [--threads 2] [--json out.json] [--plot PNG]
+
+Prints one line per case and the fit; record it in bench/RESULTS.md and docs/method.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RHO0 = 1000.0
+ECC = 0.15
+
+
+def scene_doc(r: float, cohesion: float, curvature: float, nu: float, size: float) -> dict:
+    return {
+        "scene": {
+            "gravity": [0, 0, 0],
+            "fps": 1000.0,
+            "domain": {"min": [-4 * size] * 3, "max": [4 * size] * 3},
+        },
+        "fluid": {
+            "particle_radius": r,
+            "rest_density": RHO0,
+            "viscosity": nu,
+            "surface_tension": {"cohesion": cohesion, "curvature": curvature},
+            "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": size}],
+        },
+        "time_step": {"dt_max": 0.002},
+    }
+
+
+def lattice_ellipsoid(radius: float, spacing: float, ecc: float) -> np.ndarray:
+    """Lattice nodes (spacing) inside the prolate ellipsoid of volume-radius `radius` along x."""
+    a, b = radius * (1 + ecc), radius / math.sqrt(1 + ecc)
+    n = int(math.ceil(a / spacing)) + 1
+    k = np.arange(-n, n + 1) * spacing
+    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    inside = (g[:, 0] / a) ** 2 + (g[:, 1] ** 2 + g[:, 2] ** 2) / b**2 <= 1.0
+    return g[inside]
+
+
+def make_sim(doc: dict, x: np.ndarray | None = None):
+    from baker import scene_io
+    from baker.solver import FluidState, Simulation
+
+    scene = scene_io.validate(doc)
+    state = None
+    if x is not None:
+        n = len(x)
+        state = FluidState(
+            x=x.astype(float),
+            v=np.zeros((n, 3)),
+            p=np.zeros(n),
+            a_p=np.zeros((n, 3)),
+            ids=np.arange(n, dtype=np.uint32),
+        )
+    return Simulation(scene, ROOT, state=state)
+
+
+def volume_radius(sim) -> float:
+    return (3 * len(sim.state.x) * sim.mass / sim.rho0 / (4 * math.pi)) ** (1 / 3)
+
+
+def quadrupole(x: np.ndarray) -> float:
+    c = x - x.mean(axis=0)
+    return float((c[:, 0] ** 2).mean() - 0.5 * (c[:, 1] ** 2 + c[:, 2] ** 2).mean())
+
+
+def core_pressures(sim, within: float) -> tuple[float, float]:
+    """(mean IISPH pressure, mean cohesion virial) of the particles within `within` of the
+    centroid; their sum is the mechanical pressure."""
+    from scipy.spatial import cKDTree
+
+    from baker.reference import cohesion_c_np, cubic_w_np
+
+    x, p, h, m = sim.state.x, sim.state.p, sim.h, sim.mass
+    delta = sim.scene.fluid.surface_tension.cohesion
+    c = x.mean(axis=0)
+    pairs = cKDTree(x).query_pairs(h, output_type="ndarray")
+    i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+    r = np.linalg.norm(x[i] - x[j], axis=1)
+    rho = m * cubic_w_np(0.0, h) + np.bincount(i, m * cubic_w_np(r, h), len(x))
+    k_ij = 2 * sim.rho0 / (rho[i] + rho[j])
+    virial = -np.bincount(i, k_ij * cohesion_c_np(r, h) * r, len(x)) * rho * m * delta / 6
+    core = np.linalg.norm(x - c, axis=1) < within
+    # p is in the cell order of the last step, as x is (the state is permuted together).
+    return float(p[core].mean()), float(virial[core].mean())
+
+
+def advance(sim, t_end: float, on_step=None) -> int:
+    steps = 0
+    while sim.state.t < t_end - 1e-12:
+        sim.step(min(t_end, sim.state.t + 0.001))
+        steps += 1
+        if on_step:
+            on_step(sim)
+    return steps
+
+
+def laplace(r: float, size: float, cohesion: float, curvature: float, scale: float):
+    """sigma from the resting drop's pressure jump (times and viscosity scaled with the drop);
+    returns the numbers and the settled simulation."""
+    sim = make_sim(scene_doc(r, cohesion, curvature, 5e-5 * scale**3, size))
+    radius = volume_radius(sim)
+    steps = advance(sim, 0.3 * scale)
+    samples = []
+    while sim.state.t < 0.4 * scale - 1e-12:
+        steps += advance(sim, sim.state.t + 0.025 * scale)
+        samples.append(core_pressures(sim, 0.5 * radius))
+    p_solver, p_virial = np.mean(samples, axis=0)
+    p = p_solver + p_virial
+    out = {
+        "n": len(sim.state.x),
+        "R": radius,
+        "p_solver": float(p_solver),
+        "p_virial": float(p_virial),
+        "pressure": float(p),
+        "sigma": float(p * radius / 2),
+        "steps": steps,
+    }
+    return out, sim
+
+
+def rayleigh(r: float, size: float, cohesion: float, curvature: float, scale: float) -> dict:
+    """sigma from the first half l = 2 oscillation of a drop released as a prolate ellipsoid
+    filled on the lattice (first_period)."""
+    doc = scene_doc(r, cohesion, curvature, 1e-5 * scale**3, size)
+    sim = make_sim(doc, lattice_ellipsoid(size, 2 * r, ECC))
+    radius = volume_radius(sim)
+    ts, qs = [0.0], [quadrupole(sim.state.x)]
+
+    def record(s):
+        ts.append(s.state.t)
+        qs.append(quadrupole(s.state.x))
+
+    steps = advance(sim, 0.17 * scale, record)
+    t, q = np.array(ts), np.array(qs)
+    period, decay = first_period(t, q)
+    omega = 2 * math.pi / period
+    return {
+        "n": len(sim.state.x),
+        "R": radius,
+        "period": period,
+        "omega": omega,
+        "decay": decay,
+        "sigma": omega**2 * RHO0 * radius**3 / 8,
+        "steps": steps,
+        "t": t.tolist(),
+        "q": q.tolist(),
+    }
+
+
+def first_period(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
+    """(period, amplitude ratio) of an oscillation released at its maximum q[0]: twice the time
+    to the first local minimum of q (the vertex of a parabola through the three samples around
+    it), and the ratio of the rise from that minimum to the next maximum over the fall from q[0]
+    to it (< 1: the oscillation decays). Half a cycle from the release is the cleanest feature of
+    these drops; later cycles mix in the slow creep of the packing. NaN if there is no cycle."""
+
+    def first_turn(start: int, sign: float) -> int | None:
+        """The first sample from `start` on where q turns (a minimum: sign 1, maximum: -1)."""
+        d = sign * np.diff(q[start:])
+        rising = np.nonzero(d > 0)[0]
+        return None if len(rising) == 0 else start + int(rising[0])
+
+    def vertex(k: int) -> tuple[float, float]:
+        a, b, c = np.polyfit(t[k - 1 : k + 2], q[k - 1 : k + 2], 2)
+        tv = -b / (2 * a)
+        return float(tv), float(np.polyval((a, b, c), tv))
+
+    k_min = first_turn(0, 1.0)
+    if k_min is None or k_min < 1 or k_min >= len(q) - 1:
+        return math.nan, math.nan
+    t_min, q_min = vertex(k_min)
+    k_max = first_turn(k_min, -1.0)
+    if k_max is None or k_max >= len(q) - 1:
+        return 2 * t_min, math.nan
+    _, q_max = vertex(k_max)
+    return 2 * t_min, (q_max - q_min) / (q[0] - q_min)
+
+
+# (R / r, cohesion, curvature) at R = 5 mm; coefficients are given for R / r = 8 and scaled by
+# (ratio / 8)^2 (sigma ~ h^2 at fixed coefficients), so every drop has about the same sigma.
+CASES = [
+    (8, 1.0, 1.0),
+    (8, 3.0, 3.0),
+    (8, 1.0, 3.0),
+    (8, 3.0, 1.0),
+    (8, 3.0, 0.0),
+    (12, 1.0, 1.0),
+    (16, 1.0, 1.0),
+    (8, 0.5, 0.5),
+    (8, 2.0, 2.0),
+    (10, 1.0, 1.0),
+]
+
+
+def fit(rows: list[dict], resolution: int = 8) -> tuple[float, float, list[dict]]:
+    """Least squares in relative error of sigma / (rho0 h^2) = a_c delta rho0 + a_k chi mu / h
+    (mu = h here) over the Rayleigh sigmas of the rows at R / r = `resolution`; returns a_c, a_k
+    and every row's measured and fitted sigma."""
+    use = [w for w in rows if w["R_over_r"] == resolution and math.isfinite(w["rayleigh"]["sigma"])]
+    x = np.array([[w["cohesion"] * RHO0, w["curvature"]] for w in use])
+    y = np.array([w["rayleigh"]["sigma"] / (RHO0 * w["h"] ** 2) for w in use])
+    a_c, a_k = np.linalg.lstsq(x / y[:, None], np.ones(len(y)), rcond=None)[0]
+    table = []
+    for w in rows:
+        pred = RHO0 * w["h"] ** 2 * (a_c * w["cohesion"] * RHO0 + a_k * w["curvature"])
+        table.append({**w, "fitted": pred, "error": pred / w["rayleigh"]["sigma"] - 1})
+    return float(a_c), float(a_k), table
+
+
+def plot(table: list[dict], a_c: float, a_k: float, path: Path) -> None:
+    import matplotlib
+    import matplotlib.ticker
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2), dpi=110)
+    colors = {8: "tab:blue", 10: "tab:orange", 12: "tab:red", 16: "tab:purple"}
+    for w in table:
+        c = colors.get(w["R_over_r"], "k")
+        ax.scatter(w["fitted"], w["rayleigh"]["sigma"], color=c, s=28)
+        ax.annotate(
+            f"{w['cohesion']:g}/{w['curvature']:g}",
+            (w["fitted"], w["rayleigh"]["sigma"]),
+            fontsize=7,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    lim = [0.02, 0.4]
+    ax.plot(lim, lim, "k--", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ticks = [0.03, 0.05, 0.1, 0.2, 0.3]
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))
+        axis.set_major_formatter(matplotlib.ticker.FixedFormatter([f"{t:g}" for t in ticks]))
+        axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ax.set_xlabel("fitted sigma (N/m)")
+    ax.set_ylabel("measured sigma, Rayleigh l = 2 (N/m)")
+    ax.set_title(f"a_c = {a_c:.4g}, a_k = {a_k:.4g}; labels: cohesion/curvature", fontsize=9)
+    for k, c in colors.items():
+        if any(w["R_over_r"] == k for w in table):
+            ax.scatter([], [], color=c, label=f"R = {k} r")
+    ax.legend(fontsize=8)
+    shown = [w for w in table if (w["cohesion"], w["curvature"]) == (1.0, 1.0)][:1] or table[:1]
+    for w in shown:
+        t, q = np.array(w["trace"]["t"]), np.array(w["trace"]["q"])
+        bx.plot(
+            t * 1e3, q / q[0], label=f"R = {w['R_over_r']} r, {w['cohesion']:g}/{w['curvature']:g}"
+        )
+        period = w["rayleigh"]["period"]
+        bx.axvline(period / 2 * 1e3, color="0.6", lw=0.8)
+    bx.set_xlabel("t (ms)")
+    bx.set_ylabel("quadrupole moment / initial")
+    bx.set_title("l = 2 oscillation (line: the first trough, half a period)", fontsize=9)
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cases", help="indices into CASES, e.g. 0,5 (default: all, and the 5 cm one)")
+    ap.add_argument("--rayleigh-only", action="store_true", help="skip the Laplace runs")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--json", type=Path, help="append every case's numbers here (JSON lines)")
+    ap.add_argument("--fit", type=Path, nargs="+", help="fit and tabulate these JSON-lines files")
+    ap.add_argument("--plot", type=Path, help="with --fit: write the fit plot (PNG) here")
+    args = ap.parse_args()
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
+    import numba
+
+    numba.set_num_threads(args.threads)
+    if args.fit:
+        report(
+            [json.loads(line) for f in args.fit for line in f.read_text().splitlines()], args.plot
+        )
+        return
+    picked = [int(i) for i in args.cases.split(",")] if args.cases else range(len(CASES) + 1)
+    for k in picked:
+        # The last case: the first one 10x larger, same coefficients (accelerations), so the
+        # same drop in units of R and sqrt(R / (delta rho0)); times scale by sqrt(10).
+        ratio, coh, curv = CASES[k] if k < len(CASES) else CASES[0]
+        size, scale = (0.05, math.sqrt(10)) if k == len(CASES) else (0.005, 1.0)
+        coh, curv = coh * (ratio / 8) ** 2, curv * (ratio / 8) ** 2
+        r = size / ratio
+        h = 4 * r
+        t0 = time.perf_counter()
+        lap = None if args.rayleigh_only else laplace(r, size, coh, curv, scale)[0]
+        ray = rayleigh(r, size, coh, curv, scale)
+        row = {
+            "case": k,
+            "R_over_r": ratio,
+            "size": size,
+            "r": r,
+            "h": h,
+            "cohesion": coh,
+            "curvature": curv,
+            "laplace": lap,
+            "rayleigh": {k2: v for k2, v in ray.items() if k2 not in ("t", "q")},
+            "trace": {"t": ray["t"], "q": ray["q"]},
+            "wall": time.perf_counter() - t0,
+        }
+        brief = {k2: v for k2, v in row.items() if k2 != "trace"}
+        print(json.dumps(brief), flush=True)
+        if args.json:
+            with open(args.json, "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+
+def report(rows: list[dict], png: Path | None) -> None:
+    """The fit, a Markdown table of every case and (optionally) the plot."""
+    latest = {}
+    for w in rows:  # a case measured twice: the later run counts, an earlier Laplace stays
+        key = (w["R_over_r"], w["cohesion"], w["curvature"], w["size"])
+        if w.get("laplace") is None and key in latest:
+            w = {**w, "laplace": latest[key].get("laplace")}
+        latest[key] = w
+    rows = sorted(latest.values(), key=lambda w: (w["size"], w["R_over_r"], w["cohesion"]))
+    for w in rows:  # re-read the period from the trace with the current estimator
+        t, q = np.array(w["trace"]["t"]), np.array(w["trace"]["q"])
+        period, decay = first_period(t, q)
+        radius = w["rayleigh"]["R"]
+        w["rayleigh"].update(
+            period=period, decay=decay, sigma=(2 * math.pi / period) ** 2 * RHO0 * radius**3 / 8
+        )
+    a_c, a_k, table = fit(rows)
+    print(f"a_c = {a_c:.5g}, a_k = {a_k:.5g} (fitted on R = 8 r)\n")
+    print(
+        "| R / r | particles | R m | cohesion | curvature | period ms | swing ratio | sigma N/m "
+        "| fitted N/m | fit error | Laplace N/m (IISPH + virial) |"
+    )
+    print("|" + "---|" * 11)
+    for w in table:
+        y, lap = w["rayleigh"], w.get("laplace")
+        lap_s = (
+            f"{lap['sigma']:.3f} ({lap['p_solver']:.0f} {lap['p_virial']:+.0f} Pa)"
+            if lap and "p_solver" in lap
+            else (f"{lap['sigma']:.3f}" if lap else "-")
+        )
+        print(
+            f"| {w['R_over_r']} | {y['n']} | {w['size']:g} | {w['cohesion']:g} | "
+            f"{w['curvature']:g} | {y['period'] * 1e3:.1f} | {y['decay']:.2f} | "
+            f"{y['sigma']:.4f} | {w['fitted']:.4f} | {100 * w['error']:+.0f} % | {lap_s} |"
+        )
+    if png:
+        plot(table, a_c, a_k, png)
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    main()

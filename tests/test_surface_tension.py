@@ -1,0 +1,88 @@
+"""Surface tension in N/m: fluid.surface_tension.sigma sets Akinci's coefficients from the fit of
+baker/tension.py (measured by bench/surface_tension_fit.py)."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+import pytest
+from conftest import ROOT
+
+from baker import scene_io, tension
+from baker.errors import SceneError
+
+sys.path.insert(0, str(ROOT / "bench"))
+from surface_tension_fit import (  # noqa: E402
+    first_period,
+    lattice_ellipsoid,
+    make_sim,
+    quadrupole,
+    volume_radius,
+)
+
+WATER = 0.072
+
+
+def doc(r: float = 0.000625, radius: float = 0.005, **st) -> dict:
+    return {
+        "scene": {"gravity": [0, 0, 0], "domain": {"min": [-0.02] * 3, "max": [0.02] * 3}},
+        "fluid": {
+            "particle_radius": r,
+            "viscosity": 1e-5,
+            "surface_tension": st,
+            "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": radius}],
+        },
+    }
+
+
+def test_sigma_excludes_the_coefficients_and_the_error_names_both_keys():
+    for key in ("cohesion", "curvature"):
+        with pytest.raises(SceneError) as e:
+            scene_io.validate(doc(sigma=WATER, **{key: 2.0}))
+        assert "fluid.surface_tension.sigma" in str(e.value)
+        assert f"fluid.surface_tension.{key}" in str(e.value)
+    with pytest.raises(SceneError, match="sigma"):
+        scene_io.validate(doc(sigma=-1.0))
+
+
+def test_sigma_sets_both_coefficients_by_the_fit_and_round_trips():
+    scene = scene_io.validate(doc(sigma=WATER))
+    h = scene.support_radius
+    delta, chi = scene.fluid.surface_tension.coefficients(1000.0, h)
+    assert delta > 0 and chi > 0
+    assert delta * 1000.0 == pytest.approx(tension.RATIO * chi)  # mu = h: the examples' ratio
+    assert tension.effective_sigma(delta, chi, 1000.0, h, h) == pytest.approx(WATER)
+    # Units: at fixed sigma the coefficients go as 1 / h^2 (accelerations, not forces).
+    d2, c2 = scene.fluid.surface_tension.coefficients(1000.0, 2 * h)
+    assert (d2, c2) == pytest.approx((delta / 4, chi / 4))
+    # The resolved scene keeps sigma alone, and loads again to the same coefficients.
+    text = scene_io.resolved_toml(scene)
+    assert "sigma = 0.072" in text and "cohesion" not in text and "curvature" not in text
+    again = scene_io.parse_document(text, ".toml", "resolved")
+    assert scene_io.validate(again).fluid.surface_tension.coefficients(1000.0, h) == (delta, chi)
+    # Without sigma, the coefficients are what the scene says.
+    plain = scene_io.validate(doc(cohesion=2.0, curvature=3.0)).fluid.surface_tension
+    assert plain.coefficients(1000.0, h) == (2.0, 3.0)
+
+
+@pytest.mark.slow
+def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
+    """R = 5 mm, sigma = 0.072 N/m, released as a prolate ellipsoid (e = 0.15) of 535 particles
+    (R = 10 r, a resolution the fit did not use) in zero gravity: Rayleigh's l = 2 period
+    2 pi / sqrt(8 sigma / (rho0 R^3)) is 92 ms."""
+    sim = make_sim(doc(r=0.0005, sigma=WATER), lattice_ellipsoid(0.005, 0.001, 0.15))
+    R = volume_radius(sim)
+    assert len(sim.state.x) == 535
+    assert sim.cohesion > 0 and sim.curvature > 0
+    ts, qs = [0.0], [quadrupole(sim.state.x)]
+    while sim.state.t < 0.17 - 1e-12:
+        sim.step(min(0.17, sim.state.t + 0.001))
+        ts.append(sim.state.t)
+        qs.append(quadrupole(sim.state.x))
+    period, decay = first_period(np.array(ts), np.array(qs))
+    rayleigh = 2 * math.pi / math.sqrt(8 * WATER / (1000.0 * R**3))
+    assert period == pytest.approx(rayleigh, rel=0.15)
+    assert decay < 0.95  # the second swing is smaller than the first
+    assert len(sim.state.x) == 535 and np.isfinite(sim.state.x).all()
