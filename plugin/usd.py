@@ -26,6 +26,7 @@ in DiskFull (exit 3) and leaves the layers written before it as they were.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import sys
@@ -290,22 +291,18 @@ def _write_error(path: Path, reason: str) -> Exception:
     return damaged(path, "USD layer (USD could not write it)", reason)
 
 
-def _export_layer(stage, path: Path) -> None:
-    """Write an in-memory stage's root layer to `path`: USD exports it under a temporary name
-    with the same extension (USD picks the format by it), the file is opened back (a crate file
-    cut short does not open), then renamed into place. A copy of that layer this process already
-    holds open is refreshed."""
+@contextlib.contextmanager
+def _staged(path: Path):
+    """Yield a temporary file name next to `path`, with its extension (USD picks the format by
+    it), for USD to write a layer to; the file is then opened back (a crate file cut short does
+    not open) and renamed into place through baker.cache.atomic_path. A copy of that layer this
+    process already holds open is refreshed."""
     _, Sdf, Tf, _, _, _, _, _ = _pxr()
     with atomic_path(path) as tmp:
         staged = tmp.with_name(tmp.name + path.suffix)
         try:
             try:
-                ok = stage.GetRootLayer().Export(str(staged))
-            except Tf.ErrorException as e:
-                raise _write_error(path, str(e)) from None
-            if not ok:
-                raise _write_error(path, "Export returned false")
-            try:
+                yield staged
                 back = Sdf.Layer.OpenAsAnonymous(str(staged))
             except Tf.ErrorException as e:
                 raise _write_error(path, str(e)) from None
@@ -317,6 +314,13 @@ def _export_layer(stage, path: Path) -> None:
     held = Sdf.Layer.Find(str(path))
     if held is not None:
         held.Reload(True)
+
+
+def _export_layer(stage, path: Path) -> None:
+    """Write an in-memory stage's root layer to `path` (see _staged)."""
+    with _staged(path) as staged:
+        if not stage.GetRootLayer().Export(str(staged)):
+            raise _write_error(path, "Export returned false")
 
 
 def write_frame_layer(plan: _Plan, frame: int, layer: Path) -> dict:
@@ -357,28 +361,49 @@ def _frame_layers(plan: _Plan, clips: dict[int, Path], scheduler: str | None, ad
             advance(futures[fut], counts)
 
 
-def _stitch(path: Path, clip_files: list[str], first: int, last: int, plan: _Plan):
-    """The top stage of a per-frame export: the clips stitched under /Fluid (UsdUtils writes
-    the top and topology layers in place), plus the stage metadata and the colliders."""
-    _, Sdf, Tf, Usd, _, UsdUtils, _, _ = _pxr()
-    try:
-        top = Sdf.Layer.Find(str(path))
-        if top is not None:
-            top.Clear()
-        else:
-            path.unlink(missing_ok=True)
-            top = Sdf.Layer.CreateNew(str(path))
-            if top is None:
-                raise CacheError(f"{path}: USD could not create the layer")
-        UsdUtils.StitchClips(top, clip_files, Sdf.Path("/Fluid"), first, last)
-        stage = Usd.Stage.Open(top)
-        _set_stage_metadata(stage, first, last, plan)
-        stage.SetDefaultPrim(stage.GetPrimAtPath("/Fluid"))
-        colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis, plan.frames)
-        if not top.Save():
-            raise _write_error(path, "Save returned false")
-    except Tf.ErrorException as e:
-        raise _write_error(path, str(e)) from None
+def _stitch(path: Path, clips: dict[int, Path], plan: _Plan) -> tuple[int, list[str]]:
+    """The top stage of a per-frame export, as UsdUtils.StitchClips lays it out (a topology
+    layer as its sublayer, a clip manifest, value-clip metadata on /Fluid), but each of the
+    three layers written under a temporary name and renamed into place (_staged), so a full
+    disk leaves an earlier export's layers whole."""
+    _, Sdf, _, Usd, _, UsdUtils, _, Vt = _pxr()
+    frames = sorted(clips)
+    files = [str(clips[f]) for f in frames]
+    topology_path = path.with_name(f"{path.stem}.topology{path.suffix}")
+    manifest_path = path.with_name(f"{path.stem}.manifest{path.suffix}")
+    with _staged(topology_path) as staged:
+        topology = Sdf.Layer.CreateNew(str(staged))
+        UsdUtils.StitchClipsTopology(topology, files)  # saves it
+    with _staged(manifest_path) as staged:
+        manifest = Sdf.Layer.CreateNew(str(staged))
+        UsdUtils.StitchClipsManifest(manifest, topology, files, Sdf.Path("/Fluid"))
+    layer = Sdf.Layer.CreateAnonymous(path.suffix)  # held here: it outlives the stage
+    fluid = Sdf.CreatePrimInLayer(layer, "/Fluid")  # first in the file, as StitchClips has it
+    stage = Usd.Stage.Open(layer)
+    _set_stage_metadata(stage, frames[0], frames[-1], plan)
+    colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis)
+    # The sublayer and the clips go in on the layer alone: a stage on an anonymous layer
+    # would try to open their relative paths.
+    del stage
+    layer.subLayerPaths.append(_relative_asset(topology_path, path.parent))
+    layer.defaultPrim = "Fluid"
+    fluid.SetInfo(
+        "clips",
+        {
+            "default": {
+                "active": Vt.Vec2dArray([(f, i) for i, f in enumerate(frames)]),
+                "assetPaths": Sdf.AssetPathArray(
+                    [Sdf.AssetPath(_relative_asset(clips[f], path.parent)) for f in frames]
+                ),
+                "manifestAssetPath": Sdf.AssetPath(_relative_asset(manifest_path, path.parent)),
+                "primPath": "/Fluid",
+                "times": Vt.Vec2dArray([(f, f) for f in frames]),
+            }
+        },
+    )
+    with _staged(path) as staged:
+        if not layer.Export(str(staged)):
+            raise _write_error(path, "Export returned false")
     return colliders
 
 
@@ -434,14 +459,13 @@ def export_usd(
         clip_folder = path.parent / f"{path.stem}_frames"
         clips = {f: clip_folder / f"{path.stem}_{frame_key(f)}{path.suffix}" for f in chosen}
         _frame_layers(plan, clips, scheduler, advance)
-        clip_files = [str(clips[f]) for f in chosen]
         layers = [_relative_asset(clips[f], path.parent) for f in chosen]
         # Clip layers from an earlier, longer export would sit there unused: remove them.
         keep = {p.name for p in clips.values()}
         for old in clip_folder.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]*{path.suffix}"):
             if old.name not in keep:
                 old.unlink()
-        n_colliders, skipped = _stitch(path, clip_files, first, last, plan)
+        n_colliders, skipped = _stitch(path, clips, plan)
 
     for s in skipped:
         print(f"capilla: warning: collider left out of the USD: {s}", file=sys.stderr)
