@@ -234,8 +234,11 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
     taken: set[str] = set()
 
     fluids = role_objects(scene, "FLUID")
-    if not fluids:
-        raise ExportError("No fluid: mark a closed mesh as Fluid (Physics > capilla > Role)")
+    emitting = role_objects(scene, "EMITTER") and schema.supports(table, "fluid.emitter", "disk")
+    if not fluids and not emitting:
+        raise ExportError(
+            "No fluid: mark a closed mesh as Fluid, or add an Emitter (Physics > capilla > Role)"
+        )
     sources = []
     for obj in fluids:
         path = _file_name(obj, taken)
@@ -295,8 +298,15 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
 
 
 def write(cache: Path, exported: Exported) -> Path:
-    """CACHE/input/*.ply and CACHE/scene.toml; returns the scene file."""
+    """CACHE/input/*.ply and CACHE/scene.toml; returns the scene file. Called only for a folder
+    that holds no bake yet: meshes an earlier export wrote for objects that are gone or renamed
+    are removed (capilla refuses to bake into a folder with files its scene does not use)."""
+    if (cache / "manifest.json").exists():
+        raise ExportError(f"{cache} already holds a bake: Free it before exporting again")
     cache.mkdir(parents=True, exist_ok=True)
+    for old in (cache / INPUT).glob("*.ply"):
+        if f"{INPUT}/{old.name}" not in exported.meshes:
+            old.unlink()
     for rel, (verts, tris) in exported.meshes.items():
         scenefile.write_atomic(cache / rel, scenefile.ply_bytes(verts, tris))
     scene_file = cache / "scene.toml"

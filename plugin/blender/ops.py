@@ -300,8 +300,6 @@ class CAPILLA_OT_export_scene(bpy.types.Operator, _CacheOperator):
         scene = context.scene
         try:
             cache = self.cache(context)
-            if (cache / "manifest.json").exists():
-                raise RuntimeError(f"{cache} already holds a bake: Free it before exporting again")
             exported = export.build(scene, session.table)
             scene_file = export.write(cache, exported)
         except (export.ExportError, RuntimeError, OSError) as e:

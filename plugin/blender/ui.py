@@ -49,7 +49,7 @@ def _draw_bake(layout, context) -> None:
         job = None
     running = job is not None and job.running
     row = layout.row(align=True)
-    row.enabled = bool(path) and not running
+    row.enabled = not running  # without a usable capilla, Bake looks again and says why not
     row.operator("capilla.bake", icon="PHYSICS")
     row.operator("capilla.resume", icon="PLAY")
     row = layout.row(align=True)

@@ -182,7 +182,9 @@ def test_export_only_writes_a_self_contained_cache_that_capilla_bakes(ext, tmp_p
 def test_no_fluid_object_is_a_report_not_a_traceback(ext, tmp_path):
     drop_on_plane(tmp_path)
     bpy.data.objects["Water"].capilla.role = "NONE"
-    with pytest.raises(RuntimeError, match=r"Error: capilla: No fluid: mark a closed mesh") as err:
+    with pytest.raises(
+        RuntimeError, match=r"Error: capilla: No fluid: mark a closed mesh as"
+    ) as err:
         bpy.ops.capilla.bake(blocking=True)
     assert "Traceback" not in str(err.value)
     assert not (tmp_path / "capilla_drop" / "manifest.json").exists()
@@ -274,14 +276,17 @@ def test_an_emitter_needs_its_speed_and_is_exported_from_the_object(ext, tmp_pat
     assert item["center"] == pytest.approx([0.1, 0.0, 0.6])
     assert item["normal"] == pytest.approx([0.0, 0.0, -1.0], abs=1e-6)
     assert item["radius"] == pytest.approx(0.05, rel=1e-5)
-    # capilla takes it, and the nozzle adds fluid while the bake runs.
+    # A scene may start without fluid and fill from the nozzle: capilla takes it.
+    bpy.data.objects["Water"].capilla.role = "NONE"
+    assert bpy.ops.capilla.export_scene() == {"FINISHED"}
+    assert tomllib.loads((cache / "scene.toml").read_text())["fluid"]["source"] == []
     result = run_capilla("bake", str(cache / "scene.toml"), "--progress", "none")
     assert result.returncode == 0, result.stderr
     counts = []
     for frame in (1, 3):
         with np.load(cache / "particles" / f"fluid_{frame:04d}.npz") as data:
             counts.append(len(data["position"]))
-    assert counts[1] > counts[0]
+    assert counts[0] == 0 and counts[1] > 0
 
 
 class RecordingLayout:
