@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import json
+import shutil
 import sys
 import tomllib
 from pathlib import Path
@@ -171,11 +172,13 @@ def test_export_only_writes_a_self_contained_cache_that_capilla_bakes(ext, tmp_p
     assert verts[:, 0].max() == pytest.approx((0.4 + 0.8) * 0.5)  # the array's second copy
     (source,) = doc["fluid"]["source"]
     assert source["path"] == "input/Water.ply" and (cache / source["path"]).is_file()
-    # The folder is all a farm needs: capilla bakes it where it lies.
-    scene.unit_settings.scale_length = 1.0
-    result = run_capilla("bake", str(cache / "scene.toml"), "--progress", "none")
+    # The folder is all a farm needs: moved elsewhere, without the blend, capilla bakes it there.
+    farm = tmp_path / "farm" / "shot"
+    shutil.move(cache, farm)
+    (tmp_path / "drop.blend").unlink()
+    result = run_capilla("bake", str(farm / "scene.toml"), "--progress", "none")
     assert result.returncode == 0, result.stderr
-    manifest = json.loads((cache / "manifest.json").read_text())
+    manifest = json.loads((farm / "manifest.json").read_text())
     assert manifest["frames"] == [1, 3] and len(manifest["frame_stats"]) == 3
 
 
