@@ -35,8 +35,9 @@ test: setup lint
 
 # The Blender extension (plugin/blender/), built with Blender's own extension tool from the bpy
 # wheel, and its tests in a real headless Blender: one venv per release (bpy 4.5 LTS and 5.0).
-BPY_VENVS := .venv-bpy45:4.5.17 .venv-bpy50:5.0.1
 BPY_BUILD := .venv-bpy50
+BPY_BUILD_VERSION := 5.0.1
+BPY_VENVS := .venv-bpy45:4.5.17 $(BPY_BUILD):$(BPY_BUILD_VERSION)
 EXT_VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' plugin/blender/blender_manifest.toml)
 EXT_ZIP := dist/capilla-$(EXT_VERSION).zip
 EXT_STAGE := build/blender-extension
@@ -46,7 +47,8 @@ blender-venvs:
 	@for pair in $(BPY_VENVS); do tests/blender/setup-env $${pair%%:*} $${pair##*:} || exit 1; done
 
 # The scene schema goes into the extension at build time: Blender never imports capilla.
-blender-extension: setup blender-venvs
+blender-extension: setup
+	@tests/blender/setup-env $(BPY_BUILD) $(BPY_BUILD_VERSION)
 	@rm -rf $(EXT_STAGE) && mkdir -p $(EXT_STAGE) dist
 	@cp plugin/blender/*.py plugin/blender/blender_manifest.toml $(EXT_STAGE)/
 	$(PY) -m plugin.cli scene-schema > $(EXT_STAGE)/scene_schema.json
@@ -56,7 +58,7 @@ _blender-ext-build:
 	$(BLENDER_EXT) build --source-dir $(EXT_STAGE) --output-filepath $(EXT_ZIP)
 	$(BLENDER_EXT) validate $(EXT_ZIP)
 
-test-blender: blender-extension
+test-blender: blender-venvs blender-extension
 	@for pair in $(BPY_VENVS); do \
 	  echo "tests/blender on bpy $${pair##*:}"; \
 	  CAPILLA_EXTENSION_ZIP=$(CURDIR)/$(EXT_ZIP) CAPILLA=$(CURDIR)/.venv/bin/capilla \
