@@ -1,0 +1,148 @@
+"""A drop on a board at every particle size, with the defaults: is it calm?
+
+A ball of radius 10 r (about 520 particles) falls from 0.5 of its radius onto a box board; the
+scene sets only the particle radius, the fluid (ball, and optionally the surface tension) and the
+board (optionally its adhesion and friction); everything else is the scene model's default, the
+viscosity included (0.01 (r / 0.05 m)^1.5). Each size runs for the same number of time units
+sqrt(h / g) (1 s at r = 1 mm, 50 units); the table gives the mean and largest speed at the end,
+also in units of sqrt(g h), the steps, and which bound limited them.
+
+    python bench/drop_scale.py [--radii 0.0005,0.001,0.005,0.05] [--units 50]
+                               [--cohesion 1 --curvature 1 --adhesion 0 --friction 0]
+                               [--viscosity V]   # a fixed viscosity at every size (the old 0.01)
+
+Prints one line per size and a Markdown table; record it in bench/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+G = 9.81
+
+
+def drop_scene(r: float, cohesion=None, curvature=None, adhesion=0.0, friction=0.0, nu=None):
+    """The ball of radius 10 r resting 0.5 radius above a board 60 r wide and 6 r thick."""
+    R = 10 * r
+    fluid = {
+        "particle_radius": r,
+        "source": [{"shape": "sphere", "center": [0, 0, 1.55 * R], "radius": R}],
+    }
+    tension = {k: v for k, v in (("cohesion", cohesion), ("curvature", curvature)) if v is not None}
+    if tension:
+        fluid["surface_tension"] = tension
+    if nu is not None:
+        fluid["viscosity"] = nu
+    board = {"shape": "box", "min": [-3 * R, -3 * R, -0.6 * R], "max": [3 * R, 3 * R, 0.0]}
+    if adhesion:
+        board["adhesion"] = adhesion
+    if friction:
+        board["friction"] = friction
+    return {
+        "scene": {"domain": {"min": [-5 * R, -5 * R, -R], "max": [5 * R, 5 * R, 5 * R]}},
+        "fluid": fluid,
+        "boundary": [board],
+    }
+
+
+def settle(doc: dict, sim_time: float):
+    """Run `sim_time` seconds at 24 fps; returns (sim, steps)."""
+    from baker import scene_io
+    from baker.solver import Simulation
+
+    sim = Simulation(scene_io.validate(doc), ROOT)
+    steps = []
+    frame = 1 / 24
+    while sim.state.t < sim_time - 1e-12:
+        target = min(sim_time, (round(sim.state.t / frame) + 1) * frame)
+        while sim.state.t < target - 1e-12:
+            steps.append(sim.step(target))
+    return sim, steps
+
+
+def limiter(st, dt_max: float) -> str:
+    bounds = {
+        "cfl": st.cfl_bound,
+        "force": st.force_bound,
+        "capillary": st.capillary_bound,
+        "viscous": st.viscous_bound,
+        "dt_max": dt_max,
+    }
+    return min(bounds, key=bounds.get)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--radii", default="0.0005,0.001,0.005,0.05")
+    ap.add_argument("--units", type=float, default=50.0, help="time in units of sqrt(h / g)")
+    ap.add_argument("--cohesion", type=float)
+    ap.add_argument("--curvature", type=float)
+    ap.add_argument("--adhesion", type=float, default=0.0)
+    ap.add_argument("--friction", type=float, default=0.0)
+    ap.add_argument("--viscosity", type=float)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
+    import numba
+    import numpy as np
+
+    numba.set_num_threads(args.threads)
+    rows = []
+    for r in (float(x) for x in args.radii.split(",")):
+        h = 4 * r
+        unit = math.sqrt(h / G)
+        doc = drop_scene(
+            r, args.cohesion, args.curvature, args.adhesion, args.friction, args.viscosity
+        )
+        t0 = time.perf_counter()
+        sim, steps = settle(doc, args.units * unit)
+        speed = np.sqrt((sim.state.v**2).sum(axis=1))
+        z = sim.state.x[:, 2]
+        counts: dict[str, int] = {}
+        for st in steps:
+            k = limiter(st, sim.scene.time_step.dt_max)
+            counts[k] = counts.get(k, 0) + 1
+        row = {
+            "r": r,
+            "n": len(sim.state.x),
+            "viscosity": sim.scene.fluid.viscosity,
+            "t": sim.state.t,
+            "mean_speed": float(speed.mean()),
+            "max_speed": float(speed.max()),
+            "mean_speed_units": float(speed.mean() / math.sqrt(G * h)),
+            "on_board": int(((z > 0) & (z < 3 * 10 * r)).sum()),
+            "kept_out": sum(st.kept_out for st in steps),
+            "steps": len(steps),
+            "limits": counts,
+            "wall": time.perf_counter() - t0,
+        }
+        print(row, file=sys.stderr, flush=True)
+        rows.append(row)
+    print(
+        f"\ndrop of radius 10 r on a board, {args.units:g} sqrt(h/g), cohesion "
+        f"{args.cohesion}, curvature {args.curvature}, adhesion {args.adhesion:g}, friction "
+        f"{args.friction:g}, viscosity {args.viscosity or 'default'}, {args.threads} thread(s)\n"
+    )
+    print(
+        "| r mm | particles | nu m^2/s | t s | mean speed m/s | max m/s | mean / sqrt(g h) "
+        "| steps | limited by | safety-net moves | wall s |"
+    )
+    print("|" + "---|" * 11)
+    for w in rows:
+        lim = ", ".join(f"{k} {v}" for k, v in sorted(w["limits"].items(), key=lambda kv: -kv[1]))
+        print(
+            f"| {w['r'] * 1e3:g} | {w['n']} | {w['viscosity']:.3g} | {w['t']:.3g} "
+            f"| {w['mean_speed']:.4f} | {w['max_speed']:.4f} | {w['mean_speed_units']:.3f} "
+            f"| {w['steps']} | {lim} | {w['kept_out']} | {w['wall']:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT))
+    main()
