@@ -10,11 +10,18 @@ cflFactor = 1: both 0.8 r / v_max), dt_max 5 ms, standard viscosity 0.01 m^2/s, 
 cohesion and curvature 0.2 each, adhesion 0.01 (capilla's is the seed's spline, SPlisHSPlasH's
 Akinci's). Boundary particles: each samples the box itself (Akinci 2012); both counts are printed.
 
-Both error measures are the mean over all fluid particles of the predicted relative density
-error, counted where the new pressure is positive (passes.pressure_jacobi and SPlisHSPlasH's
-TimeStepIISPH::pressureSolveIteration). Each engine runs in its own process, alternating, on the
-same number of threads (NUMBA_NUM_THREADS / OMP_NUM_THREADS), from t = 0 to --sim-time; set-up and
-compilation are not timed. The SPlisHSPlasH venv (/work/venvs/splish) is made on first use.
+The error measures differ, so the tolerances are matched in meaning, not in number. Both take
+the mean over all fluid particles of a predicted relative density error, counted where the new
+pressure is positive, but capilla (passes.pressure_jacobi) predicts it with the pressure the
+iteration started from, SPlisHSPlasH (TimeStepIISPH::pressureSolveIteration, read in its source)
+with the one it has just computed: with relaxation omega = 0.5 its figure is (1 - omega) = half
+of capilla's for the same state. So SPlisHSPlasH gets maxError = (1 - omega) x 0.1 % = 0.05 %
+for capilla's 0.1 %; --nominal gives both the same number (0.1) instead.
+
+Each engine runs in its own process, alternating, on the same number of threads
+(NUMBA_NUM_THREADS / OMP_NUM_THREADS, both with passive OpenMP waiting), from t = 0 to
+--sim-time; set-up and compilation are not timed, nor the first step (SPlisHSPlasH samples its
+boundary inside it). The SPlisHSPlasH venv (/work/venvs/splish) is made on first use.
 
     .venv/bin/python bench/vs_splishsplash.py [--sizes 40k,152k] [--threads 2] [--rounds 2]
         [--sim-time 0.1]
@@ -45,6 +52,7 @@ R = 0.05
 BOX = (12.0, 12.0, 8.0)
 BLOCKS = {"40k": (1.7, 12.0, 2.2), "152k": (2.6, 12.0, 5.2)}
 TENSION, ADHESION, VISCOSITY, MAX_ERROR, DT_MAX = 0.2, 0.01, 0.01, 0.001, 0.005
+OMEGA = 0.5  # Jacobi relaxation of both (capilla's solver.relaxation, SPlisHSPlasH's constant)
 
 
 def expected_count(block: tuple[float, float, float]) -> int:
@@ -85,11 +93,12 @@ def run_capilla(size: str, sim_time: float) -> dict:
     sim.step(sim_time)  # compile (or load the cache) outside the timing
     sim = Simulation(scene, DAM_BREAK.parent)
     n = len(sim.state.x)
-    per_step = []  # (wall clock, simulated time, fluid particles, iterations) after each step
+    # After each step: wall clock, simulated time, fluid particles, iterations, CPU.
+    per_step = []
     while sim.state.t < sim_time - 1e-12:
         k = len(sim.state.x)
         st = sim.step(sim_time)
-        per_step.append((time.perf_counter(), sim.state.t, k, st.iterations))
+        per_step.append((time.perf_counter(), sim.state.t, k, st.iterations, time.process_time()))
     assert np.isfinite(sim.state.x).all()
     # As for SPlisHSPlasH (whose first step cannot be told apart from its set-up): steps 2 to N.
     steps, timed = len(per_step), per_step[1:]
@@ -100,20 +109,21 @@ def run_capilla(size: str, sim_time: float) -> dict:
         "fluid": n,
         "boundary": sim.boundary.count,
         "steps": steps,
-        "mean_iterations": sum(it for *_, it in per_step) / steps,
-        "mean_iterations_timed": sum(it for *_, it in timed) / len(timed),
+        "mean_iterations": sum(s[3] for s in per_step) / steps,
+        "mean_iterations_timed": sum(s[3] for s in timed) / len(timed),
         "mean_dt": sim.state.t / steps,
         "sim_time_s": sim.state.t,
         "wall_s": wall,
+        "cpu_s": per_step[-1][4] - per_step[0][4],
         "timed_sim_s": timed_sim_s,
         "setup_s": setup_s,
-        "fluid_particle_steps_per_s": sum(k for _, _, k, _ in timed) / wall,
+        "fluid_particle_steps_per_s": sum(s[2] for s in timed) / wall,
         "threads": numba.get_num_threads(),
         "threading_layer": numba.threading_layer(),
     }
 
 
-def splish_scene(size: str, folder: Path, sim_time: float) -> Path:
+def splish_scene(size: str, folder: Path, sim_time: float, nominal: bool) -> Path:
     """SPlisHSPlasH's JSON scene for `size`, with absolute paths (its loader needs them here)."""
     models = SPLISH_VENV / "bin/data/models"
     scene = {
@@ -131,7 +141,12 @@ def splish_scene(size: str, folder: Path, sim_time: float) -> Path:
             "stopAt": sim_time,
             "enablePartioExport": False,
             "enableVTKExport": False,
-            "IISPH": {"minIterations": 2, "maxIterations": 100, "maxError": 100 * MAX_ERROR},
+            "IISPH": {
+                "minIterations": 2,
+                "maxIterations": 100,
+                # in percent, of an error that is (1 - omega) of capilla's (module docstring)
+                "maxError": 100 * MAX_ERROR * (1.0 if nominal else 1.0 - OMEGA),
+            },
         },
         "Materials": [
             {
@@ -165,12 +180,12 @@ def splish_scene(size: str, folder: Path, sim_time: float) -> Path:
     return path
 
 
-def run_splish(size: str, sim_time: float) -> dict:
+def run_splish(size: str, sim_time: float, nominal: bool) -> dict:
     import pysplishsplash as sph
 
     with tempfile.TemporaryDirectory(prefix="splish_") as tmp:
         folder = Path(tmp)
-        scene = splish_scene(size, folder, sim_time)
+        scene = splish_scene(size, folder, sim_time, nominal)
         base = sph.Exec.SimulatorBase()
         base.init(
             sceneFile=str(scene.resolve()),
@@ -184,12 +199,14 @@ def run_splish(size: str, sim_time: float) -> dict:
         sim = sph.Simulation.getCurrent()
         fluid = sim.getFluidModel(0)
         step = sim.getTimeStep()
-        per_step = []  # (wall clock, simulated time, fluid particles, iterations) after each step
+        # After each step: wall clock, simulated time, fluid particles, iterations, CPU.
+        per_step = []
 
         def after_step():
             its = step.getValueInt(sph.TimeStepIISPH.SOLVER_ITERATIONS)
             t = sph.TimeManager.getCurrent().getTime()
-            per_step.append((time.perf_counter(), t, fluid.numActiveParticles(), its))
+            k = fluid.numActiveParticles()
+            per_step.append((time.perf_counter(), t, k, its, time.process_time()))
 
         base.setTimeStepCB(after_step)
         n = fluid.numActiveParticles()
@@ -225,13 +242,14 @@ def run_splish(size: str, sim_time: float) -> dict:
             "fluid": n,
             "boundary": boundary,
             "steps": steps,
-            "mean_iterations": sum(it for *_, it in per_step) / steps,
-            "mean_iterations_timed": sum(it for *_, it in timed) / len(timed),
+            "mean_iterations": sum(s[3] for s in per_step) / steps,
+            "mean_iterations_timed": sum(s[3] for s in timed) / len(timed),
             "mean_dt": t_end / steps,
             "sim_time_s": t_end,
             "wall_s": wall,
+            "cpu_s": per_step[-1][4] - per_step[0][4],
             "timed_sim_s": timed_sim_s,
-            "fluid_particle_steps_per_s": sum(k for _, _, k, _ in timed) / wall,
+            "fluid_particle_steps_per_s": sum(s[2] for s in timed) / wall,
             "threads": int(os.environ.get("OMP_NUM_THREADS", "0")),
             "checks": checks,
         }
@@ -260,12 +278,17 @@ def ensure_splish_venv() -> Path:
     return python
 
 
-def worker(engine: str, size: str, sim_time: float, threads: int, python: str) -> dict:
+def worker(
+    engine: str, size: str, sim_time: float, threads: int, python: str, nominal: bool
+) -> dict:
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
+    # Both engines run on OpenMP; capilla's threads wait passively (baker/__init__.py), so
+    # SPlisHSPlasH's do too: spinning threads are many times slower on a shared machine.
+    env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     if engine == "splishsplash":
         env["LD_PRELOAD"] = GL_DISPATCH
     cmd = [python, str(Path(__file__).resolve()), "--worker", engine, "--sizes", size]
-    cmd += ["--sim-time", repr(sim_time)]
+    cmd += ["--sim-time", repr(sim_time)] + (["--nominal"] if nominal else [])
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     if out.returncode != 0:
         raise SystemExit(f"{engine} {size} failed:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}")
@@ -289,21 +312,37 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2, help="alternating capilla/SPlisHSPlasH pairs")
     ap.add_argument("--sim-time", type=float, default=0.1, help="simulated seconds per run")
+    ap.add_argument(
+        "--nominal", action="store_true", help="SPlisHSPlasH's maxError = 0.1 as well (see above)"
+    )
     ap.add_argument("--worker", choices=["capilla", "splishsplash"], help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
-        run = run_capilla if args.worker == "capilla" else run_splish
-        print(json.dumps(run(args.sizes, args.sim_time)), flush=True)
+        if args.worker == "capilla":
+            out = run_capilla(args.sizes, args.sim_time)
+        else:
+            out = run_splish(args.sizes, args.sim_time, args.nominal)
+        print(json.dumps(out), flush=True)
         return
     splish = str(ensure_splish_venv())
     python = {"capilla": sys.executable, "splishsplash": splish}
-    print(json.dumps({"cpu": cpu_model(), "threads": args.threads, "load": load_average()}))
+    wait = os.environ.get("OMP_WAIT_POLICY", "PASSIVE")
+    print(
+        json.dumps(
+            {
+                "cpu": cpu_model(),
+                "threads": args.threads,
+                "omp_wait_policy": wait,
+                "load": load_average(),
+            }
+        )
+    )
     rows = []
     for size in args.sizes.split(","):
         for k in range(args.rounds):
             order = ["capilla", "splishsplash"] if k % 2 == 0 else ["splishsplash", "capilla"]
             for engine in order:
-                r = worker(engine, size, args.sim_time, args.threads, python[engine])
+                r = worker(engine, size, args.sim_time, args.threads, python[engine], args.nominal)
                 r.update(size=size, round=k, load_after=load_average())
                 if r["fluid"] != expected_count(BLOCKS[size]):
                     raise SystemExit(
@@ -331,9 +370,11 @@ def main() -> None:
             )
             c, p = pair["capilla"], pair["splishsplash"]
             sim_rate = (c["timed_sim_s"] / c["wall_s"]) / (p["timed_sim_s"] / p["wall_s"])
+            cpu = (p["cpu_s"] / (p["steps"] - 1)) / (c["cpu_s"] / (c["steps"] - 1))
             print(
                 f"{size} round {k}: capilla / SPlisHSPlasH fluid particle-steps/s = {ratio:.2f}; "
-                f"simulated time per wall second = {sim_rate:.2f}"
+                f"simulated time per wall second = {sim_rate:.2f}; "
+                f"CPU time a step, SPlisHSPlasH / capilla = {cpu:.2f}"
             )
 
 
