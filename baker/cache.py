@@ -276,17 +276,11 @@ class Manifest:
             ):
                 raise CacheError(f"{path}: {f.name}: {json.dumps(v)[:80]} has the wrong type")
             values[f.name] = v
-        try:
-            m = cls(**values, extra={k: v for k, v in doc.items() if k not in known})
-        except TypeError:
-            need = [
-                f.name
-                for f in dataclasses.fields(cls)
-                if f.default is dataclasses.MISSING
-                and f.default_factory is dataclasses.MISSING
-                and f.name not in values
-            ]
-            raise CacheError(f"{path}: no {need[0]} (a key every manifest has)") from None
+        for f in dataclasses.fields(cls):
+            required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+            if required and f.name not in values:
+                raise CacheError(f"{path}: no {f.name} (a key every manifest has)")
+        m = cls(**values, extra={k: v for k, v in doc.items() if k not in known})
         if not (m.particle_radius > 0 and np.isfinite(m.particle_radius)):
             raise CacheError(f"{path}: particle_radius {m.particle_radius} is not positive")
         if not m.fps > 0:
@@ -474,7 +468,8 @@ class Cache:
 
     @contextlib.contextmanager
     def _manifest_lock(self) -> Iterator[None]:
-        self.root.mkdir(parents=True, exist_ok=True)
+        if not self.root.is_dir():
+            raise CacheError(f"{self.root}: no such cache folder")
         with open(self.root / MANIFEST_LOCK, "a") as f:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX)
             try:
@@ -485,6 +480,7 @@ class Cache:
     def write_manifest(self, manifest: Manifest) -> None:
         """Replace the manifest (a new bake, or tests). Stages that add to an existing one use
         update_manifest, which cannot lose another writer's update."""
+        self.root.mkdir(parents=True, exist_ok=True)
         with self._manifest_lock():
             self._write_manifest(manifest)
 
