@@ -81,6 +81,8 @@ def test_blocking_bake_writes_a_complete_cache_with_blenders_settings(ext, tmp_p
 def test_polling_step_reads_the_progress_of_a_running_bake(ext, tmp_path):
     scene = drop_on_plane(tmp_path, frames=6)
     job = _start(ext, scene)
+    # In Blender's UI this timer calls poll_jobs; the bpy module runs no timers, so the test does.
+    assert bpy.app.timers.is_registered(ext.ops.poll_jobs)
     seen, intervals = [], []
     while True:
         intervals.append(ext.ops.poll_jobs())  # the timer's callback, called as the timer would
