@@ -355,7 +355,7 @@ def _html(doc: dict) -> str:
         "td,th{border:1px solid #ccc;padding:4px;vertical-align:top}"
         "tr.failed{background:#fdd}tr.pending{color:#888}</style></head><body>"
         f"<h1>Wedge of {e(doc['scene_name'])}</h1><p>{e(doc['scene'])}, "
-        f"{len(doc['combinations'])} combinations, {doc['threads_per_bake']} threads a bake, "
+        f"{len(doc['combinations'])} combinations, threads per bake: {doc['threads_per_bake']}, "
         f"written {e(doc['written'])}</p>"
         f"<table><tr><th>last frame</th><th>combination</th>{head}<th>status</th>"
         f"<th>stats</th><th>error</th></tr>\n" + "\n".join(rows) + "\n</table></body></html>\n"

@@ -381,7 +381,7 @@ def _stitch(path: Path, clips: dict[int, Path], plan: _Plan) -> tuple[int, list[
     fluid = Sdf.CreatePrimInLayer(layer, "/Fluid")  # first in the file, as StitchClips has it
     stage = Usd.Stage.Open(layer)
     _set_stage_metadata(stage, frames[0], frames[-1], plan)
-    colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis)
+    colliders = define_colliders(stage, plan.cache, plan.manifest, plan.up_axis, frames)
     # The sublayer and the clips go in on the layer alone: a stage on an anonymous layer
     # would try to open their relative paths.
     del stage

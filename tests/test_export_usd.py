@@ -155,10 +155,10 @@ def test_colliders_are_static_meshes(exported):
     assert board.GetPointsAttr().GetNumTimeSamples() == 0
 
 
-def _values(stage, t):
+def _values(stage, t, root="/Fluid"):
     out = {}
     for prim in stage.Traverse():
-        if not str(prim.GetPath()).startswith("/Fluid"):
+        if not str(prim.GetPath()).startswith(root):
             continue
         for attr in prim.GetAttributes():
             v = attr.Get(t)
@@ -190,6 +190,7 @@ def test_value_clips_resolve_like_the_single_file(exported):
         assert va.keys() == vb.keys()
         for k in va:
             assert va[k] == vb[k], (f, k)
+        assert _values(a, f, "/Colliders") == _values(b, f, "/Colliders")
 
 
 def test_frame_subset_and_manifest_record(exported, tmp_path):
