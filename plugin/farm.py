@@ -21,6 +21,7 @@ import contextlib
 import html
 import itertools
 import json
+import logging
 import os
 import re
 import signal
@@ -75,7 +76,11 @@ def cluster(scheduler: str | None, workers: int) -> Iterator[object]:
 
     with (
         LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,  # not the nannies' notes on slow worker shutdowns
         ) as local,
         Client(local) as client,
     ):

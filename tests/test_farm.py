@@ -250,8 +250,15 @@ def test_distributed_per_frame_export_equals_local(cluster, tmp_path):
     assert sorted(e["frame"] for e in events if e["event"] == "frame") == [1, 2, 3, 4]
     files = sorted(p.relative_to(a) for p in a.rglob("*usd*") if p.is_file())
     assert len(files) >= 4 + 3  # the clip layers, the top, topology and manifest layers
+    from pxr import Sdf
+
     for rel in files:
-        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+        if (a / rel).read_bytes() != (b / rel).read_bytes():
+            # USD's crate writer may order its tables differently in processes with another
+            # history (here: the test process against a fresh one); the layers must still say
+            # the same thing, to the last value.
+            text = [Sdf.Layer.OpenAsAnonymous(str(x / rel)).ExportToString() for x in (a, b)]
+            assert text[0] == text[1], rel
 
 
 def test_unreachable_scheduler_exits_2_within_seconds(tmp_path):
