@@ -4,8 +4,9 @@ travels works where it lands (issue 14).
 - `bake` refuses a folder of the user's; `free` (every mode) removes only the files the cache
   format owns, keeps a foreign file in each of the cache's folders and says so, and removes the
   cache folder only when nothing else is in it.
-- `capilla mesh` run in a loop while a bake runs: afterwards the manifest's meshing record, the
-  VDB files on disk and `info` agree, and the bake's frames and complete flag are intact.
+- `capilla mesh` (and `capilla export`) run in a loop while a bake runs: afterwards the
+  manifest's meshing record, the VDB files on disk and `info` agree, the export's record is
+  there, and the bake's frames and complete flag are intact.
 - A cache moved elsewhere, its scene's meshes deleted, meshes, exports (with its collider),
   previews and resumes bitwise like an uninterrupted bake.
 """
@@ -156,21 +157,32 @@ def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    overlapping = 0
+    c = Cache(cache)
+
+    def bake_writes_again() -> bool:  # frames are left, so their manifest updates are to come
+        return len(c.frames()) < 96
+
+    overlapping = exports = 0
     try:
         while bake.poll() is None:  # the issue's loop: `capilla mesh` again and again
             res = capilla("mesh", str(cache), "--progress", "none")
             if res.returncode == 2 and "not a capilla cache" in res.stderr:
                 continue  # the bake has not written its manifest yet
             assert res.returncode == 0, res.stderr
-            if bake.poll() is None and "meshed 0 frame" not in res.stdout:
+            if "meshed 0 frame" not in res.stdout and bake_writes_again():
                 overlapping += 1
+            # An export records itself in the same manifest (a Blender Load does this).
+            res = capilla("export", str(cache), "--progress", "none")
+            if res.returncode == 2 and "no baked frames" in res.stderr:
+                continue
+            assert res.returncode == 0, res.stderr
+            exports += bake_writes_again()
     finally:
         _, err = bake.communicate(timeout=600)
     assert bake.returncode == 0, err
-    assert overlapping >= 2, "the mesher never ran alongside the bake"
+    # A record written while the bake had frames to go: the bake's later updates must keep it.
+    assert overlapping >= 1 and exports >= 1, "the mesher and export never ran alongside the bake"
 
-    c = Cache(cache)
     m = c.manifest()
     assert sorted(m.frame_stats) == [f"{f:04d}" for f in range(1, 97)] and m.complete
     assert c.frames() == list(range(1, 97))
@@ -180,6 +192,7 @@ def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
     d = json.loads(res.stdout)
     assert recorded == c.frames(SURFACE) == d["frames"]["surface"] == d["frames"]["meshed"]
     assert 0 < len(recorded) and d["problems"] == [] and d["complete"]
+    assert d["export"]["exists"] and d["export"]["frames"][0] == 1  # the last export's record
     # And the next mesh run has only the frames the loop had not reached to do.
     res = capilla("mesh", str(cache), "--progress", "none")
     assert res.returncode == 0, res.stderr
