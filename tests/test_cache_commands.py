@@ -68,6 +68,17 @@ def test_info_reports_disagreements(tmp_path, capsys):
     assert any("frame 3" in p for p in d["problems"])
 
 
+def test_info_prints_missing_frames_as_ranges(tmp_path, capsys):
+    cache = build_cache(tmp_path / "c", n_frames=7)
+    for f in (2, 3, 5):
+        (cache / "particles" / f"fluid_{f:04d}.npz").unlink()
+    d = _info_json(cache, capsys)
+    assert d["frames"]["baked"] == [1, 4, 6, 7] and d["frames"]["missing"] == [2, 3, 5]
+    assert main(["info", str(cache)]) == 0
+    text = capsys.readouterr().out
+    assert "4/7 frames: 1, 4, 6-7" in text and "missing    3 frames: 2-3, 5" in text
+
+
 def test_free_meshes(tmp_path, capsys):
     cache = build_cache(tmp_path / "c", n_frames=3)
     export_usd(cache)
