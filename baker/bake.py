@@ -297,6 +297,8 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
         )
     cache = Cache(resolve_cache(scene, scene_path, req.cache))
     inputs = _inputs(scene, scene_path.parent)
+    if cache.is_cache():
+        cache.manifest()  # another tool's manifest.json, or a damaged one: CacheError naming it
     if cache.is_cache() and not req.resume:
         raise SceneError(
             scene_path,
