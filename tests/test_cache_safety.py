@@ -91,6 +91,17 @@ def test_bake_refuses_a_folder_that_is_not_a_cache(tmp_path, capsys):
     assert sorted(p.name for p in desk.iterdir()) == ["notes.txt", "renders"]
     assert (desk / "notes.txt").read_text() == "mine"
 
+    # A project folder whose manifest.json is another tool's: refused, even with --resume.
+    web = tmp_path / "webapp"
+    web.mkdir()
+    (web / "manifest.json").write_text('{"name": "my-app"}')
+    for extra in ([], ["--resume"]):
+        assert main(["bake", str(scene), "--cache", str(web), *extra]) == 2
+        err = capsys.readouterr().err
+        assert str(web / "manifest.json") in err and "not a capilla cache" in err
+    assert [p.name for p in web.iterdir()] == ["manifest.json"]
+    assert (web / "manifest.json").read_text() == '{"name": "my-app"}'
+
 
 FOLDERS = ("particles", "surface", "mesh", "checkpoint", "input", "preview", "fluid_frames")
 
