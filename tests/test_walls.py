@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from conftest import ROOT, run_capilla
 from physics_util import simulate, tank_scene
@@ -58,3 +59,47 @@ def test_stats_and_info_report_the_safety_net(tmp_path):
     assert json.loads(info.stdout)["kept_out"] == sum(x["kept_out"] for x in lines)
     text = run_capilla("info", str(cache)).stdout
     assert "safety net moved" in text
+
+
+def _calibration_factors(scene, scene_dir):
+    """Each boundary particle's volume over its flat-wall (0.70-scaled Akinci) volume."""
+    from baker.boundary import build_boundary, wall_volume_scale
+    from baker.grid import NeighbourGrid
+    from baker.passes import boundary_volume_sums
+
+    b = build_boundary(scene, scene_dir)
+    h = scene.support_radius
+    g = NeighbourGrid(b.position, h)
+    sums = np.empty(len(b.position))
+    sums[g.order] = boundary_volume_sums(g.sorted_points, g.cell_start, g.origin, g.dims, h)
+    return b, b.volume / (wall_volume_scale(scene.spacing, h) / sums)
+
+
+def test_adhesion_and_friction_see_volumes_within_7_percent_of_the_flat_wall():
+    """Adhesion and friction are weighted by the calibrated boundary volumes. The calibration may
+    move a volume by 0.5-2x, but in practice it stays within 0.88-1.07 of the flat-wall volume
+    (tank: 0.997-1.047; the board mesh: 0.877-1.071), so edges and corners stick at most a few
+    per cent more than their geometry says; the 0.70 flat-wall factor scales both terms
+    uniformly (an adhesion gamma or friction on Akinci's own volumes is 0.70x ours)."""
+    from baker.reference import adhesion_g_np
+
+    doc = tank_scene(r=0.05, tank=(0.6, 0.6, 0.7))
+    scene = scene_io.validate(doc)
+    b, factor = _calibration_factors(scene, ROOT)
+    assert 0.99 < factor.min() and factor.max() < 1.06
+    h, s = scene.support_radius, scene.spacing
+
+    def adhesion(p, volume):
+        d = np.asarray(p) - b.position
+        r = np.linalg.norm(d, axis=1)
+        near = (r > 0) & (r <= h)
+        w = volume[near] * adhesion_g_np(r[near], h) / r[near]
+        return np.linalg.norm((w[:, None] * d[near]).sum(axis=0))
+
+    flat = b.volume / factor
+    for p in ((s, 0.3, s), (s, s, s)):  # an edge and a corner node of the fluid lattice
+        assert adhesion(p, b.volume) / adhesion(p, flat) == pytest.approx(1.0, abs=0.06)
+    path = ROOT / "examples/drop_on_board/scene.toml"
+    board, _ = scene_io.load(path)
+    _, factor = _calibration_factors(board, path.parent)
+    assert 0.85 < factor.min() and factor.max() < 1.1
