@@ -397,6 +397,16 @@ def band_mask(brick_keys, phi, clamp, width):
 
 
 @nb.njit(cache=True, parallel=True)
+def fill_off_band(values, band, fill):
+    """In place: values (M, V, C) = fill wherever band (M, V) is False."""
+    for q in nb.prange(values.shape[0]):
+        for v in range(values.shape[1]):
+            if not band[q, v]:
+                for c in range(values.shape[2]):
+                    values[q, v, c] = fill
+
+
+@nb.njit(cache=True, parallel=True)
 def trilinear_bricks(points, brick_keys, values):
     """Trilinear interpolation of brick values (M, 8, 8, 8, C) at points (P, 3) in voxel units
     (voxel centres at integers); corners in bricks missing from `brick_keys` are left out and

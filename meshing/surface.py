@@ -84,6 +84,7 @@ def surface_from_particles(
     rbar_v = settings.surface_radius * r / dx
     reach = int(np.ceil(radius_v / sdf.BRICK))
     clamp = 0.999 * settings.background
+    bg = np.float32(settings.background)
     position = np.asarray(position, dtype=np.float32).reshape(-1, 3)
     velocity = np.asarray(velocity, dtype=np.float32).reshape(-1, 3)
     n = len(position)
@@ -135,21 +136,25 @@ def surface_from_particles(
         t1 = time.perf_counter()
         stats.update(distance_field_s=t1 - t0, bricks=int(len(keys)), candidate_bricks=len(cand))
         # The narrow band: voxels off it are written as +background (inactive) and
-        # signedFloodFill gives those inside -background; the velocity grid has the same band.
+        # signedFloodFill gives those inside -background; the velocity grid has the same band,
+        # masked after the vertex velocities are read (their corners may lie off the band).
+        phi = np.ascontiguousarray(phi)  # filled in place through reshaped views
+        vel_bricks = np.ascontiguousarray(vel_bricks)
         band = sdf.band_mask(keys, phi, clamp, vdb.BAND)
         stats["band_voxels"] = int(band.sum())
-        surface = vdb.level_set_grid(
-            keys, np.where(band, phi, np.float32(settings.background)), dx, settings.background
-        )
-        vel_grid = vdb.velocity_grid(keys, np.where(band[..., None], vel_bricks, 0), dx)
+        sdf.fill_off_band(phi.reshape(len(keys), -1, 1), band.reshape(len(keys), -1), bg)
+        surface = vdb.level_set_grid(keys, phi, dx, settings.background)
         t2 = time.perf_counter()
-        stats["grid_s"] = t2 - t1
         verts, faces = vdb.to_mesh(surface)
         verts = taubin(verts, faces, settings.smooth)
         vverts = sdf.trilinear_bricks(
             np.ascontiguousarray(verts, dtype=np.float64) / dx, keys, vel_bricks
         )
-        stats["mesh_s"] = time.perf_counter() - t2
+        t3 = time.perf_counter()
+        sdf.fill_off_band(vel_bricks.reshape(len(keys), -1, 3), band.reshape(len(keys), -1), 0.0)
+        vel_grid = vdb.velocity_grid(keys, vel_bricks, dx)
+        stats["grid_s"] = (t2 - t1) + (time.perf_counter() - t3)
+        stats["mesh_s"] = t3 - t2
     stats.update(
         active_voxels=int(surface.activeVoxelCount()),
         vertices=int(len(verts)),

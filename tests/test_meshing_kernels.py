@@ -182,6 +182,15 @@ def test_band_mask_matches_reference(blob, width):
         assert np.all(np.take(got, range(1, 8), axis=axis)[a != b])
 
 
+def test_fill_off_band_matches_numpy():
+    rng = np.random.default_rng(5)
+    values = rng.normal(size=(7, 512, 3)).astype(np.float32)
+    band = rng.random((7, 512)) < 0.3
+    expect = np.where(band[..., None], values, np.float32(-2.5))
+    sdf.fill_off_band(values, band, np.float32(-2.5))
+    assert np.array_equal(values, expect)
+
+
 def test_trilinear_bricks_matches_reference(blob):
     _, _, bins = blob
     keys = bins.candidate_bricks(1)
