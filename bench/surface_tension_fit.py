@@ -10,24 +10,27 @@ rho0 h^2 (.) / R, so
 with dimensionless a_c and a_k that may depend only on the resolution R / h. Each case is a
 zero-gravity drop of radius R = 5 mm (rho0 = 1000) at one particle size, measured twice:
 
-- Laplace: a ball filled on the lattice settles (nu = 5e-5 m^2/s, 0.4 s); then the mechanical
+- Laplace: a ball filled on the lattice settles (nu = 5e-5 m^2/s, 0.3 s); then the mechanical
   pressure of the particles within R/2 of the centre (IISPH pressure plus the cohesion pairs'
-  virial, -(rho_i m delta / 6) sum_j K_ij C(r_ij) r_ij), averaged over 0.4-0.5 s, is 2 sigma / R.
-  The virial matters: cohesion pulls the bulk together, so IISPH holds a positive pressure even
-  behind a flat surface; only the total is zero there.
+  virial, -(rho_i m delta / 6) sum_j K_ij C(r_ij) r_ij), averaged over 0.3-0.4 s, read as
+  2 sigma / R. For these drop sizes it does not measure sigma (docs/method.md): cohesion
+  compresses the whole packing and what is left after the virial is of either sign.
 - Rayleigh: a prolate ellipsoid (semi-axes R (1 + e), R / sqrt(1 + e), e = 0.15) filled on the
   lattice oscillates (nu = 1e-5); twice the time from the release to the first minimum of its
-  quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3). Only the first cycle is
-  used: at small amplitudes the drop, a particle packing held by cohesion, stops like a soft
-  solid rather than ringing down.
+  quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3). Only the first half cycle
+  is used: later the drop, a particle packing held by cohesion, creeps like a soft solid rather
+  than ringing down.
 
-R is the volume-equivalent radius N m / rho0. Fluid particles at three sizes (R / r = 8, 12, 16:
-about 270, 900, 2100 particles); cohesion alone, curvature alone and both, at two strengths each;
-one case at R = 5 cm checks that the dimensionless form is scale-free.
+R is the volume-equivalent radius (N m / rho0). CASES lists (R / r, cohesion, curvature) at R =
+5 mm: R / r = 8 (269 particles) with seven coefficient pairs, and 10, 12, 16 with equal
+coefficients scaled by (R / 8 r)^2 so that the fit predicts the same sigma; the index after the
+last is the first case at R = 5 cm (same coefficients, times scaled by sqrt(10)).
 
-    python bench/surface_tension_fit.py [--quick] [--threads 2] [--json out.json] [--plot PNG]
+    python bench/surface_tension_fit.py [--cases 0,4] [--rayleigh-only] [--json runs.jsonl]
+    python bench/surface_tension_fit.py --fit runs.jsonl ... [--plot docs/surface_tension_fit.png]
 
-Prints one line per case and the fit; record it in bench/RESULTS.md and docs/method.md.
+The first form appends one JSON line per case (with the oscillation trace); the second fits the
+R = 8 r cases and prints the Markdown table of docs/method.md.
 """
 
 from __future__ import annotations
