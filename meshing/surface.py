@@ -40,7 +40,12 @@ class Settings:
 
     @property
     def background(self) -> float:
-        return vdb.HALF_WIDTH * self.voxel_size
+        """HALF_WIDTH voxels, as the float32 the grid stores, rounded up: OpenVDB's
+        checkLevelSet compares the float32 background with the voxel size in double precision
+        (float32(3 x 0.006) is below 0.018)."""
+        width = vdb.HALF_WIDTH * self.voxel_size
+        bg = np.float32(width)
+        return float(bg if bg >= width else np.nextafter(bg, np.float32(np.inf)))
 
     def record(self) -> dict:
         """What the manifest keeps (and what decides whether a frame must be re-meshed)."""

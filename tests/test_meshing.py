@@ -6,6 +6,7 @@ import contextlib
 import json
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,7 +168,7 @@ def level_set_problems(grid) -> list[str]:
     if np.ptp(size) > 1e-9 * size[0]:
         out.append(f"voxels not cubic: {size}")
     bg = grid.background
-    if bg < vdb.HALF_WIDTH * size[0] * (1 - 1e-6):
+    if bg < vdb.HALF_WIDTH * size[0]:  # in double precision, as OpenVDB compares
         out.append(f"background {bg} is under {vdb.HALF_WIDTH} voxels")
     on = [(it.value, it.count) for it in grid.iterOnValues()]
     tiles = sum(c > 1 for _, c in on)
@@ -261,8 +262,38 @@ def test_real_frames_are_true_narrow_bands(splash):
         got = dense[tuple((x - lo).astype(int).T)]
         clear = np.abs(ref) > 1e-3  # voxels: leave values within float noise of zero
         assert (ref[clear] < 0).sum() > 100 and np.array_equal(got[clear] < 0, ref[clear] < 0), f
+        # Beyond every kernel: +background, inactive, but for the odd voxel on a crossing that
+        # the field makes there (between droplets the mean position can come near a voxel).
         far = ~np.isfinite(ref)
-        assert far.sum() > 1000 and np.all(got[far] == np.float32(bg)), f
+        assert far.sum() > 1000 and grid.background == pytest.approx(bg, rel=1e-6), f
+        acc = grid.getConstAccessor()
+        for ijk in x[far & (got != np.float32(grid.background))].astype(int):
+            value, active = acc.probeValue(tuple(int(i) for i in ijk))
+            assert active and 0 < value < grid.background, (f, ijk, value)
+
+
+@pytest.mark.slow
+def test_openvdb_check_level_set_passes(splash, tmp_path):
+    """The same frames through OpenVDB's own tools::checkLevelSet (C++), where its headers are
+    installed."""
+    header = Path("/usr/include/openvdb/tools/Diagnostics.h")
+    compiler = shutil.which("c++")
+    if not header.is_file() or compiler is None:
+        pytest.skip("no OpenVDB headers or C++ compiler (Debian: libopenvdb-dev, libboost-dev)")
+    exe = tmp_path / "check_level_set"
+    source = Path(__file__).with_name("check_level_set.cc")
+    build = subprocess.run(
+        [compiler, "-std=c++17", str(source), "-o", str(exe), "-lopenvdb", "-ltbb"],
+        capture_output=True,
+        text=True,
+    )
+    if build.returncode != 0:
+        pytest.skip(f"check_level_set.cc does not build here: {build.stderr[-300:]}")
+    cache, result = splash
+    files = [str(surface_path(cache, f)) for f in result["meshed"]]
+    res = subprocess.run([str(exe), *files], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.stdout.count(": ok\n") == len(files)
 
 
 @pytest.mark.slow
