@@ -279,8 +279,11 @@ class Fluid(_Model):
     def _viscosity_for_the_radius(cls, data: Any) -> Any:
         """Fill an unset viscosity from the particle radius, so that the resolved scene shows it."""
         if isinstance(data, dict) and data.get("viscosity") is None:
-            r = data.get("particle_radius", cls.model_fields["particle_radius"].default)
-            if isinstance(r, int | float) and not isinstance(r, bool) and r > 0:
+            field = cls.model_fields["particle_radius"]
+            r = data.get("particle_radius", field.default)
+            # Only a radius the model accepts; a bad one is reported as such by its own check.
+            largest = next(m.le for m in field.metadata if getattr(m, "le", None) is not None)
+            if isinstance(r, int | float) and not isinstance(r, bool) and 0 < r <= largest:
                 data = {**data, "viscosity": default_viscosity(r)}
         return data
 
