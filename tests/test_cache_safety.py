@@ -158,7 +158,7 @@ def test_bake_accepts_a_folder_holding_only_its_scene_and_inputs(tmp_path):
 
 @pytest.mark.slow
 def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
-    scene = write_scene(tmp_path, last=96)
+    scene = write_scene(tmp_path, last=120)
     cache = tmp_path / "cache"
     bake = subprocess.Popen(  # finer particles: a bake of several mesh runs' length
         [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(cache)]
@@ -171,12 +171,14 @@ def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
     c = Cache(cache)
 
     def bake_writes_again() -> bool:  # frames are left, so their manifest updates are to come
-        return len(c.frames()) < 96
+        return len(c.frames()) < 120
 
+    # Coarse voxels (2 r): each run meshes the new frames quicker than the bake writes them.
+    mesh = ("mesh", str(cache), "--voxel-size", "0.025", "--progress", "none")
     overlapping = exports = 0
     try:
         while bake.poll() is None:  # the issue's loop: `capilla mesh` again and again
-            res = capilla("mesh", str(cache), "--progress", "none")
+            res = capilla(*mesh)
             if res.returncode == 2 and "not a capilla cache" in res.stderr:
                 continue  # the bake has not written its manifest yet
             assert res.returncode == 0, res.stderr
@@ -195,8 +197,8 @@ def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
     assert overlapping >= 1 and exports >= 1, "the mesher and export never ran alongside the bake"
 
     m = c.manifest()
-    assert sorted(m.frame_stats) == [f"{f:04d}" for f in range(1, 97)] and m.complete
-    assert c.frames() == list(range(1, 97))
+    assert sorted(m.frame_stats) == [f"{f:04d}" for f in range(1, 121)] and m.complete
+    assert c.frames() == list(range(1, 121))
     recorded = sorted(int(k) for k in m.meshed())
     res = capilla("info", str(cache), "--json")
     assert res.returncode == 0, res.stderr
@@ -205,7 +207,7 @@ def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
     assert 0 < len(recorded) and d["problems"] == [] and d["complete"]
     assert d["export"]["exists"] and d["export"]["frames"][0] == 1  # the last export's record
     # And the next mesh run has only the frames the loop had not reached to do.
-    res = capilla("mesh", str(cache), "--progress", "none")
+    res = capilla(*mesh)
     assert res.returncode == 0, res.stderr
     assert f"skipped {len(recorded)} already meshed" in res.stdout
 
