@@ -134,20 +134,17 @@ def box_mesh(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     return corners, np.array(faces, dtype=np.int32)
 
 
-def colliders(cache: str | Path, manifest: Manifest | dict | None = None) -> list[dict]:
+def colliders(cache: str | Path, manifest: Manifest | None = None) -> list[dict]:
     """The scene's boundaries as meshes: [{"name", "vertices" (V,3) float32, "faces" (F,3) int32,
-    "inside" bool, "shape"}]. Boxes become 8-vertex boxes; mesh paths are used as the resolved
-    scene gives them (absolute), relative ones are taken relative to the cache folder (where the
-    resolved scene.toml lives). A boundary whose mesh cannot be read is left out with a warning in
-    "skipped", since colliders are context, not the product."""
+    "inside" bool, "shape", "index" (in the scene's boundary list)}]. Boxes become 8-vertex
+    boxes; a mesh path is relative to the cache folder (input/..., beside the resolved
+    scene.toml), or absolute in caches from before input/. `manifest`: read from the cache when
+    None. A boundary whose mesh cannot be read is left out with a warning in "skipped", since
+    colliders are context, not the product."""
     import trimesh
 
     c = Cache(cache)
-    if manifest is None:
-        manifest = c.manifest()
-    elif isinstance(manifest, dict):
-        manifest = Manifest.from_json(manifest, c.manifest_path)
-    scene = manifest.scene
+    scene = (c.manifest() if manifest is None else manifest).scene
     out: list[dict] = []
     for i, b in enumerate(scene.get("boundary") or []):
         name = str(b.get("name") or f"boundary_{i}")
