@@ -12,6 +12,7 @@ fluid touches them.
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -577,6 +578,12 @@ def preview(
     speed_max = speed_max if speed_max > 1e-6 else 1.0
     raw_colliders = colliders(cache.root, manifest)
     solid = [c for c in raw_colliders if "skipped" not in c]
+    for c in raw_colliders:
+        if "skipped" in c:  # drawn without it, but never silently
+            print(
+                f"capilla: warning: collider left out of the preview: {c['skipped']}",
+                file=sys.stderr,
+            )
     lo, hi = _frame_box(_fluid_bounds(pts), solid, radius_m)
     cam = Camera(lo, hi, aspect)
     tiles = _clip_colliders(solid, lo, hi)

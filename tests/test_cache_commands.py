@@ -207,3 +207,12 @@ def test_preview_sequence_and_bad_input(tmp_path, capsys):
     assert main(["preview", str(cache), "--frame", "3", "--show", "surface"]) == 2
     assert "not meshed" in capsys.readouterr().err
     assert main(["preview", str(cache), "--size", "10x10"]) == 2
+
+
+def test_preview_says_when_it_leaves_a_collider_out(tmp_path, capsys):
+    cache = build_cache(tmp_path / "c", n_frames=2)
+    (cache / "input" / "obstacle.obj").unlink()  # the mesh collider "post" can no longer be read
+    capsys.readouterr()
+    assert main(["preview", str(cache), "-o", str(tmp_path / "p.png"), "--size", "160x90"]) == 0
+    err = capsys.readouterr().err
+    assert "collider left out of the preview" in err and "obstacle.obj" in err

@@ -246,7 +246,7 @@ def test_a_moved_cache_meshes_exports_previews_and_resumes(tmp_path):
     assert len(tank.GetPointsAttr().Get()) >= 8
     assert [c["name"] for c in colliders(moved) if "skipped" not in c] == ["tank"]
     res = capilla("preview", str(moved), "-o", str(tmp_path / "p.png"), "--size", "160x90")
-    assert res.returncode == 0, res.stderr
+    assert res.returncode == 0 and "left out" not in res.stderr, res.stderr
 
     res = capilla("bake", str(moved / "scene.toml"), "--resume", "--threads", "2")
     assert res.returncode == 0, res.stderr
