@@ -10,9 +10,13 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import trimesh
 
 from baker.cache import (
+    Cache,
+    CacheError,
+    Manifest,
     baked_frames,
     mesh_path,
     particles_path,
@@ -193,3 +197,31 @@ def test_synthetic_cache_reads_back(tmp_path):
     counts = [len(read_frame(cache, f)["id"]) for f in (1, 2, 3)]
     assert counts[0] > counts[1] > counts[2] > 0
     assert mesh_path(cache, 2).is_file() and not mesh_path(cache, 3).is_file()
+
+
+def test_stats_have_one_torn_line_rule(tmp_path):
+    c = Cache(tmp_path)
+    c.append_stats([{"frame": 1, "t": 0.1}, {"frame": 2, "t": 0.2}])
+    with open(c.stats_path, "a") as f:
+        f.write('{"frame": 3, "t": 0.')  # a bake killed while appending
+    assert [d["frame"] for d in c.read_stats()] == [1, 2]
+    assert c.truncate_stats(2) == 1  # frame 2 goes; the torn line goes too
+    assert c.stats_path.read_text() == '{"frame": 1, "t": 0.1}\n'
+    c.stats_path.write_text('{"frame": 1}\nnot json\n{"frame": 2}\n')  # damage before the end
+    with pytest.raises(CacheError, match=r"stats.jsonl, line 2: unreadable"):
+        c.read_stats()
+
+
+def test_manifest_has_one_set_of_defaults_and_names_bad_keys(tmp_path):
+    path = tmp_path / "manifest.json"
+    doc = {"format": "capilla-cache", "fps": 24, "frames": [1, 5], "particle_radius": 0.01}
+    m = Manifest.from_json({**doc, "poses_v2": [1]}, path)
+    assert (m.complete, m.wall_s, m.frame_stats, m.export) == (False, 0.0, {}, None)
+    assert m.frame_time(3) == pytest.approx(2 / 24)
+    assert m.to_json()["poses_v2"] == [1]  # a key this version does not know is kept
+    with pytest.raises(CacheError, match="no particle_radius"):
+        Manifest.from_json({k: v for k, v in doc.items() if k != "particle_radius"}, path)
+    with pytest.raises(CacheError, match="particle_radius 0 is not positive"):
+        Manifest.from_json({**doc, "particle_radius": 0}, path)
+    with pytest.raises(CacheError, match="complete: .* wrong type"):
+        Manifest.from_json({**doc, "complete": "yes"}, path)
