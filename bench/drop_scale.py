@@ -4,12 +4,19 @@ A ball of radius 10 r (about 520 particles) falls from 0.5 of its radius onto a 
 scene sets only the particle radius, the fluid (ball, and optionally the surface tension) and the
 board (optionally its adhesion and friction); everything else is the scene model's default, the
 viscosity included (0.01 (r / 0.05 m)^1.5). Each size runs for the same number of time units
-sqrt(h / g) (1 s at r = 1 mm, 50 units); the table gives the mean and largest speed at the end,
-also in units of sqrt(g h), the steps, and which bound limited them.
+sqrt(h / g) (1 s at r = 1 mm, 50 units), or the same number of seconds (--seconds); the table
+gives the particles left on the board, the mean and largest speed at the end, also in units of
+sqrt(g h), the steps, and which bound limited them.
 
-    python bench/drop_scale.py [--radii 0.0005,0.001,0.005,0.05] [--units 50]
-                               [--cohesion 1 --curvature 1 --adhesion 0 --friction 0]
+    python bench/drop_scale.py [--radii 0.0005,0.001,0.005,0.05] [--units 50 | --seconds 1]
+                               [--cohesion 1 --curvature 1 | --sigma 0.072]
+                               [--adhesion 0 --friction 0]
                                [--viscosity V]   # a fixed viscosity at every size (the old 0.01)
+                               [--threads 1]
+
+One thread by default: a 515-particle step is a few milliseconds of work split over ~20
+parallel regions, and on a loaded machine each region waits for both threads to be scheduled
+(2.5 ms a step on one thread against 46 ms on two at load 8.5, bench/RESULTS.md).
 
 Prints one line per size and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -27,14 +34,17 @@ ROOT = Path(__file__).resolve().parents[1]
 G = 9.81
 
 
-def drop_scene(r: float, cohesion=None, curvature=None, adhesion=0.0, friction=0.0, nu=None):
-    """The ball of radius 10 r resting 0.5 radius above a board 60 r wide and 6 r thick."""
+def drop_scene(
+    r: float, cohesion=None, curvature=None, adhesion=0.0, friction=0.0, nu=None, sigma=None
+):
+    """The ball of radius R = 10 r, its bottom 0.55 R above a board 6 R wide and 0.6 R thick."""
     R = 10 * r
     fluid = {
         "particle_radius": r,
         "source": [{"shape": "sphere", "center": [0, 0, 1.55 * R], "radius": R}],
     }
-    tension = {k: v for k, v in (("cohesion", cohesion), ("curvature", curvature)) if v is not None}
+    given = (("cohesion", cohesion), ("curvature", curvature), ("sigma", sigma))
+    tension = {k: v for k, v in given if v is not None}
     if tension:
         fluid["surface_tension"] = tension
     if nu is not None:
@@ -81,12 +91,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--radii", default="0.0005,0.001,0.005,0.05")
     ap.add_argument("--units", type=float, default=50.0, help="time in units of sqrt(h / g)")
+    ap.add_argument("--seconds", type=float, help="the same time in seconds at every size instead")
     ap.add_argument("--cohesion", type=float)
     ap.add_argument("--curvature", type=float)
+    ap.add_argument("--sigma", type=float, help="fluid.surface_tension.sigma in N/m")
     ap.add_argument("--adhesion", type=float, default=0.0)
     ap.add_argument("--friction", type=float, default=0.0)
     ap.add_argument("--viscosity", type=float)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
     import numba
@@ -98,18 +110,31 @@ def main() -> None:
         h = 4 * r
         unit = math.sqrt(h / G)
         doc = drop_scene(
-            r, args.cohesion, args.curvature, args.adhesion, args.friction, args.viscosity
+            r,
+            args.cohesion,
+            args.curvature,
+            args.adhesion,
+            args.friction,
+            args.viscosity,
+            args.sigma,
         )
         t0 = time.perf_counter()
-        sim, steps = settle(doc, args.units * unit)
-        speed = np.sqrt((sim.state.v**2).sum(axis=1))
+        sim, steps = settle(doc, args.seconds or args.units * unit)
+        # Every particle may have left the domain: report zero speeds then.
+        speed = np.sqrt((sim.state.v**2).sum(axis=1)) if len(sim.state.v) else np.zeros(1)
         z = sim.state.x[:, 2]
         counts: dict[str, int] = {}
         for st in steps:
             k = limiter(st, sim.scene.time_step.dt_max)
             counts[k] = counts.get(k, 0) + 1
+        cohesion, curvature = sim.scene.fluid.surface_tension.coefficients(
+            sim.scene.fluid.rest_density, h
+        )
         row = {
             "r": r,
+            "cohesion": cohesion,
+            "curvature": curvature,
+            "n0": steps[0].n + steps[0].removed if steps else len(sim.state.x),
             "n": len(sim.state.x),
             "viscosity": sim.scene.fluid.viscosity,
             "t": sim.state.t,
@@ -124,20 +149,22 @@ def main() -> None:
         }
         print(row, file=sys.stderr, flush=True)
         rows.append(row)
+    span = f"{args.seconds:g} s" if args.seconds else f"{args.units:g} sqrt(h/g)"
     print(
-        f"\ndrop of radius 10 r on a board, {args.units:g} sqrt(h/g), cohesion "
-        f"{args.cohesion}, curvature {args.curvature}, adhesion {args.adhesion:g}, friction "
+        f"\ndrop of radius 10 r on a board, {span}, cohesion {args.cohesion}, curvature "
+        f"{args.curvature}, sigma {args.sigma}, adhesion {args.adhesion:g}, friction "
         f"{args.friction:g}, viscosity {args.viscosity or 'default'}, {args.threads} thread(s)\n"
     )
     print(
-        "| r mm | particles | nu m^2/s | t s | mean speed m/s | max m/s | mean / sqrt(g h) "
-        "| steps | limited by | safety-net moves | wall s |"
+        "| r mm | cohesion / curvature | on the board | nu m^2/s | t s | mean speed m/s | max m/s "
+        "| mean / sqrt(g h) | steps | limited by | safety-net moves | wall s |"
     )
-    print("|" + "---|" * 11)
+    print("|" + "---|" * 12)
     for w in rows:
         lim = ", ".join(f"{k} {v}" for k, v in sorted(w["limits"].items(), key=lambda kv: -kv[1]))
         print(
-            f"| {w['r'] * 1e3:g} | {w['n']} | {w['viscosity']:.3g} | {w['t']:.3g} "
+            f"| {w['r'] * 1e3:g} | {w['cohesion']:.3g} / {w['curvature']:.3g} "
+            f"| {w['on_board']} of {w['n0']} | {w['viscosity']:.3g} | {w['t']:.3g} "
             f"| {w['mean_speed']:.4f} | {w['max_speed']:.4f} | {w['mean_speed_units']:.3f} "
             f"| {w['steps']} | {lim} | {w['kept_out']} | {w['wall']:.0f} |"
         )

@@ -5,13 +5,22 @@ adhesion 50, every other key default) boiled with the old fixed default viscosit
 (0.36 m/s mean speed after 1 s, 11,680 steps): the explicit viscosity's limit, 0.035 h^2 / nu, was
 56 us and no bound saw it. With the radius-scaled default (scene.default_viscosity: 2.8e-5 at
 r = 1 mm) and the viscous bound it settles without tuning. bench/drop_scale.py runs the same drop
-at r = 0.5 mm to 5 cm.
+at r = 0.5 mm to 5 cm. Scaled with its particles the scene is the same simulation in units of h
+and sqrt(h / g) (docs/method.md), so the drop settles alike at every size; here at 0.5 mm and
+5 mm. With the bare default coefficients (cohesion = curvature = 1, no adhesion) it splashes off
+the board at every size alike (docs/method.md, bench/RESULTS.md): not asserted here.
+
+One thread: a 515-particle step is a few milliseconds of work over ~20 parallel regions, and on a
+loaded machine two threads made it up to 18x slower (bench/drop_scale.py); results do not depend
+on the thread count.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 
+import numba
 import numpy as np
 import pytest
 from conftest import ROOT
@@ -19,9 +28,21 @@ from conftest import ROOT
 sys.path.insert(0, str(ROOT / "bench"))
 from drop_scale import drop_scene, settle  # noqa: E402
 
+G = 9.81
+
+
+@pytest.fixture
+def one_thread():
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
 
 @pytest.mark.slow
-def test_one_centimetre_drop_at_one_millimetre_particles_settles_with_the_defaults():
+def test_one_centimetre_drop_at_one_millimetre_particles_settles_with_the_defaults(one_thread):
     doc = drop_scene(0.001, cohesion=4.0, curvature=4.0, adhesion=50.0)
     sim, steps = settle(doc, 1.0)
     n0 = len(steps) and steps[0].n
@@ -33,3 +54,25 @@ def test_one_centimetre_drop_at_one_millimetre_particles_settles_with_the_defaul
     assert len(steps) < 3000  # the issue's boiling run took 11,680
     # The walls held by the pressure solve, not by the collision safety net.
     assert sum(st.kept_out for st in steps) <= 0.001 * sum(st.n for st in steps)
+
+
+@pytest.mark.slow
+def test_drops_at_half_a_millimetre_and_five_millimetres_settle_alike_in_units(one_thread):
+    """Measured (bench/RESULTS.md): mean speed 0.058 and 0.054 sqrt(g h) after 50 units, all 515
+    particles on the board, 1,337 and 1,355 steps, both limited by the capillary bound."""
+    units = {}
+    for r in (0.0005, 0.005):
+        R, h = 10 * r, 4 * r
+        sim, steps = settle(
+            drop_scene(r, cohesion=4.0, curvature=4.0, adhesion=50.0), 50 * math.sqrt(h / G)
+        )
+        x = sim.state.x
+        speed = np.sqrt((sim.state.v**2).sum(axis=1))
+        assert len(x) == steps[0].n == 515, r  # nothing left the domain
+        on_board = (np.abs(x[:, :2]) < 3 * R).all(axis=1) & (x[:, 2] > 0) & (x[:, 2] < 3 * R)
+        assert on_board.all(), r
+        units[r] = speed.mean() / math.sqrt(G * h)
+        assert units[r] < 0.1, (r, units[r])  # calm: the fall's impact was 1.66 sqrt(g h)
+        assert len(steps) < 2000, r  # the same count at both sizes, in units
+        assert sum(st.kept_out for st in steps) <= 0.001 * sum(st.n for st in steps), r
+    assert 0.75 < units[0.0005] / units[0.005] < 1.33, units
