@@ -397,6 +397,65 @@ def band_mask(brick_keys, phi, clamp, width):
 
 
 @nb.njit(cache=True, parallel=True)
+def normalise_band(brick_keys, phi, band, clamp, dx):
+    """phi / |grad phi| on the band's voxels (central differences, one-sided where a neighbour
+    brick is missing), clamped to [-clamp, clamp]; other voxels unchanged. (M, 8, 8, 8)."""
+    m = brick_keys.shape[0]
+    out = phi.copy()
+    size = BRICK + 2
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+        bj = ((key >> _BITS) & _MASK) - _OFF
+        bk = (key & _MASK) - _OFF
+        blk = np.full((size, size, size), np.nan, dtype=np.float32)
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        continue
+                    for i in range(max(0, -1 - BRICK * di), min(BRICK, size - 1 - BRICK * di)):
+                        for j in range(max(0, -1 - BRICK * dj), min(BRICK, size - 1 - BRICK * dj)):
+                            for k in range(
+                                max(0, -1 - BRICK * dk), min(BRICK, size - 1 - BRICK * dk)
+                            ):
+                                blk[i + 1 + BRICK * di, j + 1 + BRICK * dj, k + 1 + BRICK * dk] = (
+                                    phi[o, i, j, k]
+                                )
+        for i in range(BRICK):
+            for j in range(BRICK):
+                for k in range(BRICK):
+                    if not band[q, i, j, k]:
+                        continue
+                    c = blk[i + 1, j + 1, k + 1]
+                    g2 = 0.0
+                    for axis in range(3):
+                        if axis == 0:
+                            lo = blk[i, j + 1, k + 1]
+                            hi = blk[i + 2, j + 1, k + 1]
+                        elif axis == 1:
+                            lo = blk[i + 1, j, k + 1]
+                            hi = blk[i + 1, j + 2, k + 1]
+                        else:
+                            lo = blk[i + 1, j + 1, k]
+                            hi = blk[i + 1, j + 1, k + 2]
+                        if not np.isnan(lo) and not np.isnan(hi):
+                            d = 0.5 * (hi - lo)
+                        elif not np.isnan(hi):
+                            d = hi - c
+                        elif not np.isnan(lo):
+                            d = c - lo
+                        else:
+                            d = 0.0
+                        g2 += d * d
+                    g = np.sqrt(g2) / dx
+                    if g > 0.25:
+                        out[q, i, j, k] = min(clamp, max(-clamp, c / g))
+    return out
+
+
+@nb.njit(cache=True, parallel=True)
 def fill_off_band(values, band, fill):
     """In place: values (M, V, C) = fill wherever band (M, V) is False."""
     for q in nb.prange(values.shape[0]):
@@ -519,4 +578,33 @@ def band_mask_reference(brick_keys, phi, clamp, width):
     out = np.empty(phi.shape, dtype=bool)
     for q, c in enumerate(b * BRICK - lo):
         out[q] = dense[tuple(slice(x, x + BRICK) for x in c)]
+    return out
+
+
+def normalise_band_reference(brick_keys, phi, band, clamp, dx):
+    """normalise_band on a dense array over the bricks' bounding box (NumPy, for the tests)."""
+    b = unpack_keys(brick_keys)
+    lo = b.min(0) * BRICK - 1
+    shape = tuple((b.max(0) + 1) * BRICK - lo + 1)
+    dense = np.full(shape, np.nan)
+    for q, c in enumerate(b * BRICK - lo):
+        dense[tuple(slice(x, x + BRICK) for x in c)] = phi[q]
+    g2 = np.zeros(shape)
+    for axis in range(3):
+        hi = np.roll(dense, -1, axis)  # the border of NaN takes the wrap-around
+        lo_ = np.roll(dense, 1, axis)
+        d = np.where(
+            ~np.isnan(hi) & ~np.isnan(lo_),
+            0.5 * (hi - lo_),
+            np.where(~np.isnan(hi), hi - dense, np.where(~np.isnan(lo_), dense - lo_, 0.0)),
+        )
+        g2 += d * d
+    g = np.sqrt(g2) / dx
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scaled = np.clip(dense / g, -clamp, clamp)
+    out = phi.copy()
+    for q, c in enumerate(b * BRICK - lo):
+        sl = tuple(slice(x, x + BRICK) for x in c)
+        use = band[q] & (g[sl] > 0.25)
+        out[q][use] = scaled[sl][use]
     return out

@@ -145,8 +145,13 @@ def surface_from_particles(
         # masked after the vertex velocities are read (their corners may lie off the band).
         phi = np.ascontiguousarray(phi)  # filled in place through reshaped views
         vel_bricks = np.ascontiguousarray(vel_bricks)
-        band = sdf.band_mask(keys, phi, clamp, vdb.BAND)
+        # float32, as phi holds it: a clamped voxel is exactly float32(clamp), never below it
+        band = sdf.band_mask(keys, phi, np.float32(clamp), vdb.BAND)
         stats["band_voxels"] = int(band.sum())
+        # Zhu-Bridson's phi is not a distance (|grad phi| about 0.8 at the surface, less
+        # inside); dividing by |grad phi| on the band keeps its zero set and signs and makes it
+        # one (OpenVDB's eikonal test, checkLevelSet's ninth, passes on most frames).
+        phi = sdf.normalise_band(keys, phi, band, np.float32(clamp), dx)
         sdf.fill_off_band(phi.reshape(len(keys), -1, 1), band.reshape(len(keys), -1), bg)
         surface = vdb.level_set_grid(keys, phi, dx, settings.background)
         t2 = time.perf_counter()

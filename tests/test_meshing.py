@@ -186,6 +186,32 @@ def level_set_problems(grid) -> list[str]:
     return out
 
 
+def crossing_gradient_norms(grid) -> np.ndarray:
+    """|grad phi| at the active voxels on the zero crossing (a 6-neighbour of the other
+    sign), with Godunov's upwind differences as OpenVDB's GradStencil computes them."""
+    ijk = np.array([it.min for it in grid.iterOnValues() if it.count == 1])
+    lo = ijk.min(0) - 1
+    dense = np.zeros(tuple(ijk.max(0) + 2 - lo), np.float32)
+    grid.copyToArray(dense, ijk=tuple(int(x) for x in lo))
+    c = ijk - lo
+    v0 = dense[tuple(c.T)].astype(np.float64)
+    nb = np.array(
+        [dense[tuple((c + s * np.eye(3, dtype=int)[a]).T)] for a in range(3) for s in (-1, 1)],
+        dtype=np.float64,
+    )
+    outside = v0 > 0
+    cross = np.where(outside, (nb < 0).any(0), (nb > 0).any(0))
+    g2 = np.zeros(len(v0))
+    for a in range(3):
+        back, fwd = v0 - nb[2 * a], nb[2 * a + 1] - v0
+        g2 += np.where(
+            outside,
+            np.maximum(np.maximum(back, 0) ** 2, np.minimum(fwd, 0) ** 2),
+            np.maximum(np.minimum(back, 0) ** 2, np.maximum(fwd, 0) ** 2),
+        )
+    return np.sqrt(g2[cross]) / grid.transform.voxelSize()[0]
+
+
 DROP = """
 [scene]
 name = "splash"
@@ -237,6 +263,11 @@ def test_real_frames_are_true_narrow_bands(splash):
     for f in result["meshed"]:
         grid = ov.read(str(surface_path(cache, f)), "surface")
         assert level_set_problems(grid) == [], f
+        # A distance near the surface: |grad phi| (Godunov's upwind norm, as OpenVDB's eikonal
+        # test takes it) at the zero crossing, about 0.8 before the band was normalised.
+        norms = crossing_gradient_norms(grid)
+        assert 0.9 < np.median(norms) < 1.1, f
+        assert ((norms > 0.5) & (norms < 1.5)).mean() > 0.9, f
         # Active voxels hug the surface: far fewer than the evaluated bricks hold.
         assert grid.activeVoxelCount() < 0.5 * result["frames"][f]["bricks"] * 512
         # Signs against a brute-force Zhu-Bridson field on every voxel around the liquid.

@@ -167,11 +167,11 @@ def test_band_mask_matches_reference(blob, width):
     keys, phi = cand[keep], phi[keep]
     # Drop a few bricks so that missing neighbours (taken to share the sign) are exercised.
     keys, phi = keys[::5], phi[::5]
-    got = sdf.band_mask(keys, phi, CLAMP, width)
-    ref = sdf.band_mask_reference(keys, phi, CLAMP, width)
+    got = sdf.band_mask(keys, phi, np.float32(CLAMP), width)
+    ref = sdf.band_mask_reference(keys, phi, np.float32(CLAMP), width)
     assert np.array_equal(got, ref)
     assert 0.02 < got.mean() < 0.9  # a band, neither empty nor everything
-    clamped = np.abs(phi) >= CLAMP
+    clamped = np.abs(phi) >= np.float32(CLAMP)
     assert clamped.any() and not got[clamped].all()
     # Every voxel with a neighbour of the other sign inside its brick is in the band.
     neg = phi < 0
@@ -180,6 +180,22 @@ def test_band_mask_matches_reference(blob, width):
         b = np.take(neg, range(1, 8), axis=axis)
         assert np.all(np.take(got, range(7), axis=axis)[a != b])
         assert np.all(np.take(got, range(1, 8), axis=axis)[a != b])
+
+
+def test_normalise_band_matches_reference(blob):
+    pos, vel, bins = blob
+    cand = bins.candidate_bricks(1)
+    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
+    phi, _, flags = sdf.zb_bricks(cand, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
+    keep = sdf.band_bricks(cand, flags)
+    keys, phi = cand[keep][::3], phi[keep][::3]  # missing neighbours: one-sided differences
+    band = sdf.band_mask(keys, phi, np.float32(CLAMP), 2)
+    got = sdf.normalise_band(keys, phi, band, np.float32(CLAMP), DX)
+    ref = sdf.normalise_band_reference(keys, phi, band, CLAMP, DX)
+    assert np.abs(got - ref).max() < 1e-6
+    assert np.array_equal(got[~band], phi[~band])
+    assert np.array_equal(np.sign(got[band]), np.sign(phi[band]))  # the zero set stays
+    assert (got[band] != phi[band]).mean() > 0.5
 
 
 def test_fill_off_band_matches_numpy():
