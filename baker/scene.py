@@ -72,7 +72,9 @@ class SceneSection(_Model):
 class SurfaceTension(_Model):
     cohesion: Float = _param(
         1.0,
-        "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables",
+        "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables. The default "
+        "pair 1 / 1 is about 0.19 N/m at r = 1 mm, scaling as r^2 (baker/tension.py); with it a "
+        "515-particle drop falling half its radius onto a board splashes off (docs/method.md)",
         "m^4/(kg s^2)",
         ge=0,
     )

@@ -35,13 +35,21 @@ G = 9.81
 
 
 def drop_scene(
-    r: float, cohesion=None, curvature=None, adhesion=0.0, friction=0.0, nu=None, sigma=None
+    r: float,
+    cohesion=None,
+    curvature=None,
+    adhesion=0.0,
+    friction=0.0,
+    nu=None,
+    sigma=None,
+    height=0.55,
+    capillary=None,
 ):
-    """The ball of radius R = 10 r, its bottom 0.55 R above a board 6 R wide and 0.6 R thick."""
+    """The ball of radius R = 10 r, its bottom `height` R above a board 6 R wide and 0.6 R thick."""
     R = 10 * r
     fluid = {
         "particle_radius": r,
-        "source": [{"shape": "sphere", "center": [0, 0, 1.55 * R], "radius": R}],
+        "source": [{"shape": "sphere", "center": [0, 0, (1 + height) * R], "radius": R}],
     }
     given = (("cohesion", cohesion), ("curvature", curvature), ("sigma", sigma))
     tension = {k: v for k, v in given if v is not None}
@@ -54,25 +62,40 @@ def drop_scene(
         board["adhesion"] = adhesion
     if friction:
         board["friction"] = friction
-    return {
+    doc = {
         "scene": {"domain": {"min": [-5 * R, -5 * R, -R], "max": [5 * R, 5 * R, 5 * R]}},
         "fluid": fluid,
         "boundary": [board],
     }
+    if capillary is not None:
+        doc["time_step"] = {"capillary": capillary}
+    return doc
 
 
-def settle(doc: dict, sim_time: float):
-    """Run `sim_time` seconds at 24 fps; returns (sim, steps)."""
+def settle(doc: dict, sim_time: float, relax: float = 0.0):
+    """Run `sim_time` seconds at 24 fps; returns (sim, steps). With `relax` > 0 the drop first
+    runs that long without gravity and starts from rest in the shape it relaxed to (a start
+    without the lattice-filled ball's jolt); the steps and sim_time count from there."""
     from baker import scene_io
     from baker.solver import Simulation
 
     sim = Simulation(scene_io.validate(doc), ROOT)
-    steps = []
     frame = 1 / 24
-    while sim.state.t < sim_time - 1e-12:
-        target = min(sim_time, (round(sim.state.t / frame) + 1) * frame)
-        while sim.state.t < target - 1e-12:
-            steps.append(sim.step(target))
+
+    def run(until: float, steps: list) -> None:
+        while sim.state.t < until - 1e-12:
+            target = min(until, (round(sim.state.t / frame) + 1) * frame)
+            while sim.state.t < target - 1e-12:
+                steps.append(sim.step(target))
+
+    if relax > 0:
+        gravity = sim.gravity.copy()
+        sim.gravity[:] = 0.0
+        run(relax, [])
+        sim.state.v[:] = 0.0
+        sim.gravity[:] = gravity
+    steps: list = []
+    run(sim.state.t + sim_time, steps)
     return sim, steps
 
 
@@ -98,6 +121,9 @@ def main() -> None:
     ap.add_argument("--adhesion", type=float, default=0.0)
     ap.add_argument("--friction", type=float, default=0.0)
     ap.add_argument("--viscosity", type=float)
+    ap.add_argument("--height", type=float, default=0.55, help="fall height in drop radii")
+    ap.add_argument("--capillary", type=float, help="time_step.capillary")
+    ap.add_argument("--relax", type=float, default=0.0, help="zero-gravity units sqrt(h/g) first")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
@@ -117,9 +143,11 @@ def main() -> None:
             args.friction,
             args.viscosity,
             args.sigma,
+            args.height,
+            args.capillary,
         )
         t0 = time.perf_counter()
-        sim, steps = settle(doc, args.seconds or args.units * unit)
+        sim, steps = settle(doc, args.seconds or args.units * unit, args.relax * unit)
         # Every particle may have left the domain: report zero speeds then.
         speed = np.sqrt((sim.state.v**2).sum(axis=1)) if len(sim.state.v) else np.zeros(1)
         z = sim.state.x[:, 2]
@@ -137,7 +165,7 @@ def main() -> None:
             "n0": steps[0].n + steps[0].removed if steps else len(sim.state.x),
             "n": len(sim.state.x),
             "viscosity": sim.scene.fluid.viscosity,
-            "t": sim.state.t,
+            "t": sim.state.t - args.relax * unit,
             "mean_speed": float(speed.mean()),
             "max_speed": float(speed.max()),
             "mean_speed_units": float(speed.mean() / math.sqrt(G * h)),
@@ -153,7 +181,9 @@ def main() -> None:
     print(
         f"\ndrop of radius 10 r on a board, {span}, cohesion {args.cohesion}, curvature "
         f"{args.curvature}, sigma {args.sigma}, adhesion {args.adhesion:g}, friction "
-        f"{args.friction:g}, viscosity {args.viscosity or 'default'}, {args.threads} thread(s)\n"
+        f"{args.friction:g}, viscosity {args.viscosity or 'default'}, fall {args.height:g} R, "
+        f"capillary {args.capillary or 'default'}, relaxed {args.relax:g} units first, "
+        f"{args.threads} thread(s)\n"
     )
     print(
         "| r mm | cohesion / curvature | on the board | nu m^2/s | t s | mean speed m/s | max m/s "
