@@ -174,3 +174,55 @@ def write_vdb(path: str | Path, grids: list) -> None:
         written = tmp.stat().st_size
         if written != len(data):
             raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))
+
+
+_MAX_NAME = 4096  # longest grid, type or metadata name a sane file holds, in bytes
+
+
+def check_vdb_layout(path: str | Path) -> None:
+    """Walk a .vdb file's header and grid descriptors (string lengths and the offsets of every
+    grid) without OpenVDB, and raise ValueError on the first thing out of place. OpenVDB's reader
+    trusts lengths it reads from the file: on a truncated or overwritten file it reads a "grid type"
+    of hundreds of megabytes and quotes it in its exception."""
+    import struct
+
+    data = Path(path).read_bytes()
+    size, pos = len(data), 0
+
+    def take(n: int) -> bytes:
+        nonlocal pos
+        if pos + n > size:
+            raise ValueError(f"ends inside its header ({size} bytes)")
+        pos += n
+        return data[pos - n : pos]
+
+    def u32() -> int:
+        return struct.unpack("<I", take(4))[0]
+
+    def name() -> bytes:
+        n = u32()
+        if n > _MAX_NAME:
+            raise ValueError(f"holds a name of {n} bytes at offset {pos - 4}: not a VDB layout")
+        return take(n)
+
+    if take(8) != _MAGIC:
+        raise ValueError("does not start with OpenVDB's magic number")
+    version = u32()
+    take(8)  # library version
+    has_offsets = take(1) != b"\x00" if version >= 212 else True
+    if version >= 220:
+        take(36)  # UUID
+    for _ in range(u32()):  # file metadata: name, type, value with its byte count
+        name(), name()
+        take(u32())
+    count = u32()
+    if not has_offsets:
+        return  # without grid offsets the descriptors cannot be walked; OpenVDB reads the rest
+    for _ in range(count):
+        name(), name()
+        if version >= 216:
+            name()  # instance parent
+        grid, block, end = struct.unpack("<qqq", take(24))
+        if not pos <= grid <= block <= end <= size:
+            raise ValueError(f"a grid's data lies outside the file ({size} bytes)")
+        pos = end

@@ -71,6 +71,7 @@ def _vdb_grid_names(path: Path) -> list[str]:
     except vdb.VdbUnavailable:
         return [vdb.SURFACE]
     try:
+        vdb.check_vdb_layout(path)
         return [g.name for g in ov.readAllGridMetadata(str(path))]
     except Exception as e:  # noqa: BLE001 - the binding raises plain RuntimeError/KeyError
         raise damaged(path, "VDB file", e) from None
