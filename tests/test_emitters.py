@@ -151,89 +151,138 @@ def test_bake_emits_the_flow_at_the_nozzle_speed():
     np.testing.assert_array_equal(np.sort(sim.state.ids), np.arange(len(sim.state.ids)))
 
 
-def airborne_clusters(x, above: float, link: float) -> np.ndarray:
-    """Sizes of the connected clusters (particles within `link` chained) of the fluid above
-    height `above`, largest first."""
+def clusters(x, link: float) -> np.ndarray:
+    """Label of each particle's connected cluster (particles within `link` chained)."""
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
 
-    x = x[x[:, 2] > above]
-    if len(x) == 0:
-        return np.zeros(0, int)
     tree = cKDTree(x)
     _, label = connected_components(
         tree.sparse_distance_matrix(tree, link, output_type="coo_matrix"), directed=False
     )
-    return np.sort(np.bincount(label))[::-1]
+    return label
 
 
-def drip(cohesion: float) -> list[np.ndarray]:
-    """A slow tap (radius 1.5 cm, 0.3 m/s, r = 5 mm) 0.28 m above a board with adhesion; the
-    airborne cluster sizes at every frame (10 fps) from 0.2 s to 0.8 s."""
-    from pathlib import Path
+# The tap (docs/moving.md, "A dripping tap"): a nozzle of radius 1 cm (5 particles a layer at
+# r = 5 mm) under a tap body, 25 cm above a board, letting fluid out at 1.4 m/s.
+TAP_R, TAP_SPEED, TAP_FALL, TAP_SIGMA = 0.01, 1.4, 0.25, 70.0
 
+
+def tap(sigma: float):
+    """The tap with surface tension sigma (N/m), 1 s at 50 fps. Returns, for each frame from 0.3 s
+    on, the cluster holding the newest layer (the one at the nozzle: its size and lowest point
+    above the board) and the sizes of the other clusters lying wholly above 2 h (airborne, clear
+    of the splashes on the board); and the last frame's positions and ids. Connected means within
+    the support h, the range of every force."""
     from baker.solver import Simulation
 
     doc = {
         "scene": {
-            "fps": 10,
-            "frames": [1, 9],
-            "domain": {"min": [-0.15, -0.15, -0.05], "max": [0.15, 0.15, 0.4]},
+            "fps": 50,
+            "frames": [0, 50],
+            "domain": {"min": [-0.15, -0.15, -0.06], "max": [0.15, 0.15, 0.35]},
         },
         "fluid": {
             "particle_radius": 0.005,
-            "surface_tension": {"cohesion": cohesion, "curvature": cohesion},
+            "surface_tension": {"sigma": sigma},
             "emitter": [
                 {
                     "shape": "disk",
-                    "center": [0.0, 0.0, 0.3],
+                    "center": [0.0, 0.0, TAP_FALL],
                     "normal": [0.0, 0.0, -1.0],
-                    "radius": 0.015,
-                    "speed": 0.3,
+                    "radius": TAP_R,
+                    "speed": TAP_SPEED,
                 }
             ],
         },
         "boundary": [
+            {"name": "board", "shape": "box", "min": [-0.14, -0.14, -0.04], "max": [0.14, 0.14, 0]},
             {
-                "name": "board",
+                "name": "tap",
                 "shape": "box",
-                "min": [-0.1, -0.1, 0.0],
-                "max": [0.1, 0.1, 0.02],
-                "adhesion": 0.5,
-            }
+                "min": [-0.04, -0.04, TAP_FALL + 0.01],
+                "max": [0.04, 0.04, TAP_FALL + 0.06],
+            },
         ],
     }
     scene = scene_io.validate(doc, "scene.toml")
     sim = Simulation(scene, Path("."))
+    h = scene.support_radius
+    layer = len(sim.nozzles[0].points)
+    assert layer == 5
     out = []
-    for frame in range(2, 10):
+    for frame in range(1, 51):
         t = scene.frame_time(frame)
         while sim.state.t < t:
             sim.step(t)
-        if t >= 0.2:
-            out.append(
-                airborne_clusters(
-                    sim.state.x, 0.02 + 2 * scene.support_radius, scene.support_radius
-                )
-            )
-    return out
+        if t < 0.3 - 1e-9:
+            continue
+        x = sim.state.x
+        label = clusters(x, h)
+        nozzle = label[sim.state.ids >= sim.state.next_id - layer]
+        assert np.all(nozzle == nozzle[0])
+        at_nozzle = label == nozzle[0]
+        low = np.full(label.max() + 1, np.inf)
+        np.minimum.at(low, label, x[:, 2])
+        sizes = np.bincount(label)
+        airborne = [int(sizes[c]) for c in range(len(sizes)) if c != nozzle[0] and low[c] > 2 * h]
+        out.append(
+            {
+                "nozzle": int(at_nozzle.sum()),
+                "nozzle_low": float(x[at_nozzle, 2].min()),
+                "airborne": airborne,
+            }
+        )
+    return out, sim.state.x.copy(), sim.state.ids.copy()
 
 
-@pytest.mark.slow
-def test_slow_tap_drips_with_surface_tension_and_not_without():
-    """With surface tension the layers leaving a slow tap gather into drops (clusters of two
-    layers and more, 9 particles a layer) that fall apart from each other (more than one
-    airborne cluster at every frame); without it no layer ever joins the next: the column falls
-    as separate sheets of one layer (gravity pulls each away from the next faster than the
-    0.3 m/s nozzle refills the gap). Deviation from the issue's wording: in this model the slow
-    tap without surface tension does not stream as one column; at 1 m/s both stream."""
-    layer = 9
-    wet = drip(1.0)
-    assert all(len(sizes) > 1 for sizes in wet)
-    assert sum(int(sizes[0]) >= 2 * layer for sizes in wet) >= len(wet) - 1
-    dry = drip(0.0)
-    assert all(len(sizes) > 1 for sizes in dry)
-    assert max(int(sizes[0]) for sizes in dry) <= layer + 2
+def test_slow_tap_drips_with_surface_tension_and_streams_without():
+    """A dripping tap is the low-Weber regime: We = rho v^2 D / sigma = 0.56 here, with a capillary
+    length sqrt(sigma / (rho g)) of 8.4 nozzle radii (water, 2.7 mm, from a needle of 0.32 mm
+    radius at 0.25 m/s, 8 mm above a plate has the same We, Bond and Froude numbers). A stream
+    without surface tension is a free-falling column whose layers are stretched apart to
+    2r v(z) / v0, v(z) = sqrt(v0^2 + 2 g (L - z)): 1.87 x 2r at the board, inside the support
+    h = 4r, so it stays connected if it falls as it should.
+
+    With surface tension (70 N/m) the thread leaving the nozzle never reaches the board: a drop
+    grows at its end and pinches off, again and again (the nozzle's cluster loses at least two
+    layers between two frames), and the drops fall apart from it (airborne clusters of several
+    layers). Without surface tension (sigma 0: no cohesion, no curvature term) the same tap
+    streams: the nozzle's cluster reaches down to the board at every frame, no airborne cluster
+    separates from it (the splashes on the board are single particles), and the gaps between its
+    layers are the free-fall stretch (each within 8 %, the column's length within 2 %).
+
+    Deviation: the drop is not a pendant drop that hangs at the nozzle (that needs the fluid still
+    in the spout held at the flow speed, which the emitter does not do; docs/moving.md): the
+    thread breaks a few centimetres below the nozzle into drops of Rayleigh's size, about 9 a^3
+    pi for a thread of radius a, not Tate's 2 pi R sigma / (rho g)."""
+    layer, g, r = 5, 9.81, 0.005
+    wet, _, _ = tap(TAP_SIGMA)
+    assert all(f["nozzle_low"] > 0.05 for f in wet), [f["nozzle_low"] for f in wet]
+    pinches = sum(
+        b["nozzle"] <= a["nozzle"] - 2 * layer for a, b in zip(wet[:-1], wet[1:], strict=True)
+    )
+    assert pinches >= 6, pinches
+    drops = [size for f in wet for size in f["airborne"] if size >= 2 * layer]
+    assert sum(1 for f in wet if any(s >= 2 * layer for s in f["airborne"])) >= len(wet) / 2
+    assert np.median(drops) >= 3 * layer, drops
+
+    dry, x, ids = tap(0.0)
+    assert all(f["nozzle_low"] < 0.02 for f in dry), [f["nozzle_low"] for f in dry]
+    assert all(max(f["airborne"], default=0) < 2 * layer for f in dry)
+    # The column's layers (ids k*5 .. k*5+4, one emitter, no other fluid) above 2 h: each gap
+    # between consecutive layers against the free-fall stretch at its height.
+    k = ids // layer
+    column = [k_ for k_ in np.unique(k) if (k == k_).sum() == layer and x[k == k_, 2].min() > 0.04]
+    z = np.array([x[k == k_, 2].mean() for k_ in column])
+    gaps, mid = np.diff(z), 0.5 * (z[1:] + z[:-1])
+    assert len(gaps) >= 8 and np.all(np.diff(column) == 1)
+    want = 2 * r * np.sqrt(1 + 2 * g * (TAP_FALL - mid) / TAP_SPEED**2)
+    # Neighbouring gaps alternate by a few per cent (pairs of layers nudge each other near the
+    # nozzle, where they leave at the rest spacing); the column's length is the free fall's.
+    np.testing.assert_allclose(gaps, want, rtol=0.08)
+    assert gaps.sum() == pytest.approx(want.sum(), rel=0.02)
+    assert gaps.max() < 4 * r
 
 
 def test_memory_estimate_counts_what_the_emitters_add():
