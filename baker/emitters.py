@@ -13,6 +13,15 @@ A layer holds the lattice nodes of whole rings (nodes at equal distance from the
 is nearest pi R^2 / s^2: square-symmetric, and within half a ring of the nozzle's area (a nozzle
 of three spacings' radius: 29 nodes for 28.3; one under a spacing is one node).
 
+The spout. In a tap the fluid still inside the spout moves at the flow speed whatever hangs below
+it, and that is what holds a pendant drop until its weight wins. The emitter stands in for that
+fluid with the particles less than one support h ahead of the nozzle plane (and within the
+nozzle's reach, the outermost node plus half a spacing): every step moves them at the emitter
+velocity, exactly, whatever the forces (`in_spout`); a particle leaves the spout when it crosses
+h. Without it a new layer is pulled down by the drop below it and nothing holds the drop: the
+thread falls faster than the flow and breaks into drops of Rayleigh's size, not Tate's (measured
+in docs/moving.md). Deviation from a real tap: the spout's last h lies outside the nozzle plane.
+
 The emitter's phase is the number of layers it has emitted: an integer the checkpoint stores, so a
 resumed bake emits exactly what an uninterrupted one does. New particles get ids after every id
 ever given (`next_id`), so ids are never reused, even after particles leave the domain.
@@ -68,6 +77,9 @@ class Nozzle:
     start: float  # s
     end: float  # s (inf: until the bake ends)
     interval: float  # s between layers, spacing / speed
+    center: np.ndarray  # (3,) m
+    spout: float  # m, how far ahead of the nozzle plane the fluid moves at the flow speed (h)
+    reach: float  # m, the spout's radius: the outermost node plus half a spacing
 
     def layer_time(self, k: int) -> float:
         return self.start + (k + 0.5) * self.interval
@@ -110,7 +122,8 @@ def build_nozzles(scene: Scene) -> tuple[Nozzle, ...]:
 def _nozzle(e: DiskEmitter, spacing: float) -> Nozzle:
     n, u, v = plane_basis(e.normal)
     off = disk_offsets(e.radius, spacing)
-    points = np.asarray(e.center, float) + off[:, :1] * u + off[:, 1:] * v
+    center = np.asarray(e.center, float)
+    points = center + off[:, :1] * u + off[:, 1:] * v
     return Nozzle(
         points=np.ascontiguousarray(points),
         direction=n,
@@ -118,7 +131,29 @@ def _nozzle(e: DiskEmitter, spacing: float) -> Nozzle:
         start=float(e.start),
         end=math.inf if e.end is None else float(e.end),
         interval=spacing / float(e.speed),
+        center=center,
+        spout=2.0 * spacing,  # the support h = 4r
+        reach=float(np.sqrt((off**2).sum(axis=1)).max()) + 0.5 * spacing,
     )
+
+
+def in_spout(nozzles: tuple[Nozzle, ...], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which particles are still in a nozzle's spout (less than `spout` ahead of its plane, not
+    behind it, within `reach` of its axis), and the velocity (N,3) the flow holds them at (zero
+    for the others). A particle in two spouts follows the first."""
+    held = np.zeros(len(x), bool)
+    velocity = np.zeros((len(x), 3))
+    for nz in nozzles:
+        rel = x - nz.center
+        ahead = rel @ nz.direction
+        side = rel - ahead[:, None] * nz.direction
+        # A layer emitted at the step's end sits on the plane: allow rounding below it.
+        inside = (ahead > -1e-9 * nz.spout) & (ahead < nz.spout)
+        inside &= (side * side).sum(axis=1) <= nz.reach * nz.reach
+        inside &= ~held
+        held |= inside
+        velocity[inside] = nz.speed * nz.direction
+    return held, velocity
 
 
 def emit(

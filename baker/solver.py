@@ -197,7 +197,13 @@ class Simulation:
 
         v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, nb)
         a_p = passes.pressure_acceleration(p, rho, walls, m, nb)
+        x_start = st.x
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
+        if self.nozzles:
+            # The fluid still in a spout moves at the flow speed (emitters.in_spout).
+            held, v_flow = emitters.in_spout(self.nozzles, x_start)
+            st.x[held] = x_start[held] + dt * v_flow[held]
+            st.v[held] = v_flow[held]
         # Before removal: a blown-up state flings particles out of the domain in one step.
         speed_after = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
         # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.

@@ -8,7 +8,14 @@ import numpy as np
 import pytest
 
 from baker import scene_io
-from baker.emitters import build_nozzles, disk_offsets, emit, emitted_particles, plane_basis
+from baker.emitters import (
+    build_nozzles,
+    disk_offsets,
+    emit,
+    emitted_particles,
+    in_spout,
+    plane_basis,
+)
 from baker.errors import SceneError
 
 
@@ -164,23 +171,23 @@ def clusters(x, link: float) -> np.ndarray:
 
 
 # The tap (docs/moving.md, "A dripping tap"): a nozzle of radius 1 cm (5 particles a layer at
-# r = 5 mm) under a tap body, 25 cm above a board, letting fluid out at 1.4 m/s.
-TAP_R, TAP_SPEED, TAP_FALL, TAP_SIGMA = 0.01, 1.4, 0.25, 70.0
+# r = 5 mm) under a tap body, 35 cm above the floor, letting fluid out at 1.6 m/s.
+TAP_R, TAP_SPEED, TAP_FALL, TAP_SIGMA = 0.01, 1.6, 0.35, 70.0
 
 
 def tap(sigma: float):
-    """The tap with surface tension sigma (N/m), 1 s at 50 fps. Returns, for each frame from 0.3 s
-    on, the cluster holding the newest layer (the one at the nozzle: its size and lowest point
-    above the board) and the sizes of the other clusters lying wholly above 2 h (airborne, clear
-    of the splashes on the board); and the last frame's positions and ids. Connected means within
-    the support h, the range of every force."""
+    """The tap with surface tension sigma (N/m), 1.2 s at 50 fps, above the domain's floor (fluid
+    that reaches it leaves). Returns, for each frame from 0.2 s on, the cluster holding the
+    newest layer (the one at the nozzle: its size and lowest point above the floor) and the sizes
+    of the other clusters lying wholly above 2 h; and the last frame's positions and ids.
+    Connected means within the support h, the range of every force."""
     from baker.solver import Simulation
 
     doc = {
         "scene": {
             "fps": 50,
-            "frames": [0, 50],
-            "domain": {"min": [-0.15, -0.15, -0.06], "max": [0.15, 0.15, 0.35]},
+            "frames": [0, 60],
+            "domain": {"min": [-0.15, -0.15, 0.0], "max": [0.15, 0.15, TAP_FALL + 0.1]},
         },
         "fluid": {
             "particle_radius": 0.005,
@@ -196,7 +203,6 @@ def tap(sigma: float):
             ],
         },
         "boundary": [
-            {"name": "board", "shape": "box", "min": [-0.14, -0.14, -0.04], "max": [0.14, 0.14, 0]},
             {
                 "name": "tap",
                 "shape": "box",
@@ -211,11 +217,11 @@ def tap(sigma: float):
     layer = len(sim.nozzles[0].points)
     assert layer == 5
     out = []
-    for frame in range(1, 51):
+    for frame in range(1, 61):
         t = scene.frame_time(frame)
         while sim.state.t < t:
             sim.step(t)
-        if t < 0.3 - 1e-9:
+        if t < 0.2 - 1e-9:
             continue
         x = sim.state.x
         label = clusters(x, h)
@@ -236,48 +242,75 @@ def tap(sigma: float):
     return out, sim.state.x.copy(), sim.state.ids.copy()
 
 
+def test_the_spout_holds_the_fluid_within_h_of_the_nozzle():
+    """in_spout: ahead of the plane by less than h = 2 spacings and within the outermost node plus
+    half a spacing of the axis; not behind the plane, not beside the nozzle, not past h."""
+    nz = build_nozzles(scene_with(radius=0.15, speed=0.8, normal=[0.0, 0.0, -1.0]))[0]
+    assert nz.spout == pytest.approx(0.1)
+    assert nz.reach == pytest.approx(0.15 + 0.025)
+    c = np.array([0.0, 0.0, 1.0])
+    x = c + np.array(
+        [
+            [0.0, 0.0, 0.0],  # on the plane: a layer just emitted
+            [0.1, 0.1, -0.099],  # near the rim, almost h ahead
+            [0.0, 0.0, -0.101],  # past h
+            [0.0, 0.0, 0.01],  # behind the plane (upstream)
+            [0.18, 0.0, -0.05],  # beside the nozzle
+        ]
+    )
+    held, v = in_spout((nz,), x)
+    np.testing.assert_array_equal(held, [True, True, False, False, False])
+    np.testing.assert_allclose(v[:2], [[0, 0, -0.8]] * 2)
+    np.testing.assert_array_equal(v[2:], 0.0)
+
+
 def test_slow_tap_drips_with_surface_tension_and_streams_without():
-    """A dripping tap is the low-Weber regime: We = rho v^2 D / sigma = 0.56 here, with a capillary
+    """A dripping tap is the low-Weber regime: We = rho v^2 D / sigma = 0.73 here, with a capillary
     length sqrt(sigma / (rho g)) of 8.4 nozzle radii (water, 2.7 mm, from a needle of 0.32 mm
-    radius at 0.25 m/s, 8 mm above a plate has the same We, Bond and Froude numbers). A stream
-    without surface tension is a free-falling column whose layers are stretched apart to
-    2r v(z) / v0, v(z) = sqrt(v0^2 + 2 g (L - z)): 1.87 x 2r at the board, inside the support
-    h = 4r, so it stays connected if it falls as it should.
+    radius at 0.29 m/s, 11 mm above a plate has the same We, Bond and Froude numbers). A stream
+    without surface tension is a free-falling column whose layers, released at the spout's end h
+    below the nozzle, are stretched apart to 2r v(z) / v0, v(z) = sqrt(v0^2 + 2 g (L - h - z)):
+    1.88 x 2r at the floor, inside the support h = 4r, so it stays connected if it falls as it
+    should.
 
-    With surface tension (70 N/m) the thread leaving the nozzle never reaches the board: a drop
-    grows at its end and pinches off, again and again (the nozzle's cluster loses at least two
-    layers between two frames), and the drops fall apart from it (airborne clusters of several
-    layers). Without surface tension (sigma 0: no cohesion, no curvature term) the same tap
-    streams: the nozzle's cluster reaches down to the board at every frame, no airborne cluster
-    separates from it (the splashes on the board are single particles), and the gaps between its
-    layers are the free-fall stretch (each within 8 %, the column's length within 2 %).
-
-    Deviation: the drop is not a pendant drop that hangs at the nozzle (that needs the fluid still
-    in the spout held at the flow speed, which the emitter does not do; docs/moving.md): the
-    thread breaks a few centimetres below the nozzle into drops of Rayleigh's size, about 9 a^3
-    pi for a thread of radius a, not Tate's 2 pi R sigma / (rho g)."""
+    With surface tension (70 N/m) the nozzle holds a pendant drop that grows to more than 30
+    layers, never comes within 5 cm of the floor, and pinches off again and again (the nozzle's
+    cluster loses at least ten layers between two frames); the drops that fall are of 20 layers
+    and more (a pendant drop's size, Tate's 2 pi R sigma / (rho g) = 448 particles times about
+    0.3 to 0.5 here, where a thread that breaks by itself gives drops of about 25). Without
+    surface tension (sigma 0: no cohesion, no curvature term) the same tap streams: the nozzle's
+    cluster reaches down to the floor at every frame, nothing separates from it, and the gaps
+    between its layers are the free-fall stretch (each within 8 %, the column's length within
+    2 %)."""
     layer, g, r = 5, 9.81, 0.005
+    h = 4 * r
     wet, _, _ = tap(TAP_SIGMA)
     assert all(f["nozzle_low"] > 0.05 for f in wet), [f["nozzle_low"] for f in wet]
-    pinches = sum(
-        b["nozzle"] <= a["nozzle"] - 2 * layer for a, b in zip(wet[:-1], wet[1:], strict=True)
-    )
-    assert pinches >= 6, pinches
+    sizes = [f["nozzle"] for f in wet]
+    pinches = sum(b <= a - 10 * layer for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+    assert pinches >= 3, sizes
+    assert max(sizes) >= 30 * layer, sizes
     drops = [size for f in wet for size in f["airborne"] if size >= 2 * layer]
-    assert sum(1 for f in wet if any(s >= 2 * layer for s in f["airborne"])) >= len(wet) / 2
-    assert np.median(drops) >= 3 * layer, drops
+    assert np.median(drops) >= 20 * layer, drops
 
     dry, x, ids = tap(0.0)
-    assert all(f["nozzle_low"] < 0.02 for f in dry), [f["nozzle_low"] for f in dry]
-    assert all(max(f["airborne"], default=0) < 2 * layer for f in dry)
-    # The column's layers (ids k*5 .. k*5+4, one emitter, no other fluid) above 2 h: each gap
-    # between consecutive layers against the free-fall stretch at its height.
+    assert all(f["nozzle_low"] < h for f in dry), [f["nozzle_low"] for f in dry]
+    assert all(f["airborne"] == [] for f in dry)
+    # The column's layers (ids k*5 .. k*5+4, one emitter, no other fluid) between 2 h above the
+    # floor and the spout: each gap between consecutive layers against the free-fall stretch.
     k = ids // layer
-    column = [k_ for k_ in np.unique(k) if (k == k_).sum() == layer and x[k == k_, 2].min() > 0.04]
+    release = TAP_FALL - h
+    column = [
+        k_
+        for k_ in np.unique(k)
+        if (k == k_).sum() == layer
+        and x[k == k_, 2].min() > 2 * h
+        and x[k == k_, 2].max() < release
+    ]
     z = np.array([x[k == k_, 2].mean() for k_ in column])
     gaps, mid = np.diff(z), 0.5 * (z[1:] + z[:-1])
     assert len(gaps) >= 8 and np.all(np.diff(column) == 1)
-    want = 2 * r * np.sqrt(1 + 2 * g * (TAP_FALL - mid) / TAP_SPEED**2)
+    want = 2 * r * np.sqrt(1 + 2 * g * (release - mid) / TAP_SPEED**2)
     # Neighbouring gaps alternate by a few per cent (pairs of layers nudge each other near the
     # nozzle, where they leave at the rest spacing); the column's length is the free fall's.
     np.testing.assert_allclose(gaps, want, rtol=0.08)
