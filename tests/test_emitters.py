@@ -275,9 +275,9 @@ def test_slow_tap_drips_with_surface_tension_and_streams_without():
 
     With surface tension (70 N/m) the nozzle holds a pendant drop that grows to more than 30
     layers, never comes within 5 cm of the floor, and pinches off again and again (the nozzle's
-    cluster loses at least ten layers between two frames); the drops that fall are of 20 layers
-    and more (a pendant drop's size, Tate's 2 pi R sigma / (rho g) = 448 particles times about
-    0.3 to 0.5 here, where a thread that breaks by itself gives drops of about 25). Without
+    cluster loses at least ten layers between two frames); the median drop that falls has 20
+    layers or more (a pendant drop's size, Tate's 2 pi R sigma / (rho g) = 448 particles times
+    about 0.25 to 0.5 here, where a thread that breaks by itself gives drops of about 25). Without
     surface tension (sigma 0: no cohesion, no curvature term) the same tap streams: the nozzle's
     cluster reaches down to the floor at every frame, nothing separates from it, and the gaps
     between its layers are the free-fall stretch (each within 8 %, the column's length within
