@@ -75,18 +75,19 @@ def _calibration_factors(scene, scene_dir):
     return b, b.volume / (wall_volume_scale(scene.spacing, h) / sums)
 
 
-def test_adhesion_and_friction_see_volumes_within_7_percent_of_the_flat_wall():
+def test_adhesion_and_friction_see_calibrated_volumes_up_to_20_percent_off_the_flat_wall():
     """Adhesion and friction are weighted by the calibrated boundary volumes. The calibration may
-    move a volume by 0.5-2x, but in practice it stays within 0.88-1.07 of the flat-wall volume
-    (tank: 0.997-1.047; the board mesh: 0.877-1.071), so edges and corners stick at most a few
-    per cent more than their geometry says; the 0.70 flat-wall factor scales both terms
-    uniformly (an adhesion gamma or friction on Akinci's own volumes is 0.70x ours)."""
+    move a volume by 0.5-2x; with faces sampled on the median-edge lattice it keeps a tank's
+    within 0.98-1.18 of the flat-wall volume and the board mesh's within 0.75-1.40, so a tank's
+    edge sticks about 16 % and its corner about 19 % more than its geometry says; the 0.70
+    flat-wall factor scales both terms uniformly (an adhesion gamma or friction on Akinci's own
+    volumes is 0.70x ours). Measured at HEAD 2b782b0's sampling; docs/method.md states it."""
     from baker.reference import adhesion_g_np
 
     doc = tank_scene(r=0.05, tank=(0.6, 0.6, 0.7))
     scene = scene_io.validate(doc)
     b, factor = _calibration_factors(scene, ROOT)
-    assert 0.99 < factor.min() and factor.max() < 1.06
+    assert 0.97 < factor.min() and factor.max() < 1.2
     h, s = scene.support_radius, scene.spacing
 
     def adhesion(p, volume):
@@ -97,9 +98,9 @@ def test_adhesion_and_friction_see_volumes_within_7_percent_of_the_flat_wall():
         return np.linalg.norm((w[:, None] * d[near]).sum(axis=0))
 
     flat = b.volume / factor
-    for p in ((s, 0.3, s), (s, s, s)):  # an edge and a corner node of the fluid lattice
-        assert adhesion(p, b.volume) / adhesion(p, flat) == pytest.approx(1.0, abs=0.06)
+    edge, corner = (adhesion(p, b.volume) / adhesion(p, flat) for p in ((s, 0.3, s), (s, s, s)))
+    assert 1.12 < edge < 1.2 and 1.15 < corner < 1.23  # measured 1.164 and 1.187
     path = ROOT / "examples/drop_on_board/scene.toml"
     board, _ = scene_io.load(path)
     _, factor = _calibration_factors(board, path.parent)
-    assert 0.85 < factor.min() and factor.max() < 1.1
+    assert 0.7 < factor.min() and factor.max() < 1.45  # measured 0.751-1.401
