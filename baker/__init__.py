@@ -1,12 +1,6 @@
 """capilla's simulation: scene model, neighbour grid, kernels, boundaries, IISPH, time stepping."""
 
 import os
-
-# Numba's default layer here is TBB (Debian's libtbb12 comes with python3-openvdb), whose workers
-# spin in sched_yield and stay about 10x slower after the cores were shared with another busy
-# process (bench/contention.py). OpenMP and workqueue recover at once, so they come first unless
-# the user chose a layer or an order. Set through the environment, read when numba is imported,
-# so that importing baker stays cheap and worker processes inherit the choice.
 import sys
 
 # OpenMP threads that spin at the end of each parallel loop (GNU OpenMP's default) are ruinous on
@@ -15,6 +9,11 @@ import sys
 # loads its OpenMP runtime (at the first parallel call); a user's choice is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+# Numba's default layer here is TBB (Debian's libtbb12 comes with python3-openvdb), whose workers
+# spin in sched_yield and stay about 10x slower after the cores were shared with another busy
+# process (bench/contention.py). OpenMP and workqueue recover at once, so they come first unless
+# the user chose a layer or an order. Set through the environment, read when numba is imported,
+# so that importing baker stays cheap and worker processes inherit the choice.
 if "NUMBA_THREADING_LAYER" not in os.environ and "NUMBA_THREADING_LAYER_PRIORITY" not in os.environ:
     os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = "omp workqueue tbb"
     # A program that imported numba before baker has read the environment already (measured: it
