@@ -58,9 +58,11 @@ def test_one_and_two_threads_agree_on_the_drop_on_board(tmp_path):
         assert res.returncode == 0, res.stderr
     one, two = _frames_bytes(tmp_path / "t1"), _frames_bytes(tmp_path / "t2")
     assert sorted(one) == list(range(1, 17)) and one == two
-    first = cache_io.read_frame(tmp_path / "t2", 1)["position"][:, 2].min()
-    last = cache_io.read_frame(tmp_path / "t2", 16)["position"][:, 2].min()
-    assert 1.1 < last < first - 0.03  # pressed onto the board (its top at z = 1.1 m)
+    lowest = [cache_io.read_frame(tmp_path / "t2", f)["position"][:, 2].min() for f in one]
+    top, diameter = 1.1, 0.16  # the board's top (z, m) and a particle's diameter
+    assert lowest[0] > top + diameter  # it starts clear of the board,
+    assert min(lowest) < top + diameter  # lands on it (centres within a diameter of its top)
+    assert min(lowest) > top  # and never passes through it
 
 
 def test_resume_with_checkpoints_every_third_frame(reference, tmp_path):

@@ -14,6 +14,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import dask.distributed as distributed  # a dependency: missing, it fails rather than skips
 import numpy as np
 import pytest
 from conftest import run_capilla
@@ -21,8 +22,6 @@ from conftest import run_capilla
 from baker.cache import Cache
 from plugin import farm
 from plugin.cli import main
-
-distributed = pytest.importorskip("dask.distributed")
 
 SCENE = """
 [scene]

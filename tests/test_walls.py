@@ -99,7 +99,9 @@ def test_adhesion_and_friction_see_calibrated_volumes_up_to_20_percent_off_the_f
 
     flat = b.volume / factor
     edge, corner = (adhesion(p, b.volume) / adhesion(p, flat) for p in ((s, 0.3, s), (s, s, s)))
-    assert 1.12 < edge < 1.2 and 1.15 < corner < 1.23  # measured 1.164 and 1.187
+    # The documented effect (docs/method.md): an edge sticks more than a face and a corner more
+    # than an edge, by up to about 20 % (the calibration alone could allow 2x).
+    assert 1.0 < edge < corner < 1.25
     path = ROOT / "examples/drop_on_board/scene.toml"
     board, _ = scene_io.load(path)
     _, factor = _calibration_factors(board, path.parent)

@@ -227,8 +227,7 @@ def test_missing_capilla_is_a_clear_message(ext, tmp_path):
 
 
 def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, model_schema, capfd):
-    if "keyframe" not in model_schema["$defs"]["MeshBoundary"]["properties"]:
-        pytest.skip("this capilla has no moving obstacles")
+    assert "keyframe" in model_schema["$defs"]["MeshBoundary"]["properties"]
     drop_on_plane(tmp_path, frames=3)
     board = bpy.data.objects["Board"]
     board.scale = (2.0, 1.0, 1.0)
@@ -259,8 +258,7 @@ def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, mo
 
 
 def test_an_emitter_needs_its_speed_and_is_exported_from_the_object(ext, tmp_path, model_schema):
-    if "DiskEmitter" not in model_schema["$defs"]:
-        pytest.skip("this capilla has no emitters")
+    assert "DiskEmitter" in model_schema["$defs"]
     drop_on_plane(tmp_path, frames=3)
     bpy.ops.mesh.primitive_circle_add(radius=0.05, fill_type="NGON", location=(0.1, 0.0, 0.6))
     nozzle = bpy.context.object
