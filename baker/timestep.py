@@ -66,14 +66,18 @@ def _lattice_neighbours(spacing: float, h: float) -> np.ndarray:
     return g[np.linalg.norm(g, axis=1) > 0]
 
 
+def _wave_vectors(spacing: float, samples: int = 9) -> np.ndarray:
+    """Wave vectors q (Q,3) sampling [0, pi/spacing]^3, `samples` per axis."""
+    axis = np.linspace(0.0, np.pi / spacing, samples)
+    return np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+
+
 def curvature_eigenvalue(spacing: float, h: float, samples: int = 9) -> float:
     """lambda_max (1/m^5) of the linearised curvature term on the rest lattice, per chi mu m/rho0:
     the largest eigenvalue of A(q) B(q) over wave vectors q in [0, pi/spacing]^3."""
     g = _lattice_neighbours(spacing, h)
     hess = cubic_hessian_np(g, h)
-    axis = np.linspace(0.0, np.pi / spacing, samples)
-    q = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-    c = 1.0 - np.cos(q @ g.T)  # (Q,K)
+    c = 1.0 - np.cos(_wave_vectors(spacing, samples) @ g.T)  # (Q,K)
     b = np.einsum("qk,kab->qab", c, hess)
     return float((c.sum(1)[:, None] * np.linalg.eigvalsh(b)).max())
 
@@ -107,9 +111,7 @@ def viscous_rate(mass: float, rest_density: float, h: float, spacing: float) -> 
     stiff = 2.0 * (3 + 2) * mass / rest_density * np.abs(cubic_dwdr_np(r, h))
     stiff /= r * (r * r + 0.01 * h * h)
     springs = stiff[:, None, None] * g[:, :, None] * g[:, None, :]
-    axis = np.linspace(0.0, np.pi / spacing, 9)
-    q = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-    m = np.einsum("qk,kab->qab", 1.0 - np.cos(q @ g.T), springs)
+    m = np.einsum("qk,kab->qab", 1.0 - np.cos(_wave_vectors(spacing) @ g.T), springs)
     return float(np.linalg.eigvalsh(m).max())
 
 
