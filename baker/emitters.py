@@ -171,7 +171,7 @@ def emit(
         done.append(k1)
     if not xs:
         return np.zeros((0, 3)), np.zeros((0, 3)), tuple(done)
-    return np.concatenate(xs), np.ascontiguousarray(np.concatenate(vs)), tuple(done)
+    return np.concatenate(xs), np.concatenate(vs), tuple(done)
 
 
 def emitted_particles(scene: Scene) -> int:

@@ -14,8 +14,6 @@ pose of its end time. Volumes were computed once per body in its own space (boun
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
@@ -75,7 +73,6 @@ class Walls:
             float(np.linalg.norm(b.rest_position[lo:hi], axis=1).max()) for _, lo, hi in self.bodies
         ]
         self.moving_grid: NeighbourGrid | None = None
-        self.t = math.nan
         self.move_to(t)
 
     @property
@@ -85,7 +82,6 @@ class Walls:
     def move_to(self, t: float) -> None:
         """Place the moving particles at their pose at t, with their rigid velocity at t, and
         rebuild their grid."""
-        self.t = t
         if not self.bodies:
             return
         rest, rest_n = self.boundary.rest_position, self.boundary.rest_normal
