@@ -195,7 +195,7 @@ class Simulation:
         )
         dt = size.dt
 
-        v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, nb)
+        v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, walls, nb)
         a_p = passes.pressure_acceleration(p, rho, walls, m, nb)
         x_start = st.x
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
@@ -239,9 +239,9 @@ class Simulation:
             speed_after=speed_after,
         )
 
-    def _solve_pressure(self, rho, a_np, dt, nb):
+    def _solve_pressure(self, rho, a_np, dt, walls, nb):
         """IISPH: predict advection, then relaxed Jacobi on the pressure Poisson equation."""
-        st, m, solver, walls = self.state, self.mass, self.scene.solver, self.walls.particles
+        st, m, solver = self.state, self.mass, self.scene.solver
         n = len(st.x)
         if n == 0:
             return st.v.copy(), np.zeros(0), 0, 0.0
