@@ -307,6 +307,20 @@ def band_bricks(brick_keys, flags):
     return keep
 
 
+@nb.njit(cache=True)
+def _dilate_first(src, width):
+    """(BRICK, n1, n2) bool: out[i] = any of src[i : i + 2 * width + 1] along the first axis."""
+    out = np.zeros((BRICK, src.shape[1], src.shape[2]), dtype=np.bool_)
+    for i in range(BRICK):
+        for b in range(src.shape[1]):
+            for c in range(src.shape[2]):
+                x = False
+                for a in range(i, i + 2 * width + 1):
+                    x = x or src[a, b, c]
+                out[i, b, c] = x
+    return out
+
+
 @nb.njit(cache=True, parallel=True)
 def band_mask(brick_keys, phi, clamp, width):
     """The narrow band of a level set on bricks (M, 8, 8, 8): OpenVDB's convention (active
@@ -368,31 +382,15 @@ def band_mask(brick_keys, phi, clamp, width):
                             x = True
                     cross[a - 1, b - 1, c - 1] = x
         # Chebyshev dilation by `width`, one axis at a time, down to the brick's own voxels.
-        d1 = np.zeros((BRICK, inner, inner), dtype=np.bool_)
-        for i in range(BRICK):
-            for b in range(inner):
-                for c in range(inner):
-                    x = False
-                    for a in range(i, i + 2 * width + 1):
-                        x = x or cross[a, b, c]
-                    d1[i, b, c] = x
-        d2 = np.zeros((BRICK, BRICK, inner), dtype=np.bool_)
-        for i in range(BRICK):
-            for j in range(BRICK):
-                for c in range(inner):
-                    x = False
-                    for b in range(j, j + 2 * width + 1):
-                        x = x or d1[i, b, c]
-                    d2[i, j, c] = x
+        d1 = _dilate_first(cross, width)  # [i, b, c]
+        d2 = _dilate_first(d1.transpose(1, 0, 2), width)  # [j, i, c]
+        near = _dilate_first(d2.transpose(2, 1, 0), width)  # [k, i, j]
         for i in range(BRICK):
             for j in range(BRICK):
                 for k in range(BRICK):
-                    near = False
-                    for c in range(k, k + 2 * width + 1):
-                        near = near or d2[i, j, c]
                     v = phi[q, i, j, k]
                     on = cross[i + width, j + width, k + width]
-                    mask[q, i, j, k] = on or (near and -clamp < v < clamp)
+                    mask[q, i, j, k] = on or (near[k, i, j] and -clamp < v < clamp)
     return mask
 
 
