@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numba
+from common import cpu_model
 
 from baker import passes, scene_io
 from baker.solver import Simulation
@@ -131,13 +132,6 @@ wall_pass: dict[str, float] = {}
 cpu_pass: dict[str, float] = {}
 
 
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sim-time", type=float, default=0.25)
@@ -149,7 +143,9 @@ def main() -> None:
     numba.set_num_threads(args.threads)
     if not args.no_pass_times:
         timed_passes(wall_pass, cpu_pass)
-    print(json.dumps({"cpu": cpu_model(), "threads": args.threads, "load": os.getloadavg()}))
+    print(
+        json.dumps({"cpu": cpu_model("unknown"), "threads": args.threads, "load": os.getloadavg()})
+    )
     modes = args.modes.split(",")
     rows = []
     for size in args.sizes.split(","):

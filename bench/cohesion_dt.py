@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -140,10 +139,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--critical", action="store_true", help="also bisect the fixed-dt limit")
     args = ap.parse_args()
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
-    import numba
+    from common import use_threads
 
-    numba.set_num_threads(args.threads)
+    use_threads(args.threads)
     coefficients = [float(c) for c in args.coefficients.split(",")]
     factors = [float(c) for c in args.capillary.split(",")]
     rows = []

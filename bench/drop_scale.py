@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -126,11 +125,11 @@ def main() -> None:
     ap.add_argument("--relax", type=float, default=0.0, help="zero-gravity units sqrt(h/g) first")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
-    import numba
+    from common import use_threads
+
+    use_threads(args.threads)
     import numpy as np
 
-    numba.set_num_threads(args.threads)
     rows = []
     for r in (float(x) for x in args.radii.split(",")):
         h = 4 * r

@@ -14,7 +14,6 @@ One thread by default: these drops are small (bench/drop_scale.py says why).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -29,10 +28,9 @@ def main() -> None:
     ap.add_argument("--sigma", type=float, default=0.072, help="N/m")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
-    import numba
+    from common import use_threads
 
-    numba.set_num_threads(args.threads)
+    use_threads(args.threads)
     from surface_tension_fit import RHO0, laplace
 
     from baker.tension import coefficients

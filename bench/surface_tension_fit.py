@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -309,10 +308,9 @@ def main() -> None:
     ap.add_argument("--fit", type=Path, nargs="+", help="fit and tabulate these JSON-lines files")
     ap.add_argument("--plot", type=Path, help="with --fit: write the fit plot (PNG) here")
     args = ap.parse_args()
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
-    import numba
+    from common import use_threads
 
-    numba.set_num_threads(args.threads)
+    use_threads(args.threads)
     if args.fit:
         report(
             [json.loads(line) for f in args.fit for line in f.read_text().splitlines()], args.plot

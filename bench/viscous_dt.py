@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -170,10 +169,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(args.threads))
-    import numba
+    from common import use_threads
 
-    numba.set_num_threads(args.threads)
+    use_threads(args.threads)
     rows = [critical(name, args.steps) for name in args.cases.split(",")]
     print(f"\nfixed dt, {args.steps} steps from rest plus 1 mm/s noise, {args.threads} thread(s)\n")
     print(

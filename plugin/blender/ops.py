@@ -9,7 +9,7 @@ from pathlib import Path
 
 import bpy
 
-from . import export, load, runner
+from . import export, load, runner, schema
 
 POLL_INTERVAL = 0.25  # s between timer polls while a bake runs
 
@@ -21,8 +21,20 @@ class Session:
     def __init__(self, table: dict, package: str):
         self.table = table
         self.package = package
+        # The table is fixed while the extension is enabled: the panel, drawn on every redraw,
+        # reads these instead of walking the schema again.
+        self.scene_params = schema.scene_params(table)
+        self.role_params = schema.role_params(table)
+        self._supports: dict[tuple, bool] = {}
         self.jobs = runner.Jobs()
         self._checked: dict[str, tuple[str, str, str]] = {}  # name -> (path, version, problem)
+
+    def supports(self, list_key: str, shape: str, field: str | None = None) -> bool:
+        """schema.supports on this session's table, looked up once per question."""
+        key = (list_key, shape, field)
+        if key not in self._supports:
+            self._supports[key] = schema.supports(self.table, list_key, shape, field)
+        return self._supports[key]
 
     def executable_name(self, context) -> str:
         addon = context.preferences.addons.get(self.package)

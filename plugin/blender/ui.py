@@ -13,18 +13,18 @@ def _draw_object(layout, obj) -> None:
     role = settings.role
     if role == "NONE":
         return
-    table = ops.session.table
+    session = ops.session
     if role in schema.ROLE_LISTS:
         list_key, shape = schema.ROLE_LISTS[role]
-        if not schema.supports(table, list_key, shape):
+        if not session.supports(list_key, shape):
             layout.label(text="This capilla has no emitters: ignored", icon="ERROR")
             return
     if obj.type != "MESH" and role != "EMITTER":
         layout.label(text="Only mesh objects take part", icon="ERROR")
-    for p in schema.role_params(table).get(role, ()):
+    for p in session.role_params.get(role, ()):
         layout.prop(settings, p.prop)
     if role == "OBSTACLE" and export.is_animated(obj):
-        if schema.supports(table, "boundary", "mesh", "keyframe"):
+        if session.supports("boundary", "mesh", "keyframe"):
             layout.label(text="Animated: its motion is baked (one key a frame)", icon="INFO")
         else:
             col = layout.column(align=True)
@@ -87,7 +87,7 @@ def _draw_settings(layout, context) -> None:
     settings = context.scene.capilla
     section = None
     box = layout
-    for p in schema.scene_params(ops.session.table):
+    for p in ops.session.scene_params:
         head = p.key.split(".", 1)[0]
         if head != section:
             section = head
@@ -116,28 +116,21 @@ def panel_classes() -> list[type]:
             self.layout.use_property_split = True
             _draw_settings(self.layout, context)
 
+        common = {"bl_space_type": space, "bl_region_type": region, **extra}
         main = type(
             f"CAPILLA_{tag}",
             (bpy.types.Panel,),
-            {
-                "bl_label": "capilla",
-                "bl_space_type": space,
-                "bl_region_type": region,
-                "draw": draw_main,
-                **extra,
-            },
+            {"bl_label": "capilla", "draw": draw_main, **common},
         )
         settings = type(
             f"CAPILLA_{tag}_settings",
             (bpy.types.Panel,),
             {
                 "bl_label": "Scene settings",
-                "bl_space_type": space,
-                "bl_region_type": region,
                 "bl_parent_id": main.__name__,
                 "bl_options": {"DEFAULT_CLOSED"},
                 "draw": draw_settings,
-                **extra,
+                **common,
             },
         )
         classes += [main, settings]

@@ -1,0 +1,24 @@
+"""Helpers the bench scripts share (run as `python bench/<script>.py`, so this imports as
+`common`)."""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+
+def use_threads(threads: int) -> None:
+    """Numba with `threads` threads: NUMBA_NUM_THREADS (unless set) before numba is imported."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(threads))
+    import numba
+
+    numba.set_num_threads(threads)
+
+
+def cpu_model(fallback: str | None = None) -> str:
+    """/proc/cpuinfo's model name; else `fallback` (platform.processor() when None)."""
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() if fallback is None else fallback
