@@ -88,6 +88,21 @@ class FluidState:
         return {"x": self.x, "v": self.v, "p": self.p, "a_p": self.a_p, "ids": self.ids}
 
 
+def _check_bound(ts, name: str, omega: float, what: str, remedy: str) -> None:
+    """SceneError when the adaptive step's bound time_step.NAME / omega is below dt_min (every
+    step would count as unstable)."""
+    factor = getattr(ts, name)
+    if ts.mode == "adaptive" and factor > 0 and omega > 0:
+        bound = factor / omega
+        if bound < ts.dt_min:
+            raise SceneError(
+                None,
+                f"time_step.{name}",
+                f"the {name} bound ({bound:.3g} s {what}) is below time_step.dt_min "
+                f"({ts.dt_min:g} s), so every step would count as unstable: {remedy}",
+            )
+
+
 @dataclass
 class Simulation:
     scene: Scene
@@ -131,27 +146,20 @@ class Simulation:
         # the boundary frictions times the rest lattice's fastest viscous decay rate.
         nu_max = max([s.fluid.viscosity] + [b.friction for b in s.boundary])
         self.omega_viscous = nu_max * timestep.viscous_rate(self.mass, self.rho0, self.h, s.spacing)
-        ts = s.time_step
-        if ts.mode == "adaptive" and ts.capillary > 0 and self.omega_capillary > 0:
-            bound = ts.capillary / self.omega_capillary
-            if bound < ts.dt_min:
-                raise SceneError(
-                    None,
-                    "time_step.capillary",
-                    f"the capillary bound ({bound:.3g} s for this surface tension and particle "
-                    f"size) is below time_step.dt_min ({ts.dt_min:g} s), so every step would "
-                    "count as unstable: lower dt_min or the surface tension coefficients",
-                )
-        if ts.mode == "adaptive" and ts.viscous > 0 and self.omega_viscous > 0:
-            bound = ts.viscous / self.omega_viscous
-            if bound < ts.dt_min:
-                raise SceneError(
-                    None,
-                    "time_step.viscous",
-                    f"the viscous bound ({bound:.3g} s for viscosity or friction {nu_max:g} m^2/s "
-                    f"at this particle size) is below time_step.dt_min ({ts.dt_min:g} s), so "
-                    "every step would count as unstable: lower dt_min, the viscosity or friction",
-                )
+        _check_bound(
+            s.time_step,
+            "capillary",
+            self.omega_capillary,
+            "for this surface tension and particle size",
+            "lower dt_min or the surface tension coefficients",
+        )
+        _check_bound(
+            s.time_step,
+            "viscous",
+            self.omega_viscous,
+            f"for viscosity or friction {nu_max:g} m^2/s at this particle size",
+            "lower dt_min, the viscosity or friction",
+        )
 
     # -- one step ------------------------------------------------------------------------------
 
