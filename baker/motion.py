@@ -146,10 +146,12 @@ class Motion:
         d = _relative(self.quaternions[k], self.quaternions[k + 1])
         return linear, _rotvec(d) / span
 
-    def point_velocity(self, t: float, world: np.ndarray) -> np.ndarray:
-        """Rigid velocity (N,3) at time t of world points (N,3) that move with the body."""
+    def point_velocity(self, t: float, world: np.ndarray, pose: Pose | None = None) -> np.ndarray:
+        """Rigid velocity (N,3) at time t of world points (N,3) that move with the body (`pose`:
+        its pose at t, when the caller has it already)."""
         linear, omega = self.velocity(t)
-        return linear + np.cross(omega, world - self.pose(t).translation)
+        origin = (self.pose(t) if pose is None else pose).translation
+        return linear + np.cross(omega, world - origin)
 
     def max_speed(self, t0: float, t1: float, reach: float) -> float:
         """An upper bound of the speed of any point within `reach` of the body's origin (object

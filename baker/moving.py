@@ -89,7 +89,7 @@ class Walls:
             pose = motion.pose(t)
             self.x[lo:hi] = pose.apply(rest[lo:hi])
             self.normal[lo:hi] = rest_n[lo:hi] @ pose.rotation.T
-            self.v[lo:hi] = motion.point_velocity(t, self.x[lo:hi])
+            self.v[lo:hi] = motion.point_velocity(t, self.x[lo:hi], pose)
         self.moving_grid = NeighbourGrid(self.x[self.boundary.n_static :], self.h)
 
     @property
