@@ -448,10 +448,10 @@ def wedge(
         if on_done is not None:
             on_done(rec)
 
-    _report(out, doc)
+    _report(out, doc)  # once for every combination settled before any runs
     for rec in records:
-        if rec["status"] != "pending":
-            done(rec)
+        if rec["status"] != "pending" and on_done is not None:
+            on_done(rec)
     if specs:
         run = uuid.uuid4().hex[:8]
         with cluster(scheduler, workers) as client:
