@@ -87,15 +87,3 @@ def ply_bytes(vertices: np.ndarray, triangles: np.ndarray) -> bytes:
     faces["n"] = 3
     faces["v"] = triangles
     return header.encode("ascii") + vertices.tobytes() + faces.tobytes()
-
-
-def ply_vertex_count(path: Path) -> int:
-    """The vertex count in a PLY header (binary or ASCII)."""
-    with open(path, "rb") as f:
-        for raw in f:
-            line = raw.decode("ascii", "replace").strip()
-            if line.startswith("element vertex"):
-                return int(line.split()[2])
-            if line == "end_header":
-                break
-    raise ValueError(f"{path}: no vertex element in the PLY header")
