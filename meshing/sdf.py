@@ -308,6 +308,33 @@ def band_bricks(brick_keys, flags):
 
 
 @nb.njit(cache=True)
+def _neighbourhood(brick_keys, phi, q, pad):
+    """Brick q's values (M, 8, 8, 8) with `pad` voxels around it from the neighbouring bricks:
+    (8 + 2 pad)^3 float32, NaN where the neighbour brick is missing."""
+    size = BRICK + 2 * pad
+    key = brick_keys[q]
+    bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
+    bj = ((key >> _BITS) & _MASK) - _OFF
+    bk = (key & _MASK) - _OFF
+    blk = np.full((size, size, size), np.nan, dtype=np.float32)
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            for dk in range(-1, 2):
+                o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                if o < 0:
+                    continue
+                for i in range(max(0, -pad - BRICK * di), min(BRICK, size - pad - BRICK * di)):
+                    for j in range(max(0, -pad - BRICK * dj), min(BRICK, size - pad - BRICK * dj)):
+                        for k in range(
+                            max(0, -pad - BRICK * dk), min(BRICK, size - pad - BRICK * dk)
+                        ):
+                            blk[
+                                i + pad + BRICK * di, j + pad + BRICK * dj, k + pad + BRICK * dk
+                            ] = phi[o, i, j, k]
+    return blk
+
+
+@nb.njit(cache=True)
 def _dilate_first(src, width):
     """(BRICK, n1, n2) bool: out[i] = any of src[i : i + 2 * width + 1] along the first axis."""
     out = np.zeros((BRICK, src.shape[1], src.shape[2]), dtype=np.bool_)
@@ -341,27 +368,13 @@ def band_mask(brick_keys, phi, clamp, width):
     inner = BRICK + 2 * width
     mask = np.zeros((m, BRICK, BRICK, BRICK), dtype=np.bool_)
     for q in nb.prange(m):
-        key = brick_keys[q]
-        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-        bj = ((key >> _BITS) & _MASK) - _OFF
-        bk = (key & _MASK) - _OFF
+        blk = _neighbourhood(brick_keys, phi, q, pad)
         sg = np.full((size, size, size), -1, dtype=np.int8)  # 1: phi < 0, 0: phi >= 0, -1: none
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                for dk in range(-1, 2):
-                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
-                    if o < 0:
-                        continue
-                    for i in range(max(0, -pad - BRICK * di), min(BRICK, size - pad - BRICK * di)):
-                        a = i + pad + BRICK * di
-                        for j in range(
-                            max(0, -pad - BRICK * dj), min(BRICK, size - pad - BRICK * dj)
-                        ):
-                            b = j + pad + BRICK * dj
-                            for k in range(
-                                max(0, -pad - BRICK * dk), min(BRICK, size - pad - BRICK * dk)
-                            ):
-                                sg[a, b, pad + BRICK * dk + k] = 1 if phi[o, i, j, k] < 0 else 0
+        for a in range(size):
+            for b in range(size):
+                for c in range(size):
+                    if not np.isnan(blk[a, b, c]):
+                        sg[a, b, c] = 1 if blk[a, b, c] < 0 else 0
         cross = np.zeros((inner, inner, inner), dtype=np.bool_)
         for a in range(1, size - 1):
             for b in range(1, size - 1):
@@ -400,27 +413,8 @@ def normalise_band(brick_keys, phi, band, clamp, dx):
     brick is missing), clamped to [-clamp, clamp]; other voxels unchanged. (M, 8, 8, 8)."""
     m = brick_keys.shape[0]
     out = phi.copy()
-    size = BRICK + 2
     for q in nb.prange(m):
-        key = brick_keys[q]
-        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-        bj = ((key >> _BITS) & _MASK) - _OFF
-        bk = (key & _MASK) - _OFF
-        blk = np.full((size, size, size), np.nan, dtype=np.float32)
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                for dk in range(-1, 2):
-                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
-                    if o < 0:
-                        continue
-                    for i in range(max(0, -1 - BRICK * di), min(BRICK, size - 1 - BRICK * di)):
-                        for j in range(max(0, -1 - BRICK * dj), min(BRICK, size - 1 - BRICK * dj)):
-                            for k in range(
-                                max(0, -1 - BRICK * dk), min(BRICK, size - 1 - BRICK * dk)
-                            ):
-                                blk[i + 1 + BRICK * di, j + 1 + BRICK * dj, k + 1 + BRICK * dk] = (
-                                    phi[o, i, j, k]
-                                )
+        blk = _neighbourhood(brick_keys, phi, q, 1)
         for i in range(BRICK):
             for j in range(BRICK):
                 for k in range(BRICK):
