@@ -226,7 +226,7 @@ def info(cache: str | Path) -> dict:
     for key in stats:
         if int(key) not in baked_set:
             problems.append(f"frame {int(key)}: manifest entry without a particle file")
-    recorded = sorted(int(k) for k in m.meshing.get("frames", {}))
+    recorded = sorted(int(k) for k in m.meshed())
     both = sorted(set(meshed) & set(surfaced))
     if recorded != both:
         problems.append(
