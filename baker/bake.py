@@ -27,6 +27,7 @@ from baker.cache import TMP_MARK, Cache, Manifest, atomic_write, damaged, frame_
 from baker.errors import BakeError, DiskFull, Interrupted, SceneError
 from baker.scene import Scene
 from baker.solver import FluidState, Simulation, StepStats
+from baker.threads import StepThreads
 
 STUCK_SOLVER_STEPS = 50  # consecutive steps at max_iterations that count as a failed bake
 SANE_SPEED = 1000.0  # m/s; faster than this is a blown-up state, not a splash
@@ -325,10 +326,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
         raise SceneError(
             scene_path, "output.cache", f"cannot write the cache folder {cache.root}: {e.strerror}"
         ) from None
-    if req.threads:
-        import numba
-
-        numba.set_num_threads(max(1, min(req.threads, numba.config.NUMBA_NUM_THREADS)))
+    threads = StepThreads(req.threads)
 
     with _removed_if_refused(cache.root, created), cache.bake_lock(warn):
         cache.remove_temporaries()
@@ -368,7 +366,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             _write_or_fail(lambda: cache.write_manifest(new_manifest(scene, sha)), "manifest.json")
             next_frame, acc, wall_before = first, FrameAccumulator(), 0.0
         return _run_frames(
-            sim, req, cache, next_frame, write_from, write_to, acc, sha, wall_before
+            sim, req, cache, next_frame, write_from, write_to, acc, sha, wall_before, threads
         ).to_json()
 
 
@@ -421,6 +419,7 @@ def _run_frames(
     acc: FrameAccumulator,
     sha: str,
     wall_before: float,
+    threads: StepThreads,
 ) -> Manifest:
     scene = sim.scene
     stop: dict = {}
@@ -433,6 +432,7 @@ def _run_frames(
         while frame <= write_to:
             target = scene.frame_time(frame)
             frame_started = time.monotonic()
+            threads.for_particles(len(sim.state.x))  # emitters change the count between frames
             while sim.state.t < target:
                 if stop:
                     write_checkpoint(cache, sim.state, frame, acc, sha)

@@ -21,7 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cache", type=Path, help="cache folder (default: output.cache of the scene)")
     p.add_argument("--frames", help="frames to write, A:B within the scene's frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    p.add_argument("--threads", type=int, help="worker threads (default: all cores)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        help="threads for every step (default: all cores, one while under 10,000 fluid particles)",
+    )
     p.add_argument(
         "--set",
         dest="overrides",
