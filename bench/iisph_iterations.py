@@ -1,0 +1,277 @@
+"""Why does capilla's IISPH take more iterations than SPlisHSPlasH's on the matched dam break?
+
+Runs one side of bench/vs_splishsplash.py's scene (40K or 152K) for --steps steps on one thread
+and prints, per step: dt, pressure iterations, the solver's error, and the state the solver
+works on: the share of fluid particles denser than rho0, the mean rho / rho0, the share with a
+positive pressure after the solve, and the mean pressure. One knob at a time can be changed on
+capilla's side, without touching baker/:
+
+  --mass-scale F   fluid mass x F (SPlisHSPlasH's git source has particle volume 0.8 (2r)^3;
+                   the 2.19.0 wheel measured has 1.0 (2r)^3, as capilla: the splish side prints it)
+  --wall-scale F   boundary psi x F (F = 1 / 0.70 gives Akinci 2012's unscaled volumes)
+  --warm F         warm start p = F p_last (capilla and SPlisHSPlasH: 0.5)
+  --omega W        Jacobi relaxation (both: 0.5)
+  --tol E          max_density_error (0.001); --min-iter N (2)
+  --sph-aii        a_ii as SPlisHSPlasH computes it (with a d_bi term for boundary neighbours)
+
+    .venv/bin/python bench/iisph_iterations.py capilla --size 40k --steps 20 [--src DIR] [knobs]
+    /work/venvs/splish/bin/python bench/iisph_iterations.py splish --size 40k --steps 20
+(the second needs LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0, which the
+`splish` command sets by re-executing itself). Prints one JSON line per step and a summary.
+
+Finding (2026-12-20, /work/team/notes/gap.md): SPlisHSPlasH's fewer iterations over the first
+0.1 s are its start-up transient: its unscaled Akinci walls push the fluid off at steps 1-2 (38
+and 18 iterations at 40K), leaving it expanded and mostly pressure-free, so steps 3-33 stop at
+minIterations (2). Once settled (steps 61-100) it takes 7.3 a step against capilla's 8.0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+# --src DIR: import baker from DIR (e.g. `git archive HEAD baker | tar -x -C DIR`), so that a
+# working tree in the middle of an edit does not change what is measured.
+if "--src" in sys.argv:
+    sys.path.insert(0, sys.argv[sys.argv.index("--src") + 1])
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import vs_splishsplash as vs  # noqa: E402  (the scenes of the side-by-side benchmark)
+
+
+def capilla(args) -> list[dict]:
+    import numpy as np
+
+    from baker import passes, scene_io
+    from baker.solver import Simulation
+
+    overrides = [
+        f"fluid.particle_radius={vs.R}",
+        f"fluid.source[0].max={list(vs.BLOCKS[args.size])}",
+        f"fluid.viscosity={vs.VISCOSITY}",
+        f"fluid.surface_tension.cohesion={vs.TENSION}",
+        f"fluid.surface_tension.curvature={vs.TENSION}",
+        f"boundary[0].adhesion={vs.ADHESION}",
+        f"solver.max_density_error={args.tol}",
+        f"solver.min_iterations={args.min_iter}",
+        "solver.max_iterations=100",
+        f"solver.relaxation={args.omega}",
+        "time_step.cfl=0.2",
+        f"time_step.dt_max={vs.DT_MAX}",
+    ]
+    scene, _ = scene_io.load(vs.DAM_BREAK, overrides)
+    probe: dict = {}
+
+    class Probe(Simulation):
+        def _solve_pressure(self, rho, a_np, dt, walls, nb):
+            # Simulation._solve_pressure with the warm-start factor as a knob.
+            st, m, solver = self.state, self.mass, self.scene.solver
+            n = len(st.x)
+            v_adv, d_ii = passes.predict_advection(st.v, a_np, rho, walls, m, dt, nb)
+            rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, m, dt, nb)
+            if args.sph_aii:
+                # SPlisHSPlasH's a_ii also takes -d_bi . grad W_ib for each boundary neighbour b,
+                # as if b moved under i's pressure: -sum_b psi_b dt^2 m / rho_i^2 |grad W_ib|^2.
+                fb = nb.fb
+                g2 = (fb.grad**2).sum(axis=1) * walls.psi[fb.nbr]
+                owner = np.repeat(np.arange(n), np.diff(fb.start))
+                a_ii = a_ii - dt * dt * m / (rho * rho) * np.bincount(owner, g2, minlength=n)
+            p = args.warm * st.p
+            iterations, error, errors = 0, math.inf, []
+            while iterations < solver.max_iterations:
+                dij_pj = passes.sum_dij_pj(m * p / (rho * rho), dt, nb)
+                p, err = passes.pressure_jacobi(
+                    p, rho, rho_adv, a_ii, d_ii, dij_pj, walls, m, self.rho0, dt, omega_of(), nb
+                )
+                iterations += 1
+                error = float(err.sum()) / n
+                errors.append(error)
+                if iterations >= solver.min_iterations and error <= solver.max_density_error:
+                    break
+            r = rho / self.rho0
+            probe.update(
+                compressed=float((r > 1).mean()),
+                rho_mean=float(r.mean()),
+                rho_max=float(r.max()),
+                rho_adv_over=float((rho_adv > self.rho0).mean()),
+                positive_p=float((p > 0).mean()),
+                p_mean=float(p.mean()),
+                errors=[round(e, 6) for e in errors],
+            )
+            return v_adv, p, iterations, error
+
+    def omega_of():
+        return scene.solver.relaxation
+
+    sim = Probe(scene, vs.DAM_BREAK.parent)
+    sim.mass *= args.mass_scale
+    sim.walls.psi *= args.wall_scale
+    n = len(sim.state.x)
+    out = []
+    for k in range(args.steps):
+        c0 = time.process_time()
+        st = sim.step(10.0)
+        out.append(
+            {
+                "step": k + 1,
+                "t": round(st.t, 6),
+                "dt": st.dt,
+                "iterations": st.iterations,
+                "error": st.density_error,
+                "cpu_s": round(time.process_time() - c0, 3),
+                **probe,
+            }
+        )
+        print(json.dumps(out[-1]), flush=True)
+    assert np.isfinite(sim.state.x).all()
+    z = sim.state.x[:, 2]
+    import baker
+
+    end = {"fluid": n, "boundary": sim.boundary.count, "z_mean_end": float(z.mean())}
+    print(json.dumps({**end, "baker": baker.__file__}))
+    return out
+
+
+def splish(args) -> list[dict]:
+    if os.environ.get("LD_PRELOAD") != vs.GL_DISPATCH:
+        env = dict(os.environ, LD_PRELOAD=vs.GL_DISPATCH)
+        sys.exit(subprocess.run([sys.executable, *sys.argv], env=env).returncode)
+    import tempfile
+
+    import pysplishsplash as sph
+
+    steps = args.steps
+    sim_time = steps * vs.DT_MAX + 1e-9  # every step of these runs is dt_max (checked below)
+    out = []
+    with tempfile.TemporaryDirectory(prefix="splish_") as tmp:
+        folder = Path(tmp)
+        scene = vs.splish_scene(args.size, folder, sim_time, nominal=args.nominal)
+        data = json.loads(scene.read_text())
+        if args.tol_percent is not None:
+            data["Configuration"]["IISPH"]["maxError"] = args.tol_percent
+        scene.write_text(json.dumps(data))
+        base = sph.Exec.SimulatorBase()
+        base.init(
+            sceneFile=str(scene.resolve()),
+            useGui=False,
+            initialPause=False,
+            useCache=False,
+            outputDir=str(folder / "out"),
+            stopAt=sim_time,
+        )
+        base.initSimulation()
+        sim = sph.Simulation.getCurrent()
+        fluid = sim.getFluidModel(0)
+        step = sim.getTimeStep()
+        n = fluid.numActiveParticles()
+        rho0 = fluid.getDensity0()
+        clock = [time.process_time()]
+
+        def after_step():
+            cpu = time.process_time() - clock[0]  # the step alone, not this probe's reads
+            tm = sph.TimeManager.getCurrent()
+            r = [fluid.getDensity(i) / rho0 for i in range(n)]
+            # getSimulationData() hands back a copy: take it after every step.
+            data_iisph = step.getSimulationData()
+            p = [data_iisph.getPressure(0, i) for i in range(n)]
+            out.append(
+                {
+                    "step": len(out) + 1,
+                    "t": round(tm.getTime(), 6),
+                    "dt": tm.getTimeStepSize(),
+                    "iterations": step.getValueInt(sph.TimeStepIISPH.SOLVER_ITERATIONS),
+                    "cpu_s": round(cpu, 3),
+                    "compressed": sum(x > 1 for x in r) / n,
+                    "rho_mean": sum(r) / n,
+                    "rho_max": max(r),
+                    "positive_p": sum(x > 0 for x in p) / n,
+                    "p_mean_pa": rho0 * sum(p) / n,  # its pressures are divided by rho0
+                }
+            )
+            print(json.dumps(out[-1]), flush=True)
+            clock[0] = time.process_time()
+
+        base.setTimeStepCB(after_step)
+        print(
+            json.dumps(
+                {
+                    "fluid": n,
+                    "volume0": fluid.getVolume(0),
+                    "volume_over_diam3": fluid.getVolume(0) / (2 * vs.R) ** 3,
+                    "mass0": fluid.getMass(0),
+                    "max_error_percent": step.getValueFloat(sph.TimeStepIISPH.MAX_ERROR),
+                }
+            ),
+            flush=True,
+        )
+        base.runSimulation()
+        b = sim.getBoundaryModel(0)
+        vols = [b.getVolume(i) for i in range(b.numberOfParticles())]
+        print(
+            json.dumps(
+                {
+                    "boundary": b.numberOfParticles(),
+                    "boundary_volume_mean": sum(vols) / len(vols),
+                    "z_mean_end": sum(fluid.getPosition(i)[2] for i in range(n)) / n,
+                }
+            ),
+            flush=True,
+        )
+        base.cleanup()
+    return out
+
+
+def summary(rows: list[dict], label: str) -> None:
+    if not rows:
+        return
+    timed = rows[1:] or rows
+    mean = sum(r["iterations"] for r in timed) / len(timed)
+    dts = sorted({r["dt"] for r in rows})
+    print(
+        json.dumps(
+            {
+                "summary": label,
+                "steps": len(rows),
+                "mean_iterations_steps_2_N": round(mean, 3),
+                "mean_iterations_all": round(sum(r["iterations"] for r in rows) / len(rows), 3),
+                "dt_min": dts[0],
+                "dt_max": dts[-1],
+                "load": [round(x, 2) for x in os.getloadavg()],
+            }
+        )
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("engine", choices=["capilla", "splish"])
+    ap.add_argument("--size", default="40k", choices=sorted(vs.BLOCKS))
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--src", help="import baker from this folder (read before argparse)")
+    ap.add_argument("--mass-scale", type=float, default=1.0)
+    ap.add_argument("--wall-scale", type=float, default=1.0)
+    ap.add_argument("--warm", type=float, default=0.5)
+    ap.add_argument("--omega", type=float, default=0.5)
+    ap.add_argument("--tol", type=float, default=vs.MAX_ERROR)
+    ap.add_argument("--min-iter", type=int, default=2)
+    ap.add_argument("--sph-aii", action="store_true", help="SPlisHSPlasH's boundary a_ii term")
+    ap.add_argument("--nominal", action="store_true", help="SPlisHSPlasH: maxError 0.1 %%")
+    ap.add_argument("--tol-percent", type=float, default=None, help="SPlisHSPlasH maxError")
+    args = ap.parse_args()
+    rows = capilla(args) if args.engine == "capilla" else splish(args)
+    knobs = {k: v for k, v in vars(args).items() if k not in ("engine", "src")}
+    summary(rows, f"{args.engine} {json.dumps(knobs)}")
+
+
+if __name__ == "__main__":
+    main()
