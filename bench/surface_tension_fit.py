@@ -11,10 +11,10 @@ with dimensionless a_c and a_k that may depend only on the resolution R / h. Eac
 zero-gravity drop of radius R = 5 mm (rho0 = 1000) at one particle size, measured twice:
 
 - Laplace: a ball filled on the lattice settles (nu = 5e-5 m^2/s, 0.3 s); then the mechanical
-  pressure of the particles within R/2 of the centre (IISPH pressure plus the cohesion pairs'
-  virial, -(rho_i m delta / 6) sum_j K_ij C(r_ij) r_ij), averaged over 0.3-0.4 s, read as
-  2 sigma / R. For these drop sizes it does not measure sigma (docs/method.md): cohesion
-  compresses the whole packing and what is left after the virial is of either sign.
+  pressure of the particles within R/2 of the centre (the trace of the virial stress of every
+  pair force, mechanical_pressure), after every step to 0.4 s, averaged, read as 2 sigma / R.
+  It gives 0.5-0.7 of the oscillation's sigma at R = 10-16 r: the settled drop is a soft
+  elastic solid, whose shear stiffness adds to the l = 2 frequency (bench/laplace_sigma.py).
 - Rayleigh: a prolate ellipsoid (semi-axes R (1 + e), R / sqrt(1 + e), e = 0.15) filled on the
   lattice oscillates (nu = 1e-5); twice the time from the release to the first minimum of its
   quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3). Only the first half cycle
@@ -104,25 +104,82 @@ def quadrupole(x: np.ndarray) -> float:
     return float((c[:, 0] ** 2).mean() - 0.5 * (c[:, 1] ** 2 + c[:, 2] ** 2).mean())
 
 
-def core_pressures(sim, within: float) -> tuple[float, float]:
-    """(mean IISPH pressure, mean cohesion virial) of the particles within `within` of the
-    centroid; their sum is the mechanical pressure."""
+def pair_forces(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Every fluid pair within h once (i < j): (i, j, x_ij = x_i - x_j, {term: force on i from j}),
+    the force on j being minus it. The terms are those of passes.py, in NumPy, from the state as
+    it is (its positions, velocities and last pressures): the IISPH pressure force
+    -m^2 (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij, cohesion -m delta K_ij m C(r) x_ij / r,
+    curvature -m chi K_ij (n_i - n_j) and viscosity; tests/test_surface_tension.py checks that
+    their sums are the baker's accelerations. Fluid alone: no boundary in the scene."""
     from scipy.spatial import cKDTree
 
-    from baker.reference import cohesion_c_np, cubic_w_np
+    from baker.reference import cohesion_c_np, cubic_grad_np, cubic_w_np
 
-    x, p, h, m = sim.state.x, sim.state.p, sim.h, sim.mass
-    delta = sim.scene.fluid.surface_tension.cohesion
-    c = x.mean(axis=0)
+    if sim.boundary.count:
+        raise ValueError("pair_forces: fluid pairs only, the scene has a boundary")
+    x, v, p, h, m = sim.state.x, sim.state.v, sim.state.p, sim.h, sim.mass
+    n = len(x)
     pairs = cKDTree(x).query_pairs(h, output_type="ndarray")
-    i, j = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
-    r = np.linalg.norm(x[i] - x[j], axis=1)
-    rho = m * cubic_w_np(0.0, h) + np.bincount(i, m * cubic_w_np(r, h), len(x))
+    i, j = pairs[:, 0], pairs[:, 1]
+    xij = x[i] - x[j]
+    r = np.linalg.norm(xij, axis=1)
+    w = m * cubic_w_np(r, h)
+    rho = m * cubic_w_np(0.0, h) + np.bincount(i, w, n) + np.bincount(j, w, n)
+    grad = cubic_grad_np(xij, h)  # grad_i W(x_ij); grad_j W(x_ji) is minus it
+    normals = np.stack(
+        [
+            sim.mu * (np.bincount(i, m / rho[j] * g, n) - np.bincount(j, m / rho[i] * g, n))
+            for g in grad.T
+        ],
+        axis=1,
+    )
     k_ij = 2 * sim.rho0 / (rho[i] + rho[j])
-    virial = -np.bincount(i, k_ij * cohesion_c_np(r, h) * r, len(x)) * rho * m * delta / 6
-    core = np.linalg.norm(x - c, axis=1) < within
-    # p is in the cell order of the last step, as x is (the state is permuted together).
-    return float(p[core].mean()), float(virial[core].mean())
+    nu = sim.scene.fluid.viscosity
+    vdotx = ((v[i] - v[j]) * xij).sum(axis=1)
+    volume = 2 * m / (rho[i] + rho[j])
+    forces = {
+        "pressure": -(m * m * (p[i] / rho[i] ** 2 + p[j] / rho[j] ** 2))[:, None] * grad,
+        "cohesion": -(m * sim.cohesion * k_ij * m * cohesion_c_np(r, h) / r)[:, None] * xij,
+        "curvature": -(m * sim.curvature * k_ij)[:, None] * (normals[i] - normals[j]),
+        "viscosity": (m * 10 * nu * volume * vdotx / (r * r + 0.01 * h * h))[:, None] * grad,
+    }
+    return i, j, xij, forces
+
+
+def mechanical_pressure(sim, within: float) -> dict[str, float]:
+    """The pressure (Pa) of the particles within `within` of the centroid, as the trace of the
+    Irving-Kirkwood (virial) stress: (1 / 3 V) (sum_i m |v_i - v_mean|^2 + sum over the pairs
+    with i or j in the core, half each, of x_ij . F_ij), V the core's volume sum_i m / rho_i.
+    One entry per force term of pair_forces, "kinetic", their sum "total", "iisph" (the mean
+    IISPH pressure value p_i of the core, for comparison: a Lagrange multiplier, not a stress)
+    and "balance": the whole drop's virial over its pressure-force part, zero at rest (the
+    virial theorem without external forces)."""
+    from baker.reference import cubic_w_np
+
+    x, v, m, h = sim.state.x, sim.state.v, sim.mass, sim.h
+    n = len(x)
+    i, j, xij, forces = pair_forces(sim)
+    core = np.linalg.norm(x - x.mean(axis=0), axis=1) < within
+    r = np.linalg.norm(xij, axis=1)
+    rho = m * cubic_w_np(0.0, h) + np.bincount(i, m * cubic_w_np(r, h), n)
+    rho += np.bincount(j, m * cubic_w_np(r, h), n)
+    three_v = 3 * (m / rho[core]).sum()
+    out = {}
+    whole = 0.0
+    for name, f in forces.items():
+        w = (xij * f).sum(axis=1)
+        per = 0.5 * (np.bincount(i, w, n) + np.bincount(j, w, n))
+        out[name] = float(per[core].sum() / three_v)
+        whole += w.sum()
+        if name == "pressure":
+            scale = abs(w.sum())
+    u = v - v.mean(axis=0)
+    out["kinetic"] = float(m * (u[core] ** 2).sum() / three_v)
+    whole += m * (u**2).sum()
+    out["total"] = sum(out.values())
+    out["iisph"] = float(sim.state.p[core].mean())
+    out["balance"] = float(whole / scale) if scale > 0 else 0.0
+    return out
 
 
 def advance(sim, t_end: float, on_step=None) -> int:
@@ -135,27 +192,36 @@ def advance(sim, t_end: float, on_step=None) -> int:
     return steps
 
 
-def laplace(r: float, size: float, cohesion: float, curvature: float, scale: float):
-    """sigma from the resting drop's pressure jump (times and viscosity scaled with the drop);
-    returns the numbers and the settled simulation."""
+def laplace(r: float, size: float, cohesion: float, curvature: float, scale: float, seed: int = 0):
+    """sigma from the resting drop's pressure jump (times and viscosity scaled with the drop):
+    settle 0.3, then the core's (within R / 2) mechanical_pressure after every step to 0.4,
+    averaged, read as 2 sigma / R. seed > 0 moves every particle of the start by up to 1e-9
+    spacings (a round-off-sized change: the settled packing depends on it). Returns the numbers
+    and the settled simulation."""
     sim = make_sim(scene_doc(r, cohesion, curvature, 5e-5 * scale**3, size))
+    if seed:
+        shake = np.random.default_rng(seed).uniform(-1.0, 1.0, sim.state.x.shape)
+        sim.state.x = sim.state.x + 1e-9 * 2 * r * shake
     radius = volume_radius(sim)
     steps = advance(sim, 0.3 * scale)
     samples = []
-    while sim.state.t < 0.4 * scale - 1e-12:
-        steps += advance(sim, sim.state.t + 0.025 * scale)
-        samples.append(core_pressures(sim, 0.5 * radius))
-    p_solver, p_virial = np.mean(samples, axis=0)
-    p = p_solver + p_virial
-    out = {
-        "n": len(sim.state.x),
-        "R": radius,
-        "p_solver": float(p_solver),
-        "p_virial": float(p_virial),
-        "pressure": float(p),
-        "sigma": float(p * radius / 2),
-        "steps": steps,
-    }
+    steps += advance(
+        sim, 0.4 * scale, lambda s: samples.append(mechanical_pressure(s, 0.5 * radius))
+    )
+    # p_<term>: each term's part of the core pressure (Pa), p_total their sum, p_iisph the
+    # IISPH pressure values for comparison; balance: the largest whole-drop virial imbalance.
+    out = {f"p_{k}": float(np.mean([w[k] for w in samples])) for k in samples[0]}
+    del out["p_balance"]
+    total = out["p_total"]
+    out.update(
+        n=len(sim.state.x),
+        R=radius,
+        pressure=total,
+        spread=float(np.std([w["total"] for w in samples])),
+        balance=float(max(abs(w["balance"]) for w in samples)),
+        sigma=total * radius / 2,
+        steps=steps,
+    )
     return out, sim
 
 
@@ -349,13 +415,12 @@ def main() -> None:
 
 
 def report(rows: list[dict], png: Path | None) -> None:
-    """The fit, a Markdown table of every case and (optionally) the plot."""
+    """The fit, a Markdown table of every case and (optionally) the plot. The rows' Laplace
+    numbers are not shown: those in bench/data/ were taken with an earlier, inconsistent measure
+    (the IISPH pressure value plus the cohesion virial); bench/laplace_sigma.py has the check."""
     latest = {}
-    for w in rows:  # a case measured twice: the later run counts, an earlier Laplace stays
-        key = (w["R_over_r"], w["cohesion"], w["curvature"], w["size"])
-        if w.get("laplace") is None and key in latest:
-            w = {**w, "laplace": latest[key].get("laplace")}
-        latest[key] = w
+    for w in rows:  # a case measured twice: the later run counts
+        latest[(w["R_over_r"], w["cohesion"], w["curvature"], w["size"])] = w
     rows = sorted(latest.values(), key=lambda w: (w["size"], w["R_over_r"], w["cohesion"]))
     for w in rows:  # re-read the period from the trace with the current estimator
         t, q = np.array(w["trace"]["t"]), np.array(w["trace"]["q"])
@@ -368,20 +433,15 @@ def report(rows: list[dict], png: Path | None) -> None:
     print(f"a_c = {a_c:.5g}, a_k = {a_k:.5g} (fitted on R = 8 r)\n")
     print(
         "| R / r | particles | R m | cohesion | curvature | period ms | swing ratio | sigma N/m "
-        "| fitted N/m | fit error | Laplace N/m (IISPH + virial) |"
+        "| fitted N/m | fit error |"
     )
-    print("|" + "---|" * 11)
+    print("|" + "---|" * 10)
     for w in table:
-        y, lap = w["rayleigh"], w.get("laplace")
-        lap_s = (
-            f"{lap['sigma']:.3f} ({lap['p_solver']:.0f} {lap['p_virial']:+.0f} Pa)"
-            if lap and "p_solver" in lap
-            else (f"{lap['sigma']:.3f}" if lap else "-")
-        )
+        y = w["rayleigh"]
         print(
             f"| {w['R_over_r']} | {y['n']} | {w['size']:g} | {w['cohesion']:g} | "
             f"{w['curvature']:g} | {y['period'] * 1e3:.1f} | {y['decay']:.2f} | "
-            f"{y['sigma']:.4f} | {w['fitted']:.4f} | {100 * w['error']:+.0f} % | {lap_s} |"
+            f"{y['sigma']:.4f} | {w['fitted']:.4f} | {100 * w['error']:+.0f} % |"
         )
     if png:
         plot(table, a_c, a_k, png)

@@ -18,6 +18,7 @@ from surface_tension_fit import (  # noqa: E402
     first_period,
     lattice_ellipsoid,
     make_sim,
+    pair_forces,
     quadrupole,
     volume_radius,
 )
@@ -86,3 +87,43 @@ def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
     assert period == pytest.approx(rayleigh, rel=0.15)
     assert decay < 0.95  # the second swing is smaller than the first
     assert len(sim.state.x) == 535 and np.isfinite(sim.state.x).all()
+
+
+def test_the_laplace_measures_pair_forces_are_the_bakers():
+    """bench/surface_tension_fit.py's pair_forces (the pair terms whose virial is the drop's
+    mechanical pressure) sum, for every particle, to the accelerations of passes.py, on a shaken,
+    moving state with arbitrary pressures: the measurement sees the forces the baker applies."""
+    from baker import passes
+
+    sim = make_sim(doc(r=0.001, sigma=WATER))
+    st = sim.state
+    rng = np.random.default_rng(3)
+    n = len(st.x)
+    st.x = st.x + rng.uniform(-0.3, 0.3, (n, 3)) * 2 * 0.001
+    st.v = rng.normal(0.0, 0.05, (n, 3))
+    st.p = rng.uniform(0.0, 200.0, n)
+    i, j, xij, forces = pair_forces(sim)
+    assert set(forces) == {"pressure", "cohesion", "curvature", "viscosity"}
+
+    def summed(f):
+        return np.stack([np.bincount(i, c, n) - np.bincount(j, c, n) for c in f.T], 1) / sim.mass
+
+    order, nb = sim._neighbours(st.x)
+    x, v, p = st.x[order], st.v[order], st.p[order]
+    walls = sim.walls.particles
+    rho = passes.density(x, walls, sim.mass, sim.h, nb)
+    normals = passes.surface_normals(rho, sim.mass, sim.mu, nb)
+    fluid = sim.scene.fluid
+    a_np = passes.nonpressure_acceleration(
+        x, v, rho, normals, walls, sim.mass, sim.rho0, sim.h, fluid.viscosity,
+        sim.cohesion, sim.curvature, np.zeros(3), nb,
+    )  # fmt: skip
+    a_p = passes.pressure_acceleration(p, rho, walls, sim.mass, nb)
+    a_mine = summed(forces["cohesion"] + forces["curvature"] + forces["viscosity"])[order]
+    scale = np.abs(a_np).max()
+    assert scale > 0 and np.abs(a_mine - a_np).max() < 1e-9 * scale
+    # Each term on its own is not negligible in this state (so each one is checked).
+    for name in ("cohesion", "curvature", "viscosity"):
+        assert np.abs(summed(forces[name])).max() > 1e-3 * scale
+    a_p_mine = summed(forces["pressure"])[order]
+    assert np.abs(a_p_mine - a_p).max() < 1e-9 * np.abs(a_p).max()
