@@ -214,22 +214,28 @@ def nonpressure_acceleration(
 
 @njit(cache=True, parallel=True)
 def predict_advection(v, a, rho, bnd, m, dt, nb):
-    """v_adv = v + dt a, and IISPH's
-    d_ii = -dt^2 (sum_j m/rho_i^2 grad W_ij + sum_b psi_b/rho_i^2 grad W_ib)."""
+    """v_adv = v + dt a, and IISPH's d_ii = -dt^2 / rho_i^2 S_i with
+    S_i = sum_j m grad W_ij + sum_b psi_b grad W_ib; also returns S_i and
+    Q_i = sum_j |grad W_ij|^2, which pressure_jacobi reads instead of the boundary lists."""
     ff_start, _, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     psi = bnd.psi
     n = v.shape[0]
     v_adv = np.empty((n, 3))
     d_ii = np.empty((n, 3))
+    grad_sum = np.empty((n, 3))
+    grad_sq = np.empty(n)
     for i in prange(n):
         for c in range(3):
             v_adv[i, c] = v[i, c] + dt * a[i, c]
         sx = sy = sz = 0.0
+        q = 0.0
         for k in range(ff_start[i], ff_start[i + 1]):
-            sx += m * ff_grad[k, 0]
-            sy += m * ff_grad[k, 1]
-            sz += m * ff_grad[k, 2]
+            gx, gy, gz = ff_grad[k, 0], ff_grad[k, 1], ff_grad[k, 2]
+            sx += m * gx
+            sy += m * gy
+            sz += m * gz
+            q += gx * gx + gy * gy + gz * gz
         for k in range(fb_start[i], fb_start[i + 1]):
             p = psi[fb_nbr[k]]
             sx += p * fb_grad[k, 0]
@@ -239,7 +245,11 @@ def predict_advection(v, a, rho, bnd, m, dt, nb):
         d_ii[i, 0] = f * sx
         d_ii[i, 1] = f * sy
         d_ii[i, 2] = f * sz
-    return v_adv, d_ii
+        grad_sum[i, 0] = sx
+        grad_sum[i, 1] = sy
+        grad_sum[i, 2] = sz
+        grad_sq[i] = q
+    return v_adv, d_ii, grad_sum, grad_sq
 
 
 @njit(cache=True, parallel=True)
@@ -288,12 +298,14 @@ def predict_density(v_adv, d_ii, rho, bnd, m, dt, nb):
 
 
 @njit(cache=True, parallel=True)
-def sum_dij_pj(pr, dt, nb):
+def sum_dij_pj(pr, p, d_ii, dt, nb):
     """IISPH's sum_j d_ij p_j = -dt^2 sum_j pr_j grad W_ij, with pr_j = m p_j / rho_j^2 computed
-    once a particle by the caller instead of once a pair (the same operations: the same bits)."""
+    once a particle by the caller instead of once a pair, and c_i = d_ii p_i + sum_j d_ij p_j,
+    the vector that pressure_jacobi gathers from the neighbours."""
     ff_start, ff_nbr, ff_grad = nb.ff
     n = ff_start.shape[0] - 1
     out = np.empty((n, 3))
+    c = np.empty((n, 3))
     for i in prange(n):
         sx = sy = sz = 0.0
         for k in range(ff_start[i], ff_start[i + 1]):
@@ -304,39 +316,42 @@ def sum_dij_pj(pr, dt, nb):
         out[i, 0] = -dt * dt * sx
         out[i, 1] = -dt * dt * sy
         out[i, 2] = -dt * dt * sz
-    return out
+        c[i, 0] = d_ii[i, 0] * p[i] + out[i, 0]
+        c[i, 1] = d_ii[i, 1] * p[i] + out[i, 1]
+        c[i, 2] = d_ii[i, 2] * p[i] + out[i, 2]
+    return out, c
 
 
 @njit(cache=True, parallel=True)
-def pressure_jacobi(p, rho, rho_adv, a_ii, d_ii, dij_pj, bnd, m, rho0, dt, omega, nb):
+def pressure_jacobi(p, rho, rho_adv, a_ii, dij_pj, c, grad_sum, grad_sq, m, rho0, dt, omega, nb):
     """One relaxed Jacobi update of IISPH (Ihmsen 2014, eq. 13), pressures clamped to >= 0.
+
+    Ihmsen's sum s_i = sum_j m (sum_j d_ij p_j - d_jj p_j - sum_{k != i} d_jk p_k) . grad W_ij
+    + sum_b psi_b (sum_j d_ij p_j) . grad W_ib, with sum_{k != i} d_jk p_k = dij_pj_j - d_ji p_i
+    and d_ji = -dt^2 m / rho_i^2 grad W_ji, regrouped as
+    s_i = dij_pj_i . S_i - m sum_j c_j . grad W_ij + dt^2 m^2 / rho_i^2 p_i Q_i
+    (S_i, Q_i from predict_advection, c_j from sum_dij_pj): per pair it reads one vector, and the
+    boundary lists not at all. The same sum in another order: equal to round-off, not bitwise.
 
     Returns the new pressures and each particle's relative density error predicted with the old
     pressures (counted only where the new pressure is positive, as SPlisHSPlasH does)."""
     ff_start, ff_nbr, ff_grad = nb.ff
-    fb_start, fb_nbr, fb_grad = nb.fb
-    psi = bnd.psi
     n = p.shape[0]
     p_new = np.empty(n)
     err = np.empty(n)
     for i in prange(n):
-        dji_f = dt * dt * m / (rho[i] * rho[i])
-        s = 0.0
+        cg = 0.0
         for k in range(ff_start[i], ff_start[i + 1]):
             j = ff_nbr[k]
-            gx, gy, gz = ff_grad[k, 0], ff_grad[k, 1], ff_grad[k, 2]
-            # sum_{k != i} d_jk p_k = dij_pj_j - d_ji p_i, with d_ji p_i = dji_f p_i grad W_ij.
-            ex = dij_pj[i, 0] - d_ii[j, 0] * p[j] - (dij_pj[j, 0] - dji_f * p[i] * gx)
-            ey = dij_pj[i, 1] - d_ii[j, 1] * p[j] - (dij_pj[j, 1] - dji_f * p[i] * gy)
-            ez = dij_pj[i, 2] - d_ii[j, 2] * p[j] - (dij_pj[j, 2] - dji_f * p[i] * gz)
-            s += m * (ex * gx + ey * gy + ez * gz)
-        for k in range(fb_start[i], fb_start[i + 1]):
-            b = fb_nbr[k]
-            s += psi[b] * (
-                dij_pj[i, 0] * fb_grad[k, 0]
-                + dij_pj[i, 1] * fb_grad[k, 1]
-                + dij_pj[i, 2] * fb_grad[k, 2]
-            )
+            cg += c[j, 0] * ff_grad[k, 0] + c[j, 1] * ff_grad[k, 1] + c[j, 2] * ff_grad[k, 2]
+        dji_f = dt * dt * m / (rho[i] * rho[i])
+        s = (
+            dij_pj[i, 0] * grad_sum[i, 0]
+            + dij_pj[i, 1] * grad_sum[i, 1]
+            + dij_pj[i, 2] * grad_sum[i, 2]
+            - m * cg
+            + m * dji_f * p[i] * grad_sq[i]
+        )
         aii = a_ii[i]
         if abs(aii) > 1e-12 * rho0:
             pn = (1.0 - omega) * p[i] + omega / aii * (rho0 - rho_adv[i] - s)

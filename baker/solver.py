@@ -253,14 +253,26 @@ class Simulation:
         n = len(st.x)
         if n == 0:
             return st.v.copy(), np.zeros(0), 0, 0.0
-        v_adv, d_ii = passes.predict_advection(st.v, a_np, rho, walls, m, dt, nb)
+        v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(st.v, a_np, rho, walls, m, dt, nb)
         rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, m, dt, nb)
         p = 0.5 * st.p  # warm start (Ihmsen 2014)
         iterations, error = 0, math.inf
         while iterations < solver.max_iterations:
-            dij_pj = passes.sum_dij_pj(m * p / (rho * rho), dt, nb)
+            dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
             p, err = passes.pressure_jacobi(
-                p, rho, rho_adv, a_ii, d_ii, dij_pj, walls, m, self.rho0, dt, solver.relaxation, nb
+                p,
+                rho,
+                rho_adv,
+                a_ii,
+                dij_pj,
+                c,
+                grad_sum,
+                grad_sq,
+                m,
+                self.rho0,
+                dt,
+                solver.relaxation,
+                nb,
             )
             iterations += 1
             error = float(err.sum()) / n

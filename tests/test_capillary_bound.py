@@ -144,7 +144,11 @@ def test_force_bound_alone_lets_a_strong_drop_boil_the_capillary_bound_settles_i
     assert all(s.dt <= (1 / omega) * (1 + 1e-12) for s in c_steps)
     assert np.mean([s.dt for s in c_steps]) > 0.9 / omega  # the bound limits (frames split it)
     assert f_late[:, 0].mean() > 3 * c_late[:, 0].mean()  # kinetic energy of the second half
-    assert f_late[:, 1].max() > 2 * c_late[:, 1].max()
-    assert c_late[:, 1].max() < 1.2
+    # The fastest particle's speed, averaged over the frames of the second half: boiling 1.2-1.5
+    # m/s, settled 0.45-0.57, their ratio 2.3-3.2, over 46 pairs of runs whose initial positions
+    # differ by up to 1e-12 m. Its maximum over those frames is chaotic, set by the one frame in
+    # which a pair of surface particles snaps: 0.55-1.43 m/s in 44 such settled runs.
+    assert f_late[:, 1].mean() > 2 * c_late[:, 1].mean()
+    assert c_late[:, 1].mean() < 0.8
     ratio, spread = shape(capped.state.x)
     assert ratio > 0.93 and spread < 0.6  # the block was 0.74 m corner to centre

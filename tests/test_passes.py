@@ -205,19 +205,26 @@ def test_iisph_passes(setup):
     nb, walls, x, xb, psi = s["nb"], s["walls"], s["x"], s["xb"], s["psi"]
     rho = _rho(s)
     a = np.tile([0.0, 0.0, -9.81], (len(x), 1))
-    v_adv, d_ii = passes.predict_advection(s["v"], a, rho, walls, M, DT, nb)
+    v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(s["v"], a, rho, walls, M, DT, nb)
     rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, M, DT, nb)
     r_v, r_d, r_rho, r_a = ref.iisph_setup(x, s["v"], a, rho, xb, psi, M, DT, H)
     np.testing.assert_allclose(v_adv, r_v, rtol=1e-12)
     np.testing.assert_allclose(d_ii, r_d, rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(rho_adv, r_rho, rtol=1e-10)
     np.testing.assert_allclose(a_ii, r_a, rtol=1e-9, atol=1e-15)
+    g, gb = ref.grad(x, x, H), ref.grad(x, xb, H)
+    np.testing.assert_allclose(
+        grad_sum, (M * g).sum(1) + (psi[None, :, None] * gb).sum(1), rtol=1e-9, atol=1e-9
+    )
+    np.testing.assert_allclose(grad_sq, (g**2).sum((1, 2)), rtol=1e-12)
 
     p = np.random.default_rng(3).uniform(0, 2000, len(x))
-    s_dij = passes.sum_dij_pj(M * p / rho**2, DT, nb)
+    s_dij, c = passes.sum_dij_pj(M * p / rho**2, p, d_ii, DT, nb)
     np.testing.assert_allclose(s_dij, ref.dij_pj(p, rho, M, DT, x, H), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(c, d_ii * p[:, None] + s_dij, rtol=1e-12)
+    # The regrouped Jacobi sum against Ihmsen's per-pair form in the NumPy reference.
     p_new, err = passes.pressure_jacobi(
-        p, rho, rho_adv, a_ii, d_ii, s_dij, walls, M, RHO0, DT, 0.5, nb
+        p, rho, rho_adv, a_ii, s_dij, c, grad_sum, grad_sq, M, RHO0, DT, 0.5, nb
     )
     r_p, r_err = ref.jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, xb, psi, M, RHO0, DT, 0.5, x, H)
     np.testing.assert_allclose(p_new, r_p, rtol=1e-8, atol=1e-8)
