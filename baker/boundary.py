@@ -112,29 +112,38 @@ def sample_triangles(
     """Points on every triangle at steps <= spacing, shared points merged (float64 (P,3)), and
     unit normals there (the mean of the normals of the triangles that share the point)."""
     tri = vertices[faces]
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    # The median edge sets the step: a right triangle (half a box face) then gets a square
-    # lattice of the spacing along its legs, whose diagonal neighbours are sqrt(2) apart.
-    middle = np.median(
-        np.stack(
-            [
-                np.linalg.norm(b - a, axis=1),
-                np.linalg.norm(c - a, axis=1),
-                np.linalg.norm(c - b, axis=1),
-            ]
-        ),
-        axis=0,
+    # The corner opposite the longest edge spans the lattice, each of its two edges divided into
+    # pieces of at most `spacing`: half a box face (a right triangle) then gets the face's square
+    # lattice of the spacing along both of its sides, and the two halves fill the face exactly.
+    edge = np.stack(
+        [
+            np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
+            np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1),
+            np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1),
+        ],
+        axis=1,
+    )  # edge[:, k] is opposite corner k
+    corner = np.argmax(edge, axis=1)
+    rows = np.arange(len(tri))
+    a = tri[rows, corner]
+    b = tri[rows, (corner + 1) % 3]
+    c = tri[rows, (corner + 2) % 3]
+    steps_b = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing - 1e-9)).astype(
+        np.int64
     )
-    steps = np.maximum(1, np.ceil(middle / spacing - 1e-9)).astype(np.int64)
-    face_normal = np.cross(b - a, c - a)
+    steps_c = np.maximum(1, np.ceil(np.linalg.norm(c - a, axis=1) / spacing - 1e-9)).astype(
+        np.int64
+    )
+    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True) + 1e-300
     points, normals = [], []
-    for n in np.unique(steps):
-        sel = steps == n
-        i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
-        keep = i + j <= n
-        u = (i[keep] / n)[None, :, None]
-        w = (j[keep] / n)[None, :, None]
+    pairs = np.stack([steps_b, steps_c], axis=1)
+    for n_b, n_c in np.unique(pairs, axis=0):
+        sel = (steps_b == n_b) & (steps_c == n_c)
+        i, j = np.meshgrid(np.arange(n_b + 1), np.arange(n_c + 1), indexing="ij")
+        keep = i * n_c + j * n_b <= n_b * n_c  # i / n_b + j / n_c <= 1, exactly
+        u = (i[keep] / n_b)[None, :, None]
+        w = (j[keep] / n_c)[None, :, None]
         pa, pb, pc = a[sel][:, None, :], b[sel][:, None, :], c[sel][:, None, :]
         points.append((pa + u * (pb - pa) + w * (pc - pa)).reshape(-1, 3))
         normals.append(np.repeat(face_normal[sel], u.shape[1], axis=0))

@@ -75,19 +75,20 @@ def _calibration_factors(scene, scene_dir):
     return b, b.volume / (wall_volume_scale(scene.spacing, h) / sums)
 
 
-def test_adhesion_and_friction_see_calibrated_volumes_up_to_20_percent_off_the_flat_wall():
+def test_adhesion_and_friction_see_calibrated_volumes_within_7_percent_of_the_flat_wall():
     """Adhesion and friction are weighted by the calibrated boundary volumes. The calibration may
-    move a volume by 0.5-2x; with faces sampled on the median-edge lattice it keeps a tank's
-    within 0.98-1.18 of the flat-wall volume and the board mesh's within 0.75-1.40, so a tank's
-    edge sticks about 16 % and its corner about 19 % more than its geometry says; the 0.70
-    flat-wall factor scales both terms uniformly (an adhesion gamma or friction on Akinci's own
-    volumes is 0.70x ours). Measured at HEAD 2b782b0's sampling; docs/method.md states it."""
+    move a volume by 0.5-2x; with each face sampled at 2r along both of its edges it keeps a
+    tank's within 0.997-1.047 of the flat-wall volume and the board mesh's within 0.877-1.071, so
+    a tank's edge sticks 2.7 % and its corner 5.2 % more than its geometry says (the median-edge
+    lattice sampled before, 1.5x denser along a box's long sides, gave 0.98-1.18, 0.75-1.40,
+    +16 % and +19 %); the 0.70 flat-wall factor scales both terms uniformly (an adhesion gamma or
+    friction on Akinci's own volumes is 0.70x ours). docs/method.md states it."""
     from baker.reference import adhesion_g_np
 
     doc = tank_scene(r=0.05, tank=(0.6, 0.6, 0.7))
     scene = scene_io.validate(doc)
     b, factor = _calibration_factors(scene, ROOT)
-    assert 0.97 < factor.min() and factor.max() < 1.2
+    assert 0.99 < factor.min() and factor.max() < 1.06
     h, s = scene.support_radius, scene.spacing
 
     def adhesion(p, volume):
@@ -100,9 +101,9 @@ def test_adhesion_and_friction_see_calibrated_volumes_up_to_20_percent_off_the_f
     flat = b.volume / factor
     edge, corner = (adhesion(p, b.volume) / adhesion(p, flat) for p in ((s, 0.3, s), (s, s, s)))
     # The documented effect (docs/method.md): an edge sticks more than a face and a corner more
-    # than an edge, by up to about 20 % (the calibration alone could allow 2x).
-    assert 1.0 < edge < corner < 1.25
+    # than an edge, by a few per cent (the calibration alone could allow 2x).
+    assert 1.0 < edge < corner < 1.07
     path = ROOT / "examples/drop_on_board/scene.toml"
     board, _ = scene_io.load(path)
     _, factor = _calibration_factors(board, path.parent)
-    assert 0.7 < factor.min() and factor.max() < 1.45  # measured 0.751-1.401
+    assert 0.85 < factor.min() and factor.max() < 1.1  # measured 0.877-1.071
