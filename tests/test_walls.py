@@ -25,7 +25,7 @@ def test_resting_block_needs_no_safety_net():
     sim, steps = simulate(doc, 24)  # 1 s
     assert len(sim.state.x) == 75  # nothing lost
     moved, share = net_share(steps)
-    assert share < 1e-3, (moved, share)  # measured: 3 of 16,200 particle-steps
+    assert share < 1e-3, (moved, share)  # measured: 5 of 16,200 particle-steps
 
 
 @pytest.mark.slow
