@@ -71,16 +71,20 @@ class SceneSection(_Model):
 
 class SurfaceTension(_Model):
     cohesion: Float = _param(
-        1.0,
+        5.0,
         "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables. The default "
-        "pair 1 / 1 is about 0.19 N/m at r = 1 mm, scaling as r^2 (baker/tension.py); with it a "
-        "515-particle drop falling half its radius onto a board splashes off (docs/method.md)",
+        "pair 5 / 5 is the same at every particle size, and so is what it does (a drop of a given "
+        "particle count behaves alike); its surface tension grows as r^2 (baker/tension.py): "
+        "about 0.24 N/m at r = 0.5 mm, 0.96 at 1 mm, 24 at 5 mm, 2,400 at 5 cm (water is 0.072: "
+        "`sigma`). With it a 515-particle drop falling up to twice its radius onto a board stays "
+        "on it, calm, at r = 0.5 mm to 5 cm; with 1 / 1 it splashes off (docs/method.md)",
         "m^4/(kg s^2)",
         ge=0,
     )
     curvature: Float = _param(
-        1.0,
-        "chi of Liu et al. eq. (3): surface-area minimisation coefficient; 0 disables",
+        5.0,
+        "chi of Liu et al. eq. (3): surface-area minimisation coefficient; 0 disables; the default "
+        "5 goes with cohesion's",
         "m/s^2",
         ge=0,
     )
@@ -169,12 +173,18 @@ class _Boundary(_Model):
     name: StrictStr = _param("", "name shown in messages and kept in boundary.npz")
     adhesion: Float = _param(
         0.0,
-        "gamma of Liu et al. eq. (6): adhesion of fluid to this boundary",
+        "gamma of Liu et al. eq. (6): adhesion of fluid to this boundary; 0 by default (a drop "
+        "stays on a board without it, docs/method.md)",
         "m^4/(kg s^2)",
         ge=0,
     )
     friction: Float = _param(
-        0.0, "kinematic viscosity between fluid and this boundary", "m^2/s", ge=0
+        0.0,
+        "kinematic viscosity between fluid and this boundary; 0 by default (free slip): a no-slip "
+        "wall (friction = fluid.viscosity) puts a dam break's front 15 % behind Martin & Moyce's, "
+        "free slip 2 % (docs/method.md)",
+        "m^2/s",
+        ge=0,
     )
     inside: StrictBool = _param(False, "true: a container whose inside holds the fluid (a tank)")
     keyframe: list[Keyframe] = _param(

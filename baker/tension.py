@@ -11,10 +11,11 @@ with dimensionless A's. They were fitted (least squares in relative error) to th
 l = 2 oscillation of a zero-gravity drop of radius R = 8 r (269 particles) released as a prolate
 ellipsoid (Rayleigh: omega^2 = 8 sigma / (rho0 R^3)), for seven pairs of coefficients. With
 cohesion and curvature in the examples' ratio the fit is within 17 % of every measured drop from
-R = 8 r to 12 r (0.5 to 3 times the default coefficients); curvature three times the cohesion
-is 35 % off. The pressure inside a resting drop (Laplace) is not a usable measure for this model
-at these sizes: cohesion compresses the whole packing, the IISPH pressure holds it up, and what
-is left after the pairs' virial is of either sign (docs/method.md). sigma is therefore the
+R = 8 r to 12 r (cohesion = curvature = 0.5 to 3); curvature three times the cohesion
+is 35 % off. The pressure inside a resting drop (Laplace, as the virial of every pair force)
+is 0.47-0.78 of 2 sigma / R at R = 8 r to 16 r, not the 15 % asked for: the settled drop is a
+soft solid held by cohesion, whose locked-in stress depends on how it came to rest, and the
+oscillation's sigma includes its shear stiffness (docs/method.md). sigma is therefore the
 surface tension that sets how fast drops of a few hundred to a thousand particles pull round:
 a physical starting point, not a measurement.
 

@@ -10,7 +10,7 @@ sqrt(g h), the steps, and which bound limited them.
 
     python bench/drop_scale.py [--radii 0.0005,0.001,0.005,0.05] [--units 50 | --seconds 1]
                                [--cohesion 1 --curvature 1 | --sigma 0.072]
-                               [--adhesion 0 --friction 0]
+                               [--adhesion 0 --friction 0 | --friction nu]
                                [--viscosity V]   # a fixed viscosity at every size (the old 0.01)
                                [--threads 1]
 
@@ -118,7 +118,9 @@ def main() -> None:
     ap.add_argument("--curvature", type=float)
     ap.add_argument("--sigma", type=float, help="fluid.surface_tension.sigma in N/m")
     ap.add_argument("--adhesion", type=float, default=0.0)
-    ap.add_argument("--friction", type=float, default=0.0)
+    ap.add_argument(
+        "--friction", default="0", help="m^2/s, or 'nu': the fluid's viscosity at each size"
+    )
     ap.add_argument("--viscosity", type=float)
     ap.add_argument("--height", type=float, default=0.55, help="fall height in drop radii")
     ap.add_argument("--capillary", type=float, help="time_step.capillary")
@@ -130,6 +132,8 @@ def main() -> None:
     use_threads(args.threads)
     import numpy as np
 
+    from baker.scene import default_viscosity
+
     rows = []
     for r in (float(x) for x in args.radii.split(",")):
         h = 4 * r
@@ -139,7 +143,9 @@ def main() -> None:
             args.cohesion,
             args.curvature,
             args.adhesion,
-            args.friction,
+            (args.viscosity or default_viscosity(r))
+            if args.friction == "nu"
+            else float(args.friction),
             args.viscosity,
             args.sigma,
             args.height,
@@ -180,7 +186,7 @@ def main() -> None:
     print(
         f"\ndrop of radius 10 r on a board, {span}, cohesion {args.cohesion}, curvature "
         f"{args.curvature}, sigma {args.sigma}, adhesion {args.adhesion:g}, friction "
-        f"{args.friction:g}, viscosity {args.viscosity or 'default'}, fall {args.height:g} R, "
+        f"{args.friction}, viscosity {args.viscosity or 'default'}, fall {args.height:g} R, "
         f"capillary {args.capillary or 'default'}, relaxed {args.relax:g} units first, "
         f"{args.threads} thread(s)\n"
     )

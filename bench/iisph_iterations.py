@@ -19,7 +19,7 @@ capilla's side, without touching baker/:
 (the second needs LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0, which the
 `splish` command sets by re-executing itself). Prints one JSON line per step and a summary.
 
-Finding (2026-12-20, /work/team/notes/gap.md): SPlisHSPlasH's fewer iterations over the first
+Finding (2026-12-20): SPlisHSPlasH's fewer iterations over the first
 0.1 s are its start-up transient: its unscaled Akinci walls push the fluid off at steps 1-2 (38
 and 18 iterations at 40K), leaving it expanded and mostly pressure-free, so steps 3-33 stop at
 minIterations (2). Once settled (steps 61-100) it takes 7.3 a step against capilla's 8.0.

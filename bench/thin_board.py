@@ -52,6 +52,8 @@ def board_scene(
     half = 6 * R
     fluid = {
         "particle_radius": r,
+        # Measured with these, the defaults until 2026-12-20 (now 5 / 5; bench/RESULTS.md).
+        "surface_tension": {"cohesion": 1.0, "curvature": 1.0},
         "source": [
             {
                 "shape": "sphere",
