@@ -19,13 +19,42 @@ of capilla's for the same state. So SPlisHSPlasH gets maxError = (1 - omega) x 0
 for capilla's 0.1 %; --nominal gives both the same number (0.1) instead.
 
 Each engine runs in its own process, alternating, on the same number of threads
-(NUMBA_NUM_THREADS / OMP_NUM_THREADS, both with passive OpenMP waiting), from t = 0 to
---sim-time; set-up and compilation are not timed, nor the first step (SPlisHSPlasH samples its
-boundary inside it). The SPlisHSPlasH venv (/work/venvs/splish) is made on first use.
+(NUMBA_NUM_THREADS / OMP_NUM_THREADS, both with passive OpenMP waiting), from t = 0 to the end of
+the last window; set-up and compilation are not timed. The SPlisHSPlasH venv (/work/venvs/splish)
+is made on first use.
+
+Timing windows (--windows A:B,C:D, simulated seconds). Each process reads its wall and CPU
+clocks after every step (SPlisHSPlasH's time-step callback, capilla's loop around
+Simulation.step); a window times the steps that start in [A, B), from the end of the step before
+the first to the end of the last, so the steps between windows run but are not timed. A window
+from 0 starts with step 2, as SPlisHSPlasH samples its boundary inside its first step. Per window
+and engine: steps, mean pressure iterations, dt range, fluid particle-steps per wall second,
+simulated seconds per wall second (dt can differ: SPlisHSPlasH's CFL step falls below 5 ms from
+about t = 0.47 s at 40K and earlier at 152K), CPU time a step and a simulated second, and the
+state the solver works on (rho_max / rho0 and the mean share of fluid above rho0, both of the
+density at the start of each step: read after the clocks, not timed).
+
+Why two windows (2026-12-20, bench/iisph_iterations.py): SPlisHSPlasH's
+unscaled Akinci wall volumes (V_b = 1 / sum W: 95.5 m^3 over 121,148 particles against capilla's
+67.1 m^3 over 86,402) make its wall layers read up to 1.13-1.21 rho0 in steps 1-4, and steps 1-2
+(38 and 18 iterations at 40K; 48 and 44 at 152K) push the fluid off the walls. The block is left
+expanded and mostly without pressure, so SPlisHSPlasH sits at its 2-iteration minimum for steps
+3-33: the first 0.1 s is its cheapest stretch (40K, one thread: 0.22-0.31 s of CPU a step at 2
+iterations, against 0.51 s at 7.3 in steps 61-100; capilla 0.114 and 0.145 s). Mean iterations
+capilla / SPlisHSPlasH, 40K: steps 2-20 4.63 / 2.84, 21-60 6.22 / 4.00, 61-100 8.00 / 7.30. At
+152K SPlisHSPlasH's first window is its step 2 (44 iterations) and eight steps at 2. Capilla's
+solver with SPlisHSPlasH's boundary volumes and a_ii gives SPlisHSPlasH's counts (38, 19, 2, ...),
+so the gap is the boundary's start, not the solver. The default therefore reports both the start
+window (0-0.1 s, the figure compared before) and a settled one (0.3-0.5 s, steps 61-100 at 40K).
+At 152K the deep column is still loading at 0.3-0.4 s in SPlisHSPlasH (79 % of its fluid above
+rho0 against capilla's 92 %): compare the state columns before reading that window's ratio.
 
     .venv/bin/python bench/vs_splishsplash.py [--sizes 40k,152k] [--threads 2] [--rounds 2]
-        [--sim-time 0.1]
-Prints one JSON line per run and a table with the ratio of fluid particle-steps per second.
+        [--windows 0:0.1,0.3:0.5] [--src DIR]
+    (the old single window: --sim-time 0.1, or --skip S --sim-time T for the window S:T)
+--src DIR imports capilla's baker from DIR (`git archive HEAD baker | tar -x -C DIR`), so that a
+working tree in the middle of an edit does not change what is measured. Prints one JSON line per
+run and a table per window with the ratios, capilla / SPlisHSPlasH.
 """
 
 from __future__ import annotations
@@ -63,16 +92,97 @@ def expected_count(block: tuple[float, float, float]) -> int:
     return n
 
 
+def parse_windows(text: str) -> list[tuple[float, float]]:
+    """'0:0.1,0.3:0.5' -> [(0.0, 0.1), (0.3, 0.5)], simulated seconds."""
+    out = []
+    for part in text.split(","):
+        a, b = (float(x) for x in part.split(":"))
+        if not 0 <= a < b:
+            raise SystemExit(f"window {part!r}: need 0 <= start < end")
+        out.append((a, b))
+    return out
+
+
+# s: step times that land on a window edge up to rounding (SPlisHSPlasH's clock is float32: a few
+# 1e-6 s off by t = 0.5 s), far below any dt here (>= 1 ms)
+EPS = 1e-5
+
+
+def summarise_windows(per_step: list[dict], windows: list[tuple[float, float]]) -> list[dict]:
+    """Per window, the steps that start in [a, b), timed from the end of the step before.
+
+    per_step[i]: after step i+1, its end time "t", the clocks "wall" and "cpu" (probe time left
+    out), fluid count "n", "iterations", "dt", "rho_max" and "above" (share of fluid above rho0)."""
+    out = []
+    for a, b in windows:
+        # Step i starts at per_step[i - 1]["t"]; the first step has no start clock.
+        idx = [i for i in range(1, len(per_step)) if a - EPS <= per_step[i - 1]["t"] < b - EPS]
+        w: dict = {"window": [a, b], "steps": len(idx)}
+        if idx:
+            start, end = per_step[idx[0] - 1], per_step[idx[-1]]
+            rows = [per_step[i] for i in idx]
+            wall, cpu, sim_s = (
+                end["wall"] - start["wall"],
+                end["cpu"] - start["cpu"],
+                end["t"] - start["t"],
+            )
+            w.update(
+                t_start=start["t"],
+                t_end=end["t"],
+                mean_iterations=sum(r["iterations"] for r in rows) / len(rows),
+                iterations=[r["iterations"] for r in rows],
+                dt_min=min(r["dt"] for r in rows),
+                dt_max=max(r["dt"] for r in rows),
+                wall_s=wall,
+                cpu_s=cpu,
+                sim_s=sim_s,
+                fluid_particle_steps_per_s=sum(r["n"] for r in rows) / wall,
+                sim_s_per_wall_s=sim_s / wall,
+                cpu_s_per_step=cpu / len(rows),
+                cpu_s_per_sim_s=cpu / sim_s,
+                rho_max=max(r["rho_max"] for r in rows),
+                above_rho0=sum(r["above"] for r in rows) / len(rows),
+            )
+        out.append(w)
+    return out
+
+
+class Clock:
+    """Wall and CPU clocks that leave out the time spent in probes (`pause`/`resume`)."""
+
+    def __init__(self) -> None:
+        self.off_wall = self.off_cpu = 0.0
+
+    def read(self) -> tuple[float, float, float, float]:
+        w, c = time.perf_counter(), time.process_time()
+        return w, c, w - self.off_wall, c - self.off_cpu
+
+    def skip_since(self, w: float, c: float) -> None:
+        self.off_wall += time.perf_counter() - w
+        self.off_cpu += time.process_time() - c
+
+
 # -- workers (each runs in its own process) ---------------------------------------------------
 
 
-def run_capilla(size: str, sim_time: float) -> dict:
+def run_capilla(size: str, windows: list[tuple[float, float]], src: str | None) -> dict:
+    if src:
+        sys.path.insert(0, str(Path(src).resolve()))
     import numba
     import numpy as np
 
+    import baker
     from baker import scene_io
     from baker.solver import Simulation
 
+    class Probed(Simulation):
+        """Keeps the density each step's pressure solve starts from (no extra work)."""
+
+        def _solve_pressure(self, rho, *args):
+            self.last_rho = rho
+            return super()._solve_pressure(rho, *args)
+
+    end_time = max(b for _, b in windows)
     block = BLOCKS[size]
     overrides = [
         f"fluid.particle_radius={R}",
@@ -89,36 +199,44 @@ def run_capilla(size: str, sim_time: float) -> dict:
     ]
     scene, _ = scene_io.load(DAM_BREAK, overrides)
     t0 = time.perf_counter()
-    sim = Simulation(scene, DAM_BREAK.parent)
+    sim = Probed(scene, DAM_BREAK.parent)
     setup_s = time.perf_counter() - t0
-    sim.step(sim_time)  # compile (or load the cache) outside the timing
-    sim = Simulation(scene, DAM_BREAK.parent)
+    sim.step(end_time)  # compile (or load the cache) outside the timing
+    sim = Probed(scene, DAM_BREAK.parent)
     n = len(sim.state.x)
-    # After each step: wall clock, simulated time, fluid particles, iterations, CPU.
+    rho0 = sim.rho0
+    clock = Clock()
     per_step = []
-    while sim.state.t < sim_time - 1e-12:
-        k = len(sim.state.x)
-        st = sim.step(sim_time)
-        per_step.append((time.perf_counter(), sim.state.t, k, st.iterations, time.process_time()))
+    while sim.state.t < end_time - 1e-12:
+        st = sim.step(end_time)
+        w, c, wall, cpu = clock.read()
+        r = sim.last_rho / rho0
+        per_step.append(
+            {
+                "wall": wall,
+                "cpu": cpu,
+                "t": st.t,
+                "dt": st.dt,
+                "n": st.n,
+                "iterations": st.iterations,
+                "rho_max": float(r.max()),
+                "above": float((r > 1).mean()),
+            }
+        )
+        clock.skip_since(w, c)
     assert np.isfinite(sim.state.x).all()
-    # As for SPlisHSPlasH (whose first step cannot be told apart from its set-up): steps 2 to N.
-    steps, timed = len(per_step), per_step[1:]
-    wall = per_step[-1][0] - per_step[0][0]
-    timed_sim_s = per_step[-1][1] - per_step[0][1]
+    steps = len(per_step)
     return {
         "engine": "capilla",
+        "baker": str(Path(baker.__file__).parent),
         "fluid": n,
         "boundary": sim.boundary.count,
         "steps": steps,
-        "mean_iterations": sum(s[3] for s in per_step) / steps,
-        "mean_iterations_timed": sum(s[3] for s in timed) / len(timed),
+        "mean_iterations": sum(s["iterations"] for s in per_step) / steps,
         "mean_dt": sim.state.t / steps,
         "sim_time_s": sim.state.t,
-        "wall_s": wall,
-        "cpu_s": per_step[-1][4] - per_step[0][4],
-        "timed_sim_s": timed_sim_s,
         "setup_s": setup_s,
-        "fluid_particle_steps_per_s": sum(s[2] for s in timed) / wall,
+        "windows": summarise_windows(per_step, windows),
         "threads": numba.get_num_threads(),
         "threading_layer": numba.threading_layer(),
     }
@@ -181,12 +299,15 @@ def splish_scene(size: str, folder: Path, sim_time: float, nominal: bool) -> Pat
     return path
 
 
-def run_splish(size: str, sim_time: float, nominal: bool) -> dict:
+def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> dict:
+    import numpy as np
     import pysplishsplash as sph
 
+    end_time = max(b for _, b in windows)
     with tempfile.TemporaryDirectory(prefix="splish_") as tmp:
         folder = Path(tmp)
-        scene = splish_scene(size, folder, sim_time, nominal)
+        # stopAt a hair early: its float32 clock lands just short of the end and would step again.
+        scene = splish_scene(size, folder, end_time - EPS, nominal)
         base = sph.Exec.SimulatorBase()
         base.init(
             sceneFile=str(scene.resolve()),
@@ -194,20 +315,41 @@ def run_splish(size: str, sim_time: float, nominal: bool) -> dict:
             initialPause=False,
             useCache=False,
             outputDir=str(folder / "out"),
-            stopAt=sim_time,
+            stopAt=end_time - EPS,
         )
         base.initSimulation()
         sim = sph.Simulation.getCurrent()
         fluid = sim.getFluidModel(0)
         step = sim.getTimeStep()
-        # After each step: wall clock, simulated time, fluid particles, iterations, CPU.
+        rho0 = fluid.getDensity0()
+        clock = Clock()
         per_step = []
 
+        def densities(k: int):
+            # The density field as an array where the wheel hands out its buffer, else one by one.
+            try:
+                return np.array(fluid.getFieldBuffer("density"), copy=False)[:k]
+            except Exception:
+                return np.array([fluid.getDensity(i) for i in range(k)])
+
         def after_step():
-            its = step.getValueInt(sph.TimeStepIISPH.SOLVER_ITERATIONS)
-            t = sph.TimeManager.getCurrent().getTime()
+            w, c, wall, cpu = clock.read()
+            tm = sph.TimeManager.getCurrent()
             k = fluid.numActiveParticles()
-            per_step.append((time.perf_counter(), t, k, its, time.process_time()))
+            r = densities(k) / rho0  # computed at the start of the step, as capilla's
+            per_step.append(
+                {
+                    "wall": wall,
+                    "cpu": cpu,
+                    "t": tm.getTime(),
+                    "dt": tm.getTimeStepSize(),
+                    "n": k,
+                    "iterations": step.getValueInt(sph.TimeStepIISPH.SOLVER_ITERATIONS),
+                    "rho_max": float(r.max()),
+                    "above": float((r > 1).mean()),
+                }
+            )
+            clock.skip_since(w, c)
 
         base.setTimeStepCB(after_step)
         n = fluid.numActiveParticles()
@@ -221,8 +363,13 @@ def run_splish(size: str, sim_time: float, nominal: bool) -> dict:
             "support_radius": sim.getSupportRadius(),
             "surface_tension_method": fluid.getValueInt(sph.FluidModel.SURFACE_TENSION_METHOD),
             "viscosity_method": fluid.getValueInt(sph.FluidModel.VISCOSITY_METHOD),
+            "density_buffer": True,
         }
-        # runSimulation samples the boundary before its first step: the timing starts after it.
+        try:
+            np.array(fluid.getFieldBuffer("density"), copy=False)
+        except Exception:
+            checks["density_buffer"] = False
+        # runSimulation samples the boundary before its first step: windows from 0 start at step 2.
         base.runSimulation()  # steps until stopAt, calling after_step after each
         boundary = sum(
             sim.getBoundaryModel(i).numberOfParticles() for i in range(sim.numberOfBoundaryModels())
@@ -235,22 +382,15 @@ def run_splish(size: str, sim_time: float, nominal: bool) -> dict:
         if not finite:
             raise SystemExit("SPlisHSPlasH blew up")
         steps = len(per_step)
-        timed = per_step[1:]
-        wall = per_step[-1][0] - per_step[0][0]
-        timed_sim_s = per_step[-1][1] - per_step[0][1]
         return {
             "engine": "splishsplash",
             "fluid": n,
             "boundary": boundary,
             "steps": steps,
-            "mean_iterations": sum(s[3] for s in per_step) / steps,
-            "mean_iterations_timed": sum(s[3] for s in timed) / len(timed),
+            "mean_iterations": sum(s["iterations"] for s in per_step) / steps,
             "mean_dt": t_end / steps,
             "sim_time_s": t_end,
-            "wall_s": wall,
-            "cpu_s": per_step[-1][4] - per_step[0][4],
-            "timed_sim_s": timed_sim_s,
-            "fluid_particle_steps_per_s": sum(s[2] for s in timed) / wall,
+            "windows": summarise_windows(per_step, windows),
             "threads": int(os.environ.get("OMP_NUM_THREADS", "0")),
             "checks": checks,
         }
@@ -279,9 +419,7 @@ def ensure_splish_venv() -> Path:
     return python
 
 
-def worker(
-    engine: str, size: str, sim_time: float, threads: int, python: str, nominal: bool
-) -> dict:
+def worker(engine: str, size: str, windows: str, threads: int, python: str, args) -> dict:
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMP_NUM_THREADS=str(threads))
     # Both engines run on OpenMP; capilla's threads wait passively (baker/__init__.py), so
     # SPlisHSPlasH's do too: spinning threads are many times slower on a shared machine.
@@ -289,7 +427,9 @@ def worker(
     if engine == "splishsplash":
         env["LD_PRELOAD"] = GL_DISPATCH
     cmd = [python, str(Path(__file__).resolve()), "--worker", engine, "--sizes", size]
-    cmd += ["--sim-time", repr(sim_time)] + (["--nominal"] if nominal else [])
+    cmd += ["--windows", windows] + (["--nominal"] if args.nominal else [])
+    if args.src and engine == "capilla":
+        cmd += ["--src", args.src]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
     if out.returncode != 0:
         raise SystemExit(f"{engine} {size} failed:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}")
@@ -300,22 +440,48 @@ def load_average() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
 
+DEFAULT_WINDOWS = "0:0.1,0.3:0.5"
+
+
+def window_text(args) -> str:
+    if args.windows:
+        return args.windows
+    if args.sim_time is not None:  # the old single window (steps 2 to N of [skip, sim_time])
+        return f"{args.skip!r}:{args.sim_time!r}"
+    if args.skip:
+        raise SystemExit("--skip needs --sim-time (or give --windows)")
+    return DEFAULT_WINDOWS
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="40k,152k")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2, help="alternating capilla/SPlisHSPlasH pairs")
-    ap.add_argument("--sim-time", type=float, default=0.1, help="simulated seconds per run")
+    ap.add_argument(
+        "--windows",
+        help=f"timed windows of simulated time, a:b,c:d (default {DEFAULT_WINDOWS}); "
+        "steps between them run untimed",
+    )
+    ap.add_argument(
+        "--sim-time", type=float, help="one window, --skip to SIM_TIME (the old behaviour)"
+    )
+    ap.add_argument(
+        "--skip", type=float, default=0.0, help="simulated seconds run first, not timed"
+    )
+    ap.add_argument("--src", help="import capilla's baker from this folder")
     ap.add_argument(
         "--nominal", action="store_true", help="SPlisHSPlasH's maxError = 0.1 as well (see above)"
     )
     ap.add_argument("--worker", choices=["capilla", "splishsplash"], help=argparse.SUPPRESS)
     args = ap.parse_args()
+    text = window_text(args)
+    windows = parse_windows(text)
     if args.worker:
         if args.worker == "capilla":
-            out = run_capilla(args.sizes, args.sim_time)
+            out = run_capilla(args.sizes, windows, args.src)
         else:
-            out = run_splish(args.sizes, args.sim_time, args.nominal)
+            out = run_splish(args.sizes, windows, args.nominal)
         print(json.dumps(out), flush=True)
         return
     splish = str(ensure_splish_venv())
@@ -327,6 +493,8 @@ def main() -> None:
                 "cpu": cpu_model(),
                 "threads": args.threads,
                 "omp_wait_policy": wait,
+                "windows": windows,
+                "src": args.src,
                 "load": load_average(),
             }
         )
@@ -336,7 +504,7 @@ def main() -> None:
         for k in range(args.rounds):
             order = ["capilla", "splishsplash"] if k % 2 == 0 else ["splishsplash", "capilla"]
             for engine in order:
-                r = worker(engine, size, args.sim_time, args.threads, python[engine], args.nominal)
+                r = worker(engine, size, text, args.threads, python[engine], args)
                 r.update(size=size, round=k, load_after=load_average())
                 if r["fluid"] != expected_count(BLOCKS[size]):
                     raise SystemExit(
@@ -346,30 +514,41 @@ def main() -> None:
                 print(json.dumps(r), flush=True)
                 rows.append(r)
     print(
-        f"\n{'size':5} {'engine':13} {'fluid':>7} {'bnd':>7} {'steps':>5} {'iters':>6} "
-        f"{'mean dt':>8} {'wall s':>7} {'p-steps/s':>10} load"
+        f"\n{'size':5} {'engine':13} {'rnd':>3} {'window':>9} {'steps':>5} {'iters':>6} "
+        f"{'dt min':>8} {'wall s':>7} {'CPU ms/st':>9} {'p-steps/s':>10} {'sim/wall':>8} "
+        f"{'rho_max':>7} {'>rho0':>6} load"
     )
     for r in rows:
-        print(
-            f"{r['size']:5} {r['engine']:13} {r['fluid']:7d} {r['boundary']:7d} {r['steps']:5d} "
-            f"{r['mean_iterations']:6.2f} {r['mean_dt']:8.2e} {r['wall_s']:7.2f} "
-            f"{r['fluid_particle_steps_per_s']:10.3g} {r['load_after'][0]}"
-        )
+        for w in r["windows"]:
+            label = f"{w['window'][0]:g}-{w['window'][1]:g}"
+            if not w["steps"]:
+                print(f"{r['size']:5} {r['engine']:13} {r['round']:3d} {label:>9} no steps")
+                continue
+            print(
+                f"{r['size']:5} {r['engine']:13} {r['round']:3d} {label:>9} {w['steps']:5d} "
+                f"{w['mean_iterations']:6.2f} {w['dt_min']:8.2e} {w['wall_s']:7.2f} "
+                f"{1000 * w['cpu_s_per_step']:9.1f} {w['fluid_particle_steps_per_s']:10.3g} "
+                f"{w['sim_s_per_wall_s']:8.4f} {w['rho_max']:7.3f} {w['above_rho0']:6.2f} "
+                f"{r['load_after'][0]}"
+            )
+    print("\nratios, capilla / SPlisHSPlasH (CPU: SPlisHSPlasH's over capilla's)")
     for size in args.sizes.split(","):
         for k in range(args.rounds):
             pair = {r["engine"]: r for r in rows if r["size"] == size and r["round"] == k}
-            ratio = (
-                pair["capilla"]["fluid_particle_steps_per_s"]
-                / pair["splishsplash"]["fluid_particle_steps_per_s"]
-            )
-            c, p = pair["capilla"], pair["splishsplash"]
-            sim_rate = (c["timed_sim_s"] / c["wall_s"]) / (p["timed_sim_s"] / p["wall_s"])
-            cpu = (p["cpu_s"] / (p["steps"] - 1)) / (c["cpu_s"] / (c["steps"] - 1))
-            print(
-                f"{size} round {k}: capilla / SPlisHSPlasH fluid particle-steps/s = {ratio:.2f}; "
-                f"simulated time per wall second = {sim_rate:.2f}; "
-                f"CPU time a step, SPlisHSPlasH / capilla = {cpu:.2f}"
-            )
+            both = zip(pair["capilla"]["windows"], pair["splishsplash"]["windows"], strict=True)
+            for cw, pw in both:
+                label = f"{cw['window'][0]:g}-{cw['window'][1]:g} s"
+                if not (cw["steps"] and pw["steps"]):
+                    print(f"{size} round {k} {label}: a window without steps")
+                    continue
+                print(
+                    f"{size} round {k} {label}: fluid particle-steps/s "
+                    f"{cw['fluid_particle_steps_per_s'] / pw['fluid_particle_steps_per_s']:.2f}; "
+                    f"simulated s/wall s {cw['sim_s_per_wall_s'] / pw['sim_s_per_wall_s']:.2f}; "
+                    f"CPU a step {pw['cpu_s_per_step'] / cw['cpu_s_per_step']:.2f}; "
+                    f"CPU a simulated s {pw['cpu_s_per_sim_s'] / cw['cpu_s_per_sim_s']:.2f}; "
+                    f"iterations {cw['mean_iterations']:.2f} / {pw['mean_iterations']:.2f}"
+                )
 
 
 if __name__ == "__main__":
