@@ -54,7 +54,12 @@ rho0 against capilla's 92 %): compare the state columns before reading that wind
     (the old single window: --sim-time 0.1, or --skip S --sim-time T for the window S:T)
 --src DIR imports capilla's baker from DIR (`git archive HEAD baker | tar -x -C DIR`), so that a
 working tree in the middle of an edit does not change what is measured. Prints one JSON line per
-run and a table per window with the ratios, capilla / SPlisHSPlasH.
+run and a table per window with the ratios, capilla / SPlisHSPlasH. Each run also records the
+machine's steal share (/proc/stat: CPU time the hypervisor gave to other guests, 0-33 % on this
+VM on 2026-12-20 within minutes): wall rates fall with it and CPU time a step does not, so
+compare wall ratios of runs at similar steal and CPU ratios always. SPlisHSPlasH 2.19 blew up
+once in five runs of the 152K block before 0.5 s (fluid kilometres outside the box); its run then
+stops there, says so, and its windows time only the steps before.
 """
 
 from __future__ import annotations
@@ -163,6 +168,10 @@ class Clock:
 
 
 # -- workers (each runs in its own process) ---------------------------------------------------
+
+
+class BlewUp(Exception):
+    """SPlisHSPlasH's fluid left the box by kilometres: stop its run there."""
 
 
 def run_capilla(size: str, windows: list[tuple[float, float]], src: str | None) -> dict:
@@ -347,9 +356,18 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
                     "iterations": step.getValueInt(sph.TimeStepIISPH.SOLVER_ITERATIONS),
                     "rho_max": float(r.max()),
                     "above": float((r > 1).mean()),
+                    "extent_m": extent(k),
                 }
             )
             clock.skip_since(w, c)
+            if not per_step[-1]["extent_m"] < 100:
+                raise BlewUp  # runSimulation hands it back: no point stepping on
+
+        def extent(k: int) -> float:
+            # Largest coordinate of a sample of the fluid: the box is 12 m, so > 100 m is a blow-up.
+            return max(
+                max(abs(c) for c in fluid.getPosition(i)) for i in range(0, k, max(1, k // 1000))
+            )
 
         base.setTimeStepCB(after_step)
         n = fluid.numActiveParticles()
@@ -370,17 +388,20 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
         except Exception:
             checks["density_buffer"] = False
         # runSimulation samples the boundary before its first step: windows from 0 start at step 2.
-        base.runSimulation()  # steps until stopAt, calling after_step after each
+        try:
+            base.runSimulation()  # steps until stopAt, calling after_step after each
+        except BlewUp:
+            pass
         boundary = sum(
             sim.getBoundaryModel(i).numberOfParticles() for i in range(sim.numberOfBoundaryModels())
         )
         t_end = sph.TimeManager.getCurrent().getTime()
-        finite = all(
-            all(abs(c) < 1e6 for c in fluid.getPosition(i)) for i in range(0, n, max(1, n // 1000))
-        )
         base.cleanup()
-        if not finite:
-            raise SystemExit("SPlisHSPlasH blew up")
+        # SPlisHSPlasH can blow up (152K on 0.5 s, 2026-12-20): say when, keep the steps before.
+        blown = [p["t"] for p in per_step if not p["extent_m"] < 100]
+        if blown:
+            # A window that reaches past the blow-up times only its steps before it.
+            per_step = per_step[: next(i for i, p in enumerate(per_step) if p["t"] == blown[0])]
         steps = len(per_step)
         return {
             "engine": "splishsplash",
@@ -393,6 +414,7 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
             "windows": summarise_windows(per_step, windows),
             "threads": int(os.environ.get("OMP_NUM_THREADS", "0")),
             "checks": checks,
+            "blew_up_at_s": blown[0] if blown else None,
         }
 
 
@@ -434,6 +456,15 @@ def worker(engine: str, size: str, windows: str, threads: int, python: str, args
     if out.returncode != 0:
         raise SystemExit(f"{engine} {size} failed:\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def cpu_jiffies() -> tuple[int, int]:
+    """(steal, total) clock ticks of the machine so far, from /proc/stat (Linux; else zeros)."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
+    except (OSError, ValueError):
+        return 0, 0
+    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
 
 
 def load_average() -> list[float]:
@@ -504,19 +535,30 @@ def main() -> None:
         for k in range(args.rounds):
             order = ["capilla", "splishsplash"] if k % 2 == 0 else ["splishsplash", "capilla"]
             for engine in order:
+                steal0, total0 = cpu_jiffies()
                 r = worker(engine, size, text, args.threads, python[engine], args)
-                r.update(size=size, round=k, load_after=load_average())
+                steal1, total1 = cpu_jiffies()
+                # The hypervisor's share of this VM's CPU time during the run (a shared host
+                # slows wall clocks, not CPU clocks): read the wall ratios with it.
+                steal = (steal1 - steal0) / max(1, total1 - total0)
+                r.update(size=size, round=k, load_after=load_average(), steal=round(steal, 3))
                 if r["fluid"] != expected_count(BLOCKS[size]):
                     raise SystemExit(
                         f"{engine} {size}: {r['fluid']} fluid particles, expected "
                         f"{expected_count(BLOCKS[size])}"
                     )
                 print(json.dumps(r), flush=True)
+                if r.get("blew_up_at_s") is not None:
+                    print(
+                        f"{engine} {size} round {k} blew up at t = {r['blew_up_at_s']:.4f} s: its "
+                        "windows time only the steps before",
+                        flush=True,
+                    )
                 rows.append(r)
     print(
         f"\n{'size':5} {'engine':13} {'rnd':>3} {'window':>9} {'steps':>5} {'iters':>6} "
         f"{'dt min':>8} {'wall s':>7} {'CPU ms/st':>9} {'p-steps/s':>10} {'sim/wall':>8} "
-        f"{'rho_max':>7} {'>rho0':>6} load"
+        f"{'rho_max':>7} {'>rho0':>6} load steal"
     )
     for r in rows:
         for w in r["windows"]:
@@ -529,7 +571,7 @@ def main() -> None:
                 f"{w['mean_iterations']:6.2f} {w['dt_min']:8.2e} {w['wall_s']:7.2f} "
                 f"{1000 * w['cpu_s_per_step']:9.1f} {w['fluid_particle_steps_per_s']:10.3g} "
                 f"{w['sim_s_per_wall_s']:8.4f} {w['rho_max']:7.3f} {w['above_rho0']:6.2f} "
-                f"{r['load_after'][0]}"
+                f"{r['load_after'][0]} {100 * r['steal']:.0f}%"
             )
     print("\nratios, capilla / SPlisHSPlasH (CPU: SPlisHSPlasH's over capilla's)")
     for size in args.sizes.split(","):
