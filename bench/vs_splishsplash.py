@@ -58,8 +58,8 @@ run and a table per window with the ratios, capilla / SPlisHSPlasH. Each run als
 machine's steal share (/proc/stat: CPU time the hypervisor gave to other guests, 0-33 % on this
 VM on 2026-12-20 within minutes): wall rates fall with it and CPU time a step does not, so
 compare wall ratios of runs at similar steal and CPU ratios always. SPlisHSPlasH 2.19 blew up
-once in five runs of the 152K block before 0.5 s (fluid kilometres outside the box); its run then
-stops there, says so, and its windows time only the steps before.
+in 2 of 13 runs (the 152K block before 0.5 s, the 40K block at 0.05 s: fluid hundreds of metres
+outside the box); its run then stops there, says so, and its windows time only the steps before.
 """
 
 from __future__ import annotations
