@@ -160,16 +160,7 @@ def splish(args) -> list[dict]:
         if args.tol_percent is not None:
             data["Configuration"]["IISPH"]["maxError"] = args.tol_percent
         scene.write_text(json.dumps(data))
-        base = sph.Exec.SimulatorBase()
-        base.init(
-            sceneFile=str(scene.resolve()),
-            useGui=False,
-            initialPause=False,
-            useCache=False,
-            outputDir=str(folder / "out"),
-            stopAt=sim_time,
-        )
-        base.initSimulation()
+        base = vs.start_splish(sph, scene, folder, sim_time)
         sim = sph.Simulation.getCurrent()
         fluid = sim.getFluidModel(0)
         step = sim.getTimeStep()

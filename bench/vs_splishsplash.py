@@ -308,6 +308,21 @@ def splish_scene(size: str, folder: Path, sim_time: float, nominal: bool) -> Pat
     return path
 
 
+def start_splish(sph, scene: Path, folder: Path, stop_at: float):
+    """SPlisHSPlasH's simulator on `scene`, headless, initialised and ready to run to stop_at."""
+    base = sph.Exec.SimulatorBase()
+    base.init(
+        sceneFile=str(scene.resolve()),
+        useGui=False,
+        initialPause=False,
+        useCache=False,
+        outputDir=str(folder / "out"),
+        stopAt=stop_at,
+    )
+    base.initSimulation()
+    return base
+
+
 def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> dict:
     import numpy as np
     import pysplishsplash as sph
@@ -317,16 +332,7 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
         folder = Path(tmp)
         # stopAt a hair early: its float32 clock lands just short of the end and would step again.
         scene = splish_scene(size, folder, end_time - EPS, nominal)
-        base = sph.Exec.SimulatorBase()
-        base.init(
-            sceneFile=str(scene.resolve()),
-            useGui=False,
-            initialPause=False,
-            useCache=False,
-            outputDir=str(folder / "out"),
-            stopAt=end_time - EPS,
-        )
-        base.initSimulation()
+        base = start_splish(sph, scene, folder, end_time - EPS)
         sim = sph.Simulation.getCurrent()
         fluid = sim.getFluidModel(0)
         step = sim.getTimeStep()

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import sys
 
-import numba
 import numpy as np
 import pytest
 from conftest import ROOT
@@ -31,16 +30,6 @@ sys.path.insert(0, str(ROOT / "bench"))
 from drop_scale import drop_scene, settle  # noqa: E402
 
 G = 9.81
-
-
-@pytest.fixture
-def one_thread():
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(before)
 
 
 @pytest.mark.slow

@@ -18,23 +18,11 @@ from __future__ import annotations
 
 import sys
 
-import numba
 import pytest
 from conftest import ROOT
 
 sys.path.insert(0, str(ROOT / "bench"))
 from thin_board import fire  # noqa: E402
-
-
-@pytest.fixture
-def one_thread():
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(before)
-
 
 # (board, speed m/s, closest approach measured with the net off, in spacings)
 PRESSURE_ALONE = [
