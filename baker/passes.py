@@ -405,11 +405,44 @@ def integrate(x, v_adv, a_p, dt):
     return x_new, v_new
 
 
+@njit(cache=True, inline="always")
+def _nearest_boundary(p, lo, hi, fb_nbr, xb):
+    """The boundary particle among fb_nbr[lo:hi] nearest to point p (-1 if there is none)."""
+    best = -1
+    best_d2 = 1e300
+    for k in range(lo, hi):
+        b = fb_nbr[k]
+        dx = p[0] - xb[b, 0]
+        dy = p[1] - xb[b, 1]
+        dz = p[2] - xb[b, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 < best_d2:
+            best_d2 = d2
+            best = b
+    return best
+
+
+@njit(cache=True, inline="always")
+def _height(p, xb, normal, b):
+    """How far p lies in front of boundary particle b, along b's normal."""
+    return (
+        (p[0] - xb[b, 0]) * normal[b, 0]
+        + (p[1] - xb[b, 1]) * normal[b, 1]
+        + (p[2] - xb[b, 2]) * normal[b, 2]
+    )
+
+
 @njit(cache=True, parallel=True)
-def keep_out_of_solids(x, v, bnd, min_gap, nb):
+def keep_out_of_solids(x, x_start, v, bnd, min_gap, nb):
     """Collision safety net: a particle nearer than min_gap to the surface (along the normal of its
     nearest boundary particle) is moved back to min_gap and loses its velocity into the wall
     (relative to the wall's: a moving wall carries it along its normal).
+
+    The surface is the one the particle came from: its nearest boundary particle, unless it
+    started the step behind that particle's plane (x_start, where the step's lists were built),
+    in which case the one nearest to where it started. A particle that jumped past the
+    mid-plane of a board one spacing thick in one step is nearest to the far face, whose normal
+    points away from it; projecting along that normal would push it out through the far face.
 
     Pressure alone lets a fast particle slip through a one-layer wall in a few steps; this keeps
     every particle on the fluid side. It touches only particles already penetrating."""
@@ -419,27 +452,16 @@ def keep_out_of_solids(x, v, bnd, min_gap, nb):
     x_new = x.copy()
     v_new = v.copy()
     for i in prange(n):
-        best = -1
-        best_d2 = 1e300
-        for k in range(fb_start[i], fb_start[i + 1]):
-            b = fb_nbr[k]
-            dx = x[i, 0] - xb[b, 0]
-            dy = x[i, 1] - xb[b, 1]
-            dz = x[i, 2] - xb[b, 2]
-            d2 = dx * dx + dy * dy + dz * dz
-            if d2 < best_d2:
-                best_d2 = d2
-                best = b
+        lo, hi = fb_start[i], fb_start[i + 1]
+        best = _nearest_boundary(x[i], lo, hi, fb_nbr, xb)
         if best < 0:
             continue
+        if _height(x_start[i], xb, normal, best) < 0.0:
+            best = _nearest_boundary(x_start[i], lo, hi, fb_nbr, xb)
         nx, ny, nz = normal[best, 0], normal[best, 1], normal[best, 2]
         if nx == 0.0 and ny == 0.0 and nz == 0.0:
             continue
-        s = (
-            (x[i, 0] - xb[best, 0]) * nx
-            + (x[i, 1] - xb[best, 1]) * ny
-            + (x[i, 2] - xb[best, 2]) * nz
-        )
+        s = _height(x[i], xb, normal, best)
         if s < min_gap:
             push = min_gap - s
             x_new[i, 0] += push * nx

@@ -221,7 +221,9 @@ class Simulation:
         kept_out = 0
         if self.boundary.count:
             free = st.x
-            st.x, st.v = passes.keep_out_of_solids(st.x, st.v, walls, COLLISION_GAP * s.spacing, nb)
+            st.x, st.v = passes.keep_out_of_solids(
+                st.x, x_start, st.v, walls, COLLISION_GAP * s.spacing, nb
+            )
             # The pressure solve should keep fluid out; this counts what the net had to catch.
             kept_out = int((st.x != free).any(axis=1).sum())
         st.p, st.a_p = p, a_p

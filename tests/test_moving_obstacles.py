@@ -101,7 +101,7 @@ def test_advected_density_sees_the_boundary_velocity(setup):
 def test_safety_net_keeps_the_wall_normal_velocity(setup):
     """A particle pushed out of a moving wall leaves with at least the wall's normal speed."""
     s, w = setup, setup["walls"]
-    x_new, v_new = passes.keep_out_of_solids(s["x"], s["v"], w, 0.5 * H, s["nb"])
+    x_new, v_new = passes.keep_out_of_solids(s["x"], s["x"], s["v"], w, 0.5 * H, s["nb"])
     d, r, near = ref.pairs(s["x"], s["xb"], H)
     r = np.where(near, r, np.inf)
     best = np.argmin(r, axis=1)
@@ -114,6 +114,29 @@ def test_safety_net_keeps_the_wall_normal_velocity(setup):
     rel = ((v_new - s["vb"][best]) * n).sum(1)
     assert np.all(rel[pushed] >= -1e-12)
     np.testing.assert_array_equal(x_new[~pushed], s["x"][~pushed])
+
+
+def test_safety_net_projects_onto_the_surface_a_particle_came_from(setup):
+    """Moved in a step from x_start (where the lists were built) to x, a particle is measured
+    against its nearest boundary particle at x, unless x_start lies behind that particle's plane:
+    then against the one nearest to x_start (plain NumPy over the same lists)."""
+    s, w = setup, setup["walls"]
+    x0 = s["x"]
+    x1 = x0 + np.random.default_rng(5).normal(0, 0.3 * H, x0.shape)
+    x_new, _ = passes.keep_out_of_solids(x1, x0, s["v"], w, 0.5 * H, s["nb"])
+    _, r0, near = ref.pairs(x0, s["xb"], H)
+    r1 = np.linalg.norm(x1[:, None, :] - s["xb"][None, :, :], axis=2)
+    best_end = np.argmin(np.where(near, r1, np.inf), axis=1)
+    best_start = np.argmin(np.where(near, r0, np.inf), axis=1)
+    has = near.any(axis=1)
+    behind = ((x0 - s["xb"][best_end]) * w.normal[best_end]).sum(1) < 0
+    best = np.where(behind, best_start, best_end)
+    assert (has & behind & (best_start != best_end)).sum() > 10  # the rule is exercised
+    n = w.normal[best]
+    gap = ((x1 - s["xb"][best]) * n).sum(1)
+    pushed = has & (gap < 0.5 * H)
+    want = np.where(pushed[:, None], x1 + (0.5 * H - gap)[:, None] * n, x1)
+    np.testing.assert_allclose(x_new, want, rtol=1e-12, atol=1e-15)
 
 
 SCENE_DIR = Path(".")

@@ -80,13 +80,10 @@ def test_at_cfl_1_the_net_holds_a_board_two_spacings_thick(one_thread):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known leak (bench/RESULTS.md, thin board): at cfl 1 particles jump past the mid-plane "
-    "of a 1-spacing board in one step, and the net, which projects along the normal of the "
-    "nearest boundary particle (now on the far face), puts them 0.5 spacing beyond the far face "
-    "(9 of 515). Fix: project relative to the side the particle started the step on",
-)
 def test_at_cfl_1_the_net_holds_a_board_one_spacing_thick(one_thread):
+    """At cfl 1 particles jump past the mid-plane of a one-spacing board in one step; their
+    nearest boundary particle is then on the far face. The net measures them against the face
+    they came from (passes.keep_out_of_solids), so none ends beyond the far face (it put 9 of 515
+    there when it used the nearest face alone)."""
     m = fire(0.001, 1.0, 5.0, cfl=1.0)
     assert m["crossed"] == 0, m
