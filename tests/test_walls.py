@@ -101,8 +101,11 @@ def test_adhesion_and_friction_see_calibrated_volumes_within_7_percent_of_the_fl
     flat = b.volume / factor
     edge, corner = (adhesion(p, b.volume) / adhesion(p, flat) for p in ((s, 0.3, s), (s, s, s)))
     # The documented effect (docs/method.md): an edge sticks more than a face and a corner more
-    # than an edge, by a few per cent (the calibration alone could allow 2x).
-    assert 1.0 < edge < corner < 1.07
+    # than an edge, by a few per cent (the calibration alone could allow 2x): measured +2.7 % and
+    # +5.2 %; a calibration that stopped moving volumes (1.0) or moved them as the median-edge
+    # lattice did (+16 %, +19 %) fails here.
+    assert 1.015 < edge < 1.04, edge
+    assert 1.035 < corner < 1.07 and corner > edge, (edge, corner)
     path = ROOT / "examples/drop_on_board/scene.toml"
     board, _ = scene_io.load(path)
     _, factor = _calibration_factors(board, path.parent)
