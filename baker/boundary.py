@@ -128,11 +128,9 @@ def sample_triangles(
     a = tri[rows, corner]
     b = tri[rows, (corner + 1) % 3]
     c = tri[rows, (corner + 2) % 3]
-    steps_b = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) / spacing - 1e-9)).astype(
-        np.int64
-    )
-    steps_c = np.maximum(1, np.ceil(np.linalg.norm(c - a, axis=1) / spacing - 1e-9)).astype(
-        np.int64
+    steps_b, steps_c = (
+        np.maximum(1, np.ceil(np.linalg.norm(e - a, axis=1) / spacing - 1e-9)).astype(np.int64)
+        for e in (b, c)
     )
     face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True) + 1e-300

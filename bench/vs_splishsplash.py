@@ -340,12 +340,16 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
         clock = Clock()
         per_step = []
 
+        try:  # the density field as an array where the wheel hands out its buffer
+            np.array(fluid.getFieldBuffer("density"), copy=False)
+            density_buffer = True
+        except Exception:
+            density_buffer = False
+
         def densities(k: int):
-            # The density field as an array where the wheel hands out its buffer, else one by one.
-            try:
+            if density_buffer:
                 return np.array(fluid.getFieldBuffer("density"), copy=False)[:k]
-            except Exception:
-                return np.array([fluid.getDensity(i) for i in range(k)])
+            return np.array([fluid.getDensity(i) for i in range(k)])
 
         def after_step():
             w, c, wall, cpu = clock.read()
@@ -387,12 +391,8 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
             "support_radius": sim.getSupportRadius(),
             "surface_tension_method": fluid.getValueInt(sph.FluidModel.SURFACE_TENSION_METHOD),
             "viscosity_method": fluid.getValueInt(sph.FluidModel.VISCOSITY_METHOD),
-            "density_buffer": True,
+            "density_buffer": density_buffer,
         }
-        try:
-            np.array(fluid.getFieldBuffer("density"), copy=False)
-        except Exception:
-            checks["density_buffer"] = False
         # runSimulation samples the boundary before its first step: windows from 0 start at step 2.
         try:
             base.runSimulation()  # steps until stopAt, calling after_step after each

@@ -10,6 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from baker.threads import ONE_THREAD_BELOW
 from plugin.cli import add_progress_flag
 from plugin.frames import parse_frames
 from plugin.progress import Progress
@@ -24,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--threads",
         type=int,
-        help="threads for every step (default: all cores, one while under 10,000 fluid particles)",
+        help="threads for every step (default: all cores, one while under "
+        f"{ONE_THREAD_BELOW:,} fluid particles)",
     )
     p.add_argument(
         "--set",
