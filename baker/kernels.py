@@ -1,7 +1,8 @@
 """SPH kernels as Numba device functions (support h; r is a distance in metres).
 
 - cubic spline W (Monaghan's B-spline normalised to support h) and its gradient,
-- Akinci et al. 2013 cohesion spline C(r), seed eq. (2),
+- Akinci et al. 2013 cohesion spline C(r), seed eq. (2), and capilla's density-slope cohesion
+  spline (h / 24) |dW/dr| (used with `fluid.surface_tension.sigma`; docs/method.md),
 - the seed's adhesion spline g(r), eq. (7).
 The seed is Liu, Ye, Ban, Wang: "Surface Tension Fluid Simulation with Adapting Time Steps".
 """
@@ -54,6 +55,23 @@ def cohesion_c(r: float, h: float) -> float:
     if r > 0.5 * h:
         return base * t
     return base * (2.0 * t - h**6 / 64.0)
+
+
+@njit(cache=True, inline="always")
+def cohesion_density_c(r: float, h: float) -> float:
+    """Cohesion along the density kernel's slope, (h / 24) |dW/dr| (equal to Akinci's C at h / 2,
+    attractive everywhere). Deviation from the seed: a pair force of this shape is what a uniform
+    negative pressure gives on SPH densities, so in the bulk the pressure solve absorbs it and the
+    drop stays a liquid; Akinci's spline makes a settled drop a soft solid (docs/method.md)."""
+    if r <= 0.0 or r > h:
+        return 0.0
+    q = r / h
+    sigma = 8.0 / (PI * h * h * h)
+    if q <= 0.5:
+        dwdq = sigma * (12.0 * q - 18.0 * q * q)
+    else:
+        dwdq = sigma * 6.0 * (1.0 - q) * (1.0 - q)
+    return dwdq / 24.0
 
 
 @njit(cache=True, inline="always")

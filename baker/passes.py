@@ -17,7 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from baker.kernels import adhesion_g, cohesion_c, cubic_w
+from baker.kernels import adhesion_g, cohesion_c, cohesion_density_c, cubic_w
 
 
 class BoundaryParticles(NamedTuple):
@@ -132,6 +132,16 @@ def cohesion_akinci2013(delta, k_ij, m_j, xij, r, h):
 
 
 @njit(cache=True, inline="always")
+def cohesion_density_slope(delta, k_ij, m_j, xij, r, h):
+    """Cohesion of cohesion_akinci2013's form on the density kernel's slope,
+    kernels.cohesion_density_c, instead of Akinci's spline (the `density` cohesion spline)."""
+    if delta == 0.0 or r <= 1e-12 * h:
+        return 0.0, 0.0, 0.0
+    c = -delta * k_ij * m_j * cohesion_density_c(r, h) / r
+    return c * xij[0], c * xij[1], c * xij[2]
+
+
+@njit(cache=True, inline="always")
 def curvature_akinci2013(chi, k_ij, n_i, n_j):
     """Seed eqs. (3) and (5), after Akinci et al. 2013: -chi K_ij (n_i - n_j), with the surface
     normals n of seed eq. (4) (surface_normals)."""
@@ -154,9 +164,10 @@ def adhesion_liu(gamma, psi_b, xib, r, h):
 
 @njit(cache=True, parallel=True)
 def nonpressure_acceleration(
-    x, v, rho, normals, bnd, m, rho0, h, nu, cohesion, curvature, gravity, nb
+    x, v, rho, normals, bnd, m, rho0, h, nu, cohesion, cohesion_density, curvature, gravity, nb
 ):
-    """Gravity + viscosity + cohesion + curvature over fluid neighbours, then friction + adhesion
+    """Gravity + viscosity + cohesion (Akinci's spline with coefficient `cohesion`, the density
+    slope's with `cohesion_density`) + curvature over fluid neighbours, then friction + adhesion
     over boundary neighbours (a term whose coefficient is 0 adds nothing)."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
@@ -182,6 +193,10 @@ def nonpressure_acceleration(
             az += fz
             k_ij = 2.0 * rho0 / (rho[i] + rho[j])
             fx, fy, fz = cohesion_akinci2013(cohesion, k_ij, m, xij, r, h)
+            ax += fx
+            ay += fy
+            az += fz
+            fx, fy, fz = cohesion_density_slope(cohesion_density, k_ij, m, xij, r, h)
             ax += fx
             ay += fy
             az += fz

@@ -62,6 +62,27 @@ def cohesion_slope_np(r: np.ndarray, h: float) -> np.ndarray:
     return np.where(inside, np.where(r > 0.5 * h, base * slope, 2.0 * base * slope), 0.0)
 
 
+def cohesion_density_c_np(r: np.ndarray, h: float) -> np.ndarray:
+    """The density-slope cohesion spline (kernels.cohesion_density_c), (h / 24) |dW/dr|."""
+    r = np.asarray(r, float)
+    return np.where((r > 0) & (r <= h), -cubic_dwdr_np(r, h) * h / 24.0, 0.0)
+
+
+def cohesion_density_slope_np(r: np.ndarray, h: float) -> np.ndarray:
+    """d/dr of the density-slope cohesion spline: -(h / 24) d^2W/dr^2."""
+    r = np.asarray(r, float)
+    q = r / h
+    sigma = 8.0 / (np.pi * h**3)
+    d2 = np.where(q <= 0.5, sigma * (36 * q - 12) / h**2, 12 * sigma * (1 - q) / h**2)
+    return np.where((r > 0) & (r <= h), -d2 * h / 24.0, 0.0)
+
+
+COHESION_SPLINES = {
+    "akinci2013": (cohesion_c_np, cohesion_slope_np),
+    "density": (cohesion_density_c_np, cohesion_density_slope_np),
+}
+
+
 def lattice_offsets(spacing: float, radius: float) -> np.ndarray:
     """Offsets (K,3) of the cubic lattice nodes within `radius` of a node (the node included)."""
     n = int(np.ceil(radius / spacing))

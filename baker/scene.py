@@ -97,9 +97,18 @@ class SurfaceTension(_Model):
     sigma: Float | None = _param(
         None,
         "surface tension in N/m (water 0.072): sets cohesion and curvature from the model's "
-        "measured effective surface tension (baker/tension.py, docs/method.md); excludes them",
+        "measured surface tension (baker/tension.py, docs/method.md), on the density spline; "
+        "a resting drop's pressure is then 2 sigma / R and its l = 2 period Rayleigh's, within "
+        "15 % from 10 to 16 particle radii across; excludes the two coefficients",
         "N/m",
         ge=0,
+    )
+    spline: Literal["auto", "akinci2013", "density"] = _param(
+        "auto",
+        "the cohesion force's shape: akinci2013 is Akinci's spline (seed eq. 2), density the "
+        "density kernel's slope (h / 24) |dW/dr|, which the pressure solve absorbs in the bulk "
+        "so that a drop stays a liquid (Akinci's makes a settled drop a soft solid: "
+        "docs/method.md); auto is density with sigma, akinci2013 with the coefficients",
     )
 
     @model_validator(mode="after")
@@ -111,6 +120,12 @@ class SurfaceTension(_Model):
                 f"fluid.surface_tension.sigma and {keys} exclude each other: give the surface "
                 "tension in N/m or Akinci's coefficients, not both"
             )
+        if self.sigma is not None and self.spline == "akinci2013":
+            raise ValueError(
+                "fluid.surface_tension.sigma and fluid.surface_tension.spline = 'akinci2013' "
+                "exclude each other: sigma is fitted on the density spline (docs/method.md); "
+                "give Akinci's coefficients for his spline"
+            )
         return self
 
     @model_serializer(mode="wrap")
@@ -121,6 +136,13 @@ class SurfaceTension(_Model):
             data.pop("cohesion", None)
             data.pop("curvature", None)
         return data
+
+    @property
+    def cohesion_spline(self) -> str:
+        """The spline cohesion acts along: `spline`, with auto resolved."""
+        if self.spline != "auto":
+            return self.spline
+        return "density" if self.sigma is not None else "akinci2013"
 
     def coefficients(self, rest_density: float, h: float) -> tuple[float, float]:
         """(cohesion delta, curvature chi) to use: as given, or from sigma (baker/tension.py)."""

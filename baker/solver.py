@@ -136,11 +136,21 @@ class Simulation:
             )
         # Boundary particles at the state's time (moving ones re-posed every step).
         self.walls = Walls(self.boundary, self.rho0, self.h, self.state.t)
-        # Akinci's cohesion and curvature coefficients: as given, or from sigma (baker/tension.py).
-        self.cohesion, self.curvature = s.fluid.surface_tension.coefficients(self.rho0, self.h)
+        # Akinci's cohesion and curvature coefficients: as given, or from sigma (baker/tension.py),
+        # and the spline cohesion acts along.
+        tension = s.fluid.surface_tension
+        self.cohesion, self.curvature = tension.coefficients(self.rho0, self.h)
+        self.cohesion_spline = tension.cohesion_spline
         # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
         self.omega_capillary = timestep.capillary_frequency(
-            self.cohesion, self.curvature, self.mass, self.rho0, self.h, self.mu, s.spacing
+            self.cohesion,
+            self.curvature,
+            self.mass,
+            self.rho0,
+            self.h,
+            self.mu,
+            s.spacing,
+            self.cohesion_spline,
         )
         # The viscous bound's omega_v (1/s; timestep.py): the largest of the fluid viscosity and
         # the boundary frictions times the rest lattice's fastest viscous decay rate.
@@ -187,7 +197,8 @@ class Simulation:
             self.rho0,
             h,
             s.fluid.viscosity,
-            self.cohesion,
+            self.cohesion if self.cohesion_spline == "akinci2013" else 0.0,
+            self.cohesion if self.cohesion_spline == "density" else 0.0,
             self.curvature,
             self.gravity,
             nb,

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from baker.reference import (
-    cohesion_slope_np,
+    COHESION_SPLINES,
     cubic_dwdr_np,
     cubic_hessian_np,
     lattice_offsets,
@@ -90,13 +90,14 @@ def capillary_frequency(
     h: float,
     mu: float,
     spacing: float,
+    spline: str = "akinci2013",
 ) -> float:
-    """omega_c (1/s), the fastest surface-tension oscillation on the rest lattice (module doc);
-    0 when both terms are off."""
+    """omega_c (1/s), the fastest surface-tension oscillation on the rest lattice (module doc),
+    cohesion acting along `spline` (reference.COHESION_SPLINES); 0 when both terms are off."""
     omega2 = 0.0
     if cohesion > 0:
         r = np.linalg.norm(_lattice_neighbours(spacing, h), axis=1)
-        slopes = np.abs(cohesion_slope_np(r, h))
+        slopes = np.abs(COHESION_SPLINES[spline][1](r, h))
         omega2 += cohesion * mass * float(slopes.sum())
     if curvature > 0:
         omega2 += curvature * mu * mass / rest_density * curvature_eigenvalue(spacing, h)

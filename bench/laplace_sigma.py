@@ -10,8 +10,7 @@ it is the solve's Lagrange multiplier, not the stress its forces carry on a disc
 and adding the cohesion virial to it (as this script did before) mixes two measures.
 
 Per resolution it also measures
-- sigma_R, from the l = 2 oscillation's first half period (surface_tension_fit.rayleigh: the
-  measure sigma was fitted to), and
+- sigma_R, from the l = 2 oscillation's first half period (surface_tension_fit.rayleigh), and
 - the torsional swing: the settled drop (nu lowered to 1e-5) is given the l = 2 torsional
   velocity field v = A (-y z, x z, 0), which neither surface tension (v . n = 0 on the sphere)
   nor pressure (div v = 0) resists. A liquid's torsional momentum sum m z (x v_y - y v_x) decays
@@ -23,6 +22,9 @@ Per resolution it also measures
     python bench/laplace_sigma.py --radius 0.0005 --ratios 8,12,16   # fixed r, R = 4-8 mm
     python bench/laplace_sigma.py --ratios 12 --torsion-off cohesion  # where the rigidity is
     python bench/laplace_sigma.py --seeds 8   # the Laplace pressure over 8 starts, 1e-9 apart
+    python bench/laplace_sigma.py --spline akinci2013   # Akinci's spline, the 2026-12-15 fit
+
+Cohesion acts on the density spline, as sigma sets it, unless --spline akinci2013.
 
 One thread by default: these drops are small (bench/drop_scale.py says why).
 """
@@ -43,14 +45,20 @@ TORSION_SPEED = 0.01  # m/s, the torsional field's largest speed (displacements 
 
 
 def torsion(
-    settled, r: float, size: float, cohesion: float, curvature: float, off: str = ""
+    settled,
+    r: float,
+    size: float,
+    cohesion: float,
+    curvature: float,
+    off: str = "",
+    spline: str = "density",
 ) -> dict:
     """The torsional swing of a settled drop over 0.3 s (module doc): the least momentum over
     the kick's, when it comes, and when the momentum first changes sign. The drop still creeps a
     little, so a twin without the kick runs beside it and its momentum is subtracted."""
     from surface_tension_fit import make_sim, scene_doc
 
-    doc = scene_doc(r, cohesion, curvature, 1e-5, size)
+    doc = scene_doc(r, cohesion, curvature, 1e-5, size, spline)
     kicked, twin = make_sim(doc, settled.state.x), make_sim(doc, settled.state.x)
     x = kicked.state.x - kicked.state.x.mean(axis=0)
     radius = np.linalg.norm(x, axis=1).max()
@@ -83,6 +91,14 @@ def torsion(
     }
 
 
+def akinci_coefficients(sigma: float, rho0: float, h: float, mu: float) -> tuple[float, float]:
+    """Equal cohesion and curvature on Akinci's spline (delta rho0 = 1000 chi mu / h) of
+    oscillation sigma by the 2026-12-15 fit, sigma = rho0 h^2 (0.00487 delta rho0 + 7.08 chi mu
+    / h), fitted on R = 8 r drops (docs/method.md's table of it)."""
+    chi = sigma / (rho0 * h * h * (1000.0 * 0.00487 + 7.08))
+    return 1000.0 * chi * mu / (h * rho0), chi
+
+
 def ensemble(args, laplace, coefficients, rho0) -> None:
     """--seeds: the Laplace pressure of `args.seeds` starts per resolution (seed 0: the plain
     lattice; the others moved by up to 1e-9 spacings), as a Markdown table."""
@@ -94,7 +110,10 @@ def ensemble(args, laplace, coefficients, rho0) -> None:
         r = size / ratio
         cohesion, curvature = coefficients(args.sigma, rho0, 4 * r, 4 * r)
         t0 = time.process_time()
-        runs = [laplace(r, size, cohesion, curvature, 1.0, seed)[0] for seed in range(args.seeds)]
+        runs = [
+            laplace(r, size, cohesion, curvature, 1.0, seed, args.spline)[0]
+            for seed in range(args.seeds)
+        ]
         ratios = np.array([w["sigma"] / args.sigma for w in runs])
         print(
             f"| {ratio} | {runs[0]['R'] * 1e3:.2f} | {runs[0]['n']} "
@@ -120,6 +139,12 @@ def main() -> None:
         default=0,
         help="only the Laplace pressure, of this many starts each moved by up to 1e-9 spacings",
     )
+    ap.add_argument(
+        "--spline",
+        choices=["density", "akinci2013"],
+        default="density",
+        help="cohesion spline; akinci2013 takes its coefficients from the 2026-12-15 fit",
+    )
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     from common import use_threads
@@ -128,6 +153,9 @@ def main() -> None:
     from surface_tension_fit import RHO0, laplace, rayleigh
 
     from baker.tension import coefficients
+
+    if args.spline == "akinci2013":
+        coefficients = akinci_coefficients
 
     if args.seeds:
         ensemble(args, laplace, coefficients, RHO0)
@@ -138,9 +166,9 @@ def main() -> None:
         r = size / ratio
         cohesion, curvature = coefficients(args.sigma, RHO0, 4 * r, 4 * r)
         t0 = time.process_time()
-        out, settled = laplace(r, size, cohesion, curvature, 1.0)
-        ray = rayleigh(r, size, cohesion, curvature, 1.0)
-        tor = torsion(settled, r, size, cohesion, curvature, args.torsion_off)
+        out, settled = laplace(r, size, cohesion, curvature, 1.0, 0, args.spline)
+        ray = rayleigh(r, size, cohesion, curvature, 1.0, args.spline)
+        tor = torsion(settled, r, size, cohesion, curvature, args.torsion_off, args.spline)
         out.update(ratio=ratio, cohesion=cohesion, sigma_r=ray["sigma"], **tor)
         out["cpu"] = time.process_time() - t0
         print(out, file=sys.stderr, flush=True)

@@ -1,36 +1,33 @@
-"""The model's effective surface tension in N/m, measured two ways, and its fit.
+"""The model's surface tension in N/m, measured two ways, and the fit of baker/tension.py.
 
-Akinci's coefficients have units that fix how sigma scales: cohesion delta (m^4/(kg s^2)) gives an
+The coefficients have units that fix how sigma scales: cohesion delta (m^4/(kg s^2)) gives an
 acceleration delta rho0 (m/s^2) and curvature chi (m/s^2) one of chi mu / h (normals are mu/h at
 a surface); a pressure jump over a surface layer of thickness ~h at curvature 1/R is then
-rho0 h^2 (.) / R, so
+rho0 h^2 (.) / R. With the two in baker/tension.py's ratio (delta rho0 = 250 chi mu / h),
 
-    sigma_eff = rho0 h^2 (a_c delta rho0 + a_k chi mu / h)
+    sigma = A rho0 h mu chi
 
-with dimensionless a_c and a_k that may depend only on the resolution R / h. Each case is a
-zero-gravity drop of radius R = 5 mm (rho0 = 1000) at one particle size, measured twice:
+with one dimensionless A. Each case is a zero-gravity drop of radius R = 5 mm (rho0 = 1000) at
+one particle size, cohesion on the density spline (kernels.cohesion_density_c), measured twice:
 
 - Laplace: a ball filled on the lattice settles (nu = 5e-5 m^2/s, 0.3 s); then the mechanical
   pressure of the particles within R/2 of the centre (the trace of the virial stress of every
   pair force, mechanical_pressure), after every step to 0.4 s, averaged, read as 2 sigma / R.
-  It gives 0.5-0.7 of the oscillation's sigma at R = 10-16 r: the settled drop is a soft
-  elastic solid, whose shear stiffness adds to the l = 2 frequency (bench/laplace_sigma.py).
 - Rayleigh: a prolate ellipsoid (semi-axes R (1 + e), R / sqrt(1 + e), e = 0.15) filled on the
   lattice oscillates (nu = 1e-5); twice the time from the release to the first minimum of its
-  quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3). Only the first half cycle
-  is used: later the drop, a particle packing held by cohesion, creeps like a soft solid rather
-  than ringing down.
+  quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3).
 
+A is the geometric mean of the Laplace sigmas of the drops in the ratio at R / r = 10, 12, 16
+(fit's doc says why Laplace); the Rayleigh sigmas check it.
 R is the volume-equivalent radius (N m / rho0). CASES lists (R / r, cohesion, curvature) at R =
-5 mm: R / r = 8 (269 particles) with seven coefficient pairs, and 10, 12, 16 with equal
-coefficients scaled by (R / 8 r)^2 so that the fit predicts the same sigma; the index after the
-last is the first case at R = 5 cm (same coefficients, times scaled by sqrt(10)).
+5 mm; the index after the last is the R = 12 r case at R = 5 cm (same coefficients, times scaled
+by sqrt(10)).
 
-    python bench/surface_tension_fit.py [--cases 0,4] [--rayleigh-only] [--json runs.jsonl]
+    python bench/surface_tension_fit.py [--cases 0,4] [--json runs.jsonl]
     python bench/surface_tension_fit.py --fit runs.jsonl ... [--plot docs/surface_tension_fit.png]
 
-The first form appends one JSON line per case (with the oscillation trace); the second fits the
-R = 8 r cases and prints the Markdown table of docs/method.md.
+The first form appends one JSON line per case (with the oscillation trace); the second fits and
+prints the Markdown table of docs/method.md. bench/laplace_sigma.py compares Akinci's spline.
 """
 
 from __future__ import annotations
@@ -49,7 +46,9 @@ RHO0 = 1000.0
 ECC = 0.15
 
 
-def scene_doc(r: float, cohesion: float, curvature: float, nu: float, size: float) -> dict:
+def scene_doc(
+    r: float, cohesion: float, curvature: float, nu: float, size: float, spline: str = "density"
+) -> dict:
     return {
         "scene": {
             "gravity": [0, 0, 0],
@@ -60,7 +59,7 @@ def scene_doc(r: float, cohesion: float, curvature: float, nu: float, size: floa
             "particle_radius": r,
             "rest_density": RHO0,
             "viscosity": nu,
-            "surface_tension": {"cohesion": cohesion, "curvature": curvature},
+            "surface_tension": {"cohesion": cohesion, "curvature": curvature, "spline": spline},
             "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": size}],
         },
         "time_step": {"dt_max": 0.002},
@@ -109,11 +108,11 @@ def pair_forces(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.n
     the force on j being minus it. The terms are those of passes.py, in NumPy, from the state as
     it is (its positions, velocities and last pressures): the IISPH pressure force
     -m^2 (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij, cohesion -m delta K_ij m C(r) x_ij / r,
-    curvature -m chi K_ij (n_i - n_j) and viscosity; tests/test_surface_tension.py checks that
+    (C the scene's cohesion spline), curvature -m chi K_ij (n_i - n_j) and viscosity; tests/test_surface_tension.py checks that
     their sums are the baker's accelerations. Fluid alone: no boundary in the scene."""
     from scipy.spatial import cKDTree
 
-    from baker.reference import cohesion_c_np, cubic_grad_np, cubic_w_np
+    from baker.reference import COHESION_SPLINES, cubic_grad_np, cubic_w_np
 
     if sim.boundary.count:
         raise ValueError("pair_forces: fluid pairs only, the scene has a boundary")
@@ -135,6 +134,7 @@ def pair_forces(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.n
     )
     k_ij = 2 * sim.rho0 / (rho[i] + rho[j])
     nu = sim.scene.fluid.viscosity
+    cohesion_c_np = COHESION_SPLINES[sim.cohesion_spline][0]
     vdotx = ((v[i] - v[j]) * xij).sum(axis=1)
     volume = 2 * m / (rho[i] + rho[j])
     forces = {
@@ -192,13 +192,21 @@ def advance(sim, t_end: float, on_step=None) -> int:
     return steps
 
 
-def laplace(r: float, size: float, cohesion: float, curvature: float, scale: float, seed: int = 0):
+def laplace(
+    r: float,
+    size: float,
+    cohesion: float,
+    curvature: float,
+    scale: float,
+    seed: int = 0,
+    spline: str = "density",
+):
     """sigma from the resting drop's pressure jump (times and viscosity scaled with the drop):
     settle 0.3, then the core's (within R / 2) mechanical_pressure after every step to 0.4,
     averaged, read as 2 sigma / R. seed > 0 moves every particle of the start by up to 1e-9
     spacings (a round-off-sized change: the settled packing depends on it). Returns the numbers
     and the settled simulation."""
-    sim = make_sim(scene_doc(r, cohesion, curvature, 5e-5 * scale**3, size))
+    sim = make_sim(scene_doc(r, cohesion, curvature, 5e-5 * scale**3, size, spline))
     if seed:
         shake = np.random.default_rng(seed).uniform(-1.0, 1.0, sim.state.x.shape)
         sim.state.x = sim.state.x + 1e-9 * 2 * r * shake
@@ -225,10 +233,12 @@ def laplace(r: float, size: float, cohesion: float, curvature: float, scale: flo
     return out, sim
 
 
-def rayleigh(r: float, size: float, cohesion: float, curvature: float, scale: float) -> dict:
+def rayleigh(
+    r: float, size: float, cohesion: float, curvature: float, scale: float, spline: str = "density"
+) -> dict:
     """sigma from the first half l = 2 oscillation of a drop released as a prolate ellipsoid
     filled on the lattice (first_period)."""
-    doc = scene_doc(r, cohesion, curvature, 1e-5 * scale**3, size)
+    doc = scene_doc(r, cohesion, curvature, 1e-5 * scale**3, size, spline)
     sim = make_sim(doc, lattice_ellipsoid(size, 2 * r, ECC))
     radius = volume_radius(sim)
     ts, qs = [0.0], [quadrupole(sim.state.x)]
@@ -283,83 +293,79 @@ def first_period(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
     return 2 * t_min, (q_max - q_min) / (q[0] - q_min)
 
 
-# (R / r, cohesion, curvature) at R = 5 mm; coefficients are given for R / r = 8 and scaled by
-# (ratio / 8)^2 (sigma ~ h^2 at fixed coefficients), so every drop has about the same sigma.
+# (R / r, cohesion, curvature) at R = 5 mm, on the density spline; coefficients are given for
+# R / r = 8 and scaled by (ratio / 8)^2 (sigma ~ h^2 at fixed coefficients), so every drop of one
+# pair has about the same sigma. 0.5 / 2 is baker/tension.py's RATIO (delta rho0 = 250 chi mu / h);
+# the others show what the ratio does.
 CASES = [
-    (8, 1.0, 1.0),
-    (8, 3.0, 3.0),
-    (8, 1.0, 3.0),
-    (8, 3.0, 1.0),
-    (8, 3.0, 0.0),
-    (12, 1.0, 1.0),
-    (16, 1.0, 1.0),
-    (8, 0.5, 0.5),
-    (8, 2.0, 2.0),
-    (10, 1.0, 1.0),
+    (10, 0.5, 2.0),
+    (12, 0.5, 2.0),
+    (16, 0.5, 2.0),
+    (12, 0.25, 2.0),
+    (12, 1.0, 2.0),
+    (12, 2.0, 2.0),
+    (12, 0.5, 1.0),
+    (12, 0.5, 4.0),
+    (8, 0.5, 2.0),
+    (10, 1.0825, 4.33),  # water's 0.072 N/m at 5 mm (tension.py with A = 2.66)
+    (12, 1.0825, 4.33),
+    (16, 1.0825, 4.33),
 ]
+FIT_RATIOS = (10, 12, 16)  # R / r of the drops the fit uses; 8 r is too coarse for either measure
 
 
-def fit(rows: list[dict], resolution: int = 8) -> tuple[float, float, list[dict]]:
-    """Least squares in relative error of sigma / (rho0 h^2) = a_c delta rho0 + a_k chi mu / h
-    (mu = h here) over the Rayleigh sigmas of the rows at R / r = `resolution`; returns a_c, a_k
-    and every row's measured and fitted sigma."""
-    use = [w for w in rows if w["R_over_r"] == resolution and math.isfinite(w["rayleigh"]["sigma"])]
-    x = np.array([[w["cohesion"] * RHO0, w["curvature"]] for w in use])
-    y = np.array([w["rayleigh"]["sigma"] / (RHO0 * w["h"] ** 2) for w in use])
-    a_c, a_k = np.linalg.lstsq(x / y[:, None], np.ones(len(y)), rcond=None)[0]
-    table = []
-    for w in rows:
-        pred = RHO0 * w["h"] ** 2 * (a_c * w["cohesion"] * RHO0 + a_k * w["curvature"])
-        table.append({**w, "fitted": pred, "error": pred / w["rayleigh"]["sigma"] - 1})
-    return float(a_c), float(a_k), table
+def in_ratio(w: dict) -> bool:
+    """The row's coefficients are in tension.RATIO (mu = h: delta rho0 = RATIO chi)."""
+    from baker.tension import RATIO
+
+    return math.isclose(w["cohesion"] * RHO0, RATIO * w["curvature"], rel_tol=1e-9)
 
 
-def plot(table: list[dict], a_c: float, a_k: float, path: Path) -> None:
+def fit(rows: list[dict]) -> tuple[float, list[dict]]:
+    """sigma / (rho0 h mu chi) (mu = h) as the geometric mean of the Laplace sigmas of the R = 5 mm
+    rows in tension.RATIO at FIT_RATIOS; returns it and every row with its fitted sigma. The
+    Laplace pressure is the fit's measure: it is linear in the coefficients (within 5 % over a
+    factor 4), follows 1 / R at a fixed particle size and does not depend on the time step; the
+    first half period moves by up to 18 % with dt_max (docs/method.md)."""
+    logs = [
+        math.log(w["laplace"]["sigma"] / (RHO0 * w["h"] ** 2 * w["curvature"]))
+        for w in rows
+        if in_ratio(w) and w["R_over_r"] in FIT_RATIOS and w["size"] == 0.005
+    ]
+    a = math.exp(sum(logs) / len(logs))
+    return a, [{**w, "fitted": a * RHO0 * w["h"] ** 2 * w["curvature"]} for w in rows]
+
+
+def plot(table: list[dict], a: float, path: Path) -> None:
     import matplotlib
-    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2), dpi=110)
-    colors = {8: "tab:blue", 10: "tab:orange", 12: "tab:red", 16: "tab:purple"}
     for w in table:
-        c = colors.get(w["R_over_r"], "k")
-        ax.scatter(w["fitted"], w["rayleigh"]["sigma"], color=c, s=28)
-        ax.annotate(
-            f"{w['cohesion']:g}/{w['curvature']:g}",
-            (w["fitted"], w["rayleigh"]["sigma"]),
-            fontsize=7,
-            xytext=(3, 3),
-            textcoords="offset points",
-        )
-    lim = [0.02, 0.4]
-    ax.plot(lim, lim, "k--", lw=0.8)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ticks = [0.03, 0.05, 0.1, 0.2, 0.3]
-    for axis in (ax.xaxis, ax.yaxis):
-        axis.set_major_locator(matplotlib.ticker.FixedLocator(ticks))
-        axis.set_major_formatter(matplotlib.ticker.FixedFormatter([f"{t:g}" for t in ticks]))
-        axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-    ax.set_xlabel("fitted sigma (N/m)")
-    ax.set_ylabel("measured sigma, Rayleigh l = 2 (N/m)")
-    ax.set_title(f"a_c = {a_c:.4g}, a_k = {a_k:.4g}; labels: cohesion/curvature", fontsize=9)
-    for k, c in colors.items():
-        if any(w["R_over_r"] == k for w in table):
-            ax.scatter([], [], color=c, label=f"R = {k} r")
+        if not in_ratio(w):
+            continue
+        x = w["R_over_r"]
+        dx = 0.0 if w["size"] == 0.005 else 0.15  # the 5 cm drops beside the 5 mm ones
+        for m, color, marker in (("laplace", "tab:blue", "o"), ("rayleigh", "tab:red", "s")):
+            y = w[m]["sigma"] / w["fitted"]
+            ax.scatter(x + dx, y, color=color, marker=marker, s=30, zorder=3)
+    ax.scatter([], [], color="tab:blue", marker="o", label="Laplace: core pressure R / 2")
+    ax.scatter([], [], color="tab:red", marker="s", label="Rayleigh: l = 2 period")
+    ax.axhspan(0.85, 1.15, color="0.9", zorder=0)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xlabel("R / r")
+    ax.set_ylabel("measured / fitted sigma")
+    ax.set_title(f"sigma = {a:.3g} rho0 h mu chi (delta rho0 = 250 chi mu / h)", fontsize=9)
     ax.legend(fontsize=8)
-    shown = [w for w in table if (w["cohesion"], w["curvature"]) == (1.0, 1.0)][:1] or table[:1]
-    for w in shown:
-        t, q = np.array(w["trace"]["t"]), np.array(w["trace"]["q"])
-        bx.plot(
-            t * 1e3, q / q[0], label=f"R = {w['R_over_r']} r, {w['cohesion']:g}/{w['curvature']:g}"
-        )
-        period = w["rayleigh"]["period"]
-        bx.axvline(period / 2 * 1e3, color="0.6", lw=0.8)
+    for w in table:
+        if in_ratio(w) and w["R_over_r"] in FIT_RATIOS and w["size"] == 0.005:
+            t, q = np.array(w["trace"]["t"]), np.array(w["trace"]["q"])
+            bx.plot(t * 1e3, q / q[0], label=f"R = {w['R_over_r']} r, chi = {w['curvature']:g}")
     bx.set_xlabel("t (ms)")
     bx.set_ylabel("quadrupole moment / initial")
-    bx.set_title("l = 2 oscillation (line: the first trough, half a period)", fontsize=9)
+    bx.set_title("l = 2 oscillation of the R = 5 mm drops", fontsize=9)
     bx.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
@@ -368,8 +374,7 @@ def plot(table: list[dict], a_c: float, a_k: float, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", help="indices into CASES, e.g. 0,5 (default: all, and the 5 cm one)")
-    ap.add_argument("--rayleigh-only", action="store_true", help="skip the Laplace runs")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", type=Path, help="append every case's numbers here (JSON lines)")
     ap.add_argument("--fit", type=Path, nargs="+", help="fit and tabulate these JSON-lines files")
     ap.add_argument("--plot", type=Path, help="with --fit: write the fit plot (PNG) here")
@@ -384,15 +389,15 @@ def main() -> None:
         return
     picked = [int(i) for i in args.cases.split(",")] if args.cases else range(len(CASES) + 1)
     for k in picked:
-        # The last case: the first one 10x larger, same coefficients (accelerations), so the
+        # The last case: the 12 r one 10x larger, same coefficients (accelerations), so the
         # same drop in units of R and sqrt(R / (delta rho0)); times scale by sqrt(10).
-        ratio, coh, curv = CASES[k] if k < len(CASES) else CASES[0]
+        ratio, coh, curv = CASES[k] if k < len(CASES) else CASES[1]
         size, scale = (0.05, math.sqrt(10)) if k == len(CASES) else (0.005, 1.0)
         coh, curv = coh * (ratio / 8) ** 2, curv * (ratio / 8) ** 2
         r = size / ratio
         h = 4 * r
         t0 = time.perf_counter()
-        lap = None if args.rayleigh_only else laplace(r, size, coh, curv, scale)[0]
+        lap = laplace(r, size, coh, curv, scale)[0]
         ray = rayleigh(r, size, coh, curv, scale)
         row = {
             "case": k,
@@ -415,36 +420,33 @@ def main() -> None:
 
 
 def report(rows: list[dict], png: Path | None) -> None:
-    """The fit, a Markdown table of every case and (optionally) the plot. The rows' Laplace
-    numbers are not shown: those in bench/data/ were taken with an earlier, inconsistent measure
-    (the IISPH pressure value plus the cohesion virial); bench/laplace_sigma.py has the check."""
+    """The fit, a Markdown table of every case and (optionally) the plot."""
     latest = {}
     for w in rows:  # a case measured twice: the later run counts
         latest[(w["R_over_r"], w["cohesion"], w["curvature"], w["size"])] = w
     rows = sorted(latest.values(), key=lambda w: (w["size"], w["R_over_r"], w["cohesion"]))
-    for w in rows:  # re-read the period from the trace with the current estimator
-        t, q = np.array(w["trace"]["t"]), np.array(w["trace"]["q"])
-        period, decay = first_period(t, q)
-        radius = w["rayleigh"]["R"]
-        w["rayleigh"].update(
-            period=period, decay=decay, sigma=(2 * math.pi / period) ** 2 * RHO0 * radius**3 / 8
-        )
-    a_c, a_k, table = fit(rows)
-    print(f"a_c = {a_c:.5g}, a_k = {a_k:.5g} (fitted on R = 8 r)\n")
+    a, table = fit(rows)
+    print(f"sigma / (rho0 h mu chi) = {a:.4g} (fitted on R / r = {FIT_RATIOS}, in RATIO)\n")
     print(
-        "| R / r | particles | R m | cohesion | curvature | period ms | swing ratio | sigma N/m "
-        "| fitted N/m | fit error |"
+        "| R / r | particles | R m | cohesion | curvature | sigma_L N/m | sigma_R N/m "
+        "| sigma_L / sigma_R | period ms | swing ratio | fitted N/m | L / fitted | R / fitted |"
     )
-    print("|" + "---|" * 10)
+    print("|" + "---|" * 13)
     for w in table:
-        y = w["rayleigh"]
+        lap, ray = w["laplace"], w["rayleigh"]
         print(
-            f"| {w['R_over_r']} | {y['n']} | {w['size']:g} | {w['cohesion']:g} | "
-            f"{w['curvature']:g} | {y['period'] * 1e3:.1f} | {y['decay']:.2f} | "
-            f"{y['sigma']:.4f} | {w['fitted']:.4f} | {100 * w['error']:+.0f} % |"
+            f"| {w['R_over_r']} | {ray['n']} | {w['size']:g} | {w['cohesion']:g} | "
+            f"{w['curvature']:g} | {lap['sigma']:.4f} | {ray['sigma']:.4f} | "
+            f"{lap['sigma'] / ray['sigma']:.2f} | {ray['period'] * 1e3:.1f} | {ray['decay']:.2f} | "
+            + (
+                f"{w['fitted']:.4f} | {lap['sigma'] / w['fitted']:.2f} | "
+                f"{ray['sigma'] / w['fitted']:.2f} |"
+                if in_ratio(w)
+                else "- | - | - |"
+            )
         )
     if png:
-        plot(table, a_c, a_k, png)
+        plot(table, a, png)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baker.reference import adhesion_g_np, cohesion_c_np, cubic_grad_np, cubic_w_np
+from baker.reference import COHESION_SPLINES, adhesion_g_np, cubic_grad_np, cubic_w_np
 
 
 def pairs(xa, xb, h):
@@ -48,11 +48,12 @@ def viscosity(x, v, rho, m, h, nu):
     return ((10 * nu * vol * vdx / (r**2 + 0.01 * h * h))[..., None] * g).sum(1)
 
 
-def cohesion(x, rho, m, rho0, h, delta):
-    """-delta sum_j K_ij m C(r) x_ij / r, K_ij = 2 rho0 / (rho_i + rho_j)."""
+def cohesion(x, rho, m, rho0, h, delta, spline="akinci2013"):
+    """-delta sum_j K_ij m C(r) x_ij / r, K_ij = 2 rho0 / (rho_i + rho_j), C the spline's."""
     d, r, near, _ = _fluid_pairs(x, h)
     k = 2 * rho0 / (rho[:, None] + rho[None, :])
-    return ((-delta * k * m * cohesion_c_np(r, h) * near)[..., None] * _unit(d, r)).sum(1)
+    c = COHESION_SPLINES[spline][0](r, h)
+    return ((-delta * k * m * c * near)[..., None] * _unit(d, r)).sum(1)
 
 
 def curvature(x, rho, n, rho0, h, chi):

@@ -274,10 +274,12 @@ def test_slow_tap_drips_with_surface_tension_and_streams_without():
     should.
 
     With surface tension (70 N/m) the nozzle holds a pendant drop that grows to more than 30
-    layers, never comes within 5 cm of the floor, and pinches off again and again (the nozzle's
-    cluster loses at least ten layers between two frames); the median drop that falls has 20
-    layers or more (a pendant drop's size, Tate's 2 pi R sigma / (rho g) = 448 particles times
-    about 0.25 to 0.5 here, where a thread that breaks by itself gives drops of about 25). Without
+    layers, never comes within 5 cm of the floor, and pinches off more than once in the 1.2 s
+    (the nozzle's cluster loses at least ten layers between two frames); the median drop that
+    falls has a pendant drop's size, Tate's 2 pi R sigma / (rho g) = 448 particles, within
+    0.6-1.1 of it (measured 2026-12-22: 0.93, two pinches; a thread that breaks by itself gives
+    drops of about 25; Akinci's spline, before sigma moved to the density spline, gave 0.25-0.5
+    of Tate and three or more pinches, its resting pressure being 0.5-0.8 of sigma's). Without
     surface tension (sigma 0: no cohesion, no curvature term) the same tap streams: the nozzle's
     cluster reaches down to the floor at every frame, nothing separates from it, and the gaps
     between its layers are the free-fall stretch (each within 8 %, the column's length within
@@ -288,10 +290,11 @@ def test_slow_tap_drips_with_surface_tension_and_streams_without():
     assert all(f["nozzle_low"] > 0.05 for f in wet), [f["nozzle_low"] for f in wet]
     sizes = [f["nozzle"] for f in wet]
     pinches = sum(b <= a - 10 * layer for a, b in zip(sizes[:-1], sizes[1:], strict=True))
-    assert pinches >= 3, sizes
+    assert pinches >= 2, sizes
     assert max(sizes) >= 30 * layer, sizes
     drops = [size for f in wet for size in f["airborne"] if size >= 2 * layer]
-    assert np.median(drops) >= 20 * layer, drops
+    tate = 2 * math.pi * TAP_R * TAP_SIGMA / g / (1000.0 * (2 * r) ** 3)  # 448 particles
+    assert 0.6 * tate < np.median(drops) < 1.1 * tate, (tate, drops)
 
     dry, x, ids = tap(0.0)
     assert all(f["nozzle_low"] < h for f in dry), [f["nozzle_low"] for f in dry]
@@ -394,4 +397,4 @@ def test_tap_drip_example_bakes_at_a_coarse_size(tmp_path):
     np.testing.assert_array_equal(np.sort(last["id"]), np.arange(len(last["id"])))
     assert c.manifest().removed_particles == 0
     on_board = last["position"][:, 2] < 0.02 + 2 * scene.support_radius
-    assert on_board.mean() > 0.5
+    assert on_board.mean() > 0.5, on_board.mean()

@@ -70,6 +70,7 @@ def test_surface_normals(setup):
 TERMS = {
     "viscosity": lambda s, rho, n: ref.viscosity(s["x"], s["v"], rho, M, H, 0.01),
     "cohesion": lambda s, rho, n: ref.cohesion(s["x"], rho, M, RHO0, H, 1.5),
+    "cohesion_density": lambda s, rho, n: ref.cohesion(s["x"], rho, M, RHO0, H, 1.2, "density"),
     "curvature": lambda s, rho, n: ref.curvature(s["x"], rho, n, RHO0, H, 0.7),
     "friction": lambda s, rho, n: ref.friction(
         s["x"], s["v"], s["xb"], s["psi"], s["fric"], RHO0, H
@@ -78,10 +79,11 @@ TERMS = {
 }
 
 
-def _nonpressure(s, rho, n, nu, coh, curv, walls, gravity=(0.0, 0.0, 0.0)):
+def _nonpressure(s, rho, n, nu, coh, curv, walls, gravity=(0.0, 0.0, 0.0), coh_density=0.0):
     return passes.nonpressure_acceleration(
-        s["x"], s["v"], rho, n, walls, M, RHO0, H, nu, coh, curv, np.array(gravity), s["nb"]
-    )
+        s["x"], s["v"], rho, n, walls, M, RHO0, H, nu, coh, coh_density, curv, np.array(gravity),
+        s["nb"],
+    )  # fmt: skip
 
 
 @pytest.mark.parametrize("term", sorted(TERMS))
@@ -102,6 +104,7 @@ def test_each_nonpressure_term_alone(setup, term):
         1.5 if term == "cohesion" else 0.0,
         0.7 if term == "curvature" else 0.0,
         walls,
+        coh_density=1.2 if term == "cohesion_density" else 0.0,
     )
     want = TERMS[term](s, rho, n)
     assert np.abs(want).max() > 1e-3  # the term acts on this setup
@@ -163,6 +166,10 @@ def test_pair_functions_equal_their_formulas():
                 ref.cohesion(x, rho, M, RHO0, H, 1.5)[0],
             ),
             (
+                passes.cohesion_density_slope(1.2, k_ij, M, xij, r, H),
+                ref.cohesion(x, rho, M, RHO0, H, 1.2, "density")[0],
+            ),
+            (
                 passes.curvature_akinci2013(0.7, k_ij, tuple(n[0]), tuple(n[1])),
                 ref.curvature(x, rho, n, RHO0, H, 0.7)[0],
             ),
@@ -187,6 +194,14 @@ def test_pair_terms_act_as_their_papers_say():
     for q, sign in ((0.1, 1.0), (0.25, 1.0), (0.3, -1.0), (0.7, -1.0), (0.9, -1.0)):
         a = np.array(passes.cohesion_akinci2013(1.0, 1.0, M, tuple(q * H * u), q * H, H))
         assert np.sign(a @ u) == sign, q  # + pushes i away from j
+    for q in (0.1, 0.3, 0.5, 0.7, 0.95):  # the density spline attracts everywhere
+        a = np.array(passes.cohesion_density_slope(1.0, 1.0, M, tuple(q * H * u), q * H, H))
+        assert a @ u < 0, q
+    at_half = [
+        passes.cohesion_density_slope(1.0, 1.0, M, tuple(0.5 * H * u), 0.5 * H, H),
+        passes.cohesion_akinci2013(1.0, 1.0, M, tuple(0.5 * H * u), 0.5 * H, H),
+    ]
+    np.testing.assert_allclose(*at_half, rtol=1e-12)  # the two splines meet at h / 2
     assert passes.adhesion_liu(1.0, 0.1, tuple(0.4 * H * u), 0.4 * H, H) == (0.0, 0.0, 0.0)
     a = np.array(passes.adhesion_liu(1.0, 0.1, tuple(0.75 * H * u), 0.75 * H, H))
     assert a @ u < 0  # towards the boundary particle
@@ -248,3 +263,25 @@ def test_boundary_volume_sums():
     got = passes.boundary_volume_sums(pts, grid.cell_start, grid.origin, grid.dims, H)
     r = np.linalg.norm(pts[:, None] - pts[None], axis=2)
     np.testing.assert_allclose(got, cubic_w_np(r, H).sum(1), rtol=1e-12)
+
+
+def test_density_spline_cohesion_is_a_uniform_negative_pressure(setup):
+    """Why sigma uses the density spline: at rest density its pair force is, particle by
+    particle, the pressure force of the uniform pressure -delta h rho0^2 / 48, which the pressure
+    solve cancels by raising p, so in the bulk it adds no shear stiffness (Akinci's spline is
+    not of this form: its forces differ from every uniform pressure's)."""
+    s = setup
+    rho = np.full(len(s["x"]), RHO0)
+    walls = s["walls"]._replace(psi=np.zeros(len(s["xb"])))
+    zero = np.zeros(len(s["xb"]))
+    walls = walls._replace(adhesion=zero, friction=zero)
+    n = np.zeros_like(s["x"])
+    delta = 1.3
+    got = _nonpressure(s, rho, n, 0.0, 0.0, 0.0, walls, coh_density=delta)
+    p = np.full(len(s["x"]), -delta * H * RHO0**2 / 48)
+    want = passes.pressure_acceleration(p, rho, walls, M, s["nb"])
+    assert np.abs(want).max() > 1e-3
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
+    akinci = _nonpressure(s, rho, n, 0.0, delta, 0.0, walls)
+    best = (akinci * want).sum() / (want * want).sum()  # the closest uniform pressure's forces
+    assert np.abs(akinci - best * want).max() > 0.1 * np.abs(akinci).max()

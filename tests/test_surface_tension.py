@@ -1,5 +1,6 @@
-"""Surface tension in N/m: fluid.surface_tension.sigma sets Akinci's coefficients from the fit of
-baker/tension.py (measured by bench/surface_tension_fit.py)."""
+"""Surface tension in N/m: fluid.surface_tension.sigma sets the cohesion and curvature coefficients
+from the fit of baker/tension.py (measured by bench/surface_tension_fit.py), with cohesion on the
+density spline; a resting drop's pressure and its l = 2 period both give sigma."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ from surface_tension_fit import (  # noqa: E402
     first_period,
     lattice_ellipsoid,
     make_sim,
+    mechanical_pressure,
     pair_forces,
     quadrupole,
     volume_radius,
@@ -26,12 +28,12 @@ from surface_tension_fit import (  # noqa: E402
 WATER = 0.072
 
 
-def doc(r: float = 0.000625, radius: float = 0.005, **st) -> dict:
+def doc(r: float = 0.000625, radius: float = 0.005, nu: float = 1e-5, **st) -> dict:
     return {
         "scene": {"gravity": [0, 0, 0], "domain": {"min": [-0.02] * 3, "max": [0.02] * 3}},
         "fluid": {
             "particle_radius": r,
-            "viscosity": 1e-5,
+            "viscosity": nu,
             "surface_tension": st,
             "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": radius}],
         },
@@ -46,6 +48,10 @@ def test_sigma_excludes_the_coefficients_and_the_error_names_both_keys():
         assert f"fluid.surface_tension.{key}" in str(e.value)
     with pytest.raises(SceneError, match="sigma"):
         scene_io.validate(doc(sigma=-1.0))
+    with pytest.raises(SceneError) as e:
+        scene_io.validate(doc(sigma=WATER, spline="akinci2013"))
+    assert "fluid.surface_tension.sigma" in str(e.value)
+    assert "fluid.surface_tension.spline" in str(e.value)
 
 
 def test_sigma_sets_both_coefficients_by_the_fit_and_round_trips():
@@ -53,8 +59,9 @@ def test_sigma_sets_both_coefficients_by_the_fit_and_round_trips():
     h = scene.support_radius
     delta, chi = scene.fluid.surface_tension.coefficients(1000.0, h)
     assert delta > 0 and chi > 0
-    assert delta * 1000.0 == pytest.approx(tension.RATIO * chi)  # mu = h: the examples' ratio
-    assert tension.effective_sigma(delta, chi, 1000.0, h, h) == pytest.approx(WATER)
+    assert delta * 1000.0 == pytest.approx(tension.RATIO * chi)  # mu = h
+    assert tension.SIGMA_PER_CURVATURE * 1000.0 * h * h * chi == pytest.approx(WATER)
+    assert scene.fluid.surface_tension.cohesion_spline == "density"
     # Units: at fixed sigma the coefficients go as 1 / h^2 (accelerations, not forces).
     d2, c2 = scene.fluid.surface_tension.coefficients(1000.0, 2 * h)
     assert (d2, c2) == pytest.approx((delta / 4, chi / 4))
@@ -66,17 +73,25 @@ def test_sigma_sets_both_coefficients_by_the_fit_and_round_trips():
     # Without sigma, the coefficients are what the scene says.
     plain = scene_io.validate(doc(cohesion=2.0, curvature=3.0)).fluid.surface_tension
     assert plain.coefficients(1000.0, h) == (2.0, 3.0)
+    assert plain.cohesion_spline == "akinci2013"
+    chosen = scene_io.validate(doc(cohesion=2.0, spline="density")).fluid.surface_tension
+    assert chosen.cohesion_spline == "density"
+
+
+# The 5 mm water drop at R = 12 r and 16 r (tension.py fits the Laplace pressure at 10, 12, 16 r).
+R12, R16 = 0.005 / 12, 0.005 / 16
 
 
 @pytest.mark.slow
 def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
-    """R = 5 mm, sigma = 0.072 N/m, released as a prolate ellipsoid (e = 0.15) of 535 particles
-    (R = 10 r, a resolution the fit did not use) in zero gravity: Rayleigh's l = 2 period
-    2 pi / sqrt(8 sigma / (rho0 R^3)) is 92 ms."""
-    sim = make_sim(doc(r=0.0005, sigma=WATER), lattice_ellipsoid(0.005, 0.001, 0.15))
+    """R = 5 mm, sigma = 0.072 N/m, released as a prolate ellipsoid (e = 0.15) of 2,155 particles
+    (R = 16 r) in zero gravity: Rayleigh's l = 2 period 2 pi / sqrt(8 sigma / (rho0 R^3)) is
+    92 ms. (The first half period is 4-14 % short at 10-16 r: docs/method.md.)"""
+    scene = {**doc(r=R16, sigma=WATER), "time_step": {"dt_max": 0.002}}
+    sim = make_sim(scene, lattice_ellipsoid(0.005, 2 * R16, 0.15))
     R = volume_radius(sim)
-    assert len(sim.state.x) == 535
-    assert sim.cohesion > 0 and sim.curvature > 0
+    assert len(sim.state.x) == 2155
+    assert sim.cohesion > 0 and sim.curvature > 0 and sim.cohesion_spline == "density"
     ts, qs = [0.0], [quadrupole(sim.state.x)]
     while sim.state.t < 0.17 - 1e-12:
         sim.step(min(0.17, sim.state.t + 0.001))
@@ -86,16 +101,58 @@ def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
     rayleigh = 2 * math.pi / math.sqrt(8 * WATER / (1000.0 * R**3))
     assert period == pytest.approx(rayleigh, rel=0.15)
     assert decay < 0.95  # the second swing is smaller than the first
-    assert len(sim.state.x) == 535 and np.isfinite(sim.state.x).all()
+    assert np.isfinite(sim.state.x).all()
 
 
-def test_the_laplace_measures_pair_forces_are_the_bakers():
+def resting_core_pressure(sim) -> float:
+    """The core's (within R / 2) mechanical pressure (Pa), averaged over every step from 0.3 to
+    0.4 s of a drop released at rest at t = 0 (bench/surface_tension_fit.py's laplace)."""
+    radius = volume_radius(sim)
+    while sim.state.t < 0.3 - 1e-12:
+        sim.step(min(0.3, sim.state.t + 0.001))
+    samples = []
+    while sim.state.t < 0.4 - 1e-12:
+        sim.step(min(0.4, sim.state.t + 0.001))
+        samples.append(mechanical_pressure(sim, 0.5 * radius)["total"])
+    return float(np.mean(samples))
+
+
+# Akinci's spline at the coefficients of the same oscillation sigma at 12 r (the 2026-12-15 fit
+# sigma = rho0 h^2 (0.00487 delta rho0 + 7.08 chi mu / h), delta rho0 = 1000 chi; docs/method.md).
+AKINCI_WATER_12R = {"cohesion": 2.169, "curvature": 2.169, "spline": "akinci2013"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spline", ["density", "akinci2013"])
+def test_resting_water_drop_holds_the_laplace_pressure(spline):
+    """A 5 mm zero-gravity ball (R = 12 r, 925 particles, sigma = 0.072 N/m) settles (nu = 5e-5
+    m^2/s, as bench/surface_tension_fit.py): the pressure of its core, the virial of every pair
+    force (the measure's forces are the baker's: the next test), is 2 sigma / R = 29 Pa within
+    15 %. The same ball on Akinci's spline, at the coefficients of the same oscillation sigma, is
+    a soft solid whose core holds 0.73 of it (0.47-0.78 from 8 to 16 r): the check tells them
+    apart."""
+    st = {"sigma": WATER} if spline == "density" else AKINCI_WATER_12R
+    sim = make_sim({**doc(r=R12, nu=5e-5, **st), "time_step": {"dt_max": 0.002}})
+    assert sim.cohesion_spline == spline
+    R = volume_radius(sim)
+    assert len(sim.state.x) == 925
+    ratio = resting_core_pressure(sim) / (2 * WATER / R)
+    if spline == "density":
+        assert ratio == pytest.approx(1.0, abs=0.15)
+    else:
+        assert 0.5 < ratio < 0.85
+
+
+@pytest.mark.parametrize("spline", ["density", "akinci2013"])
+def test_the_laplace_measures_pair_forces_are_the_bakers(spline):
     """bench/surface_tension_fit.py's pair_forces (the pair terms whose virial is the drop's
     mechanical pressure) sum, for every particle, to the accelerations of passes.py, on a shaken,
     moving state with arbitrary pressures: the measurement sees the forces the baker applies."""
     from baker import passes
 
-    sim = make_sim(doc(r=0.001, sigma=WATER))
+    st = {"sigma": WATER} if spline == "density" else {"cohesion": 1.0, "curvature": 1.0}
+    sim = make_sim(doc(r=0.001, **st))
+    assert sim.cohesion_spline == spline
     st = sim.state
     rng = np.random.default_rng(3)
     n = len(st.x)
@@ -116,7 +173,8 @@ def test_the_laplace_measures_pair_forces_are_the_bakers():
     fluid = sim.scene.fluid
     a_np = passes.nonpressure_acceleration(
         x, v, rho, normals, walls, sim.mass, sim.rho0, sim.h, fluid.viscosity,
-        sim.cohesion, sim.curvature, np.zeros(3), nb,
+        sim.cohesion * (spline == "akinci2013"), sim.cohesion * (spline == "density"),
+        sim.curvature, np.zeros(3), nb,
     )  # fmt: skip
     a_p = passes.pressure_acceleration(p, rho, walls, sim.mass, nb)
     a_mine = summed(forces["cohesion"] + forces["curvature"] + forces["viscosity"])[order]
