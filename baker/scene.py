@@ -98,8 +98,8 @@ class SurfaceTension(_Model):
         None,
         "surface tension in N/m (water 0.072): sets cohesion and curvature from the model's "
         "measured surface tension (baker/tension.py, docs/method.md), on the density spline; "
-        "a resting drop's pressure is then 2 sigma / R and its l = 2 period Rayleigh's, within "
-        "15 % from 10 to 16 particle radii across; excludes the two coefficients",
+        "a resting drop's pressure is then 2 sigma / R within 12 % and its l = 2 period 6-13 % "
+        "longer than Rayleigh's, from 10 to 16 particle radii across; excludes the coefficients",
         "N/m",
         ge=0,
     )

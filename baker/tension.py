@@ -14,15 +14,19 @@ delta rho0 = RATIO chi mu / h,
 
     sigma = SIGMA_PER_CURVATURE rho0 h mu chi
 
-with one dimensionless constant, fitted (geometric mean) to the Laplace pressure and the l = 2
-period of zero-gravity drops of R = 10, 12 and 16 particle radii. RATIO is where the two measures
-agree: more cohesion stiffens the oscillation beyond the pressure jump (docs/method.md).
+with one dimensionless constant, fitted to the Laplace pressure and the l = 2 period of
+zero-gravity drops of R = 10, 12 and 16 particle radii (the value whose largest error in either,
+pressure jump or period, is least: 12 %). RATIO trades the two
+measures against thin jets: at delta rho0 = 250 chi mu / h the pressure jump and the period gave
+the same sigma (0.94-1.05), but the curvature term then sprayed a jet five particles across
+(examples/tap_drip lost 417 of 965 particles at r = 5 mm); at 500 no jet sprays, and the period
+gives 0.72-0.88 of the pressure's sigma, a period 7-18 % long (docs/method.md).
 """
 
 from __future__ import annotations
 
-SIGMA_PER_CURVATURE = 2.74  # sigma / (rho0 h mu chi) on the density spline, at RATIO (fit: 2.739)
-RATIO = 250.0  # delta rho0 / (chi mu / h) when sigma sets both
+SIGMA_PER_CURVATURE = 6.61  # sigma / (rho0 h mu chi) on the density spline, at RATIO (fit: 6.614)
+RATIO = 500.0  # delta rho0 / (chi mu / h) when sigma sets both
 
 
 def coefficients(sigma: float, rest_density: float, h: float, mu: float) -> tuple[float, float]:

@@ -3,7 +3,7 @@
 The coefficients have units that fix how sigma scales: cohesion delta (m^4/(kg s^2)) gives an
 acceleration delta rho0 (m/s^2) and curvature chi (m/s^2) one of chi mu / h (normals are mu/h at
 a surface); a pressure jump over a surface layer of thickness ~h at curvature 1/R is then
-rho0 h^2 (.) / R. With the two in baker/tension.py's ratio (delta rho0 = 250 chi mu / h),
+rho0 h^2 (.) / R. With the two in baker/tension.py's ratio (delta rho0 = 500 chi mu / h),
 
     sigma = A rho0 h mu chi
 
@@ -17,8 +17,8 @@ one particle size, cohesion on the density spline (kernels.cohesion_density_c), 
   lattice oscillates (nu = 1e-5); twice the time from the release to the first minimum of its
   quadrupole moment is the period, and omega^2 = 8 sigma / (rho0 R^3).
 
-A is the geometric mean of the Laplace sigmas of the drops in the ratio at R / r = 10, 12, 16
-(fit's doc says why Laplace); the Rayleigh sigmas check it.
+A is the value whose largest error over the drops in the ratio at R / r = 10, 12, 16, in the
+pressure jump and in the period, is least (fit).
 R is the volume-equivalent radius (N m / rho0). CASES lists (R / r, cohesion, curvature) at R =
 5 mm; the index after the last is the R = 12 r case at R = 5 cm (same coefficients, times scaled
 by sqrt(10)).
@@ -295,21 +295,24 @@ def first_period(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
 
 # (R / r, cohesion, curvature) at R = 5 mm, on the density spline; coefficients are given for
 # R / r = 8 and scaled by (ratio / 8)^2 (sigma ~ h^2 at fixed coefficients), so every drop of one
-# pair has about the same sigma. 0.5 / 2 is baker/tension.py's RATIO (delta rho0 = 250 chi mu / h);
+# pair has about the same sigma. 1 / 2 is baker/tension.py's RATIO (delta rho0 = 500 chi mu / h);
 # the others show what the ratio does.
 CASES = [
+    (10, 1.0, 2.0),
+    (12, 1.0, 2.0),
+    (16, 1.0, 2.0),
+    (10, 0.835, 1.67),  # water's 0.072 N/m at 5 mm (tension.py with A = 6.9)
+    (12, 0.835, 1.67),
+    (16, 0.835, 1.67),
+    (8, 1.0, 2.0),
     (10, 0.5, 2.0),
     (12, 0.5, 2.0),
     (16, 0.5, 2.0),
     (12, 0.25, 2.0),
-    (12, 1.0, 2.0),
     (12, 2.0, 2.0),
+    (12, 4.0, 4.0),
     (12, 0.5, 1.0),
     (12, 0.5, 4.0),
-    (8, 0.5, 2.0),
-    (10, 1.0825, 4.33),  # water's 0.072 N/m at 5 mm (tension.py with A = 2.66)
-    (12, 1.0825, 4.33),
-    (16, 1.0825, 4.33),
 ]
 FIT_RATIOS = (10, 12, 16)  # R / r of the drops the fit uses; 8 r is too coarse for either measure
 
@@ -322,17 +325,24 @@ def in_ratio(w: dict) -> bool:
 
 
 def fit(rows: list[dict]) -> tuple[float, list[dict]]:
-    """sigma / (rho0 h mu chi) (mu = h) as the geometric mean of the Laplace sigmas of the R = 5 mm
-    rows in tension.RATIO at FIT_RATIOS; returns it and every row with its fitted sigma. The
-    Laplace pressure is the fit's measure: it is linear in the coefficients (within 5 % over a
-    factor 4), follows 1 / R at a fixed particle size and does not depend on the time step; the
-    first half period moves by up to 18 % with dt_max (docs/method.md)."""
-    logs = [
-        math.log(w["laplace"]["sigma"] / (RHO0 * w["h"] ** 2 * w["curvature"]))
-        for w in rows
-        if in_ratio(w) and w["R_over_r"] in FIT_RATIOS and w["size"] == 0.005
-    ]
-    a = math.exp(sum(logs) / len(logs))
+    """sigma / (rho0 h mu chi) (mu = h) over the R = 5 mm rows in tension.RATIO at FIT_RATIOS:
+    the value whose largest error over both measures, in the quantities they are read from, is
+    least: the pressure jump sigma_L / sigma - 1 and the period sqrt(sigma / sigma_R) - 1.
+    Returns it and every row with its fitted sigma."""
+    use = [w for w in rows if in_ratio(w) and w["R_over_r"] in FIT_RATIOS and w["size"] == 0.005]
+    per = [(RHO0 * w["h"] ** 2 * w["curvature"], w) for w in use]
+
+    def worst(a: float) -> float:
+        return max(
+            max(
+                abs(w["laplace"]["sigma"] / (a * u) - 1),
+                abs(math.sqrt(a * u / w["rayleigh"]["sigma"]) - 1),
+            )
+            for u, w in per
+        )
+
+    grid = np.linspace(1.0, 20.0, 19001)
+    a = float(grid[np.argmin([worst(g) for g in grid])])
     return a, [{**w, "fitted": a * RHO0 * w["h"] ** 2 * w["curvature"]} for w in rows]
 
 
@@ -357,7 +367,7 @@ def plot(table: list[dict], a: float, path: Path) -> None:
     ax.axhline(1.0, color="k", lw=0.8)
     ax.set_xlabel("R / r")
     ax.set_ylabel("measured / fitted sigma")
-    ax.set_title(f"sigma = {a:.3g} rho0 h mu chi (delta rho0 = 250 chi mu / h)", fontsize=9)
+    ax.set_title(f"sigma = {a:.3g} rho0 h mu chi (delta rho0 = 500 chi mu / h)", fontsize=9)
     ax.legend(fontsize=8)
     for w in table:
         if in_ratio(w) and w["R_over_r"] in FIT_RATIOS and w["size"] == 0.005:
