@@ -107,9 +107,10 @@ def pair_forces(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.n
     """Every fluid pair within h once (i < j): (i, j, x_ij = x_i - x_j, {term: force on i from j}),
     the force on j being minus it. The terms are those of passes.py, in NumPy, from the state as
     it is (its positions, velocities and last pressures): the IISPH pressure force
-    -m^2 (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij, cohesion -m delta K_ij m C(r) x_ij / r,
-    (C the scene's cohesion spline), curvature -m chi K_ij (n_i - n_j) and viscosity; tests/test_surface_tension.py checks that
-    their sums are the baker's accelerations. Fluid alone: no boundary in the scene."""
+    -m^2 (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij, cohesion -m delta K_ij m C(r) x_ij / r
+    (C the scene's cohesion spline), curvature -m chi K_ij (n_i - n_j) and viscosity;
+    tests/test_surface_tension.py checks that their sums are the baker's accelerations. Fluid
+    alone: no boundary in the scene."""
     from scipy.spatial import cKDTree
 
     from baker.reference import COHESION_SPLINES, cubic_grad_np, cubic_w_np
