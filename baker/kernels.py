@@ -61,17 +61,9 @@ def cohesion_c(r: float, h: float) -> float:
 def cohesion_density_c(r: float, h: float) -> float:
     """Cohesion along the density kernel's slope, (h / 24) |dW/dr| (equal to Akinci's C at h / 2,
     attractive everywhere). Deviation from the seed: a pair force of this shape is what a uniform
-    negative pressure gives on SPH densities, so in the bulk the pressure solve absorbs it and the
-    drop stays a liquid; Akinci's spline makes a settled drop a soft solid (docs/method.md)."""
-    if r <= 0.0 or r > h:
-        return 0.0
-    q = r / h
-    sigma = 8.0 / (PI * h * h * h)
-    if q <= 0.5:
-        dwdq = sigma * (12.0 * q - 18.0 * q * q)
-    else:
-        dwdq = sigma * 6.0 * (1.0 - q) * (1.0 - q)
-    return dwdq / 24.0
+    negative pressure gives on SPH densities, so in the bulk the pressure solve absorbs it and a
+    settled drop flows; Akinci's spline makes it a soft solid (docs/method.md)."""
+    return -cubic_grad_factor(r, h) * r * h / 24.0
 
 
 @njit(cache=True, inline="always")

@@ -31,12 +31,17 @@ def cubic_grad_np(xij: np.ndarray, h: float) -> np.ndarray:
     return f[..., None] * xij
 
 
+def cubic_d2wdr2_np(r: np.ndarray, h: float) -> np.ndarray:
+    """d^2W/dr^2 of the cubic spline for 0 < r <= h."""
+    q = np.asarray(r, float) / h
+    sigma = 8.0 / (np.pi * h**3)
+    return np.where(q <= 0.5, sigma * (36 * q - 12) / h**2, 12 * sigma * (1 - q) / h**2)
+
+
 def cubic_hessian_np(x: np.ndarray, h: float) -> np.ndarray:
     """Hessians (K,3,3) of the cubic spline W at offsets x (K,3), 0 < |x| <= h."""
     r = np.linalg.norm(x, axis=1)
-    q = r / h
-    sigma = 8.0 / (np.pi * h**3)
-    d2 = np.where(q <= 0.5, sigma * (36 * q - 12) / h**2, 12 * sigma * (1 - q) / h**2)
+    d2 = cubic_d2wdr2_np(r, h)
     u = x / r[:, None]
     uu = u[:, :, None] * u[:, None, :]
     return d2[:, None, None] * uu + (cubic_dwdr_np(r, h) / r)[:, None, None] * (np.eye(3) - uu)
@@ -71,10 +76,7 @@ def cohesion_density_c_np(r: np.ndarray, h: float) -> np.ndarray:
 def cohesion_density_slope_np(r: np.ndarray, h: float) -> np.ndarray:
     """d/dr of the density-slope cohesion spline: -(h / 24) d^2W/dr^2."""
     r = np.asarray(r, float)
-    q = r / h
-    sigma = 8.0 / (np.pi * h**3)
-    d2 = np.where(q <= 0.5, sigma * (36 * q - 12) / h**2, 12 * sigma * (1 - q) / h**2)
-    return np.where((r > 0) & (r <= h), -d2 * h / 24.0, 0.0)
+    return np.where((r > 0) & (r <= h), -cubic_d2wdr2_np(r, h) * h / 24.0, 0.0)
 
 
 COHESION_SPLINES = {

@@ -73,11 +73,12 @@ class SurfaceTension(_Model):
     cohesion: Float = _param(
         5.0,
         "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables. The default "
-        "pair 5 / 5 is the same at every particle size, and so is what it does (a drop of a given "
-        "particle count behaves alike); its surface tension grows as r^2 (baker/tension.py): "
-        "about 0.24 N/m at r = 0.5 mm, 0.96 at 1 mm, 24 at 5 mm, 2,400 at 5 cm (water is 0.072: "
-        "`sigma`). With it a 515-particle drop falling up to twice its radius onto a board stays "
-        "on it, calm, at r = 0.5 mm to 5 cm; with 1 / 1 it splashes off (docs/method.md)",
+        "pair 5 / 5 is the same at every particle size, and so is what it does (a drop of a "
+        "given particle count behaves alike); its surface tension grows as r^2 (by the "
+        "oscillation fit of Akinci's spline, docs/method.md): about 0.24 N/m at r = 0.5 mm, "
+        "0.96 at 1 mm, 24 at 5 mm, 2,400 at 5 cm (water is 0.072: `sigma`). With it a "
+        "515-particle drop falling up to twice its radius onto a board stays on it, calm, at "
+        "r = 0.5 mm to 5 cm; with 1 / 1 it splashes off (docs/method.md)",
         "m^4/(kg s^2)",
         ge=0,
     )
@@ -98,7 +99,7 @@ class SurfaceTension(_Model):
         None,
         "surface tension in N/m (water 0.072): sets cohesion and curvature from the model's "
         "measured surface tension (baker/tension.py, docs/method.md), on the density spline; "
-        "a resting drop's pressure is then 2 sigma / R within 12 % and its l = 2 period 6-13 % "
+        "a resting drop's pressure is then 2 sigma / R within 14 % and its l = 2 period 6-13 % "
         "longer than Rayleigh's, from 10 to 16 particle radii across; excludes the coefficients",
         "N/m",
         ge=0,
@@ -106,9 +107,10 @@ class SurfaceTension(_Model):
     spline: Literal["auto", "akinci2013", "density"] = _param(
         "auto",
         "the cohesion force's shape: akinci2013 is Akinci's spline (seed eq. 2), density the "
-        "density kernel's slope (h / 24) |dW/dr|, which the pressure solve absorbs in the bulk "
-        "so that a drop stays a liquid (Akinci's makes a settled drop a soft solid: "
-        "docs/method.md); auto is density with sigma, akinci2013 with the coefficients",
+        "density kernel's slope (h / 24) abs(dW/dr), which the pressure solve absorbs in the bulk "
+        "and a settled drop flows (Akinci's makes it a soft solid whose pressure is not "
+        "2 sigma / R: docs/method.md); auto is density with sigma, akinci2013 with the "
+        "coefficients",
     )
 
     @model_validator(mode="after")
@@ -130,11 +132,15 @@ class SurfaceTension(_Model):
 
     @model_serializer(mode="wrap")
     def _dump_what_was_chosen(self, handler: Any) -> dict:
-        """With sigma, the resolved scene keeps sigma alone, so that it loads again."""
+        """With sigma, the resolved scene keeps sigma alone, so that it loads again. A scene that
+        leaves the spline to auto and gets Akinci's resolves as it did before the key existed,
+        so the scene hash of its cache, and --resume, stay."""
         data = handler(self)
         if self.sigma is not None:
             data.pop("cohesion", None)
             data.pop("curvature", None)
+        if self.spline == "auto" and self.cohesion_spline == "akinci2013":
+            data.pop("spline", None)
         return data
 
     @property

@@ -4,8 +4,8 @@ model's measured surface tension (bench/surface_tension_fit.py; docs/method.md h
 sigma acts on the density spline (kernels.cohesion_density_c), not Akinci's: with Akinci's spline
 a settled drop is a soft solid held by cohesion, whose core pressure is 0.47-0.78 of 2 sigma / R
 and depends on how it came to rest. On the density spline the pressure solve absorbs cohesion in
-the bulk, the drop stays a liquid (a torsional kick decays without swinging back), and its
-pressure jump and its l = 2 period give the same sigma.
+the bulk: a torsional kick swings back a third as far (-0.18 to -0.23 of it against -0.37 to
+-0.70), and the pressure jump is 0.93-1.14 of 2 sigma / R, reproducible and going as 1 / R.
 
 Units fix the scaling. The coefficients give accelerations (cohesion delta rho0, curvature
 chi mu / h) independent of the particle size, and the jump they make over a surface layer ~h
@@ -20,7 +20,7 @@ pressure jump or period, is least: 12 %). RATIO trades the two
 measures against thin jets: at delta rho0 = 250 chi mu / h the pressure jump and the period gave
 the same sigma (0.94-1.05), but the curvature term then sprayed a jet five particles across
 (examples/tap_drip lost 417 of 965 particles at r = 5 mm); at 500 no jet sprays, and the period
-gives 0.72-0.88 of the pressure's sigma, a period 7-18 % long (docs/method.md).
+gives 0.71-0.90 of the pressure's sigma (docs/method.md).
 """
 
 from __future__ import annotations

@@ -169,7 +169,7 @@ def main() -> None:
         out, settled = laplace(r, size, cohesion, curvature, 1.0, 0, args.spline)
         ray = rayleigh(r, size, cohesion, curvature, 1.0, args.spline)
         tor = torsion(settled, r, size, cohesion, curvature, args.torsion_off, args.spline)
-        out.update(ratio=ratio, cohesion=cohesion, sigma_r=ray["sigma"], **tor)
+        out.update(ratio=ratio, cohesion=cohesion, curvature=curvature, sigma_r=ray["sigma"], **tor)
         out["cpu"] = time.process_time() - t0
         print(out, file=sys.stderr, flush=True)
         rows.append(out)
@@ -181,7 +181,7 @@ def main() -> None:
         + "\n"
     )
     print(
-        "| R / r | R mm | particles | cohesion = curvature | IISPH p_i Pa | pressure forces Pa "
+        "| R / r | R mm | particles | cohesion / curvature | IISPH p_i Pa | pressure forces Pa "
         "| cohesion Pa | curvature Pa | p Pa (+- sd) | 2 sigma / R Pa | sigma_L / sigma "
         "| sigma_R / sigma | sigma_L / sigma_R | torsion: first < 0 ms | least L/L0 (ms) "
         "| cpu s |"
@@ -190,7 +190,8 @@ def main() -> None:
     s = args.sigma
     for w in rows:
         print(
-            f"| {w['ratio']} | {w['R'] * 1e3:.2f} | {w['n']} | {w['cohesion']:.3f} "
+            f"| {w['ratio']} | {w['R'] * 1e3:.2f} | {w['n']} "
+            f"| {w['cohesion']:.3f} / {w['curvature']:.3f} "
             f"| {w['p_iisph']:.1f} "
             f"| {w['p_pressure']:.1f} | {w['p_cohesion']:.1f} "
             f"| {w['p_curvature']:+.2f} | {w['pressure']:.1f} (+- {w['spread']:.1f}) "

@@ -16,7 +16,7 @@ from physics_util import principal_axis_ratio
 
 from baker import scene_io, timestep
 from baker.boundary import lattice_sum_w
-from baker.reference import cohesion_slope_np
+from baker.reference import COHESION_SPLINES, cohesion_slope_np
 from baker.solver import Simulation
 
 CUBE = ROOT / "examples/cube_to_sphere/scene.toml"
@@ -82,9 +82,15 @@ def test_omega_c_adds_the_two_terms_and_scales_with_their_coefficients():
     r = np.array([0.1 * math.sqrt(2)] * 12 + [0.1 * math.sqrt(3)] * 8)
     assert coh**2 == pytest.approx(np.abs(cohesion_slope_np(r, 0.2)).sum())
     grid = np.linspace(1e-4, 0.2, 20001)
-    slope = cohesion_slope_np(grid, 0.2)
-    numeric = np.gradient(ref.cohesion_c_np(grid, 0.2), grid)
-    assert np.abs(slope - numeric)[2:-2].max() < 1e-4 * np.abs(slope).max()
+    for c, dcdr in COHESION_SPLINES.values():  # each spline's slope is its derivative
+        slope = dcdr(grid, 0.2)
+        numeric = np.gradient(c(grid, 0.2), grid)
+        assert np.abs(slope - numeric)[2:-2].max() < 1e-4 * np.abs(slope).max()
+    # The density spline's springs: its slope does not vanish on the shells, so the same
+    # coefficient gives a larger omega_c (77.7 against 74.7 here).
+    dens = timestep.capillary_frequency(1.0, 0.0, *args, spline="density")
+    r_all = np.concatenate([[0.1] * 6, r])
+    assert dens**2 == pytest.approx(np.abs(COHESION_SPLINES["density"][1](r_all, 0.2)).sum())
 
 
 def test_curvature_eigenvalue_is_that_of_the_curvature_force():

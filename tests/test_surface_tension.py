@@ -86,7 +86,7 @@ R12, R16 = 0.005 / 12, 0.005 / 16
 def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
     """R = 5 mm, sigma = 0.072 N/m, released as a prolate ellipsoid (e = 0.15) of 2,155 particles
     (R = 16 r) in zero gravity: Rayleigh's l = 2 period 2 pi / sqrt(8 sigma / (rho0 R^3)) is
-    92 ms. (The first half period is 4-14 % short at 10-16 r: docs/method.md.)"""
+    92 ms. (The period comes out 6-13 % long at 10-16 r: docs/method.md.)"""
     scene = {**doc(r=R16, sigma=WATER), "time_step": {"dt_max": 0.002}}
     sim = make_sim(scene, lattice_ellipsoid(0.005, 2 * R16, 0.15))
     R = volume_radius(sim)

@@ -227,6 +227,10 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
         if p.nullable and value == schema.UNSET:
             continue
         _set(doc, p.key, _value(p, value))
+    tension = doc.get("fluid", {}).get("surface_tension", {})
+    if "sigma" in tension:  # sigma sets both coefficients; the scene model refuses them beside it
+        tension.pop("cohesion", None)
+        tension.pop("curvature", None)
     _set(doc, "output.cache", ".")  # the scene file lies in its cache folder
 
     roles = schema.role_params(table)

@@ -210,6 +210,21 @@ def test_a_bad_scene_setting_comes_back_from_capilla_as_a_report(ext, tmp_path):
     assert job.state == "FAILED" and job.returncode == 2
 
 
+def test_surface_tension_in_n_per_m_exports_without_the_coefficients(ext, tmp_path):
+    """sigma excludes Akinci's coefficients in the scene model: the panel always holds them, so
+    the export leaves them out when sigma is set, and capilla takes the scene."""
+    scene = drop_on_plane(tmp_path, frames=2)
+    scene.capilla.fluid_surface_tension_sigma = 0.072
+    assert bpy.ops.capilla.export_scene() == {"FINISHED"}
+    cache = tmp_path / "capilla_drop"
+    tension = tomllib.loads((cache / "scene.toml").read_text())["fluid"]["surface_tension"]
+    assert tension["sigma"] == pytest.approx(0.072)
+    assert "cohesion" not in tension and "curvature" not in tension
+    assert tension["spline"] == "auto"
+    result = run_capilla("bake", str(cache / "scene.toml"), "--progress", "none")
+    assert result.returncode == 0, result.stderr
+
+
 def test_missing_capilla_is_a_clear_message(ext, tmp_path):
     drop_on_plane(tmp_path)
     prefs = bpy.context.preferences.addons[MODULE].preferences
