@@ -15,6 +15,7 @@ bisection on the number of steps per 0.25 s frame: symplectic Euler's limit is o
 
     python bench/cohesion_dt.py [--coefficients 1,2,5,10,20,50,100] [--capillary 0,1]
                                 [--time 3] [--dt-max 0.05] [--threads 1] [--critical]
+                                [--spline density]
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -31,14 +32,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "examples/cube_to_sphere/scene.toml"
 
 
-def cube(c: float, curvature: float, overrides: list[str]):
-    """The zero-gravity cube with cohesion c and the given curvature, ready to step."""
+def cube(c: float, curvature: float, overrides: list[str], spline: str = "akinci2013"):
+    """The zero-gravity cube with cohesion c (along `spline`) and the given curvature."""
     from baker import scene_io
     from baker.solver import Simulation
 
     tension = [
         f"fluid.surface_tension.cohesion={c}",
         f"fluid.surface_tension.curvature={curvature}",
+        f'fluid.surface_tension.spline="{spline}"',
     ]
     scene, _ = scene_io.load(SCENE, tension + overrides)
     return Simulation(scene, SCENE.parent)
@@ -52,6 +54,7 @@ def run(
     fixed_dt: float | None = None,
     fps: float = 24,
     curvature: float | None = None,
+    spline: str = "akinci2013",
 ):
     import numpy as np
 
@@ -64,7 +67,7 @@ def run(
     ]
     if fixed_dt is not None:
         overrides += ['time_step.mode="fixed"', f"time_step.dt={fixed_dt}"]
-    sim = cube(c, c if curvature is None else curvature, overrides)
+    sim = cube(c, c if curvature is None else curvature, overrides, spline)
     scene = sim.scene
     n0 = len(sim.state.x)
     steps, late = [], []  # late: (kinetic energy, fastest particle) per frame, second half
@@ -110,14 +113,16 @@ def run(
     }
 
 
-def critical(c: float, curvature: float, sim_time: float) -> tuple[float, float]:
+def critical(
+    c: float, curvature: float, sim_time: float, spline: str = "akinci2013"
+) -> tuple[float, float]:
     """(stable, unstable) omega_c dt of a fixed dt: bisection on the steps per 0.25 s frame, a
     run being unstable when it loses particles or its late kinetic energy is 3x the reference's."""
     frame = 0.25
-    omega = cube(c, curvature, []).omega_capillary
+    omega = cube(c, curvature, [], spline).omega_capillary
 
     def energy(steps: int) -> float:
-        return run(c, 0.0, sim_time, 1.0, frame / steps, 1 / frame, curvature)["ke"]
+        return run(c, 0.0, sim_time, 1.0, frame / steps, 1 / frame, curvature, spline)["ke"]
 
     ref = energy(math.ceil(2 * frame * omega))
     stable, unstable = math.ceil(frame * omega), max(1, int(frame * omega / 5))
@@ -138,6 +143,7 @@ def main() -> None:
     ap.add_argument("--dt-max", type=float, default=0.05)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--critical", action="store_true", help="also bisect the fixed-dt limit")
+    ap.add_argument("--spline", choices=["akinci2013", "density"], default="akinci2013")
     args = ap.parse_args()
     from common import use_threads
 
@@ -146,18 +152,19 @@ def main() -> None:
     factors = [float(c) for c in args.capillary.split(",")]
     rows = []
     for c in coefficients:
-        omega = cube(c, c, []).omega_capillary
-        ref = run(c, 0.0, args.time, args.dt_max, fixed_dt=0.5 / omega)
+        omega = cube(c, c, [], args.spline).omega_capillary
+        ref = run(c, 0.0, args.time, args.dt_max, fixed_dt=0.5 / omega, spline=args.spline)
         print(f"c={c:g} reference dt={ref['dt_mean'] * 1e3:.3f} ms: {ref}", file=sys.stderr)
         for cap in factors:
-            r = run(c, cap, args.time, args.dt_max)
+            r = run(c, cap, args.time, args.dt_max, spline=args.spline)
             r["ke_ratio"] = r["ke"] / ref["ke"]
             r["speed_ratio"] = r["speed"] / ref["speed"]
             r["settles"] = r["ok"] and r["ke_ratio"] <= 1.5
             print(r, file=sys.stderr, flush=True)
             rows.append(r)
     print(
-        f"\ncube_to_sphere (768 particles, r = 0.05 m), cohesion = curvature = c, "
+        f"\ncube_to_sphere (768 particles, r = 0.05 m), cohesion = curvature = c "
+        f"({args.spline} spline), "
         f"{args.time:g} s simulated, dt_max {args.dt_max:g} s, {args.threads} thread(s); "
         "KE and max speed over the second half, KE against a fixed dt = 0.5 / omega_c\n"
     )
@@ -184,7 +191,7 @@ def main() -> None:
         print("|---|---|---|---|")
         for c in coefficients:
             for ratio in (0.0, 1.0, 2.0):
-                lo, hi = critical(c, ratio * c, args.time)
+                lo, hi = critical(c, ratio * c, args.time, args.spline)
                 print(f"| {c:g} | {ratio * c:g} | {lo:.2f} | {hi:.2f} |", flush=True)
 
 
