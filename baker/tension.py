@@ -4,8 +4,8 @@ model's measured surface tension (bench/surface_tension_fit.py; docs/method.md h
 sigma acts on the density spline (kernels.cohesion_density_c), not Akinci's: with Akinci's spline
 a settled drop is a soft solid held by cohesion, whose core pressure is 0.47-0.78 of 2 sigma / R
 and depends on how it came to rest. On the density spline the pressure solve absorbs cohesion in
-the bulk: a torsional kick swings back a third to a half as far (-0.18 to -0.23 of it against -0.37 to
--0.70), and the pressure jump is 0.93-1.14 of 2 sigma / R, reproducible and going as 1 / R.
+the bulk: a torsional kick swings back a third to a half as far (-0.18 to -0.23 of it against
+-0.37 to -0.70), and the pressure jump is 0.93-1.14 of 2 sigma / R, reproducible, going as 1 / R.
 
 Units fix the scaling. The coefficients give accelerations (cohesion delta rho0, curvature
 chi mu / h) independent of the particle size, and the jump they make over a surface layer ~h
