@@ -20,7 +20,10 @@ n_i = mu sum_k m/rho0 grad W_ik gives omega^2 = chi mu m/rho0 A(q) B(q), A = sum
 B = sum_j (1 - cos q.r_j) Hess W(r_j). Measured on a zero-gravity cube (bench/cohesion_dt.py), a
 fixed dt goes unstable at omega_c dt = 2.3-2.9 (cohesion 1-100, curvature 0-3 times cohesion; the
 symplectic Euler limit of one spring is 2), while the force bound alone lets a calm drop reach
-omega_c dt = 2.7-3.9. capillary = 1 keeps every such drop calm.
+omega_c dt = 2.7-3.9. capillary = 1 keeps every such drop calm. On the density spline (cohesion
+along (h / 24) |dW/dr|, whose slope does not vanish at h/2) the same spring count gives omega_c;
+there a fixed dt stays stable to omega_c dt = 3.1-4.8 (cohesion 5 and 20, curvature 0-2 times
+cohesion; bench/cohesion_dt.py --spline density), so capillary = 1 is further from the edge.
 
 The viscous bound. The viscosity (and the boundary friction) is explicit as well: v_adv = v + dt
 a_visc(v) is forward Euler on a diffusion, stable while dt lambda_max < 2, where lambda_max is the
