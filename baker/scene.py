@@ -100,7 +100,9 @@ class SurfaceTension(_Model):
         "surface tension in N/m (water 0.072): sets cohesion and curvature from the model's "
         "measured surface tension (baker/tension.py, docs/method.md), on the density spline; "
         "a resting drop's pressure is then 2 sigma / R within 14 % and its l = 2 period 6-13 % "
-        "longer than Rayleigh's, from 10 to 16 particle radii across; excludes the coefficients",
+        "longer than Rayleigh's, from 10 to 16 particle radii across; on a board a drop of "
+        "water's tension spreads further than on Akinci's spline and may run off (the "
+        "coefficient defaults keep drops on boards: docs/method.md); excludes the coefficients",
         "N/m",
         ge=0,
     )
