@@ -135,7 +135,7 @@ def cohesion_akinci2013(delta, k_ij, m_j, xij, r, h):
 def cohesion_density_slope(delta, k_ij, m_j, xij, r, h):
     """Cohesion of cohesion_akinci2013's form on the density kernel's slope,
     kernels.cohesion_density_c, instead of Akinci's spline (the `density` cohesion spline)."""
-    if delta == 0.0 or r <= 1e-12 * h:
+    if r <= 1e-12 * h:
         return 0.0, 0.0, 0.0
     c = -delta * k_ij * m_j * cohesion_density_c(r, h) / r
     return c * xij[0], c * xij[1], c * xij[2]
@@ -164,11 +164,11 @@ def adhesion_liu(gamma, psi_b, xib, r, h):
 
 @njit(cache=True, parallel=True)
 def nonpressure_acceleration(
-    x, v, rho, normals, bnd, m, rho0, h, nu, cohesion, cohesion_density, curvature, gravity, nb
+    x, v, rho, normals, bnd, m, rho0, h, nu, cohesion, curvature, gravity, nb, density_spline=False
 ):
-    """Gravity + viscosity + cohesion (Akinci's spline with coefficient `cohesion`, the density
-    slope's with `cohesion_density`) + curvature over fluid neighbours, then friction + adhesion
-    over boundary neighbours (a term whose coefficient is 0 adds nothing)."""
+    """Gravity + viscosity + cohesion (along Akinci's spline, or the density slope's with
+    `density_spline`) + curvature over fluid neighbours, then friction + adhesion over boundary
+    neighbours (a term whose coefficient is 0 adds nothing)."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     xb, psi, b_adhesion, b_friction, vb = bnd.x, bnd.psi, bnd.adhesion, bnd.friction, bnd.v
@@ -192,11 +192,10 @@ def nonpressure_acceleration(
             ay += fy
             az += fz
             k_ij = 2.0 * rho0 / (rho[i] + rho[j])
-            fx, fy, fz = cohesion_akinci2013(cohesion, k_ij, m, xij, r, h)
-            ax += fx
-            ay += fy
-            az += fz
-            fx, fy, fz = cohesion_density_slope(cohesion_density, k_ij, m, xij, r, h)
+            if density_spline:
+                fx, fy, fz = cohesion_density_slope(cohesion, k_ij, m, xij, r, h)
+            else:
+                fx, fy, fz = cohesion_akinci2013(cohesion, k_ij, m, xij, r, h)
             ax += fx
             ay += fy
             az += fz

@@ -28,9 +28,16 @@ Float = StrictFloat | StrictInt
 Vec3 = tuple[Float, Float, Float]
 
 
-def _param(default: Any, doc: str, unit: str = "", **limits: Any) -> Any:
-    """One declaration: default, doc line and unit, with pydantic limits (gt, ge, lt, ...)."""
-    return Field(default, description=doc, json_schema_extra={"unit": unit}, **limits)
+def _param(
+    default: Any, doc: str, unit: str = "", excludes: tuple[str, ...] = (), **limits: Any
+) -> Any:
+    """One declaration: default, doc line and unit, with pydantic limits (gt, ge, lt, ...);
+    `excludes` names sibling keys that may not be given beside this one (the schema carries it,
+    so the Blender export leaves them out)."""
+    extra: dict[str, Any] = {"unit": unit}
+    if excludes:
+        extra["excludes"] = list(excludes)
+    return Field(default, description=doc, json_schema_extra=extra, **limits)
 
 
 class _Model(BaseModel):
@@ -69,6 +76,9 @@ class SceneSection(_Model):
         return frames
 
 
+SIGMA_EXCLUDES = ("cohesion", "curvature")  # the coefficients sigma sets
+
+
 class SurfaceTension(_Model):
     cohesion: Float = _param(
         5.0,
@@ -104,6 +114,7 @@ class SurfaceTension(_Model):
         "water's tension spreads further than on Akinci's spline and may run off (the "
         "coefficient defaults keep drops on boards: docs/method.md); excludes the coefficients",
         "N/m",
+        excludes=SIGMA_EXCLUDES,
         ge=0,
     )
     spline: Literal["auto", "akinci2013", "density"] = _param(
@@ -117,7 +128,7 @@ class SurfaceTension(_Model):
 
     @model_validator(mode="after")
     def _sigma_or_coefficients(self) -> SurfaceTension:
-        given = sorted({"cohesion", "curvature"} & self.model_fields_set)
+        given = sorted(set(SIGMA_EXCLUDES) & self.model_fields_set)
         if self.sigma is not None and given:
             keys = " and ".join(f"fluid.surface_tension.{k}" for k in given)
             raise ValueError(
@@ -139,8 +150,8 @@ class SurfaceTension(_Model):
         so the scene hash of its cache, and --resume, stay."""
         data = handler(self)
         if self.sigma is not None:
-            data.pop("cohesion", None)
-            data.pop("curvature", None)
+            for key in SIGMA_EXCLUDES:
+                data.pop(key, None)
         if self.spline == "auto" and self.cohesion_spline == "akinci2013":
             data.pop("spline", None)
         return data

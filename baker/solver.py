@@ -197,11 +197,11 @@ class Simulation:
             self.rho0,
             h,
             s.fluid.viscosity,
-            self.cohesion if self.cohesion_spline == "akinci2013" else 0.0,
-            self.cohesion if self.cohesion_spline == "density" else 0.0,
+            self.cohesion,
             self.curvature,
             self.gravity,
             nb,
+            self.cohesion_spline == "density",
         )
 
         v_max = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0

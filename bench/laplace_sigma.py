@@ -91,14 +91,6 @@ def torsion(
     }
 
 
-def akinci_coefficients(sigma: float, rho0: float, h: float, mu: float) -> tuple[float, float]:
-    """Equal cohesion and curvature on Akinci's spline (delta rho0 = 1000 chi mu / h) of
-    oscillation sigma by the 2026-12-15 fit, sigma = rho0 h^2 (0.00487 delta rho0 + 7.08 chi mu
-    / h), fitted on R = 8 r drops (docs/method.md's table of it)."""
-    chi = sigma / (rho0 * h * h * (1000.0 * 0.00487 + 7.08))
-    return 1000.0 * chi * mu / (h * rho0), chi
-
-
 def ensemble(args, laplace, coefficients, rho0) -> None:
     """--seeds: the Laplace pressure of `args.seeds` starts per resolution (seed 0: the plain
     lattice; the others moved by up to 1e-9 spacings), as a Markdown table."""
@@ -150,7 +142,7 @@ def main() -> None:
     from common import use_threads
 
     use_threads(args.threads)
-    from surface_tension_fit import RHO0, laplace, rayleigh
+    from surface_tension_fit import RHO0, akinci_coefficients, laplace, rayleigh
 
     from baker.tension import coefficients
 

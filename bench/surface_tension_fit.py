@@ -193,6 +193,26 @@ def advance(sim, t_end: float, on_step=None) -> int:
     return steps
 
 
+def resting_core(sim, scale: float = 1.0) -> tuple[list[dict], int]:
+    """A drop released at rest settles 0.3 scale (s); then its core's (within R / 2)
+    mechanical_pressure after every step to 0.4 scale. Returns the samples and the steps."""
+    radius = volume_radius(sim)
+    steps = advance(sim, 0.3 * scale)
+    samples: list[dict] = []
+    steps += advance(
+        sim, 0.4 * scale, lambda s: samples.append(mechanical_pressure(s, 0.5 * radius))
+    )
+    return samples, steps
+
+
+def akinci_coefficients(sigma: float, rho0: float, h: float, mu: float) -> tuple[float, float]:
+    """Equal cohesion and curvature on Akinci's spline (delta rho0 = 1000 chi mu / h) of
+    oscillation sigma by the 2026-12-15 fit, sigma = rho0 h^2 (0.00487 delta rho0 + 7.08 chi mu
+    / h), fitted on R = 8 r drops (docs/method.md): the comparison with the density spline."""
+    chi = sigma / (rho0 * h * h * (1000.0 * 0.00487 + 7.08))
+    return 1000.0 * chi * mu / (h * rho0), chi
+
+
 def laplace(
     r: float,
     size: float,
@@ -212,11 +232,7 @@ def laplace(
         shake = np.random.default_rng(seed).uniform(-1.0, 1.0, sim.state.x.shape)
         sim.state.x = sim.state.x + 1e-9 * 2 * r * shake
     radius = volume_radius(sim)
-    steps = advance(sim, 0.3 * scale)
-    samples = []
-    steps += advance(
-        sim, 0.4 * scale, lambda s: samples.append(mechanical_pressure(s, 0.5 * radius))
-    )
+    samples, steps = resting_core(sim, scale)
     # p_<term>: each term's part of the core pressure (Pa), p_total their sum, p_iisph the
     # IISPH pressure values for comparison; balance: the largest whole-drop virial imbalance.
     out = {f"p_{k}": float(np.mean([w[k] for w in samples])) for k in samples[0]}

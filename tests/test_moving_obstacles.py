@@ -75,7 +75,6 @@ def test_friction_uses_the_relative_velocity(setup):
         0.0,
         0.0,
         0.0,
-        0.0,
         np.zeros(3),
         s["nb"],
     )

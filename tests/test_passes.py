@@ -80,9 +80,11 @@ TERMS = {
 
 
 def _nonpressure(s, rho, n, nu, coh, curv, walls, gravity=(0.0, 0.0, 0.0), coh_density=0.0):
+    """The pass with cohesion `coh` on Akinci's spline, or `coh_density` on the density spline."""
+    assert not (coh and coh_density)
     return passes.nonpressure_acceleration(
-        s["x"], s["v"], rho, n, walls, M, RHO0, H, nu, coh, coh_density, curv, np.array(gravity),
-        s["nb"],
+        s["x"], s["v"], rho, n, walls, M, RHO0, H, nu, coh or coh_density, curv,
+        np.array(gravity), s["nb"], coh_density != 0.0,
     )  # fmt: skip
 
 

@@ -16,12 +16,13 @@ from baker.errors import SceneError
 
 sys.path.insert(0, str(ROOT / "bench"))
 from surface_tension_fit import (  # noqa: E402
+    akinci_coefficients,
     first_period,
     lattice_ellipsoid,
     make_sim,
-    mechanical_pressure,
     pair_forces,
     quadrupole,
+    resting_core,
     volume_radius,
 )
 
@@ -104,22 +105,9 @@ def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
     assert np.isfinite(sim.state.x).all()
 
 
-def resting_core_pressure(sim) -> float:
-    """The core's (within R / 2) mechanical pressure (Pa), averaged over every step from 0.3 to
-    0.4 s of a drop released at rest at t = 0 (bench/surface_tension_fit.py's laplace)."""
-    radius = volume_radius(sim)
-    while sim.state.t < 0.3 - 1e-12:
-        sim.step(min(0.3, sim.state.t + 0.001))
-    samples = []
-    while sim.state.t < 0.4 - 1e-12:
-        sim.step(min(0.4, sim.state.t + 0.001))
-        samples.append(mechanical_pressure(sim, 0.5 * radius)["total"])
-    return float(np.mean(samples))
-
-
-# Akinci's spline at the coefficients of the same oscillation sigma at 12 r (the 2026-12-15 fit
-# sigma = rho0 h^2 (0.00487 delta rho0 + 7.08 chi mu / h), delta rho0 = 1000 chi; docs/method.md).
-AKINCI_WATER_12R = {"cohesion": 2.169, "curvature": 2.169, "spline": "akinci2013"}
+# Akinci's spline at the coefficients of the same oscillation sigma at 12 r (2.169 / 2.169).
+_DELTA, _CHI = akinci_coefficients(WATER, 1000.0, 4 * R12, 4 * R12)
+AKINCI_WATER_12R = {"cohesion": _DELTA, "curvature": _CHI, "spline": "akinci2013"}
 
 
 @pytest.mark.slow
@@ -136,7 +124,8 @@ def test_resting_water_drop_holds_the_laplace_pressure(spline):
     assert sim.cohesion_spline == spline
     R = volume_radius(sim)
     assert len(sim.state.x) == 925
-    ratio = resting_core_pressure(sim) / (2 * WATER / R)
+    samples, _ = resting_core(sim)
+    ratio = np.mean([w["total"] for w in samples]) / (2 * WATER / R)
     if spline == "density":
         assert ratio == pytest.approx(1.0, abs=0.15)
     else:
@@ -173,8 +162,7 @@ def test_the_laplace_measures_pair_forces_are_the_bakers(spline):
     fluid = sim.scene.fluid
     a_np = passes.nonpressure_acceleration(
         x, v, rho, normals, walls, sim.mass, sim.rho0, sim.h, fluid.viscosity,
-        sim.cohesion * (spline == "akinci2013"), sim.cohesion * (spline == "density"),
-        sim.curvature, np.zeros(3), nb,
+        sim.cohesion, sim.curvature, np.zeros(3), nb, spline == "density",
     )  # fmt: skip
     a_p = passes.pressure_acceleration(p, rho, walls, sim.mass, nb)
     a_mine = summed(forces["cohesion"] + forces["curvature"] + forces["viscosity"])[order]

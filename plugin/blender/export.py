@@ -222,15 +222,20 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
             "domain": _domain(scene, depsgraph, scale),
         }
     }
-    for p in schema.scene_params(table):
+    params = schema.scene_params(table)
+    for p in params:
         value = getattr(scene.capilla, p.prop)
         if p.nullable and value == schema.UNSET:
             continue
         _set(doc, p.key, _value(p, value))
-    tension = doc.get("fluid", {}).get("surface_tension", {})
-    if "sigma" in tension:  # sigma sets both coefficients; the scene model refuses them beside it
-        tension.pop("cohesion", None)
-        tension.pop("curvature", None)
+    for p in params:  # a key that is set drops the siblings it excludes (the panel holds them all)
+        *parents, last = p.key.split(".")
+        node = doc
+        for part in parents:
+            node = node.get(part, {})
+        if last in node:
+            for sibling in p.excludes:
+                node.pop(sibling, None)
     _set(doc, "output.cache", ".")  # the scene file lies in its cache folder
 
     roles = schema.role_params(table)

@@ -74,6 +74,7 @@ class Param:
     size: int = 0  # vector length
     nullable: bool = False  # default null, or required without a default: UNSET is "not set"
     required: bool = False  # the scene model has no default: the artist must set it
+    excludes: tuple[str, ...] = ()  # sibling keys the scene model refuses beside this one
 
     @property
     def label(self) -> str:
@@ -156,6 +157,7 @@ def _leaf(key: str, prop: str, node: dict, required: bool = False) -> Param | No
         prop=prop,
         description=node.get("description", ""),
         unit=node.get("unit", ""),
+        excludes=tuple(node.get("excludes", ())),
     )
     default = node.get("default")
     branches = node.get("anyOf", ())
