@@ -142,6 +142,18 @@ def _set(doc: dict, key: str, value) -> None:
     node[last] = value
 
 
+def _drop_excluded(doc: dict, params: list[schema.Param]) -> None:
+    """A key that is set drops the sibling keys it excludes (the panel holds them all)."""
+    for p in params:
+        *parents, key = p.key.split(".")
+        node = doc
+        for part in parents:
+            node = node.get(part, {})
+        if key in node:
+            for sibling in p.excludes:
+                node.pop(sibling, None)
+
+
 def _item_settings(obj: bpy.types.Object, params: list[schema.Param]) -> dict:
     out = {}
     for p in params:
@@ -228,14 +240,7 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
         if p.nullable and value == schema.UNSET:
             continue
         _set(doc, p.key, _value(p, value))
-    for p in params:  # a key that is set drops the siblings it excludes (the panel holds them all)
-        *parents, last = p.key.split(".")
-        node = doc
-        for part in parents:
-            node = node.get(part, {})
-        if last in node:
-            for sibling in p.excludes:
-                node.pop(sibling, None)
+    _drop_excluded(doc, params)
     _set(doc, "output.cache", ".")  # the scene file lies in its cache folder
 
     roles = schema.role_params(table)
