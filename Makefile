@@ -1,22 +1,27 @@
-# The README's two commands are `make demo` and `make test`; both run `make setup` first.
+# The README's commands are `make demo`, `make check` and `make test`; each runs `make setup` first.
 PY := .venv/bin/python
 THREADS ?= 2
 
-.PHONY: setup demo test lint format bench docs blender-venvs blender-extension _blender-ext-build test-blender
+.PHONY: setup demo check test lint format bench docs blender-venvs blender-extension _blender-ext-build test-blender
 
 # setup also compiles the Numba kernels once (seconds when they are cached already).
 setup:
 	@bash .ci/setup-env
 	@$(PY) -m baker.warmup
 
-# The demo re-bakes from scratch: it frees its own earlier cache first.
+# The demo re-bakes from scratch: it frees its own earlier cache first (the preview it wrote
+# into the cache included: preview records it there). tests/test_commands_attacks.py runs these
+# lines twice on a small copy of the scene, through the variables.
+DEMO_SCENE := examples/drop_on_board/scene.toml
 DEMO_CACHE := examples/drop_on_board/cache
+DEMO_FRAME := 48
+DEMO_PICTURE := $(DEMO_CACHE)/preview_0048.png
 demo: setup
 	@if [ -d $(DEMO_CACHE) ]; then $(PY) -m plugin.cli free $(DEMO_CACHE) --all; fi
-	$(PY) -m plugin.cli bake examples/drop_on_board/scene.toml --progress bar
+	$(PY) -m plugin.cli bake $(DEMO_SCENE) --progress bar
 	$(PY) -m plugin.cli mesh $(DEMO_CACHE) --progress bar
 	$(PY) -m plugin.cli info $(DEMO_CACHE)
-	$(PY) -m plugin.cli preview $(DEMO_CACHE) --frame 48 -o $(DEMO_CACHE)/preview_0048.png
+	$(PY) -m plugin.cli preview $(DEMO_CACHE) --frame $(DEMO_FRAME) -o $(DEMO_PICTURE)
 
 lint: setup
 	$(PY) -m ruff check .
@@ -28,6 +33,10 @@ format: setup
 
 docs: setup
 	$(PY) -m plugin.cli scene-docs > docs/scene.md
+
+# The edit loop: lint and the fast tier (every test not marked slow), under 2 minutes of CPU.
+check: setup lint
+	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q -m "not slow"
 
 test: setup lint
 	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q
@@ -46,12 +55,14 @@ BLENDER_EXT = $(BPY_BUILD)/bin/python $(wildcard $(BPY_BUILD)/lib/python3.11/sit
 blender-venvs:
 	@for pair in $(BPY_VENVS); do tests/blender/setup-env $${pair%%:*} $${pair##*:} || exit 1; done
 
-# The scene schema goes into the extension at build time: Blender never imports capilla.
+# The scene schema and the cache layout go into the extension at build time: Blender never
+# imports capilla.
 blender-extension: setup
 	@tests/blender/setup-env $(BPY_BUILD) $(BPY_BUILD_VERSION)
 	@rm -rf $(EXT_STAGE) && mkdir -p $(EXT_STAGE) dist
 	@cp plugin/blender/*.py plugin/blender/blender_manifest.toml $(EXT_STAGE)/
 	$(PY) -m plugin.cli scene-schema > $(EXT_STAGE)/scene_schema.json
+	$(PY) -c 'import json; from baker.cache import layout; print(json.dumps(layout(), indent=1))' > $(EXT_STAGE)/cache_layout.json
 	$(MAKE) --no-print-directory -s _blender-ext-build
 
 _blender-ext-build:

@@ -16,21 +16,37 @@ import math
 import os
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
 from baker import memory, scene_io
-from baker.cache import TMP_MARK, Cache, Manifest, atomic_write, damaged, frame_key
+from baker.cache import (
+    TMP_MARK,
+    WRITERS_LOCK,
+    Cache,
+    Manifest,
+    atomic_write,
+    damaged,
+    frame_key,
+)
 from baker.errors import BakeError, DiskFull, Interrupted, SceneError
+from baker.limits import MESH_BYTES, read_regular
 from baker.scene import Scene
-from baker.solver import FluidState, Simulation, StepStats
+from baker.solver import PARTICLE_FIELDS, FluidState, Simulation, StepStats
 from baker.threads import StepThreads
 
 STUCK_SOLVER_STEPS = 50  # consecutive steps at max_iterations that count as a failed bake
 SANE_SPEED = 1000.0  # m/s; faster than this is a blown-up state, not a splash
+# Weakly compressible SPH holds a liquid's density within 1 % (Monaghan 1994: a speed of sound
+# ten times the flow's); a frame whose steps leave ten times that on average, either way, is
+# no longer a liquid held incompressible. The examples' bakes and the test scenes stay within
+# 0.5 % a frame (tests/test_bake_cli.py's falling block: -0.45 %, a step -2.1 %); a fixed dt of
+# 10 s averages -28 % (the pressure solve stops at any error under its tolerance, negative too).
+DENSITY_ERROR_BOUND = 0.1
 
 
 @dataclass
@@ -76,6 +92,7 @@ class FrameAccumulator:
 
 
 Callback = Callable[..., None]
+T = TypeVar("T")
 
 
 @dataclass
@@ -98,8 +115,6 @@ def resolve_cache(scene: Scene, scene_path: Path, cache: Path | None) -> Path:
 
 # -- checkpoints ---------------------------------------------------------------------------------
 
-_STATE_ARRAYS = ("x", "v", "p", "a_p", "ids")
-
 
 def write_checkpoint(
     cache: Cache, state: FluidState, next_frame: int, acc: FrameAccumulator, sha: str
@@ -117,8 +132,14 @@ def write_checkpoint(
     cache.write_checkpoint(state.arrays(), meta)
 
 
-def read_checkpoint(cache: Cache) -> tuple[FluidState, int, FrameAccumulator, str]:
-    arrays, meta = cache.read_checkpoint(_STATE_ARRAYS)
+def read_checkpoint(
+    cache: Cache, emitters: int | None = None
+) -> tuple[FluidState, int, FrameAccumulator, str]:
+    """The state a resume continues; `emitters`: the scene's count, which the meta's layer
+    counts must match (None: not checked)."""
+    arrays, meta = cache.read_checkpoint(tuple(f.name for f in PARTICLE_FIELDS))
+    _check_state_arrays(cache.checkpoint_path, arrays)
+    _check_state_meta(cache.checkpoint_path, meta, emitters)
     try:
         state = FluidState(
             **arrays,
@@ -132,6 +153,53 @@ def read_checkpoint(cache: Cache) -> tuple[FluidState, int, FrameAccumulator, st
         return state, meta["next_frame"], acc, meta["scene_sha256"]
     except (KeyError, TypeError) as e:
         raise damaged(cache.checkpoint_path, "checkpoint", f"its meta lacks {e}") from None
+
+
+def _check_state_arrays(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Refuse a checkpoint whose arrays the kernels cannot step: each must have its field's
+    dtype and the shape (N, *field shape) with one N, and every number be finite. The kernels
+    index without bounds checks, so an array that does not fit would read past another's end."""
+    n = arrays["x"].shape[0] if arrays["x"].ndim else 0
+    for f in PARTICLE_FIELDS:
+        a = arrays[f.name]
+        want = (n, *f.shape)
+        if a.dtype != np.dtype(f.dtype) or a.shape != want:
+            raise damaged(
+                path,
+                "checkpoint",
+                f"its array {f.name} is {a.dtype} of shape {a.shape}; the state needs "
+                f"{np.dtype(f.dtype)} of shape {want}",
+            )
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise damaged(path, "checkpoint", f"its array {f.name} holds NaN or infinite values")
+
+
+def _check_state_meta(path: Path, meta: dict, emitters: int | None) -> None:
+    """The meta's numbers are the kinds the bake computes with, one layer count an emitter (a
+    missing key: read_checkpoint's own message)."""
+    t = meta.get("t", 0.0)
+    counts = [meta.get(k, 0) for k in ("steps", "removed", "next_id")]
+    emitted = meta.get("emitted", [])
+    if not (
+        isinstance(t, int | float)
+        and not isinstance(t, bool)
+        and math.isfinite(t)
+        and all(type(c) is int and c >= 0 for c in counts)
+        and isinstance(emitted, list)
+        and all(type(e) is int and e >= 0 for e in emitted)
+    ):
+        raise damaged(
+            path,
+            "checkpoint",
+            "its meta's t, steps, removed, next_id or emitted is not the number(s) a bake writes",
+        )
+    if emitters is not None and len(emitted) != emitters:
+        raise damaged(
+            path,
+            "checkpoint",
+            f"its meta's emitted counts layers of {len(emitted)} emitter(s); the scene has "
+            f"{emitters}",
+        )
 
 
 # -- the bake ------------------------------------------------------------------------------------
@@ -168,16 +236,36 @@ def _check_state(sim: Simulation, st: StepStats, acc: FrameAccumulator, frame: i
             "and no longer converges"
         )
     if cause:
-        raise BakeError(
-            f"the bake became unstable at frame {frame} (t = {sim.state.t:.6g} s): {cause}. "
-            "Frames before it are intact. Try a smaller time_step.dt_max, lower surface tension or "
-            "adhesion coefficients, or finer particles (smaller fluid.particle_radius)."
+        raise _unstable(frame, sim.state.t, cause)
+
+
+def _check_density(sim: Simulation, acc: FrameAccumulator, frame: int) -> None:
+    """Stop a bake whose frame just stepped held the fluid's density off by DENSITY_ERROR_BOUND
+    on average, before it is written."""
+    mean = acc.summary()["mean_density_error"]
+    if acc.steps and abs(mean) > DENSITY_ERROR_BOUND:
+        fixed = sim.scene.time_step.mode == "fixed"
+        raise _unstable(
+            frame,
+            sim.state.t,
+            f"the pressure solve left the frame's steps a mean density error of {mean:.1%} "
+            f"(more than {DENSITY_ERROR_BOUND:.0%} either way): the time step "
+            f"({acc.dt_max:.3g} s) is too long for it"
+            + (" (time_step.dt with time_step.mode = fixed)" if fixed else ""),
         )
 
 
-def _write_or_fail(write: Callable[[], None], what: str) -> None:
+def _unstable(frame: int, t: float, cause: str) -> BakeError:
+    return BakeError(
+        f"the bake became unstable at frame {frame} (t = {t:.6g} s): {cause}. "
+        "Frames before it are intact. Try a smaller time_step.dt_max, lower surface tension or "
+        "adhesion coefficients, or finer particles (smaller fluid.particle_radius)."
+    )
+
+
+def _write_or_fail(write: Callable[[], T], what: str) -> T:
     try:
-        write()
+        return write()
     except DiskFull as e:
         raise DiskFull(
             f"{e} ({what}). Every frame before it is intact; free space and run the bake again "
@@ -205,9 +293,10 @@ class _Input:
     name: str  # its copy: CACHE/input/NAME
 
 
-def _inputs(scene: Scene, scene_dir: Path) -> list[_Input]:
-    """The mesh files a scene uses, each with a unique copy name (the file's own name, numbered
-    when two differ only in their folder), in scene order so a resume finds the same names."""
+def _inputs(scene: Scene, scene_path: Path) -> list[_Input]:
+    """The mesh files a scene (read from `scene_path`) uses, each with a unique copy name (the
+    file's own name, numbered when two differ only in their folder), in scene order so a resume
+    finds the same names."""
     doc = scene.model_dump(mode="json")
     items = [(f"fluid.source[{i}]", s) for i, s in enumerate(doc["fluid"]["source"])]
     items += [(f"boundary[{i}]", b) for i, b in enumerate(doc["boundary"])]
@@ -216,7 +305,14 @@ def _inputs(scene: Scene, scene_dir: Path) -> list[_Input]:
     for key, item in items:
         if not item.get("path"):
             continue
-        src = (scene_dir / item["path"]).resolve()
+        try:
+            src = (scene_path.parent / item["path"]).resolve()
+        except (RuntimeError, OSError):  # a loop of links (RuntimeError before Python 3.13)
+            raise SceneError(
+                scene_path,
+                f"{key}.path",
+                f"{item['path']}: a loop of symbolic links, not a mesh file",
+            ) from None
         name = src.name
         n = 1
         while name in names and names[name] != src:
@@ -248,7 +344,9 @@ def _check_inputs(cache: Cache, inputs: list[_Input], scene_path: Path, resume: 
             where.append(str(copy.resolve()))
             continue
         if resume and inp.source.is_file() and copy.is_file() and copy.resolve() != inp.source:
-            if copy.read_bytes() != inp.source.read_bytes():
+            if _mesh_bytes(copy, inp.key, scene_path) != _mesh_bytes(
+                inp.source, inp.key, scene_path
+            ):
                 raise SceneError(
                     scene_path,
                     inp.key,
@@ -257,6 +355,13 @@ def _check_inputs(cache: Cache, inputs: list[_Input], scene_path: Path, resume: 
                 )
         where.append(str(inp.source))  # a missing or unreadable mesh: load_mesh says why
     return where
+
+
+def _mesh_bytes(path: Path, key: str, scene_path: Path) -> bytes:
+    try:
+        return read_regular(path, MESH_BYTES)
+    except (OSError, ValueError) as e:  # NotReadable included
+        raise SceneError(scene_path, key, f"cannot read {path}: {e}") from None
 
 
 def _check_folder(cache: Cache, scene_path: Path, inputs: list[_Input]) -> None:
@@ -297,7 +402,7 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             f"--frames {write_from}:{write_to} lies outside the scene's frames {first}:{last}",
         )
     cache = Cache(resolve_cache(scene, scene_path, req.cache))
-    inputs = _inputs(scene, scene_path.parent)
+    inputs = _inputs(scene, scene_path)
     if cache.is_cache():
         cache.manifest()  # another tool's manifest.json, or a damaged one: CacheError naming it
     if cache.is_cache() and not req.resume:
@@ -316,41 +421,24 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
     # The cache's own scene: meshes in input/, the cache where the scene file is.
     scene = _with_paths(scene, [cache.input_file(i.name)[1] for i in inputs], cache=".")
     sha = scene_io.scene_sha256(scene)
-    created = not cache.root.exists()
-    try:
-        cache.root.mkdir(parents=True, exist_ok=True)
-        probe = cache.root / f".write-test{TMP_MARK}{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as e:
-        raise SceneError(
-            scene_path, "output.cache", f"cannot write the cache folder {cache.root}: {e.strerror}"
-        ) from None
+    created = _make_writable(cache, scene_path)
     threads = StepThreads(req.threads)
 
-    with _removed_if_refused(cache.root, created), cache.bake_lock(warn):
+    with _holding(cache, created, warn):
         cache.remove_temporaries()
-        resumable = cache.has_checkpoint()
-        if resume and not resumable:
-            warn(f"{cache.root}: no checkpoint left (freed?); baking again from frame {first}")
         state = None
-        if resume and resumable:
-            manifest = cache.manifest()
-            if manifest.scene_sha256 != sha:
-                raise SceneError(scene_path, None, _scene_change_message(manifest.scene, scene))
+        manifest = _check_resume(cache, scene, sha, scene_path, warn) if resume else None
+        if manifest is not None and cache.has_checkpoint():
             if manifest.complete and req.frames is None:
                 warn(f"{cache.root}: the bake is already complete ({first}:{last}); nothing to do")
                 return manifest.to_json()
-            state, next_frame, acc, _ = read_checkpoint(cache)
+            state, next_frame, acc, _ = read_checkpoint(cache, len(scene.fluid.emitter))
         try:
             sim = Simulation(readable, scene_path.parent, state)
         except SceneError as e:  # geometry errors know the key, not the file
             raise SceneError(scene_path, e.key, e.problem) from None
         if state is not None:
-            cache.truncate_stats(next_frame)
-            with cache.update_manifest() as m:
-                m.frame_stats = {k: v for k, v in m.frame_stats.items() if int(k) < next_frame}
-                wall_before = m.wall_s
+            wall_before = _drop_records_from(cache, next_frame)
         else:
             for inp, src in zip(inputs, sources, strict=True):
                 _write_or_fail(lambda i=inp, s=src: cache.write_input(i.name, Path(s)), inp.key)
@@ -365,18 +453,70 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
             cache.clear_stats()
             _write_or_fail(lambda: cache.write_manifest(new_manifest(scene, sha)), "manifest.json")
             next_frame, acc, wall_before = first, FrameAccumulator(), 0.0
-        return _run_frames(
-            sim, req, cache, next_frame, write_from, write_to, acc, sha, wall_before, threads
-        ).to_json()
+        run = _Run(sim, req, cache, sha, threads, write_from, write_to, wall_before)
+        return _run_frames(run, next_frame, acc).to_json()
+
+
+def _make_writable(cache: Cache, scene_path: Path) -> bool:
+    """Create the cache folder if need be and check that it takes a file; whether it was made."""
+    created = not cache.root.exists()
+    try:
+        cache.root.mkdir(parents=True, exist_ok=True)
+        probe = cache.root / f".write-test{TMP_MARK}{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise SceneError(
+            scene_path, "output.cache", f"cannot write the cache folder {cache.root}: {e.strerror}"
+        ) from None
+    return created
+
+
+def _check_resume(
+    cache: Cache, scene: Scene, sha: str, scene_path: Path, warn: Callable[[str], None]
+) -> Manifest:
+    """The manifest a resume continues, if its frames were baked from this scene. With or
+    without a checkpoint: the frames of another scene stay on disk beyond the ones a resume
+    bakes again, and the two would read as one simulation."""
+    manifest = cache.manifest()
+    if manifest.scene_sha256 != sha:
+        raise SceneError(scene_path, None, _scene_change_message(manifest.scene, scene))
+    if not cache.has_checkpoint():
+        first = scene.scene.frames[0]
+        warn(f"{cache.root}: no checkpoint left (freed?); baking again from frame {first}")
+    return manifest
+
+
+def _drop_records_from(cache: Cache, next_frame: int) -> float:
+    """Forget the steps and frame records from `next_frame` on, which a resume bakes again;
+    returns the wall time spent before."""
+    cache.truncate_stats(next_frame)
+    with cache.update_manifest() as m:
+        m.frame_stats = {k: v for k, v in m.frame_stats.items() if int(k) < next_frame}
+        return m.wall_s
+
+
+@contextlib.contextmanager
+def _holding(cache: Cache, created: bool, warn: Callable[[str], None]) -> Iterator[None]:
+    """The bake's hold on its cache: CACHE/lock, and the writers' lock shared (free waits for
+    it). A disk too full for their name tags says how to go on, as a frame's failed write does."""
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(_removed_if_refused(cache.root, created))
+        _write_or_fail(lambda: stack.enter_context(cache.bake_lock(warn)), "the cache's lock")
+        _write_or_fail(lambda: stack.enter_context(cache.writing("baked")), "its writer's tag")
+        yield
 
 
 @contextlib.contextmanager
 def _removed_if_refused(cache: Path, created: bool):
-    """A scene refused (SceneError) before any file was written leaves no cache folder behind."""
+    """A scene refused (SceneError) before any file was written leaves no cache folder behind
+    (the writers' lock file, which the bake made on entering, goes with it)."""
     try:
         yield
     except SceneError:
-        if created:
+        if created and cache.is_dir():
+            if [p.name for p in cache.iterdir()] == [WRITERS_LOCK]:
+                (cache / WRITERS_LOCK).unlink()
             with contextlib.suppress(OSError):
                 cache.rmdir()  # only if empty: never a file that was baked
         raise
@@ -409,77 +549,106 @@ def _scene_change_message(old: dict, scene: Scene) -> str:
     )
 
 
-def _run_frames(
-    sim: Simulation,
-    req: BakeRequest,
-    cache: Cache,
-    next_frame: int,
-    write_from: int,
-    write_to: int,
-    acc: FrameAccumulator,
-    sha: str,
-    wall_before: float,
-    threads: StepThreads,
-) -> Manifest:
-    scene = sim.scene
+@dataclass
+class _Run:
+    """What every frame of one bake shares: the simulation, the request, the cache it writes,
+    the scene hash its checkpoints carry, the step threads, the frames written and the wall time
+    of earlier sessions of this bake."""
+
+    sim: Simulation
+    req: BakeRequest
+    cache: Cache
+    sha: str
+    threads: StepThreads
+    write_from: int
+    write_to: int
+    wall_before: float
+    started: float = field(default_factory=time.monotonic)
+
+
+def _run_frames(run: _Run, next_frame: int, acc: FrameAccumulator) -> Manifest:
     stop: dict = {}
     handler = _stop_handler(stop)
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    started = time.monotonic()
+    run.started = time.monotonic()
     manifest = None
     try:
-        frame = next_frame
-        while frame <= write_to:
-            target = scene.frame_time(frame)
+        for frame in range(next_frame, run.write_to + 1):
             frame_started = time.monotonic()
-            threads.for_particles(len(sim.state.x))  # emitters change the count between frames
-            while sim.state.t < target:
-                if stop:
-                    write_checkpoint(cache, sim.state, frame, acc, sha)
-                    raise Interrupted(
-                        f"interrupted at frame {frame} (t = {sim.state.t:.6g} s); "
-                        "checkpoint written, resume with --resume"
-                    )
-                st = sim.step(target)
-                acc.add(frame, st, scene.solver.max_iterations)
-                _check_state(sim, st, acc, frame)
-                if req.on_step:
-                    req.on_step(frame, st)
+            _simulate_frame(run, frame, acc, stop)
             stats = {
-                "time": target,
-                "particles": int(len(sim.state.x)),
+                "time": run.sim.scene.frame_time(frame),
+                "particles": int(len(run.sim.state.x)),
                 **acc.summary(),
-                "removed_total": sim.state.removed,
+                "removed_total": run.sim.state.removed,
                 "wall_s": round(time.monotonic() - frame_started, 4),
             }
-            if frame >= write_from:
-                _write_or_fail(
-                    lambda f=frame, s=sim.state: cache.write_frame(f, s.x, s.v, s.ids),
-                    f"frame {frame}",
-                )
-            _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")
-            acc = FrameAccumulator(stuck=acc.stuck)
-            # Manifest before checkpoint: a kill between them only repeats frames on resume.
-            # Locked read-modify-write: a mesher or an export may be recording meanwhile.
-            with cache.update_manifest() as manifest:
-                # Moving boundaries' poses by boundary index: world = rotation @ x + translation.
-                poses = {"poses": sim.walls.poses(target)} if sim.walls.moves else {}
-                manifest.frame_stats[frame_key(frame)] = {**stats, **poses}
-                manifest.removed_particles = sim.state.removed
-                manifest.complete = frame == scene.scene.frames[1]
-                manifest.wall_s = round(wall_before + time.monotonic() - started, 3)
-            if (
-                frame == write_to
-                or (frame - scene.scene.frames[0]) % scene.output.checkpoint_every == 0
-            ):
-                _write_or_fail(
-                    lambda f=frame, a=acc: write_checkpoint(cache, sim.state, f + 1, a, sha),
-                    "the checkpoint",
-                )
-            if req.on_frame:
-                req.on_frame(frame=frame, sim_time=target, **stats)
-            frame += 1
+            manifest, acc = _record_frame(run, frame, acc, stats)
+            if run.req.on_frame:
+                run.req.on_frame(frame=frame, sim_time=stats["time"], **stats)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
-    return manifest if manifest is not None else cache.manifest()
+    return manifest if manifest is not None else run.cache.manifest()
+
+
+def _simulate_frame(run: _Run, frame: int, acc: FrameAccumulator, stop: dict) -> None:
+    """Step until the frame's time; a SIGINT/SIGTERM checkpoints and raises Interrupted."""
+    sim, scene = run.sim, run.sim.scene
+    target = scene.frame_time(frame)
+    run.threads.for_particles(len(sim.state.x))  # emitters change the count between frames
+    while sim.state.t < target:
+        if stop:
+            write_checkpoint(run.cache, sim.state, frame, acc, run.sha)
+            raise Interrupted(
+                f"interrupted at frame {frame} (t = {sim.state.t:.6g} s); "
+                "checkpoint written, resume with --resume"
+            )
+        st = sim.step(target)
+        acc.add(frame, st, scene.solver.max_iterations)
+        _check_state(sim, st, acc, frame)
+        if run.req.on_step:
+            run.req.on_step(frame, st)
+    _check_density(sim, acc, frame)
+
+
+def _record_in_manifest(run: _Run, frame: int, stats: dict) -> Manifest:
+    """The frame's record, in a locked read-modify-write (a mesher or an export may be recording
+    meanwhile); returns the manifest written."""
+    sim = run.sim
+    with run.cache.update_manifest() as manifest:
+        # Moving boundaries' poses by boundary index: world = rotation @ x + translation.
+        poses = {"poses": sim.walls.poses(stats["time"])} if sim.walls.moves else {}
+        manifest.frame_stats[frame_key(frame)] = {**stats, **poses}
+        manifest.removed_particles = sim.state.removed
+        manifest.complete = frame == sim.scene.scene.frames[1]
+        manifest.wall_s = round(run.wall_before + time.monotonic() - run.started, 3)
+    return manifest
+
+
+def _record_frame(
+    run: _Run, frame: int, acc: FrameAccumulator, stats: dict
+) -> tuple[Manifest, FrameAccumulator]:
+    """Write the frame, its step lines, its manifest record and, when due, the checkpoint;
+    returns the manifest and the next frame's accumulator."""
+    sim, cache, scene = run.sim, run.cache, run.sim.scene
+    if frame >= run.write_from:
+        _write_or_fail(
+            lambda f=frame, s=sim.state: cache.write_frame(f, **s.frame_arrays()),
+            f"frame {frame}",
+        )
+    _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")
+    acc = FrameAccumulator(stuck=acc.stuck)
+    # Manifest before checkpoint: a kill between them only repeats frames on resume.
+    manifest = _write_or_fail(
+        lambda: _record_in_manifest(run, frame, stats), f"frame {frame}'s record in manifest.json"
+    )
+    if (
+        frame == run.write_to
+        or (frame - scene.scene.frames[0]) % scene.output.checkpoint_every == 0
+    ):
+        _write_or_fail(
+            lambda f=frame, a=acc: write_checkpoint(cache, sim.state, f + 1, a, run.sha),
+            "the checkpoint",
+        )
+    return manifest, acc

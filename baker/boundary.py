@@ -2,27 +2,12 @@
 
 Each triangle is covered by a barycentric lattice whose step is at most `spacing`; points shared by
 neighbouring triangles are merged, so a box face becomes a regular square lattice. Volumes start
-from V_b = scale / sum_k W(x_b - x_k) over boundary neighbours k (b included).
-
-Deviations from Akinci 2012 (scale = 1, no further correction), both made because fluid at rest
-next to a wall must read rho0 at t = 0 (a calm start):
-- `wall_volume_scale`: with one layer of boundary particles, fluid on the lattice one spacing from a
-  flat wall reads 1.06 rho0 with scale 1, so every bake would start with a push off the walls. The
-  factor (0.70 for h = 4r and wall spacing 2r) gives exactly rho0 there; sources.py keeps fluid that
-  far from boundary particles. A scale made for fluid at half a spacing (0.22) was rejected: the
-  wall's density gradient became too weak to hold a resting block, which fell through the floor.
-- `calibrate_volumes`: one global factor leaves concave edges 1-3.5 % and corners 5 % below rho0,
-  because particles there see more boundary neighbours and get smaller volumes. So each particle's
-  volume gets its own factor, fitted to a virtual fluid at rest: for each boundary, the lattice
-  nodes that a box source filling it from its lower corner would keep (WALL_GAP from every boundary
-  particle, on the fluid side: inside a container, outside a solid). The nodes within h of the
-  boundary are targets; a few multiplicative (Richardson-Lucy) updates, each a W-weighted mean over
-  a particle's targets, bring them to rho0 (faces, edges, corners within 0.2 %) with every factor
-  kept in [0.5, 2]. Only where that lattice sits one spacing off the wall: a target that needs the
-  boundary's share changed by more than CALIBRATION_GUARD sits behind a gap that the placement
-  leaves at a tilted, curved or off-lattice wall, and is dropped, so that such walls keep (nearly)
-  the flat-wall volumes rather than being made up to twice as heavy to fill a gap that settled
-  fluid closes.
+from V_b = scale / sum_k W(x_b - x_k) over boundary neighbours k (b included). Two corrections to
+Akinci 2012 make fluid at rest next to a wall read rho0 at t = 0 (a calm start):
+`wall_volume_scale`, one factor for fluid one spacing from a flat wall (where sources.py puts it,
+WALL_GAP), and `calibrate_volumes`, a factor per static boundary particle fitted to a virtual fluid
+at rest, for edges and corners. docs/method.md ("Boundary volumes") has their measurements and the
+alternatives tried.
 """
 
 from __future__ import annotations
@@ -34,6 +19,7 @@ import numpy as np
 import trimesh
 
 from baker.errors import SceneError
+from baker.limits import MESH_BYTES, MESH_FORMATS, NotReadable, open_regular
 from baker.motion import Motion, Pose
 from baker.scene import BoxBoundary, MeshBoundary, Scene
 
@@ -85,23 +71,74 @@ def load_boundary_mesh(
     return load_mesh(scene_dir / boundary.path, f"{key}.path")
 
 
+# trimesh merges vertices on a grid of tol.merge (1e-8 m) held in 64-bit integers, which
+# overflow past this: farther vertices merge at random.
+MAX_COORDINATE = 2.0**63 * trimesh.tol.merge
+
+
 def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
-    """Any mesh trimesh reads, as one Trimesh; errors name the file and the key."""
-    if path.is_dir():
-        raise SceneError(None, key, f"{path} is a folder, not a mesh file")
-    if not path.is_file():
-        raise SceneError(None, key, f"mesh file not found: {path}")
+    """A mesh file as one Trimesh; errors name the file and the key. Only a regular file of at
+    most MESH_BYTES is read, and every vertex must be finite (trimesh would drop the faces of a
+    NaN vertex without a word) and within MAX_COORDINATE."""
+    kind = path.suffix.lower().lstrip(".")
     try:
-        mesh = trimesh.load(path, force="mesh", process=True)
-    except Exception as e:  # noqa: BLE001 - trimesh raises many types for a bad file
-        # Its own message is often about the parser, not the file (a missing text-encoding module
-        # for a corrupt STL), so the user hears first that the file is not a readable mesh.
-        raise SceneError(
-            None, key, f"cannot read {path} as a {path.suffix or 'mesh'} mesh (corrupt?): {e}"
-        ) from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise SceneError(None, key, f"{path} holds no triangles")
+        with open_regular(path, MESH_BYTES) as f:
+            if kind not in MESH_FORMATS:
+                accepted = ", ".join(f".{f}" for f in MESH_FORMATS)
+                named = f"the extension {path.suffix!r}" if path.suffix else "no extension"
+                raise SceneError(None, key, f"{path} has {named}: a mesh file is one of {accepted}")
+            _check_vertices(_read_mesh(f, kind, path, key, process=False), path, key)
+            f.seek(0)
+            mesh = _read_mesh(f, kind, path, key, process=True)
+    except FileNotFoundError:
+        raise SceneError(None, key, f"mesh file not found: {path}") from None
+    except NotReadable as e:
+        raise SceneError(None, key, f"cannot read the mesh file: {e}") from None
+    except OSError as e:
+        raise SceneError(None, key, f"cannot read the mesh file {path}: {e.strerror}") from None
+    if len(mesh.faces) == 0:
+        raise SceneError(None, key, f"{path} is not a valid .{kind} mesh: it holds no triangles")
     return mesh
+
+
+def _read_mesh(f, kind: str, path: Path, key: str, process: bool) -> trimesh.Trimesh:
+    """trimesh's reading of the open file `f`, as trimesh.load(path) reads it (the folder's
+    files resolve an OBJ's materials, a glTF's buffers)."""
+    try:
+        mesh = trimesh.load(
+            f,
+            file_type=kind,
+            resolver=trimesh.resolvers.FilePathResolver(str(path.absolute())),
+            force="mesh",
+            process=process,
+        )
+    except Exception as e:  # noqa: BLE001 - trimesh raises many types for a bad file
+        raise SceneError(None, key, f"{path} is not a valid .{kind} mesh: {_reason(e)}") from None
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise SceneError(None, key, f"{path} is not a valid .{kind} mesh: it holds no triangles")
+    return mesh
+
+
+def _reason(e: Exception) -> str:
+    """trimesh's reason, cut short: a parser may quote what it could not read."""
+    text = str(e) or type(e).__name__
+    return text if len(text) <= 200 else text[:200] + "..."
+
+
+def _check_vertices(mesh: trimesh.Trimesh, path: Path, key: str) -> None:
+    """Every coordinate finite and within MAX_COORDINATE; the first vertex that is not is
+    named, counting from 0 in the order trimesh read them."""
+    v = mesh.vertices
+    bad = np.flatnonzero(~(np.abs(v) <= MAX_COORDINATE).all(axis=1))  # NaN fails too
+    if len(bad):
+        i = int(bad[0])
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise SceneError(
+            None,
+            key,
+            f"{path}: vertex {i} (counting from 0) is at {v[i].tolist()}{more}: every "
+            f"coordinate must be a finite number within +-{MAX_COORDINATE:.2g} m",
+        )
 
 
 def sample_triangles(
@@ -275,7 +312,11 @@ def _volume_sums(grid, h: float) -> np.ndarray:
     return boundary_volume_sums(grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h)
 
 
-# Calibration of the volumes against a virtual fluid at rest (see the module docstring).
+# Fluid nearer than this (in spacings) to a boundary particle is dropped (sources.py): the boundary
+# volumes are calibrated for fluid one spacing from the wall; nearer fluid would start overdense
+# (a jet).
+WALL_GAP = 0.999
+# Calibration of the volumes against a virtual fluid at rest (docs/method.md, "Boundary volumes").
 CALIBRATION_ITERATIONS = 4  # multiplicative updates; a few fix edges and corners to 0.2 %
 CALIBRATION_BOUNDS = (0.5, 2.0)  # V_b stays within these factors of the flat-wall volume
 # A virtual particle that would need the boundary's share of its density changed by more than
@@ -336,7 +377,6 @@ def lattice_targets(scene: Scene, meshes, motions, tree, normal, object_index, o
     nodes within h of the boundary and the share of rho0 the boundary must give each of them."""
     from baker.grid import NeighbourGrid
     from baker.passes import boundary_volume_sums
-    from baker.sources import WALL_GAP
 
     spacing, h = scene.spacing, scene.support_radius
     position = tree.data

@@ -1,4 +1,4 @@
-"""The cache folder of DESIGN.md ("Cache folder"): the one owner of its format.
+"""The cache folder (its layout is drawn in docs/architecture.md): the one owner of its format.
 
 Everything that knows a cache's file names, frame keys, manifest fields, step-statistics lines,
 checkpoint layout or lock lives here; the baker, meshing and the plugin read and write a cache
@@ -28,6 +28,7 @@ import errno
 import fcntl
 import io
 import json
+import math
 import os
 import re
 import zipfile
@@ -40,6 +41,16 @@ from pathlib import Path
 import numpy as np
 
 from baker.errors import CacheError, CacheInUse, DiskFull
+from baker.limits import (
+    ARRAYS_BYTES,
+    LOCK_BYTES,
+    MANIFEST_BYTES,
+    MAX_FRAME,
+    MESH_BYTES,
+    STATS_BYTES,
+    open_regular,
+    read_regular,
+)
 
 FORMAT = "capilla-cache"
 VERSION = 1
@@ -59,6 +70,11 @@ CHECKPOINT_FILE = "state.npz"
 STATS = "stats.jsonl"
 LOCK = "lock"  # the bake's lock: holds the owner's pid
 MANIFEST_LOCK = ".manifest.lock"  # flocked around every read-modify-write of the manifest
+# Flocked shared by every writer (bake, mesh, export: their records meet only in the manifest, so
+# they may run side by side) and exclusively by free, which must never delete under a writer.
+WRITERS_LOCK = ".writers.lock"
+EXPORT_LOCK = ".export.lock"  # flocked exclusively by an export
+WRITING_MARK = ".writing-"  # + pid: a writer's name tag, holding what it does
 PREVIEW = "preview"
 PLOT = "stats.png"
 USD = "fluid.usdc"  # export's default stage
@@ -67,6 +83,9 @@ USD_SUFFIXES = (".usdc", ".usda", ".usd")
 # Per-frame files: folder -> extension, named fluid_####.EXT.
 FRAME_FOLDERS = {PARTICLES: "npz", SURFACE: "vdb", MESH: "ply", PREVIEW: "png"}
 _FRAME_FILE = re.compile(r"^fluid_(\d{4,})\.([a-z]+)$")
+# The format's own folders: one that is empty is a writer's that made it and failed (a full disk)
+# or was killed before its first file.
+_FOLDERS = (*FRAME_FOLDERS, CHECKPOINT, INPUT)
 
 # Exceptions that numpy's np.load and zipfile raise for a truncated, empty or garbled .npz.
 _NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
@@ -90,6 +109,25 @@ def frame_of(name: str, ext: str) -> int | None:
     """The frame number in a frame file name `fluid_####.EXT`, None for any other name."""
     m = _FRAME_FILE.match(name)
     return int(m.group(1)) if m and m.group(2) == ext else None
+
+
+def layout() -> dict:
+    """The folder and file names of the format and how frame files are named, as JSON data: the
+    Blender extension reads them from the cache_layout.json its build writes from here, since it
+    never imports capilla."""
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "manifest": MANIFEST,
+        "scene": SCENE,
+        "input": INPUT,
+        "boundary": BOUNDARY,
+        "usd": USD,
+        "frame_folders": dict(FRAME_FOLDERS),
+        "frame_file_pattern": _FRAME_FILE.pattern,  # group 1: the frame, group 2: the extension
+        "frame_stem": frame_name(0, "x").split(frame_key(0))[0],
+        "frame_digits": len(frame_key(0)),
+    }
 
 
 # Which frames a command works on: None every frame, a (first, last) tuple an inclusive range, or
@@ -117,6 +155,39 @@ def describe_frames(selection: FrameSelection) -> str:
     if not frames:
         return "no frames"
     return f"the {len(frames)} frames asked for ({frames[0]} to {frames[-1]})"
+
+
+def parse_json(text: str) -> object:
+    """json.loads, with a document nested deeper than the parser's recursion (about a thousand
+    levels; capilla writes three or four) as the ValueError of any other bad JSON."""
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise ValueError("arrays or objects nested too deeply") from None
+
+
+# A JSON escape of a UTF-16 surrogate: a pair is one character, a lone one is no text at all.
+_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F][0-9a-fA-F]{2}")
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def lone_surrogate(text: str, doc: object) -> str | None:
+    """The key path of the first string in `doc` (parsed from the JSON `text`) holding a lone
+    surrogate, which no file name, terminal or UTF-8 file can carry; None without one. Only a
+    text that escapes a surrogate is walked."""
+    if not _SURROGATE_ESCAPE.search(text):
+        return None
+    todo: list[tuple[str, object]] = [("", doc)]
+    while todo:  # a loop, not recursion: the document may be nested hundreds deep
+        where, value = todo.pop()
+        if isinstance(value, str) and _SURROGATE.search(value):
+            return where or "(the document)"
+        if isinstance(value, dict):
+            todo += [(f"{where}.{k}" if where else str(k), v) for k, v in value.items()]
+            todo += [(where or "(a key)", k) for k in value]
+        elif isinstance(value, list):
+            todo += [(f"{where}[{i}]", v) for i, v in enumerate(value)]
+    return None
 
 
 def damaged(path: str | Path, what: str, err: BaseException | str) -> CacheError:
@@ -148,6 +219,24 @@ def temporary(path: str | Path, pid: int | None = None) -> Path:
     """The temporary name `path` is written under before its rename: NAME.tmp-PID."""
     path = Path(path)
     return path.with_name(f"{path.name}{TMP_MARK}{os.getpid() if pid is None else pid}")
+
+
+_TEMPORARY = re.compile(rf"^(?P<name>.+){re.escape(TMP_MARK)}(?P<pid>\d+)(?P<ext>\.[A-Za-z]+)?$")
+
+
+def temporary_owner(name: str) -> tuple[str, int] | None:
+    """(the final name, the writer's pid) of a writer's temporary name (NAME.tmp-PID, and
+    NAME.tmp-PID.EXT for USD, which picks a layer's format by its extension), else None."""
+    m = _TEMPORARY.fullmatch(name)
+    return (m["name"], int(m["pid"])) if m else None
+
+
+def live_writer(name: str) -> int | None:
+    """The pid of the live process (not this one) writing the temporary `name`, else None."""
+    owner = temporary_owner(name)
+    if owner is None or owner[1] == os.getpid() or not pid_alive(owner[1]):
+        return None
+    return owner[1]
 
 
 @contextlib.contextmanager
@@ -193,20 +282,46 @@ def _npz_bytes(**arrays: np.ndarray) -> bytes:
 
 def _load_npz(path: Path, what: str, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
     """Arrays of an .npz (all, or `names`); FileNotFoundError passes through for the caller's
-    own message, every other failure is CacheError naming the file."""
+    own message, every other failure is CacheError naming the file. Only a regular file is
+    opened, and an array is read only when the archive holds the bytes its header claims."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            if not isinstance(data, np.lib.npyio.NpzFile):
+        with open_regular(path, ARRAYS_BYTES) as f:
+            if f.read(len(_ZIP_MAGIC)) != _ZIP_MAGIC:
                 raise ValueError("not an .npz archive")
-            keys = data.files if names is None else names
-            missing = [k for k in keys if k not in data.files]
-            if missing:
-                raise KeyError(f"no array {missing[0]!r}")
-            return {k: data[k] for k in keys}
+            f.seek(0)
+            with np.load(f, allow_pickle=False) as data:
+                keys = data.files if names is None else names
+                missing = [k for k in keys if k not in data.files]
+                if missing:
+                    raise KeyError(f"no array {missing[0]!r}")
+                for k in keys:
+                    _npy_shape(data.zip, k)
+                return {k: data[k] for k in keys}
     except FileNotFoundError:
         raise
-    except _NPZ_ERRORS as e:
+    except _NPZ_ERRORS as e:  # NotReadable included
         raise damaged(path, what, e) from None
+
+
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
+def _npy_shape(z: zipfile.ZipFile, key: str) -> tuple[int, ...]:
+    """The shape in the header of array `key` of an .npz, if the archive holds its data: a header
+    claiming 1e12 rows would otherwise be allocated before a byte is read. ValueError if not."""
+    member = f"{key}.npy" if f"{key}.npy" in z.namelist() else key
+    info = z.getinfo(member)
+    with z.open(info) as f:
+        version = np.lib.format.read_magic(f)
+        shape, _, dtype = np.lib.format._read_array_header(f, version)
+        held = info.file_size - f.tell()
+    claimed = math.prod(shape) * dtype.itemsize
+    if claimed > held:
+        raise ValueError(
+            f"the header of {member} claims shape {shape} ({claimed:,} bytes) but the archive "
+            f"holds {held:,} bytes of it"
+        )
+    return shape
 
 
 # ---------------------------------------------------------------------------------------------
@@ -287,11 +402,15 @@ class Manifest:
             raise CacheError(f"{path}: fps {m.fps} is not positive")
         if len(m.frames) != 2 or not all(isinstance(x, int) for x in m.frames):
             raise CacheError(f"{path}: frames {m.frames} is not [first, last]")
-        for key, value in m.frame_stats.items():
-            if not (key.isdigit() and isinstance(value, dict)):
-                raise CacheError(f"{path}: frame_stats.{key} is not a frame record")
+        if not 0 <= m.frames[0] <= m.frames[1] <= MAX_FRAME:
+            raise CacheError(
+                f"{path}: frames {m.frames}: a scene's frames go from 0 to {MAX_FRAME}, first "
+                "<= last"
+            )
+        _check_frame_records(m.frame_stats, path, "frame_stats")
         if not isinstance(m.meshing.get("frames", {}), dict):
             raise CacheError(f"{path}: meshing.frames is not a table of frames")
+        _check_frame_records(m.meshing.get("frames", {}), path, "meshing.frames")
         return m
 
     def to_json(self) -> dict:
@@ -318,6 +437,15 @@ class Manifest:
         return self.meshing.setdefault("frames", {})
 
 
+def _check_frame_records(records: dict, path: str | Path, name: str) -> None:
+    """Every key a frame number (ASCII digits: what frame_key writes, what int() reads), every
+    value a record: readers and `free` rely on both."""
+    for key, value in records.items():
+        if not (key.isascii() and key.isdigit() and isinstance(value, dict)):
+            shown = json.dumps(key)[:40]
+            raise CacheError(f"{path}: {name}: {shown} is not a frame number with its record")
+
+
 def _tuple(types) -> tuple:
     return types if isinstance(types, tuple) else (types,)
 
@@ -334,6 +462,19 @@ def pid_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _write_tag(fd: int, path: Path, text: str) -> None:
+    """Write a lock's or a writer's name tag to the new file `fd` at `path`; a write that fails
+    (DiskFull for a full disk) takes the file with it, so no empty tag names nobody."""
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+    except OSError as e:
+        path.unlink(missing_ok=True)
+        if _disk_full(e):
+            raise DiskFull(f"the disk is full: could not write {path}") from None
+        raise
 
 
 class BakeLock:
@@ -356,11 +497,16 @@ class BakeLock:
                         f"{self.cache.root}: the cache is being baked by process {pid}; wait for "
                         "it to finish or stop it first"
                     ) from None
-                self.warn(f"taking over the lock of {self.cache.root} left by dead process {pid}")
+                if self.path.is_dir() and not self.path.is_symlink():  # unlink cannot take it
+                    raise CacheError(
+                        f"{self.path}: a folder where the bake's lock file belongs (capilla "
+                        "never makes one); remove it and run the command again"
+                    ) from None
+                left = f"left by dead process {pid}" if pid else "that names no live process"
+                self.warn(f"taking over the lock of {self.cache.root} {left}")
                 self.path.unlink(missing_ok=True)
                 continue
-            with os.fdopen(fd, "w") as f:
-                f.write(str(os.getpid()))
+            _write_tag(fd, self.path, str(os.getpid()))
             return self
         raise CacheInUse(f"{self.path}: could not take the lock")
 
@@ -381,6 +527,15 @@ class Cache:
 
     def __repr__(self) -> str:
         return f"Cache({str(self.root)!r})"
+
+    def __str__(self) -> str:
+        return str(self.root)
+
+    @classmethod
+    def of(cls, cache: Cache | str | Path) -> Cache:
+        """The Cache itself, or the Cache of a folder: what the public entry points (the Python
+        API of plugin/commands.py, the CLI) call once, so everything below takes a Cache."""
+        return cache if isinstance(cache, Cache) else cls(cache)
 
     # -- paths ---------------------------------------------------------------------------------
 
@@ -455,27 +610,50 @@ class Cache:
     def manifest(self) -> Manifest:
         path = self.manifest_path
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_regular(path, MANIFEST_BYTES).decode("utf-8")
         except FileNotFoundError:
             raise CacheError(f"{self.root}: not a capilla cache (no {MANIFEST})") from None
-        except (OSError, UnicodeDecodeError) as e:
+        except (OSError, ValueError) as e:  # NotReadable and UnicodeDecodeError included
             raise damaged(path, "manifest", e) from None
         try:
-            doc = json.loads(text)
+            doc = parse_json(text)
         except ValueError as e:
             raise damaged(path, "manifest", e) from None
+        if (key := lone_surrogate(text, doc)) is not None:
+            raise CacheError(
+                f"{path}: {key}: holds a lone surrogate (a \\uD800-\\uDFFF escape without its "
+                "pair), which is not text; capilla never writes one"
+            )
         return Manifest.from_json(doc, path)
 
     @contextlib.contextmanager
     def _manifest_lock(self) -> Iterator[None]:
         if not self.root.is_dir():
             raise CacheError(f"{self.root}: no such cache folder")
-        with open(self.root / MANIFEST_LOCK, "a") as f:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        with self._flocked(MANIFEST_LOCK, fcntl.LOCK_EX):
+            yield
+
+    @contextlib.contextmanager
+    def _flocked(self, name: str, mode: int) -> Iterator[None]:
+        """flock a lock file of the cache; never through a link (it could reach outside). A
+        lock that cannot be taken now (LOCK_NB) raises BlockingIOError; one that is not a
+        file, or that free removed while this waited for it, raises CacheError / CacheInUse."""
+        path = self.root / name
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as e:
+            raise CacheError(f"{path}: cannot open the lock file: {e.strerror}") from None
+        try:
+            fcntl.flock(fd, mode)
             try:
-                yield
-            finally:
-                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+                same = os.fstat(fd).st_ino == os.lstat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # a free removed it between our open and our flock
+                raise CacheInUse(f"{self.root}: the cache was freed meanwhile; start again")
+            yield
+        finally:
+            os.close(fd)  # closing releases the lock
 
     def write_manifest(self, manifest: Manifest) -> None:
         """Replace the manifest (a new bake, or tests). Stages that add to an existing one use
@@ -529,11 +707,9 @@ class Cache:
         """A frame's particle count from the .npy header in its archive, without the data."""
         path = self.particles(frame)
         try:
-            with zipfile.ZipFile(path) as z, z.open("id.npy") as f:
-                version = np.lib.format.read_magic(f)
-                shape, _, _ = np.lib.format._read_array_header(f, version)
-                return int(shape[0])
-        except _NPZ_ERRORS as e:
+            with open_regular(path, ARRAYS_BYTES) as f, zipfile.ZipFile(f) as z:
+                return int(_npy_shape(z, "id")[0])
+        except (*_NPZ_ERRORS, IndexError) as e:  # NotReadable included; IndexError: no rows
             raise damaged(path, "particle file", e) from None
 
     def write_boundary(self, position: np.ndarray, volume: np.ndarray, obj: np.ndarray) -> None:
@@ -575,17 +751,17 @@ class Cache:
         any other line that is not a step record makes the file damaged. Missing file: []."""
         path = self.stats_path
         try:
-            raw = path.read_bytes()
+            raw = read_regular(path, STATS_BYTES)
         except FileNotFoundError:
             return []
-        except OSError as e:
+        except (OSError, ValueError) as e:  # NotReadable included
             raise damaged(path, "step statistics", e) from None
         lines = raw.split(b"\n")[:-1]  # the last piece is b"" or a torn line
         out = []
         for number, line in enumerate(lines, 1):
             try:
                 text = line.decode("utf-8")
-                d = json.loads(text)
+                d = parse_json(text)
                 if not isinstance(d, dict) or not isinstance(d.get("frame"), int):
                     raise ValueError("not a step record with a frame number")
             except ValueError as e:  # UnicodeDecodeError and JSONDecodeError included
@@ -644,14 +820,132 @@ class Cache:
     @staticmethod
     def _meta(path: Path, arr: np.ndarray) -> dict:
         try:
-            meta = json.loads(str(arr))
+            meta = parse_json(str(arr))
             if not isinstance(meta, dict) or not isinstance(meta.get("next_frame"), int):
                 raise ValueError("its meta has no next_frame")
         except ValueError as e:
             raise damaged(path, "checkpoint", e) from None
         return meta
 
-    # -- the bake's lock -----------------------------------------------------------------------
+    # -- what is stale: the one answer meshing, export, the farm, info and the extension use -----
+
+    def unmeshed(
+        self,
+        frames: list[int] | None = None,
+        settings_id: str | None = None,
+        manifest: Manifest | None = None,
+    ) -> list[int]:
+        """Baked frames (among `frames`; None: all) that meshing has still to do: no record in
+        the manifest's meshing table (a run records a frame only once both its files are in
+        place), a record made with other settings than `settings_id` (None: any settings), or
+        a missing surface or mesh file."""
+        m = self.manifest() if manifest is None else manifest
+        records = m.meshed()
+        todo = []
+        for f in self.frames(PARTICLES) if frames is None else frames:
+            rec = records.get(frame_key(f))
+            done = (
+                isinstance(rec, dict)
+                and (settings_id is None or rec.get("settings") == settings_id)
+                and self.surface(f).is_file()
+                and self.mesh(f).is_file()
+            )
+            if not done:
+                todo.append(f)
+        return todo
+
+    def export_stage(self, manifest: Manifest | None = None) -> Path | None:
+        """The USD stage the manifest's export record names (None without a record)."""
+        rec = (self.manifest() if manifest is None else manifest).export
+        if not isinstance(rec, dict) or not isinstance(rec.get("usd"), str):
+            return None
+        usd = Path(rec["usd"])
+        return usd if usd.is_absolute() else self.root / usd
+
+    def export_current(self, manifest: Manifest | None = None) -> bool:
+        """Whether the recorded export shows what the cache holds now: its stage exists, it
+        spans the baked frames, and it has the surface of as many frames as are meshed."""
+        m = self.manifest() if manifest is None else manifest
+        stage, baked = self.export_stage(m), self.frames(PARTICLES)
+        if stage is None or not stage.is_file() or not baked:
+            return False
+        meshed = len(baked) - len(self.unmeshed(baked, manifest=m))
+        return m.export.get("frames") == [baked[0], baked[-1]] and (
+            m.export.get("surface_frames") == meshed
+        )
+
+    # -- the locks -----------------------------------------------------------------------------
+
+    @contextlib.contextmanager
+    def _flocked_now(self, name: str, mode: int, refusal: Callable[[], str]) -> Iterator[None]:
+        """_flocked without waiting: CacheInUse(refusal()) when another process holds it."""
+        with contextlib.ExitStack() as stack:
+            try:
+                stack.enter_context(self._flocked(name, mode | fcntl.LOCK_NB))
+            except BlockingIOError:
+                raise CacheInUse(f"{self.root}: {refusal()}") from None
+            yield
+
+    @contextlib.contextmanager
+    def writing(self, doing: str) -> Iterator[None]:
+        """Hold the writers' lock shared while a bake, a mesh or an export writes ("baked",
+        "meshed", "exported": what a free refused meanwhile says), registered as
+        .writing-PID so the refusal can name the process; CacheInUse while a free holds it."""
+
+        def refusal() -> str:
+            return "the cache is being freed; wait for it to finish first"
+
+        with self._flocked_now(WRITERS_LOCK, fcntl.LOCK_SH, refusal):
+            mark = self.root / f"{WRITING_MARK}{os.getpid()}"
+            if mark.exists():  # nested (an export called inside a bake's callback): the outer's
+                yield
+                return
+            fd = os.open(mark, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+            _write_tag(fd, mark, doing)
+            try:
+                yield
+            finally:
+                mark.unlink(missing_ok=True)
+
+    def writers(self) -> list[tuple[int, str]]:
+        """(pid, what it does) of the live processes registered as writing this cache."""
+        out = []
+        for mark in self.root.glob(f"{WRITING_MARK}*"):
+            pid_text = mark.name[len(WRITING_MARK) :]
+            if not pid_text.isdigit() or not pid_alive(int(pid_text)):
+                continue
+            try:
+                doing = read_regular(mark, LOCK_BYTES).decode(errors="replace").strip()
+            except (OSError, ValueError):
+                doing = "written"
+            out.append((int(pid_text), doing or "written"))
+        return sorted(out)
+
+    def freeing(self) -> contextlib.AbstractContextManager[None]:
+        """Hold the writers' lock exclusively (free); CacheInUse naming the writers while any
+        holds it."""
+
+        def refusal() -> str:
+            who = " and ".join(f"{doing} by process {pid}" for pid, doing in self.writers())
+            return (
+                f"the cache is being {who or 'written by another command'}; "
+                "wait for it to finish or stop it before freeing"
+            )
+
+        return self._flocked_now(WRITERS_LOCK, fcntl.LOCK_EX, refusal)
+
+    def exporting(self) -> contextlib.AbstractContextManager[None]:
+        """One export of a cache at a time (two would remove each other's clip layers):
+        CacheInUse naming the other."""
+
+        def refusal() -> str:
+            others = [pid for pid, doing in self.writers() if doing == "exported"]
+            return (
+                f"the cache is being exported by process {others[0] if others else 'another'}; "
+                "wait for it to finish first"
+            )
+
+        return self._flocked_now(EXPORT_LOCK, fcntl.LOCK_EX, refusal)
 
     def bake_lock(self, warn: Callable[[str], None]) -> BakeLock:
         return BakeLock(self, warn)
@@ -659,8 +953,8 @@ class Cache:
     def lock_pid(self) -> int | None:
         """The pid in CACHE/lock (None without a readable one)."""
         try:
-            text = (self.root / LOCK).read_text(errors="replace").strip()
-        except OSError:
+            text = read_regular(self.root / LOCK, LOCK_BYTES).decode(errors="replace").strip()
+        except (OSError, ValueError):  # NotReadable included: no pid to read
             return None
         return int(text) if text.isdigit() else None
 
@@ -669,13 +963,6 @@ class Cache:
         pid = self.lock_pid()
         return pid if pid and pid != os.getpid() and pid_alive(pid) else None
 
-    def check_not_baking(self, action: str) -> None:
-        pid = self.baking_pid()
-        if pid is not None:
-            raise CacheInUse(
-                f"{self.root}: the cache is being baked by process {pid}; stop it before {action}"
-            )
-
     # -- input meshes --------------------------------------------------------------------------
 
     def write_input(self, name: str, source: Path) -> str:
@@ -683,7 +970,7 @@ class Cache:
         the scene's relative path to it."""
         dest, rel = self.input_file(name)
         if not (dest.exists() and dest.resolve() == source.resolve()):
-            atomic_write(dest, source.read_bytes())
+            atomic_write(dest, read_regular(source, MESH_BYTES))
         return rel
 
     # -- what the format owns ------------------------------------------------------------------
@@ -749,9 +1036,17 @@ class Cache:
     def _owns(self, rel: str, p: Path, inputs, export_files, export_folders) -> bool:
         parts = rel.split("/")
         if len(parts) == 1:
-            return rel in (MANIFEST, SCENE, BOUNDARY, STATS, LOCK, MANIFEST_LOCK, PLOT) or (
-                p in export_files
-            )
+            return rel in (
+                MANIFEST,
+                SCENE,
+                BOUNDARY,
+                STATS,
+                LOCK,
+                MANIFEST_LOCK,
+                WRITERS_LOCK,
+                EXPORT_LOCK,
+                PLOT,
+            ) or (p in export_files or rel.startswith(WRITING_MARK))
         if len(parts) == 2:
             folder, name = parts
             if folder in FRAME_FOLDERS:
@@ -776,7 +1071,8 @@ class Cache:
             for name in filenames + [n for n in dirnames if (d / n).is_symlink()]:
                 if d / name not in owned:
                     out.append((d / name).relative_to(self.root).as_posix())
-            if d != self.root and not dirnames and not filenames:
+            empty = d != self.root and not dirnames and not filenames
+            if empty and d.relative_to(self.root).as_posix() not in _FOLDERS:
                 out.append(d.relative_to(self.root).as_posix() + "/")
         return sorted(out)
 
@@ -790,16 +1086,19 @@ class Cache:
                 p.unlink()
                 removed.append(p.relative_to(self.root).as_posix())
             folders |= {q for q in p.parents if _within(q, self.root.resolve())}
+        if paths:  # and the format's folders a failed writer left empty
+            folders |= {self.root / n for n in _FOLDERS if not (self.root / n).is_symlink()}
         for d in sorted(folders, key=lambda q: -len(q.parts)):
             with contextlib.suppress(FileNotFoundError, OSError):
                 d.rmdir()  # only when empty: a foreign file keeps its folder
         return removed
 
     def remove_temporaries(self) -> int:
-        """Delete `*.tmp-*` files a killed writer left behind; returns how many."""
+        """Delete `*.tmp-PID` files a killed writer left behind (a live writer's, say an export
+        beside this bake, stay); returns how many."""
         n = 0
         for p in self.root.rglob(f"*{TMP_MARK}*"):
-            if not p.is_dir() or p.is_symlink():
+            if live_writer(p.name) is None and (not p.is_dir() or p.is_symlink()):
                 p.unlink(missing_ok=True)
                 n += 1
         return n

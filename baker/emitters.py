@@ -1,30 +1,15 @@
 """Inflow: disk nozzles that add fluid during the bake, one lattice layer at a time.
 
-A disk emitter (scene `[[fluid.emitter]]`) is a round nozzle of radius R at `center`, whose normal
-n is the flow direction. Its flow is cut into slabs one spacing s = 2r thick; each slab becomes one
-layer of particles on a square lattice of spacing s in the nozzle's plane, moving at the emitter
-speed v along n. Layer k is emitted when the middle of its slab reaches the nozzle plane, at
-t_k = start + (k + 1/2) s / v (so that after any time t the count is within half a layer of the
-volume v pi R^2 t), and at the end of a step ending at t1 it is placed v (t1 - t_k) ahead of the
-nozzle: whatever the steps, consecutive layers are exactly one spacing apart when they leave, and
-the stream is a continuous column, not puffs. Layers with t_k >= end are not emitted.
-
-A layer holds the lattice nodes of whole rings (nodes at equal distance from the centre) whose count
-is nearest pi R^2 / s^2: square-symmetric, and within half a ring of the nozzle's area (a nozzle
-of three spacings' radius: 29 nodes for 28.3; one under a spacing is one node).
-
-The spout. In a tap the fluid still inside the spout moves at the flow speed whatever hangs below
-it, and that is what holds a pendant drop until its weight wins. The emitter stands in for that
-fluid with the particles less than one support h ahead of the nozzle plane (and within the
-nozzle's reach, the outermost node plus half a spacing): every step moves them at the emitter
-velocity, exactly, whatever the forces (`in_spout`); a particle leaves the spout when it crosses
-h. Without it a new layer is pulled down by the drop below it and nothing holds the drop: the
-thread falls faster than the flow and breaks into drops of Rayleigh's size, not Tate's (measured
-in docs/moving.md). Deviation from a real tap: the spout's last h lies outside the nozzle plane.
-
-The emitter's phase is the number of layers it has emitted: an integer the checkpoint stores, so a
-resumed bake emits exactly what an uninterrupted one does. New particles get ids after every id
-ever given (`next_id`), so ids are never reused, even after particles leave the domain.
+A disk emitter (scene `[[fluid.emitter]]`) is a round nozzle of radius R at `center` whose normal
+n is the flow direction, at speed v. Its flow is cut into slabs one spacing s = 2r thick, each one
+layer of particles on a square lattice in the nozzle's plane: the whole rings of nodes whose count
+is nearest pi R^2 / s^2. Layer k leaves at t_k = start + (k + 1/2) s / v and, emitted at the end of
+a step ending at t1, is placed v (t1 - t_k) ahead of the nozzle, so consecutive layers are one
+spacing apart whatever the steps. The fluid less than h ahead of the nozzle is the spout's: it
+moves at the flow speed exactly (`in_spout`), which is what holds a pendant drop (unlike a real
+tap's, the spout's last h lies outside the nozzle plane). The phase (layers emitted) is an integer
+the checkpoint stores, and new particles get ids after every id given. docs/moving.md ("Emitters")
+has the measurements.
 """
 
 from __future__ import annotations

@@ -63,64 +63,37 @@ class NeighbourGrid:
 
 
 @njit(cache=True, inline="always")
-def _cell_of(p, origin, cell_size, dims):
+def cell_of(p, origin, cell_size):
+    """The integer cell (ix, iy, iz) of point p (cells may lie outside the grid)."""
     ix = int(np.floor((p[0] - origin[0]) / cell_size))
     iy = int(np.floor((p[1] - origin[1]) / cell_size))
     iz = int(np.floor((p[2] - origin[2]) / cell_size))
     return ix, iy, iz
 
 
-@njit(cache=True, parallel=True)
-def count_neighbours(query, points, cell_start, origin, dims, h):
-    """How many `points` lie within h of each query point (a query point itself included)."""
-    n = query.shape[0]
-    counts = np.zeros(n, np.int64)
-    h2 = h * h
-    for i in prange(n):
-        ix, iy, iz = _cell_of(query[i], origin, h, dims)
-        c = 0
-        for ax in range(max(ix - 1, 0), min(ix + 2, dims[0])):
-            for ay in range(max(iy - 1, 0), min(iy + 2, dims[1])):
-                base = (ax * dims[1] + ay) * dims[2]
-                z0, z1 = max(iz - 1, 0), min(iz + 2, dims[2])
-                if z0 >= z1:
-                    continue
-                for k in range(cell_start[base + z0], cell_start[base + z1]):
-                    dx = query[i, 0] - points[k, 0]
-                    dy = query[i, 1] - points[k, 1]
-                    dz = query[i, 2] - points[k, 2]
-                    if dx * dx + dy * dy + dz * dz <= h2:
-                        c += 1
-        counts[i] = c
-    return counts
+@njit(cache=True, inline="always")
+def cell_column(cell, c, cell_start, dims):
+    """Column c (0-8) of the 27 cells around `cell`: the range [lo, hi) of sorted points in the
+    cells (ix - 1 + c // 3, iy - 1 + c % 3, iz - 1 .. iz + 1) that lie in the grid (empty where
+    none does). Every neighbour scan is this, for c in range(9): cells in a fixed order, points
+    within a cell by index, so sums over neighbours never change order."""
+    ix, iy, iz = cell
+    ax = ix - 1 + c // 3
+    ay = iy - 1 + c % 3
+    z0, z1 = max(iz - 1, 0), min(iz + 2, dims[2])
+    if ax < 0 or ax >= dims[0] or ay < 0 or ay >= dims[1] or z0 >= z1:
+        return 0, 0
+    base = (ax * dims[1] + ay) * dims[2]
+    return cell_start[base + z0], cell_start[base + z1]
 
 
-@njit(cache=True, parallel=True)
-def fill_neighbours(query, points, cell_start, origin, dims, h, offsets, nbr, grad):
-    """Indices of the neighbours within h and grad W(query_i - point_k) for each pair."""
-    n = query.shape[0]
-    h2 = h * h
-    for i in prange(n):
-        ix, iy, iz = _cell_of(query[i], origin, h, dims)
-        slot = offsets[i]
-        for ax in range(max(ix - 1, 0), min(ix + 2, dims[0])):
-            for ay in range(max(iy - 1, 0), min(iy + 2, dims[1])):
-                base = (ax * dims[1] + ay) * dims[2]
-                z0, z1 = max(iz - 1, 0), min(iz + 2, dims[2])
-                if z0 >= z1:
-                    continue
-                for k in range(cell_start[base + z0], cell_start[base + z1]):
-                    dx = query[i, 0] - points[k, 0]
-                    dy = query[i, 1] - points[k, 1]
-                    dz = query[i, 2] - points[k, 2]
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if r2 <= h2:
-                        f = cubic_grad_factor(np.sqrt(r2), h)
-                        nbr[slot] = k
-                        grad[slot, 0] = f * dx
-                        grad[slot, 1] = f * dy
-                        grad[slot, 2] = f * dz
-                        slot += 1
+@njit(cache=True, inline="always")
+def offset(a, i, b, k):
+    """a[i] - b[k] as (dx, dy, dz) and its squared length."""
+    dx = a[i, 0] - b[k, 0]
+    dy = a[i, 1] - b[k, 1]
+    dz = a[i, 2] - b[k, 2]
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
 
 
 class Pairs(NamedTuple):
@@ -130,6 +103,47 @@ class Pairs(NamedTuple):
     start: np.ndarray  # (n+1,) int64
     nbr: np.ndarray  # (K,) int32
     grad: np.ndarray  # (K,3) float64, grad W(query_i - point_k)
+
+
+@njit(cache=True, parallel=True)
+def count_neighbours(query, points, cell_start, origin, dims, h):
+    """How many `points` lie within h of each query point (a query point itself included)."""
+    n = query.shape[0]
+    counts = np.zeros(n, np.int64)
+    h2 = h * h
+    for i in prange(n):
+        cell = cell_of(query[i], origin, h)
+        c = 0
+        for col in range(9):
+            lo, hi = cell_column(cell, col, cell_start, dims)
+            for k in range(lo, hi):
+                if offset(query, i, points, k)[3] <= h2:
+                    c += 1
+        counts[i] = c
+    return counts
+
+
+@njit(cache=True, parallel=True)
+def fill_neighbours(query, points, cell_start, origin, dims, h, out):
+    """Fill `out` (Pairs whose start is the prefix sum of count_neighbours): the indices of the
+    neighbours within h and grad W(query_i - point_k) for each pair."""
+    offsets, nbr, grad = out
+    n = query.shape[0]
+    h2 = h * h
+    for i in prange(n):
+        cell = cell_of(query[i], origin, h)
+        slot = offsets[i]
+        for col in range(9):
+            lo, hi = cell_column(cell, col, cell_start, dims)
+            for k in range(lo, hi):
+                dx, dy, dz, r2 = offset(query, i, points, k)
+                if r2 <= h2:
+                    f = cubic_grad_factor(np.sqrt(r2), h)
+                    nbr[slot] = k
+                    grad[slot, 0] = f * dx
+                    grad[slot, 1] = f * dy
+                    grad[slot, 2] = f * dz
+                    slot += 1
 
 
 class Neighbours(NamedTuple):
@@ -153,7 +167,6 @@ def neighbour_pairs(query: np.ndarray, grid: NeighbourGrid, h: float) -> Pairs:
     total = int(start[-1])
     nbr = np.empty(total, np.int32)
     grad = np.empty((total, 3))
-    fill_neighbours(
-        query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h, start, nbr, grad
-    )
-    return Pairs(start, nbr, grad)
+    pairs = Pairs(start, nbr, grad)
+    fill_neighbours(query, grid.sorted_points, grid.cell_start, grid.origin, grid.dims, h, pairs)
+    return pairs

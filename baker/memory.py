@@ -30,55 +30,110 @@ BOUNDARY_BYTES = 400.0  # per boundary particle
 SAMPLING_OVERHEAD = 1.3  # triangulated faces sample denser than area / spacing^2
 
 
+# Beyond these the emitters' exact count (which builds each nozzle's lattice, O((R / s)^4)) is
+# replaced by the area's: a layer holds the ring count nearest pi R^2 / s^2 (emitters.py).
+EXACT_LAYER_BELOW = 1e4  # particles in one nozzle layer
+EXACT_EMITTED_BELOW = 1e9  # particles emitted over the bake
+
+
 @dataclass(frozen=True)
 class MemoryEstimate:
-    fluid_particles: int
-    boundary_particles: int
+    """Counts are floats: a hostile scene's (a 1e-300 m particle, a 1e200 m sphere) exceed any
+    integer NumPy holds, and reach inf, which the memory check refuses like any other excess."""
+
+    fluid_particles: float
+    boundary_particles: float
     bytes: float
+    largest: str = "fluid.particle_radius"  # the key of the part with the most particles
 
 
-def _box_count(lo, hi, spacing: float) -> int:
-    return math.prod(len(lattice_axis(lo[c], hi[c], spacing)) for c in range(3))
+def _whole(x: float) -> float:
+    """A particle count from float arithmetic, rounded down while a float holds it exactly;
+    NaN (inf - inf inside a huge mesh's volume) counts as inf."""
+    if x != x:
+        return math.inf
+    return float(math.floor(x)) if x < 2**53 else x
 
 
-def _fluid_count(scene: Scene, scene_dir: Path) -> int:
-    """The sources' particles plus all that the emitters add over the bake (none leaves)."""
+def _axis_count(lo: float, hi: float, spacing: float) -> float:
+    """len(lattice_axis(lo, hi, spacing)); past a million nodes the ratio, which may be inf."""
+    ratio = (hi - lo) / spacing
+    return float(len(lattice_axis(lo, hi, spacing))) if ratio < 1e6 else ratio
+
+
+def _box_count(lo, hi, spacing: float) -> float:
+    return math.prod(_axis_count(float(lo[c]), float(hi[c]), spacing) for c in range(3))
+
+
+def _box_area(e) -> float:
+    x, y, z = (float(c) for c in e)
+    return 2.0 * (x * y + y * z + x * z)
+
+
+def _fluid_counts(scene: Scene, scene_dir: Path) -> dict[str, float]:
+    """Particles by key: the sources' and all that the emitters add over the bake (none leaves).
+    Ratios before powers: (r / s)^3 is finite where r^3 / s^3 underflows to 0 / 0."""
     s = scene.spacing
-    n = emitted_particles(scene)
+    counts = _emitted_counts(scene)
     for i, src in enumerate(scene.fluid.source):
+        key = f"fluid.source[{i}]"
         if isinstance(src, BoxSource):
-            n += _box_count(src.min, src.max, s)
+            counts[key] = _box_count(src.min, src.max, s)
         elif isinstance(src, SphereSource):
-            n += int(4.0 / 3.0 * math.pi * src.radius**3 / s**3)
+            q = src.radius / s
+            counts[key] = _whole(4.0 / 3.0 * math.pi * q * q * q)
         else:
-            n += int(abs(load_mesh(scene_dir / src.path, f"fluid.source[{i}].path").volume) / s**3)
-    return n
+            volume = abs(load_mesh(scene_dir / src.path, f"{key}.path").volume)
+            counts[f"{key}.path"] = _whole(volume / s / s / s)
+    return counts
 
 
-def _boundary_count(scene: Scene, scene_dir: Path) -> int:
+def _emitted_counts(scene: Scene) -> dict[str, float]:
+    s = scene.spacing
+    t_end = scene.frame_time(scene.scene.frames[1])
+    rough: dict[str, float] = {}
+    layers: list[float] = []
+    for i, e in enumerate(scene.fluid.emitter):
+        last = t_end if e.end is None else min(e.end, t_end)
+        layers.append(math.pi * (e.radius / s) * (e.radius / s))
+        rough[f"fluid.emitter[{i}]"] = _whole(layers[-1] * max(0.0, (last - e.start) * e.speed / s))
+    if not rough:
+        return {}
+    if max(layers) > EXACT_LAYER_BELOW or sum(rough.values()) > EXACT_EMITTED_BELOW:
+        return rough
+    return {"fluid.emitter": float(emitted_particles(scene))}
+
+
+def _boundary_counts(scene: Scene, scene_dir: Path) -> dict[str, float]:
     """From the area of each boundary; a box is clipped to the domain (plus h), as boundary.py
     keeps only the particles fluid can reach. Meshes count whole (an overestimate for a mesh
     larger than the domain)."""
     s, h = scene.spacing, scene.support_radius
     lo, hi = np.array(scene.scene.domain.min) - h, np.array(scene.scene.domain.max) + h
-    area = 0.0
+    counts = {}
     for i, b in enumerate(scene.boundary):
+        key = f"boundary[{i}]"
         if isinstance(b, BoxBoundary) and b.keyframe:  # placed or moving: counted whole
-            e = np.subtract(b.max, b.min)
-            area += 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2])
+            area = _box_area(float(b.max[c]) - float(b.min[c]) for c in range(3))
         elif isinstance(b, BoxBoundary):
-            e = np.clip(np.minimum(b.max, hi) - np.maximum(b.min, lo), 0.0, None)
-            area += 2.0 * (e[0] * e[1] + e[1] * e[2] + e[0] * e[2])
+            area = _box_area(np.clip(np.minimum(b.max, hi) - np.maximum(b.min, lo), 0.0, None))
         else:
-            area += load_mesh(scene_dir / b.path, f"boundary[{i}].path").area
-    return int(SAMPLING_OVERHEAD * area / s**2)
+            key += ".path"
+            # A Python float: numpy's would warn on stderr where the count overflows to inf.
+            area = float(load_mesh(scene_dir / b.path, key).area)
+        counts[key] = _whole(SAMPLING_OVERHEAD * area / s / s)
+    return counts
 
 
 def estimate(scene: Scene, scene_dir: Path) -> MemoryEstimate:
     """Peak memory of baking `scene` (bytes), from its particle counts."""
-    nf = _fluid_count(scene, scene_dir)
-    nb = _boundary_count(scene, scene_dir)
-    return MemoryEstimate(nf, nb, BASE_BYTES + FLUID_BYTES * nf + BOUNDARY_BYTES * nb)
+    fluid = _fluid_counts(scene, scene_dir)
+    boundary = _boundary_counts(scene, scene_dir)
+    nf, nb = sum(fluid.values()), sum(boundary.values())
+    weights = {k: FLUID_BYTES * n for k, n in fluid.items()}
+    weights.update((k, BOUNDARY_BYTES * n) for k, n in boundary.items())
+    largest = max(weights, key=weights.__getitem__) if weights else "fluid.particle_radius"
+    return MemoryEstimate(nf, nb, BASE_BYTES + FLUID_BYTES * nf + BOUNDARY_BYTES * nb, largest)
 
 
 def memory_limit_bytes() -> float:
@@ -114,19 +169,32 @@ def _cgroup_limits():
 
 
 def check_fits(scene: Scene, scene_path: Path) -> MemoryEstimate:
-    """Refuse (SceneError, exit 2) a scene that needs more memory than the machine has."""
+    """Refuse (SceneError, exit 2) a scene that needs more memory than the machine has, naming
+    the key of the part (source, emitter, boundary) with the most particles."""
     try:
         need = estimate(scene, scene_path.parent)
     except SceneError as e:  # mesh errors know the key, not the file
         raise SceneError(scene_path, e.key, e.problem) from None
     have = memory_limit_bytes()
     if need.bytes > have:
+        amount = (
+            f"about {need.bytes / 2**30:.1f} GiB of memory"
+            if need.bytes < 1e30
+            else "more memory than any machine has"
+        )
         raise SceneError(
             scene_path,
-            "fluid.particle_radius",
-            f"this scene needs about {need.bytes / 2**30:.1f} GiB of memory "
-            f"({need.fluid_particles:,} fluid and {need.boundary_particles:,} boundary particles) "
-            f"but this machine has {have / 2**30:.1f} GiB: use larger particles, a smaller "
-            "fluid volume or a bigger machine",
+            need.largest,
+            f"this scene needs {amount} for {_counted(need.fluid_particles)} fluid and "
+            f"{_counted(need.boundary_particles)} boundary particles of fluid.particle_radius = "
+            f"{scene.fluid.particle_radius:g} m (the most of them here) but this machine has "
+            f"{have / 2**30:.1f} GiB: use larger particles, a smaller fluid volume or a bigger "
+            "machine",
         )
     return need
+
+
+def _counted(n: float) -> str:
+    if not math.isfinite(n):
+        return "too many to count"
+    return f"{n:,.0f}" if n < 1e15 else f"{n:.2g}"

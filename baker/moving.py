@@ -23,9 +23,13 @@ from baker.passes import BoundaryParticles
 
 
 @njit(cache=True, parallel=True)
-def merge_pairs(a_start, a_nbr, a_grad, b_start, b_nbr, b_grad, b_index, start, nbr, grad):
-    """Row by row: the pairs of list a, then those of list b with their indices mapped through
-    b_index; `start` is the merged prefix sum (a gather: each row writes only its own slots)."""
+def merge_pairs(a, b, b_index, out):
+    """Fill `out` (Pairs whose start is the merged prefix sum) row by row: the pairs of list a,
+    then those of list b with their indices mapped through b_index (a gather: each row writes
+    only its own slots)."""
+    a_start, a_nbr, a_grad = a
+    b_start, b_nbr, b_grad = b
+    start, nbr, grad = out
     n = a_start.shape[0] - 1
     for i in prange(n):
         slot = start[i]
@@ -46,10 +50,9 @@ def merge_pairs(a_start, a_nbr, a_grad, b_start, b_nbr, b_grad, b_index, start, 
 def merged(a: Pairs, b: Pairs, b_index: np.ndarray) -> Pairs:
     """The union of two pair lists of the same queries (a's pairs first in every row)."""
     start = a.start + b.start
-    nbr = np.empty(int(start[-1]), np.int32)
-    grad = np.empty((int(start[-1]), 3))
-    merge_pairs(a.start, a.nbr, a.grad, b.start, b.nbr, b.grad, b_index, start, nbr, grad)
-    return Pairs(start, nbr, grad)
+    out = Pairs(start, np.empty(int(start[-1]), np.int32), np.empty((int(start[-1]), 3)))
+    merge_pairs(a, b, b_index, out)
+    return out
 
 
 class Walls:

@@ -1,13 +1,13 @@
 """The SPH passes of one step, each a parallel gather over the CSR neighbour lists of grid.py.
 
 Every pass writes only its own particle's outputs (no scatter), so results do not depend on thread
-scheduling. Every pass takes the step's lists as one `grid.Neighbours` bundle `nb` (fluid-fluid
-pairs nb.ff and fluid-boundary pairs nb.fb, each with grad W(x_i - x_j)) and the boundary
-particles as one `BoundaryParticles` bundle; `m` is the fluid particle mass, `psi` the boundary
-particles' rho0 * V_b (Akinci 2012). The physics of each non-pressure term is one small pair
-function named after its paper and equation. "Seed" is the paper this method follows: Liu, Ye,
-Ban, Wang, "Surface Tension Fluid Simulation with Adapting Time Steps" (docs/method.md). Plain
-NumPy references live in tests/reference_sph.py.
+scheduling. A pass takes the step's lists as one `grid.Neighbours` bundle `nb` (fluid-fluid pairs
+nb.ff and fluid-boundary pairs nb.fb, each with grad W(x_i - x_j)), the boundary particles as one
+`BoundaryParticles` bundle `bnd` (`psi` is their rho0 * V_b, Akinci 2012) and the scene's scalars
+as one `Constants` bundle `const` (`m` the fluid particle mass). The physics of each non-pressure
+term is one small pair function named after its paper and equation. "Seed" is the paper this
+method follows: Liu, Ye, Ban, Wang, "Surface Tension Fluid Simulation with Adapting Time Steps"
+(docs/method.md). Plain NumPy references live in tests/reference_sph.py.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from baker.grid import cell_column, cell_of, offset
 from baker.kernels import adhesion_g, cohesion_c, cohesion_density_c, cubic_w
 
 
@@ -31,35 +32,57 @@ class BoundaryParticles(NamedTuple):
     v: np.ndarray  # (M,3) m/s, rigid velocity of moving boundaries (baker/moving.py), else 0
 
 
+class Constants(NamedTuple):
+    """The scene's constants the passes read, as one argument (warp's `model`): scalars only, so
+    that Numba passes it by value. Simulation.constants builds it from the simulation's
+    attributes at each call (benches change gravity or mass between steps)."""
+
+    m: float  # kg, the fluid particle mass
+    rho0: float  # kg/m^3, rest density
+    h: float  # m, support radius
+    mu: float  # m, the scale of the surface normals, seed eq. (4)
+    nu: float  # m^2/s, the fluid's kinematic viscosity
+    cohesion: float  # delta, seed eq. (1)
+    curvature: float  # chi, seed eq. (3)
+    density_spline: bool  # cohesion along the density slope (kernels.cohesion_density_c)
+    gravity: tuple[float, float, float]  # m/s^2
+    relaxation: float  # omega of the relaxed Jacobi update (pressure_jacobi)
+
+
+class PressureSystem(NamedTuple):
+    """What the Jacobi iterations of one step read and never change (predict_advection,
+    predict_density)."""
+
+    rho: np.ndarray  # (N,) kg/m^3, density at the step's start
+    rho_adv: np.ndarray  # (N,) predicted density without pressure
+    a_ii: np.ndarray  # (N,) IISPH's diagonal
+    grad_sum: np.ndarray  # (N,3) S_i = sum_j m grad W_ij + sum_b psi_b grad W_ib
+    grad_sq: np.ndarray  # (N,) Q_i = sum_j |grad W_ij|^2
+
+
 @njit(cache=True, parallel=True)
 def boundary_volume_sums(points, cell_start, origin, dims, h):
     """sum_k W(x_b - x_k) over boundary neighbours k of each (cell-sorted) boundary point."""
     n = points.shape[0]
     out = np.empty(n)
     for i in prange(n):
-        ix = int(np.floor((points[i, 0] - origin[0]) / h))
-        iy = int(np.floor((points[i, 1] - origin[1]) / h))
-        iz = int(np.floor((points[i, 2] - origin[2]) / h))
+        cell = cell_of(points[i], origin, h)
         s = 0.0
-        for ax in range(max(ix - 1, 0), min(ix + 2, dims[0])):
-            for ay in range(max(iy - 1, 0), min(iy + 2, dims[1])):
-                base = (ax * dims[1] + ay) * dims[2]
-                z0, z1 = max(iz - 1, 0), min(iz + 2, dims[2])
-                for k in range(cell_start[base + z0], cell_start[base + z1]):
-                    dx = points[i, 0] - points[k, 0]
-                    dy = points[i, 1] - points[k, 1]
-                    dz = points[i, 2] - points[k, 2]
-                    s += cubic_w(np.sqrt(dx * dx + dy * dy + dz * dz), h)
+        for col in range(9):
+            lo, hi = cell_column(cell, col, cell_start, dims)
+            for k in range(lo, hi):
+                s += cubic_w(np.sqrt(offset(points, i, points, k)[3]), h)
         out[i] = s
     return out
 
 
 @njit(cache=True, parallel=True)
-def density(x, bnd, m, h, nb):
+def density(x, bnd, const, nb):
     """rho_i = sum_j m W_ij + sum_b psi_b W_ib."""
     ff_start, ff_nbr, _ = nb.ff
     fb_start, fb_nbr, _ = nb.fb
     xb, psi = bnd.x, bnd.psi
+    m, h = const.m, const.h
     n = x.shape[0]
     rho = np.empty(n)
     for i in prange(n):
@@ -81,9 +104,10 @@ def density(x, bnd, m, h, nb):
 
 
 @njit(cache=True, parallel=True)
-def surface_normals(rho, m, mu, nb):
+def surface_normals(rho, const, nb):
     """Seed eq. (4): n_i = mu sum_j m / rho_j grad W_ij."""
     ff_start, ff_nbr, ff_grad = nb.ff
+    m, mu = const.m, const.mu
     n = rho.shape[0]
     out = np.zeros((n, 3))
     for i in prange(n):
@@ -104,7 +128,7 @@ VISCOSITY_EPS = 0.01  # eta^2 / h^2 in the denominator |x_ij|^2 + eta^2 (keeps r
 
 @njit(cache=True, inline="always")
 def viscosity_standard_sph(nu, volume, xij, vij, grad, h):
-    """The standard SPH viscosity (Monaghan 2005; SPlisHSPlasH's "Standard"), DESIGN.md's form:
+    """The standard SPH viscosity (Monaghan 2005; SPlisHSPlasH's "Standard"):
     2 (d + 2) nu V_j (v_ij . x_ij) / (|x_ij|^2 + 0.01 h^2) grad W_ij with d = 3, for a neighbour
     of volume V_j = m_j / rho_j."""
     vdotx = vij[0] * xij[0] + vij[1] * xij[1] + vij[2] * xij[2]
@@ -163,19 +187,20 @@ def adhesion_liu(gamma, psi_b, xib, r, h):
 
 
 @njit(cache=True, parallel=True)
-def nonpressure_acceleration(
-    x, v, rho, normals, bnd, m, rho0, h, nu, cohesion, curvature, gravity, nb, density_spline=False
-):
+def nonpressure_acceleration(x, v, rho, normals, bnd, const, nb):
     """Gravity + viscosity + cohesion (along Akinci's spline, or the density slope's with
-    `density_spline`) + curvature over fluid neighbours, then friction + adhesion over boundary
-    neighbours (a term whose coefficient is 0 adds nothing)."""
+    `const.density_spline`) + curvature over fluid neighbours, then friction + adhesion over
+    boundary neighbours (a term whose coefficient is 0 adds nothing)."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     xb, psi, b_adhesion, b_friction, vb = bnd.x, bnd.psi, bnd.adhesion, bnd.friction, bnd.v
+    m, rho0, h, nu = const.m, const.rho0, const.h, const.nu
+    cohesion, curvature, density_spline = const.cohesion, const.curvature, const.density_spline
+    gx, gy, gz = const.gravity
     n = x.shape[0]
     a = np.empty((n, 3))
     for i in prange(n):
-        ax, ay, az = gravity[0], gravity[1], gravity[2]
+        ax, ay, az = gx, gy, gz
         n_i = (normals[i, 0], normals[i, 1], normals[i, 2])
         for k in range(ff_start[i], ff_start[i + 1]):
             j = ff_nbr[k]
@@ -227,13 +252,14 @@ def nonpressure_acceleration(
 
 
 @njit(cache=True, parallel=True)
-def predict_advection(v, a, rho, bnd, m, dt, nb):
+def predict_advection(v, a, rho, bnd, const, dt, nb):
     """v_adv = v + dt a, and IISPH's d_ii = -dt^2 / rho_i^2 S_i with
     S_i = sum_j m grad W_ij + sum_b psi_b grad W_ib; also returns S_i and
     Q_i = sum_j |grad W_ij|^2, which pressure_jacobi reads instead of the boundary lists."""
     ff_start, _, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     psi = bnd.psi
+    m = const.m
     n = v.shape[0]
     v_adv = np.empty((n, 3))
     d_ii = np.empty((n, 3))
@@ -267,13 +293,14 @@ def predict_advection(v, a, rho, bnd, m, dt, nb):
 
 
 @njit(cache=True, parallel=True)
-def predict_density(v_adv, d_ii, rho, bnd, m, dt, nb):
+def predict_density(v_adv, d_ii, rho, bnd, const, dt, nb):
     """rho_adv = rho + dt (sum_j m (v_adv_i - v_adv_j) . grad W_ij + sum_b psi_b (v_adv_i - v_b)
     . grad W_ib) (Ihmsen 2014 eq. 4 with moving boundaries, as Akinci 2012), and IISPH's
     a_ii = sum_j m (d_ii - d_ji) . grad W_ij + sum_b psi_b d_ii . grad W_ib."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     psi, vb = bnd.psi, bnd.v
+    m = const.m
     n = rho.shape[0]
     rho_adv = np.empty(n)
     a_ii = np.empty(n)
@@ -337,7 +364,7 @@ def sum_dij_pj(pr, p, d_ii, dt, nb):
 
 
 @njit(cache=True, parallel=True)
-def pressure_jacobi(p, rho, rho_adv, a_ii, dij_pj, c, grad_sum, grad_sq, m, rho0, dt, omega, nb):
+def pressure_jacobi(p, dij_pj, c, system, const, dt, nb):
     """One relaxed Jacobi update of IISPH (Ihmsen 2014, eq. 13), pressures clamped to >= 0.
 
     Ihmsen's sum s_i = sum_j m (sum_j d_ij p_j - d_jj p_j - sum_{k != i} d_jk p_k) . grad W_ij
@@ -350,6 +377,8 @@ def pressure_jacobi(p, rho, rho_adv, a_ii, dij_pj, c, grad_sum, grad_sq, m, rho0
     Returns the new pressures and each particle's relative density error predicted with the old
     pressures (counted only where the new pressure is positive, as SPlisHSPlasH does)."""
     ff_start, ff_nbr, ff_grad = nb.ff
+    rho, rho_adv, a_ii, grad_sum, grad_sq = system
+    m, rho0, omega = const.m, const.rho0, const.relaxation
     n = p.shape[0]
     p_new = np.empty(n)
     err = np.empty(n)
@@ -378,11 +407,12 @@ def pressure_jacobi(p, rho, rho_adv, a_ii, dij_pj, c, grad_sum, grad_sq, m, rho0
 
 
 @njit(cache=True, parallel=True)
-def pressure_acceleration(p, rho, bnd, m, nb):
+def pressure_acceleration(p, rho, bnd, const, nb):
     """a_p = -sum_j m (p_i/rho_i^2 + p_j/rho_j^2) grad W_ij - sum_b psi_b p_i/rho_i^2 grad W_ib."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     psi = bnd.psi
+    m = const.m
     n = p.shape[0]
     a = np.empty((n, 3))
     for i in prange(n):

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     ConfigDict,
     Field,
@@ -23,20 +24,45 @@ from pydantic import (
     model_validator,
 )
 
+from baker.limits import MAX_FRAME, NAME_BYTES, long_name
+
 # Strict scalars: a string "0.5" where a number belongs is a mistake to report, not to guess.
 Float = StrictFloat | StrictInt
 Vec3 = tuple[Float, Float, Float]
 
 
+def _fits_a_file_system(path: str) -> str:
+    if "\0" in path:
+        raise ValueError("holds a NUL character, which no file or folder name may hold")
+    if (part := long_name(path)) is not None:
+        raise ValueError(
+            f"the name {part[:40]!r}... in this path is longer than the {NAME_BYTES} bytes a file "
+            "or folder name may have"
+        )
+    return path
+
+
+# A path the bake opens or creates: each of its names fits in a folder entry.
+PathStr = Annotated[StrictStr, AfterValidator(_fits_a_file_system)]
+
+
 def _param(
-    default: Any, doc: str, unit: str = "", excludes: tuple[str, ...] = (), **limits: Any
+    default: Any,
+    doc: str,
+    unit: str = "",
+    excludes: tuple[str, ...] = (),
+    note: str = "",
+    **limits: Any,
 ) -> Any:
-    """One declaration: default, doc line and unit, with pydantic limits (gt, ge, lt, ...);
-    `excludes` names sibling keys that may not be given beside this one (the schema carries it,
-    so the Blender export leaves them out)."""
+    """One declaration: default, doc line (a tooltip in Blender) and unit, with pydantic limits
+    (gt, ge, lt, ...); `excludes` names sibling keys that may not be given beside this one (the
+    schema carries it, so the Blender export leaves them out); `note` is the longer story, which
+    docs/scene.md prints under Notes."""
     extra: dict[str, Any] = {"unit": unit}
     if excludes:
         extra["excludes"] = list(excludes)
+    if note:
+        extra["note"] = note
     return Field(default, description=doc, json_schema_extra=extra, **limits)
 
 
@@ -61,7 +87,9 @@ class SceneSection(_Model):
     name: StrictStr = _param("untitled", "scene name, shown in progress and in the cache manifest")
     fps: Float = _param(24.0, "output frames per second", "1/s", gt=0, le=10000)
     frames: tuple[StrictInt, StrictInt] = _param(
-        (1, 48), "first and last frame, inclusive; the first frame is the state at t = 0"
+        (1, 48),
+        f"first and last frame, inclusive, from 0 to {MAX_FRAME} (Blender's last); the first "
+        "frame is the state at t = 0",
     )
     gravity: Vec3 = _param((0.0, 0.0, -9.81), "gravitational acceleration (Z up)", "m/s^2")
     domain: Domain = _param(Domain(), "simulation bounds; particles that leave are removed")
@@ -73,6 +101,8 @@ class SceneSection(_Model):
             raise ValueError(f"frames {list(frames)} are reversed: first must be <= last")
         if frames[0] < 0:
             raise ValueError("frame numbers must be >= 0")
+        if frames[1] > MAX_FRAME:
+            raise ValueError(f"frame numbers go up to {MAX_FRAME} (got {frames[1]})")
         return frames
 
 
@@ -82,20 +112,19 @@ SIGMA_EXCLUDES = ("cohesion", "curvature")  # the coefficients sigma sets
 class SurfaceTension(_Model):
     cohesion: Float = _param(
         5.0,
-        "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables. The default "
-        "pair 5 / 5 is the same at every particle size, and so is what it does (a drop of a "
-        "given particle count behaves alike); its surface tension grows as r^2 (by the "
-        "oscillation fit of Akinci's spline, docs/method.md): about 0.24 N/m at r = 0.5 mm, "
+        "delta of Liu et al. eq. (1): Akinci 2013 cohesion coefficient; 0 disables",
+        "m^4/(kg s^2)",
+        note="The default pair 5 / 5 is the same at every particle size, and so is what it does "
+        "(a drop of a given particle count behaves alike); its surface tension grows as r^2 (by "
+        "the oscillation fit of Akinci's spline, docs/method.md): about 0.24 N/m at r = 0.5 mm, "
         "0.96 at 1 mm, 24 at 5 mm, 2,400 at 5 cm (water is 0.072: `sigma`). With it a "
         "515-particle drop falling up to twice its radius onto a board stays on it, calm, at "
-        "r = 0.5 mm to 5 cm; with 1 / 1 it splashes off (docs/method.md)",
-        "m^4/(kg s^2)",
+        "r = 0.5 mm to 5 cm; with 1 / 1 it splashes off (docs/method.md).",
         ge=0,
     )
     curvature: Float = _param(
         5.0,
-        "chi of Liu et al. eq. (3): surface-area minimisation coefficient; 0 disables; the default "
-        "5 goes with cohesion's",
+        "chi of Liu et al. eq. (3): surface-area minimisation coefficient; 0 disables",
         "m/s^2",
         ge=0,
     )
@@ -107,23 +136,24 @@ class SurfaceTension(_Model):
     )
     sigma: Float | None = _param(
         None,
-        "surface tension in N/m (water 0.072): sets cohesion and curvature from the model's "
-        "measured surface tension (baker/tension.py, docs/method.md), on the density spline; "
-        "a resting drop's pressure is then 2 sigma / R within 14 % and its l = 2 period 6-13 % "
-        "longer than Rayleigh's, from 10 to 16 particle radii across; on a board a drop of "
-        "water's tension spreads further than on Akinci's spline and may run off (the "
-        "coefficient defaults keep drops on boards: docs/method.md); excludes the coefficients",
+        "surface tension (water 0.072); sets cohesion and curvature, which it excludes",
         "N/m",
+        note="sigma sets cohesion and curvature from the model's measured surface tension "
+        "(baker/tension.py, docs/method.md), on the density spline: a resting drop's pressure is "
+        "then 2 sigma / R within 14 % and its l = 2 period 6-13 % longer than Rayleigh's, from 10 "
+        "to 16 particle radii across. On a board a drop of water's tension spreads further than "
+        "on Akinci's spline and may run off; the coefficient defaults keep drops on boards "
+        "(docs/method.md).",
         excludes=SIGMA_EXCLUDES,
         ge=0,
     )
     spline: Literal["auto", "akinci2013", "density"] = _param(
         "auto",
-        "the cohesion force's shape: akinci2013 is Akinci's spline (seed eq. 2), density the "
-        "density kernel's slope (h / 24) abs(dW/dr), which the pressure solve absorbs in the bulk "
-        "and a settled drop flows (Akinci's makes it a soft solid whose pressure is not "
-        "2 sigma / R: docs/method.md); auto is density with sigma, akinci2013 with the "
-        "coefficients",
+        "the cohesion force's shape; auto: density with sigma, akinci2013 with the coefficients",
+        note="akinci2013 is Akinci's spline (seed eq. 2); density is the density kernel's slope "
+        "(h / 24) abs(dW/dr), which the pressure solve absorbs in the bulk, so a settled drop "
+        "flows (Akinci's makes it a soft solid whose pressure is not 2 sigma / R: "
+        "docs/method.md).",
     )
 
     @model_validator(mode="after")
@@ -196,7 +226,7 @@ class SphereSource(_Source):
 
 class MeshSource(_Source):
     shape: Literal["mesh"]
-    path: StrictStr = _param(..., "watertight mesh (any format trimesh reads), filled with fluid")
+    path: PathStr = _param(..., "watertight mesh (any format trimesh reads), filled with fluid")
 
 
 Source = Annotated[BoxSource | SphereSource | MeshSource, Field(discriminator="shape")]
@@ -214,17 +244,16 @@ class _Boundary(_Model):
     name: StrictStr = _param("", "name shown in messages and kept in boundary.npz")
     adhesion: Float = _param(
         0.0,
-        "gamma of Liu et al. eq. (6): adhesion of fluid to this boundary; 0 by default (a drop "
-        "stays on a board without it, docs/method.md)",
+        "gamma of Liu et al. eq. (6): adhesion of fluid to this boundary",
         "m^4/(kg s^2)",
         ge=0,
     )
     friction: Float = _param(
         0.0,
-        "kinematic viscosity between fluid and this boundary; 0 by default (free slip): a no-slip "
-        "wall (friction = fluid.viscosity) puts a dam break's front 15 % behind Martin & Moyce's, "
-        "free slip 2 % (docs/method.md)",
+        "kinematic viscosity between fluid and this boundary; 0 is free slip",
         "m^2/s",
+        note="A no-slip wall (friction = fluid.viscosity) puts a dam break's front 15 % behind "
+        "Martin & Moyce's, free slip 2 % (docs/method.md).",
         ge=0,
     )
     inside: StrictBool = _param(False, "true: a container whose inside holds the fluid (a tank)")
@@ -260,7 +289,7 @@ class BoxBoundary(_Boundary):
 
 class MeshBoundary(_Boundary):
     shape: Literal["mesh"]
-    path: StrictStr = _param(
+    path: PathStr = _param(
         ..., "mesh file (any format trimesh reads), sampled into boundary particles"
     )
 
@@ -310,10 +339,10 @@ class Fluid(_Model):
     rest_density: Float = _param(1000.0, "rest density rho0", "kg/m^3", gt=0)
     viscosity: Float | None = _param(
         None,
-        "kinematic viscosity nu (water is 1e-6); unset: 0.01 (r / 0.05 m)^1.5, which SPH needs "
-        "to stay smooth and which keeps a scene's behaviour the same at every particle size "
-        "(docs/method.md)",
+        "kinematic viscosity nu (water is 1e-6); unset: 0.01 (r / 0.05 m)^1.5",
         "m^2/s",
+        note="The unset default is what SPH needs to stay smooth, and it keeps a scene's "
+        "behaviour the same at every particle size (docs/method.md).",
         ge=0,
     )
     surface_tension: SurfaceTension = _param(SurfaceTension(), "Akinci 2013 surface tension")
@@ -381,19 +410,20 @@ class TimeStep(_Model):
     )
     capillary: Float = _param(
         1.0,
-        "safety factor of the capillary bound dt <= capillary / omega_c, omega_c the fastest "
-        "cohesion/curvature oscillation of the rest lattice (timestep.py); a fixed dt goes "
-        "unstable near omega_c dt = 2.5; 0 disables",
+        "safety factor of the capillary bound dt <= capillary / omega_c; 0 disables",
         "",
+        note="omega_c is the fastest cohesion/curvature oscillation of the rest lattice "
+        "(baker/timestep.py); a fixed dt goes unstable near omega_c dt = 2.5.",
         ge=0,
         le=1,
     )
     viscous: Float = _param(
         1.0,
-        "safety factor of the viscous bound dt <= viscous / omega_v, omega_v = 57 nu / h^2 the "
-        "fastest viscous decay of the rest lattice, nu the largest of fluid.viscosity and any "
-        "boundary friction (timestep.py); forward Euler's limit is omega_v dt = 2; 0 disables",
+        "safety factor of the viscous bound dt <= viscous / omega_v; 0 disables",
         "",
+        note="omega_v = 57 nu / h^2 is the fastest viscous decay of the rest lattice, nu the "
+        "largest of fluid.viscosity and any boundary friction (baker/timestep.py); forward "
+        "Euler's limit is omega_v dt = 2.",
         ge=0,
         le=1,
     )
@@ -407,11 +437,18 @@ class TimeStep(_Model):
     def _floor_below_ceiling(self) -> TimeStep:
         if self.dt_min >= self.dt_max:
             raise ValueError("dt_min must be below dt_max")
+        # A step below dt_min counts as unstable; a fixed one far below would also never end
+        # (1e-300 s: 4e297 steps a frame).
+        if self.mode == "fixed" and self.dt < self.dt_min:
+            raise ValueError(
+                f"time_step.dt ({self.dt:g} s) is below time_step.dt_min ({self.dt_min:g} s), "
+                "under which a step counts as unstable: give a longer fixed step"
+            )
         return self
 
 
 class Output(_Model):
-    cache: StrictStr = _param(
+    cache: PathStr = _param(
         "cache", "cache folder, relative to the scene file unless --cache is given"
     )
     checkpoint_every: StrictInt = _param(1, "frames between resumable checkpoints", "frames", ge=1)

@@ -20,6 +20,15 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import BaseModel, ValidationError
 
 from baker.errors import SceneError
+from baker.limits import (
+    MAX_FRAME,
+    MESH_BYTES,
+    MESH_FORMATS,
+    NAME_BYTES,
+    SCENE_BYTES,
+    NotReadable,
+    read_regular,
+)
 from baker.scene import Scene
 
 # ---------------------------------------------------------------------------------------------
@@ -68,11 +77,17 @@ def _first_error(err: ValidationError) -> tuple[str, str]:
         msg = f"must be a {kind} (got {e.get('input')!r})"
         msg = msg if e["type"] != "bool_type" else f"must be true or false (got {e.get('input')!r})"
     elif "input" in e and not isinstance(e["input"], dict | list):
-        msg = f"{msg} (got {e['input']!r})"
+        got = repr(e["input"])
+        msg = f"{msg} (got {got if len(got) <= 80 else got[:60] + '...'})"
     more = len({_key_path(tuple(x["loc"])) for x in errors} - {_key_path(first_loc)})
     if more:
         msg += f" (and {more} more problem{'s' if more > 1 else ''})"
     return _key_path(loc), msg
+
+
+# Both parsers recurse once a level of arrays or tables and hit Python's recursion limit (about
+# a thousand) on deeper text; a scene is four levels deep.
+TOO_DEEP = "arrays or tables nested too deeply (a scene is a few levels deep)"
 
 
 def parse_document(text: str, suffix: str, file: str | Path) -> dict:
@@ -82,11 +97,15 @@ def parse_document(text: str, suffix: str, file: str | Path) -> dict:
             doc = json.loads(text)
         except json.JSONDecodeError as e:
             raise SceneError(file, None, f"JSON syntax error at line {e.lineno}: {e.msg}") from None
+        except RecursionError:
+            raise SceneError(file, None, TOO_DEEP) from None
     else:
         try:
             doc = tomllib.loads(text)
         except tomllib.TOMLDecodeError as e:
             raise SceneError(file, None, f"TOML syntax error: {e}") from None
+        except RecursionError:
+            raise SceneError(file, None, TOO_DEEP) from None
     if not isinstance(doc, dict):
         raise SceneError(file, None, "the scene must be a table of sections")
     return doc
@@ -101,30 +120,50 @@ def validate(doc: dict, file: str | Path = "<scene>") -> Scene:
         raise SceneError(file, key, msg) from None
     except (TypeError, ValueError, RecursionError) as err:
         raise SceneError(file, None, f"malformed scene: {err}") from None
-    _check_finite(scene.model_dump(), file, "")
+    _check_values(scene.model_dump(), file, "")
     return scene
 
 
-def _check_finite(value: Any, file: str | Path, path: str) -> None:
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def _check_values(value: Any, file: str | Path, path: str) -> None:
+    """Numbers are finite; text is Unicode that UTF-8 and TOML can hold: a JSON escape or a
+    command-line byte that is not UTF-8 gives a lone surrogate, which no file can store."""
     if isinstance(value, float) and not math.isfinite(value):
         raise SceneError(file, path, f"must be a finite number (got {value})")
+    if isinstance(value, str) and (bad := _SURROGATE.search(value)):
+        raise SceneError(
+            file,
+            path,
+            f"holds a lone surrogate ({ascii(bad[0])} at character {bad.start()}), not a "
+            "character: write the text as UTF-8",
+        )
     if isinstance(value, dict):
         for k, v in value.items():
-            _check_finite(v, file, f"{path}.{k}" if path else k)
+            _check_values(v, file, f"{path}.{k}" if path else k)
     elif isinstance(value, list | tuple):
         for i, v in enumerate(value):
             sub = f"{path}[{i}]" if not all(isinstance(x, float) for x in value) else path
-            _check_finite(v, file, sub)
+            _check_values(v, file, sub)
 
 
 def read_document(path: str | Path) -> dict:
+    """A scene file (at most SCENE_BYTES, a regular file) as its plain dict."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # Newlines as a text-mode read gives them, as before: the resolved scene (and the
+        # cache's hash) of a CRLF scene stays.
+        text = read_regular(path, SCENE_BYTES).decode("utf-8")
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     except FileNotFoundError:
         raise SceneError(path, None, "scene file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
+    except NotReadable as e:
         raise SceneError(path, None, f"cannot read the scene file: {e}") from None
+    except UnicodeDecodeError as e:
+        raise SceneError(path, None, f"cannot read the scene file: not UTF-8 text ({e})") from None
+    except OSError as e:
+        raise SceneError(path, None, f"cannot read the scene file: {e.strerror}") from None
     return parse_document(text, path.suffix.lower(), path)
 
 
@@ -140,11 +179,13 @@ def load(path: str | Path, overrides: list[str] | None = None) -> tuple[Scene, d
 # --set KEY=VALUE
 
 
-def _parse_value(text: str) -> Any:
+def _parse_value(text: str, file: str | Path, key: str) -> Any:
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise SceneError(file, key, f"--set: {TOO_DEEP}") from None
 
 
 _KEY_PIECE = re.compile(r"([A-Za-z_]\w*)((?:\[\d+\])*)")
@@ -226,7 +267,7 @@ def apply_override(doc: dict, item: str, file: str | Path = "<scene>") -> None:
         elif i < len(parts) - 1 and part not in node:
             node[part] = [] if isinstance(parts[i + 1], int) else {}
         if i == len(parts) - 1:
-            node[part] = _parse_value(text.strip())
+            node[part] = _parse_value(text.strip(), file, key)
         else:
             node = node[part]
 
@@ -241,13 +282,29 @@ def resolved_toml(scene: Scene) -> str:
     return _to_toml(data)
 
 
+# JSON's escapes, which are TOML's too, within the Basic Multilingual Plane (so the resolved
+# scenes, and the hashes, of existing caches stay as they were); beyond it TOML's \UXXXXXXXX,
+# where JSON writes a surrogate pair that TOML rejects.
+_TOML_ESCAPE = re.compile(r'[\x00-\x1f"\\\x7f-\U0010ffff]')
+
+
+def _toml_escape(m: re.Match) -> str:
+    code = ord(m[0])
+    return f"\\U{code:08x}" if code > 0xFFFF else json.dumps(m[0])[1:-1]
+
+
+def toml_string(text: str) -> str:
+    """`text` as a TOML basic string (lone surrogates are refused before: _check_values)."""
+    return '"' + _TOML_ESCAPE.sub(_toml_escape, text) + '"'
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int | float):
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return toml_string(v)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
@@ -294,7 +351,11 @@ def docs_markdown() -> str:
         "",
         "Generated by `capilla scene-docs` from `baker/scene.py`; do not edit by hand.",
         "Lengths are metres, times seconds, SI throughout, Z up. "
-        "Paths are relative to the scene file. Equation numbers (Liu et al. eq. N) are those of",
+        "Paths are relative to the scene file. A scene file is read only if it is a regular file "
+        f"of at most {SCENE_BYTES // 2**20} MiB, a mesh file (by its extension: "
+        f"{', '.join('.' + f for f in MESH_FORMATS)}) likewise of at most "
+        f"{MESH_BYTES // 2**30} GiB; a name in a path has at most {NAME_BYTES} bytes, and frame "
+        f"numbers go up to {MAX_FRAME}. Equation numbers (Liu et al. eq. N) are those of",
         "Liu, Ye, Ban, Wang, *Surface Tension Fluid Simulation with Adapting Time Steps*, the",
         "paper the method follows (docs/method.md). `capilla scene-schema` prints the same model",
         "as JSON schema.",
@@ -357,8 +418,28 @@ def docs_markdown() -> str:
             out.append(f"| `{key}` | {type_name(ann)} | {default} | {unit} | {field.description} |")
 
     walk(Scene, "")
-    out.append("")
+    out += ["", *_notes_markdown()]
     return "\n".join(out)
+
+
+def _notes_markdown() -> list[str]:
+    """docs/scene.md's Notes: the longer story of the keys whose doc line is not all of it."""
+    out = ["## Notes", ""]
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        for name, field in model.model_fields.items():
+            key = f"{prefix}{name}"
+            note = (field.json_schema_extra or {}).get("note")
+            line = f"- `{key}`: {note}"
+            if note and line not in out:  # the shapes of one list share their base's keys
+                out.extend([line, ""])
+            ann = field.annotation
+            inner = get_args(ann)[0] if get_origin(ann) is list else ann
+            for sub in _models_of(inner):
+                walk(sub, f"{key}[]." if inner is not ann else f"{key}.")
+
+    walk(Scene, "")
+    return out
 
 
 # ---------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -20,6 +21,7 @@ from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
 from baker.moving import Walls
 from baker.scene import Scene
 from baker.sources import initial_fluid
+from baker.timestep import StepSize
 
 # Collision safety net (passes.keep_out_of_solids): the nearest a particle may come to a boundary
 # surface, in particle spacings. Fluid at rest sits about one spacing from it.
@@ -64,28 +66,82 @@ class StepStats:
         }
 
 
+class Field(NamedTuple):
+    """One per-particle array of the fluid state."""
+
+    name: str  # the FluidState attribute and the checkpoint's array
+    dtype: type
+    shape: tuple[int, ...]  # of one particle's value
+    frame: str | None  # its argument of Cache.write_frame; None: only the checkpoint keeps it
+
+
+# Every per-particle array of the fluid state, declared once: the grid sort permutes them, emission
+# appends to them, removal filters them, a checkpoint stores them and a frame writes those it names.
+PARTICLE_FIELDS = (
+    Field("x", np.float64, (3,), "position"),  # m
+    Field("v", np.float64, (3,), "velocity"),  # m/s
+    Field("p", np.float64, (), None),  # Pa, the last solve's pressures (IISPH warm start)
+    Field("a_p", np.float64, (3,), None),  # m/s^2, the last step's pressure acceleration
+    Field("ids", np.uint32, (), "ids"),  # stable particle ids (never reused)
+)
+
+
+def _zeros(n: int) -> dict[str, np.ndarray]:
+    """Every per-particle array of n particles, zero."""
+    return {f.name: np.zeros((n, *f.shape), f.dtype) for f in PARTICLE_FIELDS}
+
+
 @dataclass
 class FluidState:
-    """Everything the next step reads; a checkpoint stores exactly this."""
+    """Everything the next step reads; a checkpoint stores exactly this. The arrays are those of
+    PARTICLE_FIELDS (units there)."""
 
-    x: np.ndarray  # (N,3) m
-    v: np.ndarray  # (N,3) m/s
-    p: np.ndarray  # (N,) Pa, the last solve's pressures (IISPH warm start)
-    a_p: np.ndarray  # (N,3) m/s^2, the last step's pressure acceleration (force bound)
-    ids: np.ndarray  # (N,) uint32, stable particle ids
+    x: np.ndarray
+    v: np.ndarray
+    p: np.ndarray
+    a_p: np.ndarray
+    ids: np.ndarray
     t: float = 0.0
     steps: int = 0
     removed: int = 0
     next_id: int = 0  # the id the next emitted particle gets (ids are never reused)
     emitted: tuple[int, ...] = ()  # layers each emitter has emitted (its phase; emitters.py)
 
+    @classmethod
+    def start(cls, x: np.ndarray, v: np.ndarray, emitters: int) -> FluidState:
+        """The state at t = 0 of fluid at x moving at v: ids 0..N-1, every other array zero."""
+        state = cls(**_zeros(0), emitted=(0,) * emitters)
+        state.append(x, v)
+        return state
+
     def permute(self, order: np.ndarray) -> None:
         """Apply one permutation to every per-particle array."""
-        for name in ("x", "v", "p", "a_p", "ids"):
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[order]))
+        self._take(order)
+
+    def keep(self, which: np.ndarray) -> None:
+        """Keep only the particles where `which` is true, in order."""
+        self._take(which)
+
+    def _take(self, index: np.ndarray) -> None:
+        for f in PARTICLE_FIELDS:
+            setattr(self, f.name, np.ascontiguousarray(getattr(self, f.name)[index]))
+
+    def append(self, x: np.ndarray, v: np.ndarray) -> None:
+        """Add particles at x moving at v, with the next ids and every other array zero."""
+        n = len(x)
+        new = _zeros(n)
+        new.update(x=x, v=v, ids=np.arange(self.next_id, self.next_id + n, dtype=np.uint32))
+        for f in PARTICLE_FIELDS:
+            setattr(self, f.name, np.concatenate([getattr(self, f.name), new[f.name]]))
+        self.next_id += n
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {"x": self.x, "v": self.v, "p": self.p, "a_p": self.a_p, "ids": self.ids}
+        """Every per-particle array by name (what a checkpoint stores)."""
+        return {f.name: getattr(self, f.name) for f in PARTICLE_FIELDS}
+
+    def frame_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays a frame file holds, by Cache.write_frame's argument names."""
+        return {f.frame: getattr(self, f.name) for f in PARTICLE_FIELDS if f.frame}
 
 
 def _check_bound(ts, name: str, omega: float, what: str, remedy: str) -> None:
@@ -124,16 +180,7 @@ class Simulation:
         self.nozzles = emitters.build_nozzles(s)
         if self.state is None:
             x, v = initial_fluid(s, self.scene_dir, self.boundary)
-            n = len(x)
-            self.state = FluidState(
-                x=x,
-                v=v,
-                p=np.zeros(n),
-                a_p=np.zeros((n, 3)),
-                ids=np.arange(n, dtype=np.uint32),
-                next_id=n,
-                emitted=(0,) * len(self.nozzles),
-            )
+            self.state = FluidState.start(x, v, len(self.nozzles))
         # Boundary particles at the state's time (moving ones re-posed every step).
         self.walls = Walls(self.boundary, self.rho0, self.h, self.state.t)
         # Akinci's cohesion and curvature coefficients: as given, or from sigma (baker/tension.py),
@@ -141,6 +188,30 @@ class Simulation:
         tension = s.fluid.surface_tension
         self.cohesion, self.curvature = tension.coefficients(self.rho0, self.h)
         self.cohesion_spline = tension.cohesion_spline
+        self._check_bounds()
+
+    @property
+    def constants(self) -> passes.Constants:
+        """The scalars the passes read, from this simulation's attributes at the time of the call
+        (so that a bench may change one, such as gravity, between steps)."""
+        s = self.scene
+        return passes.Constants(
+            m=float(self.mass),
+            rho0=float(self.rho0),
+            h=float(self.h),
+            mu=float(self.mu),
+            nu=float(s.fluid.viscosity),
+            cohesion=float(self.cohesion),
+            curvature=float(self.curvature),
+            density_spline=self.cohesion_spline == "density",
+            gravity=tuple(float(g) for g in self.gravity),
+            relaxation=float(s.solver.relaxation),
+        )
+
+    def _check_bounds(self) -> None:
+        """omega_c and omega_v of the capillary and viscous bounds (timestep.py), computed once;
+        SceneError where either bound is below dt_min."""
+        s = self.scene
         # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
         self.omega_capillary = timestep.capillary_frequency(
             self.cohesion,
@@ -175,47 +246,22 @@ class Simulation:
 
     def step(self, target_time: float) -> StepStats:
         """Advance one step towards `target_time` (the next frame's time), landing on it exactly."""
-        s, st, h, m = self.scene, self.state, self.h, self.mass
+        st, const = self.state, self.constants
         remaining = target_time - st.t
         order, nb = self._neighbours(st.x)
         st.permute(order)  # cell order: neighbours sit close in memory
         walls = self.walls.particles
 
-        rho = passes.density(st.x, walls, m, h, nb)
+        rho = passes.density(st.x, walls, const, nb)
         normals = (
-            passes.surface_normals(rho, m, self.mu, nb)
-            if self.curvature > 0
-            else np.zeros_like(st.x)
+            passes.surface_normals(rho, const, nb) if self.curvature > 0 else np.zeros_like(st.x)
         )
-        a_np = passes.nonpressure_acceleration(
-            st.x,
-            st.v,
-            rho,
-            normals,
-            walls,
-            m,
-            self.rho0,
-            h,
-            s.fluid.viscosity,
-            self.cohesion,
-            self.curvature,
-            self.gravity,
-            nb,
-            self.cohesion_spline == "density",
-        )
-
-        v_max = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
-        # A moving boundary particle, too, moves less than the CFL fraction of h in a step.
-        v_max = max(v_max, self.walls.max_speed(st.t, st.t + min(remaining, s.time_step.dt_max)))
-        a_tot = a_np + st.a_p
-        a_max = float(np.sqrt((a_tot**2).sum(axis=1).max())) if len(st.x) else 0.0
-        size = timestep.choose(
-            s.time_step, h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
-        )
+        a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
+        v_max, a_max, size = self._step_size(a_np, remaining)
         dt = size.dt
 
         v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, walls, nb)
-        a_p = passes.pressure_acceleration(p, rho, walls, m, nb)
+        a_p = passes.pressure_acceleration(p, rho, walls, const, nb)
         x_start = st.x
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
         if self.nozzles:
@@ -224,19 +270,12 @@ class Simulation:
             st.x[held] = x_start[held] + dt * v_flow[held]
             st.v[held] = v_flow[held]
         # Before removal: a blown-up state flings particles out of the domain in one step.
-        speed_after = float(np.sqrt((st.v**2).sum(axis=1).max())) if len(st.x) else 0.0
+        speed_after = _fastest(st.v)
         # The last step of a frame is remaining / 1 exactly: land on the frame time, not near it.
         t_end = target_time if dt >= remaining * (1 - 1e-12) else st.t + dt
         if self.walls.moves:
             self.walls.move_to(t_end)  # in place: `walls` now holds the end pose
-        kept_out = 0
-        if self.boundary.count:
-            free = st.x
-            st.x, st.v = passes.keep_out_of_solids(
-                st.x, x_start, st.v, walls, COLLISION_GAP * s.spacing, nb
-            )
-            # The pressure solve should keep fluid out; this counts what the net had to catch.
-            kept_out = int((st.x != free).any(axis=1).sum())
+        kept_out = self._keep_out(x_start, walls, nb)
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
         if self.nozzles:
@@ -260,33 +299,46 @@ class Simulation:
             speed_after=speed_after,
         )
 
+    def _step_size(self, a_np: np.ndarray, remaining: float) -> tuple[float, float, StepSize]:
+        """v_max and a_max of the step's start (moving boundaries included in v_max) and the
+        time step they allow."""
+        st, ts = self.state, self.scene.time_step
+        # A moving boundary particle, too, moves less than the CFL fraction of h in a step.
+        v_max = max(_fastest(st.v), self.walls.max_speed(st.t, st.t + min(remaining, ts.dt_max)))
+        a_max = _fastest(a_np + st.a_p)
+        size = timestep.choose(
+            ts, self.h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
+        )
+        return v_max, a_max, size
+
+    def _keep_out(self, x_start: np.ndarray, walls, nb: Neighbours) -> int:
+        """The collision safety net on the integrated state; how many particles it moved."""
+        st = self.state
+        if not self.boundary.count:
+            return 0
+        free = st.x
+        st.x, st.v = passes.keep_out_of_solids(
+            st.x, x_start, st.v, walls, COLLISION_GAP * self.scene.spacing, nb
+        )
+        # The pressure solve should keep fluid out; this counts what the net had to catch.
+        return int((st.x != free).any(axis=1).sum())
+
     def _solve_pressure(self, rho, a_np, dt, walls, nb):
         """IISPH: predict advection, then relaxed Jacobi on the pressure Poisson equation."""
-        st, m, solver = self.state, self.mass, self.scene.solver
+        st, const, solver = self.state, self.constants, self.scene.solver
         n = len(st.x)
         if n == 0:
             return st.v.copy(), np.zeros(0), 0, 0.0
-        v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(st.v, a_np, rho, walls, m, dt, nb)
-        rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, m, dt, nb)
+        v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(
+            st.v, a_np, rho, walls, const, dt, nb
+        )
+        rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, const, dt, nb)
+        system = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
         p = 0.5 * st.p  # warm start (Ihmsen 2014)
         iterations, error = 0, math.inf
         while iterations < solver.max_iterations:
-            dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
-            p, err = passes.pressure_jacobi(
-                p,
-                rho,
-                rho_adv,
-                a_ii,
-                dij_pj,
-                c,
-                grad_sum,
-                grad_sq,
-                m,
-                self.rho0,
-                dt,
-                solver.relaxation,
-                nb,
-            )
+            dij_pj, c = passes.sum_dij_pj(const.m * p / (rho * rho), p, d_ii, dt, nb)
+            p, err = passes.pressure_jacobi(p, dij_pj, c, system, const, dt, nb)
             iterations += 1
             error = float(err.sum()) / n
             if iterations >= solver.min_iterations and error <= solver.max_density_error:
@@ -297,23 +349,15 @@ class Simulation:
         """Append the layers the emitters release by t_end, with ids after every id given."""
         st = self.state
         x, v, st.emitted = emitters.emit(self.nozzles, st.emitted, t_end)
-        n = len(x)
-        if n == 0:
-            return
-        st.x = np.concatenate([st.x, x])
-        st.v = np.concatenate([st.v, v])
-        st.p = np.concatenate([st.p, np.zeros(n)])
-        st.a_p = np.concatenate([st.a_p, np.zeros((n, 3))])
-        st.ids = np.concatenate([st.ids, np.arange(st.next_id, st.next_id + n, dtype=np.uint32)])
-        st.next_id += n
+        if len(x):
+            st.append(x, v)
 
     def _remove_outside_domain(self) -> int:
         st = self.state
         inside = np.all((st.x > self.domain_min) & (st.x < self.domain_max), axis=1)
         gone = int(len(inside) - inside.sum())
         if gone:
-            for name, arr in st.arrays().items():
-                setattr(st, name, np.ascontiguousarray(arr[inside]))
+            st.keep(inside)
             st.removed += gone
         return gone
 
@@ -327,7 +371,16 @@ class Simulation:
     def fluid_density(self) -> np.ndarray:
         """Densities of the current state (for tests and diagnostics), in particle order."""
         order, nb = self._neighbours(self.state.x)
-        rho = passes.density(self.state.x[order], self.walls.particles, self.mass, self.h, nb)
+        rho = passes.density(self.state.x[order], self.walls.particles, self.constants, nb)
         out = np.empty_like(rho)
         out[order] = rho
         return out
+
+
+def _fastest(vectors: np.ndarray) -> float:
+    """The largest norm of the rows of `vectors` (N,3); 0 for none. A norm past float range is
+    inf, which the time-step bounds and the stability check report, not a NumPy warning."""
+    if not len(vectors):
+        return 0.0
+    with np.errstate(over="ignore"):
+        return float(np.sqrt((vectors**2).sum(axis=1).max()))

@@ -13,14 +13,10 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from baker.boundary import BoundarySet, contains, load_mesh
+from baker.boundary import WALL_GAP, BoundarySet, contains, load_mesh
 from baker.errors import SceneError
 from baker.reference import lattice_offsets
 from baker.scene import BoxSource, MeshSource, Scene, SphereSource
-
-# Fluid nearer than this (in spacings) to a boundary particle is dropped: the boundary volumes are
-# calibrated for fluid one spacing from the wall; nearer fluid would start overdense (a jet).
-WALL_GAP = 0.999
 
 
 def lattice_axis(lo: float, hi: float, spacing: float) -> np.ndarray:

@@ -1,12 +1,9 @@
 """How many threads a step uses: small scenes run on one.
 
-A step is about twenty parallel regions. Each region costs a thread hand-off of tens of
-microseconds with passive waiting (baker/__init__.py), more on a shared machine where the second
-thread must first be scheduled, so a scene whose whole step is a few milliseconds of work loses
-more to the hand-offs than the second thread gains (bench/RESULTS.md, "Small drops": the
-515-particle drop 1.98 ms a step on one thread, 3.77 on two; the 5K drop 24.8 against 27.6).
-Results are bitwise the same at every thread count (docs/method.md), so this choice changes
-only speed.
+A step is about twenty parallel regions, each with a thread hand-off of tens of microseconds, so a
+scene whose whole step is a few milliseconds of work loses more to the hand-offs than a second
+thread gains (bench/RESULTS.md, "Small drops"). Results are bitwise the same at every thread count
+(docs/method.md), so this choice changes only speed.
 """
 
 from __future__ import annotations

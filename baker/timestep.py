@@ -1,41 +1,12 @@
 """Adaptive time steps, seed eqs. (8)-(10), landing exactly on output frame times.
 
-Deviation from the seed: eq. (9) prints lambda_f h / f_max, which has units of s^2; we use
-Monaghan's form lambda_f sqrt(h / a_max).
-
-The capillary bound. Akinci's cohesion and curvature terms are explicit and stiff: a drop that has
-settled has small accelerations, so the force bound lets dt grow until the surface-tension
-oscillations go unstable (symplectic Euler needs omega dt < 2), and it only shrinks dt again once
-the drop has started to boil. The bound dt <= capillary / omega_c (on by default) caps dt at a fixed
-fraction of that limit, where omega_c is the fastest surface-tension oscillation on the rest
-lattice (spacing, support h; computed once):
-
-    omega_c^2 = delta m sum_j |C'(r_j)|  +  chi mu (m / rho0) lambda_max
-
-The cohesion part counts every lattice neighbour j as a spring of stiffness delta m |C'(r_j)|
-(C' vanishes at the rest spacing h/2 itself, so the exact lattice linearisation would miss what a
-disordered fluid feels). lambda_max is the largest eigenvalue of the curvature term linearised on
-the lattice: for a displacement wave of wave vector q, a_i = -chi sum_j (n_i - n_j) with
-n_i = mu sum_k m/rho0 grad W_ik gives omega^2 = chi mu m/rho0 A(q) B(q), A = sum_j (1 - cos q.r_j),
-B = sum_j (1 - cos q.r_j) Hess W(r_j). Measured on a zero-gravity cube (bench/cohesion_dt.py), a
-fixed dt goes unstable at omega_c dt = 2.3-2.9 (cohesion 1-100, curvature 0-3 times cohesion; the
-symplectic Euler limit of one spring is 2), while the force bound alone lets a calm drop reach
-omega_c dt = 2.7-3.9. capillary = 1 keeps every such drop calm. On the density spline (cohesion
-along (h / 24) |dW/dr|, whose slope does not vanish at h/2) the same spring count gives omega_c;
-there a fixed dt stays stable to omega_c dt = 3.1-4.8 (cohesion 5 and 20, curvature 0-2 times
-cohesion; bench/cohesion_dt.py --spline density), so capillary = 1 is further from the edge.
-
-The viscous bound. The viscosity (and the boundary friction) is explicit as well: v_adv = v + dt
-a_visc(v) is forward Euler on a diffusion, stable while dt lambda_max < 2, where lambda_max is the
-fastest decay rate of the viscosity operator. On the rest lattice, a velocity wave v_j = u
-cos(q.r_j) gives a_i = -M(q) u with M(q) = 2(d+2) nu m/rho0 sum_j (1 - cos q.r_j) |W'(r_j)| r_j
-r_j^T / (r_j (r_j^2 + 0.01 h^2)); its largest eigenvalue (at q = pi/spacing along an axis) is
-omega_v = 57.0 nu / h^2 for the cubic spline at h = 4r, so forward Euler's limit is 0.0351 h^2 /
-nu. The adaptive step keeps dt <= viscous / omega_v (on by default), with nu the largest of the
-fluid viscosity and any boundary friction: a wall stands in for the fluid missing on its side
-(that is what the boundary volumes are calibrated for), so a particle next to a wall whose
-friction equals nu sees about the rate of one inside the fluid. Measured with a fixed dt
-(bench/viscous_dt.py): docs/method.md has the limits.
+dt is the least of dt_max, the CFL bound, the force bound (Monaghan's lambda_f sqrt(h / a_max);
+the seed's eq. (9) prints lambda_f h / f_max, whose units are s^2) and two bounds of our own for
+explicit terms that are stiff: the capillary bound capillary / omega_c (cohesion and curvature)
+and the viscous bound viscous / omega_v (viscosity and boundary friction). omega_c and omega_v are
+the fastest oscillation and decay rate of those terms linearised on the rest lattice, computed
+once a bake; docs/method.md ("The time-step bounds on the rest lattice") derives them and has
+their measured stability limits.
 """
 
 from __future__ import annotations
@@ -95,7 +66,7 @@ def capillary_frequency(
     spacing: float,
     spline: str = "akinci2013",
 ) -> float:
-    """omega_c (1/s), the fastest surface-tension oscillation on the rest lattice (module doc),
+    """omega_c (1/s), the fastest surface-tension oscillation on the rest lattice (docs/method.md),
     cohesion acting along `spline` (reference.COHESION_SPLINES); 0 when both terms are off."""
     omega2 = 0.0
     if cohesion > 0:
@@ -109,7 +80,8 @@ def capillary_frequency(
 
 def viscous_rate(mass: float, rest_density: float, h: float, spacing: float) -> float:
     """omega_v / nu (1/m^2): the fastest decay rate of the viscosity operator on the rest lattice
-    per unit kinematic viscosity (module doc); 57.0 / h^2 for the cubic spline at spacing h / 2."""
+    per unit kinematic viscosity (docs/method.md); 57.0 / h^2 for the cubic spline at spacing
+    h / 2."""
     g = _lattice_neighbours(spacing, h)
     r = np.linalg.norm(g, axis=1)
     stiff = 2.0 * (3 + 2) * mass / rest_density * np.abs(cubic_dwdr_np(r, h))

@@ -7,6 +7,9 @@ import os
 import platform
 from pathlib import Path
 
+# The folder under which the bench keeps the venvs of the tools it compares against.
+VENVS_ENV = "CAPILLA_BENCH_VENVS"
+
 
 def use_threads(threads: int) -> None:
     """Numba with `threads` threads: NUMBA_NUM_THREADS (unless set) before numba is imported."""
@@ -22,3 +25,11 @@ def cpu_model(fallback: str | None = None) -> str:
         if line.startswith("model name"):
             return line.split(":", 1)[1].strip()
     return platform.processor() if fallback is None else fallback
+
+
+def venv_folder(name: str) -> Path:
+    """Where the bench keeps the venv `name` of a tool it compares against (SPlisHSPlasH,
+    splashsurf): under $CAPILLA_BENCH_VENVS when set, else bench/.venvs/, which git ignores; so
+    nothing is written outside the repository unless asked."""
+    root = os.environ.get(VENVS_ENV)
+    return (Path(root) if root else Path(__file__).resolve().parent / ".venvs") / name

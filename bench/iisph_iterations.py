@@ -15,8 +15,9 @@ capilla's side, without touching baker/:
   --sph-aii        a_ii as SPlisHSPlasH computes it (with a d_bi term for boundary neighbours)
 
     .venv/bin/python bench/iisph_iterations.py capilla --size 40k --steps 20 [--src DIR] [knobs]
-    /work/venvs/splish/bin/python bench/iisph_iterations.py splish --size 40k --steps 20
-(the second needs LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0, which the
+    bench/.venvs/splishsplash/bin/python bench/iisph_iterations.py splish --size 40k --steps 20
+(the second runs in the SPlisHSPlasH venv that bench/vs_splishsplash.py makes, common.venv_folder;
+it needs LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0, which the
 `splish` command sets by re-executing itself). Prints one JSON line per step and a summary.
 
 Finding (2026-12-20): SPlisHSPlasH's fewer iterations over the first
@@ -75,10 +76,12 @@ def capilla(args) -> list[dict]:
     class Probe(Simulation):
         def _solve_pressure(self, rho, a_np, dt, walls, nb):
             # Simulation._solve_pressure with the warm-start factor as a knob.
-            st, m, solver = self.state, self.mass, self.scene.solver
+            st, m, const, solver = self.state, self.mass, self.constants, self.scene.solver
             n = len(st.x)
-            v_adv, d_ii = passes.predict_advection(st.v, a_np, rho, walls, m, dt, nb)
-            rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, m, dt, nb)
+            v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(
+                st.v, a_np, rho, walls, const, dt, nb
+            )
+            rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, const, dt, nb)
             if args.sph_aii:
                 # SPlisHSPlasH's a_ii also takes -d_bi . grad W_ib for each boundary neighbour b,
                 # as if b moved under i's pressure: -sum_b psi_b dt^2 m / rho_i^2 |grad W_ib|^2.
@@ -86,13 +89,12 @@ def capilla(args) -> list[dict]:
                 g2 = (fb.grad**2).sum(axis=1) * walls.psi[fb.nbr]
                 owner = np.repeat(np.arange(n), np.diff(fb.start))
                 a_ii = a_ii - dt * dt * m / (rho * rho) * np.bincount(owner, g2, minlength=n)
+            system = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
             p = args.warm * st.p
             iterations, error, errors = 0, math.inf, []
             while iterations < solver.max_iterations:
-                dij_pj = passes.sum_dij_pj(m * p / (rho * rho), dt, nb)
-                p, err = passes.pressure_jacobi(
-                    p, rho, rho_adv, a_ii, d_ii, dij_pj, walls, m, self.rho0, dt, omega_of(), nb
-                )
+                dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
+                p, err = passes.pressure_jacobi(p, dij_pj, c, system, const, dt, nb)
                 iterations += 1
                 error = float(err.sum()) / n
                 errors.append(error)
@@ -109,9 +111,6 @@ def capilla(args) -> list[dict]:
                 errors=[round(e, 6) for e in errors],
             )
             return v_adv, p, iterations, error
-
-    def omega_of():
-        return scene.solver.relaxation
 
     sim = Probe(scene, vs.DAM_BREAK.parent)
     sim.mass *= args.mass_scale

@@ -4,10 +4,11 @@ coefficients come from sigma (baker/tension.py) hold the pressure jump 2 sigma /
 A ball of R = 5 mm at R / r = 8-16 (257-2,109 particles) settles for 0.3 s; then, after every
 step to 0.4 s, the mechanical pressure of its core (the particles within R / 2 of the centre) is
 the trace of the virial stress of every pair force the baker applies (pressure, cohesion,
-curvature, viscosity) plus the kinetic part (bench/surface_tension_fit.py's `laplace` and
-`mechanical_pressure`), read as 2 sigma_L / R. The IISPH pressure value p_i is shown beside it:
-it is the solve's Lagrange multiplier, not the stress its forces carry on a discrete packing,
-and adding the cohesion virial to it (as this script did before) mixes two measures.
+curvature, viscosity) plus the kinetic part (bench/surface_tension_fit.py's `laplace`, on
+tests/tension_measures.py's `mechanical_pressure`), read as 2 sigma_L / R. The IISPH pressure
+value p_i is shown beside it: it is the solve's Lagrange multiplier, not the stress its forces
+carry on a discrete packing, and adding the cohesion virial to it (as this script did before)
+mixes two measures.
 
 Per resolution it also measures
 - sigma_R, from the l = 2 oscillation's first half period (surface_tension_fit.rayleigh), and
@@ -56,7 +57,8 @@ def torsion(
     """The torsional swing of a settled drop over 0.3 s (module doc): the least momentum over
     the kick's, when it comes, and when the momentum first changes sign. The drop still creeps a
     little, so a twin without the kick runs beside it and its momentum is subtracted."""
-    from surface_tension_fit import make_sim, scene_doc
+    from surface_tension_fit import scene_doc
+    from tension_measures import make_sim
 
     doc = scene_doc(r, cohesion, curvature, 1e-5, size, spline)
     kicked, twin = make_sim(doc, settled.state.x), make_sim(doc, settled.state.x)
@@ -142,7 +144,8 @@ def main() -> None:
     from common import use_threads
 
     use_threads(args.threads)
-    from surface_tension_fit import RHO0, akinci_coefficients, laplace, rayleigh
+    from surface_tension_fit import RHO0, laplace, rayleigh
+    from tension_measures import akinci_coefficients
 
     from baker.tension import coefficients
 
@@ -199,6 +202,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "bench"))
+    # baker from the repository root; the drop's measures from tests/tension_measures.py.
+    sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
     main()

@@ -1,7 +1,13 @@
 """Meshing benchmark: one 153K-particle dam-break-like frame through capilla's meshing, stage by
-stage, and the same particles through splashsurf (pysplashsurf, in its own venv under bench/out).
+stage, and the same particles through splashsurf (pysplashsurf, in its own venv:
+bench/.venvs/splashsurf, or under $CAPILLA_BENCH_VENVS).
 
     .venv/bin/python bench/mesh.py [CACHE [--frame N]] [--repeat 3] [--no-splashsurf]
+    .venv/bin/python bench/mesh.py CACHE --every-frame [--repeat 3]
+
+--every-frame meshes every frame of CACHE (in memory and to bench/out), best of --repeat passes
+over the frames, and prints seconds per frame (mean, median, max, by stage) with the machine's
+CPU model, Numba threads, load and steal share over the run.
 
 Without CACHE it synthesises the frame: a jittered lattice (spacing 2r, r = 0.05 m) of exactly
 153,600 particles filling an 8 x 4 m block whose free surface slopes from 8 m down to 1.6 m, with
@@ -20,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import venv_folder
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -30,7 +37,7 @@ from meshing.ply import ply_bytes  # noqa: E402
 from meshing.surface import Settings, surface_from_particles  # noqa: E402
 
 OUT = ROOT / "bench" / "out"
-VENV = OUT / "splashsurf-venv"
+VENV = venv_folder("splashsurf")
 
 SPLASHSURF_CHILD = r"""
 import json, sys, time
@@ -100,6 +107,76 @@ def capilla_once(p, v, settings: Settings) -> tuple[dict, object, int]:
     return run, fs, (OUT / "capilla_fluid.vdb").stat().st_size
 
 
+def cpu_times() -> list[int]:
+    """The machine's CPU time counters (/proc/stat's first line: user ... steal)."""
+    with open("/proc/stat") as f:
+        return [int(x) for x in f.readline().split()[1:9]]
+
+
+def machine() -> dict:
+    import numba
+
+    model = next(
+        (line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if "model name" in line),
+        platform.processor(),
+    )
+    return {
+        "cpu": model,
+        "cpus": os.cpu_count(),
+        "numba_threads": numba.get_num_threads(),
+        "python": platform.python_version(),
+    }
+
+
+def every_frame(cache: str, settings: Settings, repeat: int) -> dict:
+    """Each frame of `cache` through surface_from_particles and the two writes, best of
+    `repeat` passes; seconds per frame and the band's statistics."""
+    frames = baked_frames(cache)
+    data = {f: read_frame(cache, f) for f in frames}
+    best: dict[int, dict] = {}
+    load, before = os.getloadavg()[0], cpu_times()
+    for _ in range(repeat):
+        for f in frames:
+            run, fs, _ = capilla_once(data[f]["position"], data[f]["velocity"], settings)
+            run["band"] = fs.stats.get("band_s", 0.0)
+            run["eikonal_failures"] = fs.stats.get("eikonal_failures")
+            if f not in best or run["total"] < best[f]["total"]:
+                best[f] = run
+    after = cpu_times()
+    spent = [b - a for a, b in zip(before, after, strict=True)]
+    totals = np.array([best[f]["total"] for f in frames])
+    stages = ("distance_field", "band", "grid", "mesh", "write")
+    return {
+        "bench": "mesh --every-frame",
+        "source": f"cache {cache}",
+        "frames": len(frames),
+        "voxel_size": settings.voxel_size,
+        "seconds_per_frame": {
+            "mean": round(float(totals.mean()), 4),
+            "median": round(float(np.median(totals)), 4),
+            "max": round(float(totals.max()), 4),
+            **{k: round(float(np.mean([best[f][k] for f in frames])), 4) for k in stages},
+        },
+        # crossing voxels outside OpenVDB's eikonal range, summed (None: a band without the check)
+        "eikonal_failures": sum(best[f]["eikonal_failures"] or 0 for f in frames)
+        if all(best[f]["eikonal_failures"] is not None for f in frames)
+        else None,
+        "machine": {
+            **machine(),
+            "load_average_before_after": [round(load, 2), round(os.getloadavg()[0], 2)],
+            "steal_share": round(spent[7] / max(sum(spent), 1), 4),
+        },
+    }
+
+
+def print_every_frame(cache: str, voxel_size: float | None, repeat: int) -> int:
+    settings = Settings.default(float(read_manifest(cache)["particle_radius"]), voxel_size)
+    first = read_frame(cache, baked_frames(cache)[0])
+    surface_from_particles(first["position"], first["velocity"], settings)  # compile / load
+    print(json.dumps(every_frame(cache, settings, repeat), indent=1))
+    return 0
+
+
 def capilla_summary(runs: list, fs, vdb_size: int) -> dict:
     import trimesh
 
@@ -147,15 +224,25 @@ def run_splashsurf(r: float) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def main() -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("cache", nargs="?", help="a baked cache (default: a synthetic frame)")
     ap.add_argument("--frame", type=int, help="frame of CACHE (default: the largest)")
     ap.add_argument("--voxel-size", type=float, help="default: half the particle radius")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each tool; the best is kept")
     ap.add_argument("--no-splashsurf", action="store_true")
+    ap.add_argument("--every-frame", action="store_true", help="every frame of CACHE, timed")
+    return ap
+
+
+def main() -> int:
+    ap = parser()
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
+    if args.every_frame:
+        if not args.cache:
+            ap.error("--every-frame needs a CACHE")
+        return print_every_frame(args.cache, args.voxel_size, args.repeat)
     if args.cache:
         p, v, r = from_cache(args.cache, args.frame)
         source = f"cache {args.cache}"

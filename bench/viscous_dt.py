@@ -8,11 +8,13 @@ than 3 times faster than in a reference run at dt = 0.5 / omega_v (or it loses p
 NaN). Bisection on omega_v dt between 0.5 and 6 gives the largest stable value for each case:
 
 - ball_r50mm / ball_r1mm: a zero-gravity ball of radius 8 particle radii, no surface tension, at
-  r = 5 cm (nu = 0.5) and r = 1 mm (nu = 0.01, the issue-13 case: limit 56 us).
+  r = 5 cm (nu = 0.5) and r = 1 mm (nu = 0.01, the old fixed default, with which a 1 cm drop
+  boiled: limit 56 us).
 - block_friction_eq: a block resting in a tank under gravity, r = 2.5 cm, nu = friction = 0.2.
 - block_friction_10x: the same with nu = 0.02 and friction 0.2 (the bound uses the friction).
-- drop_on_board_r1mm: the issue-13 1 cm drop at r = 1 mm resting on a box board, nu = friction =
-  0.01, cohesion = curvature = 4, adhesion 50, no gravity change (placed on the board).
+- drop_on_board_r1mm: the 1 cm drop of tests/test_drop_scale.py at r = 1 mm resting on a box
+  board, nu = friction = 0.01, cohesion = curvature = 4, adhesion 50, no gravity change (placed
+  on the board).
 
     python bench/viscous_dt.py [--cases a,b] [--steps 200] [--threads 2]
 
@@ -65,7 +67,7 @@ def block(nu: float, friction: float, r: float = 0.025) -> dict:
 
 
 def drop_on_board(nu: float = 0.01, r: float = 0.001) -> dict:
-    """The issue-13 drop: a 1 cm ball at r = 1 mm sitting on a box board."""
+    """The drop of tests/test_drop_scale.py: a 1 cm ball at r = 1 mm sitting on a box board."""
     return {
         "scene": {"domain": {"min": [-0.05, -0.05, -0.01], "max": [0.05, 0.05, 0.05]}},
         "fluid": {

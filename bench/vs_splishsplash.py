@@ -20,8 +20,8 @@ for capilla's 0.1 %; --nominal gives both the same number (0.1) instead.
 
 Each engine runs in its own process, alternating, on the same number of threads
 (NUMBA_NUM_THREADS / OMP_NUM_THREADS, both with passive OpenMP waiting), from t = 0 to the end of
-the last window; set-up and compilation are not timed. The SPlisHSPlasH venv (/work/venvs/splish)
-is made on first use.
+the last window; set-up and compilation are not timed. The SPlisHSPlasH venv (bench/.venvs/
+splishsplash, or under $CAPILLA_BENCH_VENVS) is made on first use.
 
 Timing windows (--windows A:B,C:D, simulated seconds). Each process reads its wall and CPU
 clocks after every step (SPlisHSPlasH's time-step callback, capilla's loop around
@@ -73,11 +73,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import cpu_model
+from common import cpu_model, venv_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 DAM_BREAK = ROOT / "examples/dam_break/scene.toml"
-SPLISH_VENV = Path("/work/venvs/splish")
+SPLISH_VENV = venv_folder("splishsplash")
 SPLISH_VERSION = "2.19.0"
 # pysplishsplash's wheel links libGL through the system's GL dispatch library, which must be
 # loaded first on this image or the import fails.

@@ -17,7 +17,7 @@ depend on the thread count.
 
 from __future__ import annotations
 
-import itertools
+from collections import namedtuple
 
 import numba as nb
 import numpy as np
@@ -51,6 +51,16 @@ def unpack_keys(keys: np.ndarray) -> np.ndarray:
 @nb.njit(cache=True, inline="always")
 def _key(bi, bj, bk):
     return ((bi + _OFF) << (2 * _BITS)) | ((bj + _OFF) << _BITS) | (bk + _OFF)
+
+
+@nb.njit(cache=True, inline="always")
+def _unkey(key):
+    """The brick indices (bi, bj, bk) of a key: _key's inverse."""
+    return (
+        ((key >> (2 * _BITS)) & _MASK) - _OFF,
+        ((key >> _BITS) & _MASK) - _OFF,
+        (key & _MASK) - _OFF,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -102,6 +112,11 @@ def lattice_weight_sum(spacing: float, radius: float) -> float:
 # ---------------------------------------------------------------- Numba kernels
 
 
+# The constants of zb_bricks, one bundle: kernel radius and surface radius in voxels, the voxel
+# size (m), the clamp on phi (m) and the reach in bricks of a particle's kernel.
+ZbConstants = namedtuple("ZbConstants", "radius_v rbar_v dx clamp reach")
+
+
 @nb.njit(cache=True, inline="always")
 def _axis_q(q, p, inv_r2):
     """q[a] = (a - p)^2 / R^2 for the brick's voxel rows a = 0..7 (p relative to the brick)."""
@@ -109,101 +124,101 @@ def _axis_q(q, p, inv_r2):
         q[a] = (a - p) * (a - p) * inv_r2
 
 
-@nb.njit(cache=True, parallel=True, fastmath=True)
-def zb_bricks(
-    brick_keys, occ_keys, occ_start, occ_count, pos, val, radius_v, rbar_v, dx, clamp, reach
-):
-    """Zhu-Bridson phi (world units, clamped to [-clamp, clamp]) on every voxel of every brick,
-    and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity) on the
-    voxels that a particle reaches (0 elsewhere; band_mask then picks the narrow band).
+@nb.njit(cache=True, inline="always")
+def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
+    """Add one particle (brick-relative voxel units) to a brick's sums (7, 64, 8): weight, the
+    weighted position and the weighted vector. Full rows of 8 voxels, branch-free inside, so
+    the innermost loop vectorises."""
+    qx = np.empty(BRICK)
+    qy = np.empty(BRICK)
+    qz = np.empty(BRICK)
+    _axis_q(qx, px, inv_r2)
+    _axis_q(qy, py, inv_r2)
+    _axis_q(qz, pz, inv_r2)
+    for i in range(BRICK):
+        ci = 1.0 - qx[i]
+        if ci <= 0.0:
+            continue
+        for j in range(BRICK):
+            c = ci - qy[j]
+            if c <= 0.0:
+                continue
+            row = i * BRICK + j
+            for k in range(BRICK):
+                t = max(c - qz[k], 0.0)
+                w = t * t * t
+                sums[0, row, k] += w
+                sums[1, row, k] += w * px
+                sums[2, row, k] += w * py
+                sums[3, row, k] += w * pz
+                sums[4, row, k] += w * vx
+                sums[5, row, k] += w * vy
+                sums[6, row, k] += w * vz
 
-    pos: particles in voxel units sorted by brick; radius_v, rbar_v: kernel radius and surface
-    radius in voxels. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and sign
-    flags (M, 2) bool: a voxel < 0, a voxel >= 0. Each particle adds
-    w = max(0, 1 - |x - p|^2 / R^2)^3 to full rows of 8 voxels (branch-free, so the innermost
-    loop vectorises).
+
+@nb.njit(cache=True, inline="always")
+def _brick_sums(bi, bj, bk, particles, val, k):
+    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
+    occ_keys, occ_start, occ_count, pos = particles
+    sums = np.zeros((7, BRICK * BRICK, BRICK))
+    inv_r2 = 1.0 / (k.radius_v * k.radius_v)
+    for di in range(-k.reach, k.reach + 1):
+        for dj in range(-k.reach, k.reach + 1):
+            for dk in range(-k.reach, k.reach + 1):
+                o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                if o < 0:
+                    continue
+                for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                    _add_particle(
+                        sums,
+                        pos[p, 0] - bi * BRICK,
+                        pos[p, 1] - bj * BRICK,
+                        pos[p, 2] - bk * BRICK,
+                        val[p, 0],
+                        val[p, 1],
+                        val[p, 2],
+                        inv_r2,
+                    )
+    return sums
+
+
+@nb.njit(cache=True, parallel=True, fastmath=True)
+def zb_bricks(brick_keys, particles, val, k):
+    """Zhu-Bridson phi (world units, clamped to [-k.clamp, k.clamp]) on every voxel of every
+    brick, and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity)
+    on the voxels that a particle reaches (0 elsewhere).
+
+    particles: (occ_keys, occ_start, occ_count, pos) of ParticleBins, pos in voxel units sorted
+    by brick; k: ZbConstants. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and
+    sign flags (M, 2) bool: a voxel < 0, a voxel >= 0.
     """
     m = brick_keys.shape[0]
     phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
     mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
     flags = np.zeros((m, 2), dtype=np.bool_)
-    inv_r2 = 1.0 / (radius_v * radius_v)
     for q in nb.prange(m):
         key = brick_keys[q]
-        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-        bj = ((key >> _BITS) & _MASK) - _OFF
-        bk = (key & _MASK) - _OFF
-        i0b = bi * BRICK
-        j0b = bj * BRICK
-        k0b = bk * BRICK
-        sw = np.zeros((BRICK * BRICK, BRICK))
-        sx = np.zeros((BRICK * BRICK, BRICK))
-        sy = np.zeros((BRICK * BRICK, BRICK))
-        sz = np.zeros((BRICK * BRICK, BRICK))
-        s0 = np.zeros((BRICK * BRICK, BRICK))
-        s1 = np.zeros((BRICK * BRICK, BRICK))
-        s2 = np.zeros((BRICK * BRICK, BRICK))
-        qx = np.empty(BRICK)
-        qy = np.empty(BRICK)
-        qz = np.empty(BRICK)
-        for di in range(-reach, reach + 1):
-            for dj in range(-reach, reach + 1):
-                for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
-                    if o < 0:
-                        continue
-                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
-                        px = pos[p, 0] - i0b
-                        py = pos[p, 1] - j0b
-                        pz = pos[p, 2] - k0b
-                        vx = val[p, 0]
-                        vy = val[p, 1]
-                        vz = val[p, 2]
-                        _axis_q(qx, px, inv_r2)
-                        _axis_q(qy, py, inv_r2)
-                        _axis_q(qz, pz, inv_r2)
-                        for i in range(BRICK):
-                            ci = 1.0 - qx[i]
-                            if ci <= 0.0:
-                                continue
-                            for j in range(BRICK):
-                                c = ci - qy[j]
-                                if c <= 0.0:
-                                    continue
-                                row = i * BRICK + j
-                                for k in range(BRICK):
-                                    t = max(c - qz[k], 0.0)
-                                    w = t * t * t
-                                    sw[row, k] += w
-                                    sx[row, k] += w * px
-                                    sy[row, k] += w * py
-                                    sz[row, k] += w * pz
-                                    s0[row, k] += w * vx
-                                    s1[row, k] += w * vy
-                                    s2[row, k] += w * vz
+        bi, bj, bk = _unkey(key)
+        s = _brick_sums(bi, bj, bk, particles, val, k)
         neg = False
         pos_ = False
         for i in range(BRICK):
             for j in range(BRICK):
                 row = i * BRICK + j
-                for k in range(BRICK):
-                    w = sw[row, k]
+                for c in range(BRICK):
+                    w = s[0, row, c]
+                    v = k.clamp
                     if w > 0.0:
-                        ex = i - sx[row, k] / w
-                        ey = j - sy[row, k] / w
-                        ez = k - sz[row, k] / w
-                        v = (np.sqrt(ex * ex + ey * ey + ez * ez) - rbar_v) * dx
-                        mean[q, i, j, k, 0] = s0[row, k] / w
-                        mean[q, i, j, k, 1] = s1[row, k] / w
-                        mean[q, i, j, k, 2] = s2[row, k] / w
-                        v = min(clamp, max(-clamp, v))
-                    else:
-                        v = clamp
-                    if v < 0.0:
-                        neg = True
-                    else:
-                        pos_ = True
-                    phi[q, i, j, k] = v
+                        ex = i - s[1, row, c] / w
+                        ey = j - s[2, row, c] / w
+                        ez = c - s[3, row, c] / w
+                        v = (np.sqrt(ex * ex + ey * ey + ez * ez) - k.rbar_v) * k.dx
+                        v = min(k.clamp, max(-k.clamp, v))
+                        for d in range(3):
+                            mean[q, i, j, c, d] = s[4 + d, row, c] / w
+                    neg = neg or v < 0.0
+                    pos_ = pos_ or v >= 0.0
+                    phi[q, i, j, c] = v
         flags[q, 0] = neg
         flags[q, 1] = pos_
     return phi, mean, flags
@@ -221,9 +236,7 @@ def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
     span = 2 * reach + 1
     for b in nb.prange(occ_keys.shape[0]):
         key = occ_keys[b]
-        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-        bj = ((key >> _BITS) & _MASK) - _OFF
-        bk = (key & _MASK) - _OFF
+        bi, bj, bk = _unkey(key)
         nbrs = np.empty(span * span * span, dtype=np.int64)
         nn = 0
         for di in range(-reach, reach + 1):
@@ -267,9 +280,7 @@ def deep_bricks(brick_keys, occ_keys, occ_surface, reach):
     deep = np.zeros(m, dtype=np.bool_)
     for q in nb.prange(m):
         key = brick_keys[q]
-        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-        bj = ((key >> _BITS) & _MASK) - _OFF
-        bk = (key & _MASK) - _OFF
+        bi, bj, bk = _unkey(key)
         ok = True
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
@@ -289,9 +300,7 @@ def band_bricks(brick_keys, flags):
     keep = np.zeros(m, dtype=np.bool_)
     for q in nb.prange(m):
         key = brick_keys[q]
-        bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-        bj = ((key >> _BITS) & _MASK) - _OFF
-        bk = (key & _MASK) - _OFF
+        bi, bj, bk = _unkey(key)
         neg = False
         pos_ = False
         for di in range(-1, 2):
@@ -313,9 +322,7 @@ def _neighbourhood(brick_keys, phi, q, pad):
     (8 + 2 pad)^3 float32, NaN where the neighbour brick is missing."""
     size = BRICK + 2 * pad
     key = brick_keys[q]
-    bi = ((key >> (2 * _BITS)) & _MASK) - _OFF
-    bj = ((key >> _BITS) & _MASK) - _OFF
-    bk = (key & _MASK) - _OFF
+    bi, bj, bk = _unkey(key)
     blk = np.full((size, size, size), np.nan, dtype=np.float32)
     for di in range(-1, 2):
         for dj in range(-1, 2):
@@ -332,79 +339,6 @@ def _neighbourhood(brick_keys, phi, q, pad):
                                 i + pad + BRICK * di, j + pad + BRICK * dj, k + pad + BRICK * dk
                             ] = phi[o, i, j, k]
     return blk
-
-
-@nb.njit(cache=True)
-def _dilate_first(src, width):
-    """(BRICK, n1, n2) bool: out[i] = any of src[i : i + 2 * width + 1] along the first axis."""
-    out = np.zeros((BRICK, src.shape[1], src.shape[2]), dtype=np.bool_)
-    for i in range(BRICK):
-        for b in range(src.shape[1]):
-            for c in range(src.shape[2]):
-                x = False
-                for a in range(i, i + 2 * width + 1):
-                    x = x or src[a, b, c]
-                out[i, b, c] = x
-    return out
-
-
-@nb.njit(cache=True, parallel=True)
-def band_mask(brick_keys, phi, clamp, width):
-    """The narrow band of a level set on bricks (M, 8, 8, 8): OpenVDB's convention (active
-    voxels only near the surface, everything else inactive at +-background) for a field that is
-    not a distance away from the surface (Zhu-Bridson saturates at -rbar inside).
-
-    A voxel is on the crossing when one of its six neighbours has the other sign (phi < 0 against
-    phi >= 0; a neighbour in a brick missing from `brick_keys` is taken to share its sign: such
-    bricks hold one sign throughout, see band_bricks). Active: every crossing voxel (whatever its
-    value: signedFloodFill reads the sign of inactive voxels from their active neighbours, so the
-    crossing must be active on both sides), and every voxel within `width` voxels (Chebyshev) of
-    a crossing voxel whose |phi| < clamp (a clamped value is not a distance). Returns (M, 8, 8, 8)
-    bool. The sign block is gathered from the 27 neighbouring bricks, so each brick writes only
-    its own voxels."""
-    m = brick_keys.shape[0]
-    pad = width + 1
-    size = BRICK + 2 * pad
-    inner = BRICK + 2 * width
-    mask = np.zeros((m, BRICK, BRICK, BRICK), dtype=np.bool_)
-    for q in nb.prange(m):
-        blk = _neighbourhood(brick_keys, phi, q, pad)
-        sg = np.full((size, size, size), -1, dtype=np.int8)  # 1: phi < 0, 0: phi >= 0, -1: none
-        for a in range(size):
-            for b in range(size):
-                for c in range(size):
-                    if not np.isnan(blk[a, b, c]):
-                        sg[a, b, c] = 1 if blk[a, b, c] < 0 else 0
-        cross = np.zeros((inner, inner, inner), dtype=np.bool_)
-        for a in range(1, size - 1):
-            for b in range(1, size - 1):
-                for c in range(1, size - 1):
-                    s = sg[a, b, c]
-                    if s < 0:
-                        continue
-                    x = False
-                    for t in (
-                        sg[a - 1, b, c],
-                        sg[a + 1, b, c],
-                        sg[a, b - 1, c],
-                        sg[a, b + 1, c],
-                        sg[a, b, c - 1],
-                        sg[a, b, c + 1],
-                    ):
-                        if t >= 0 and t != s:
-                            x = True
-                    cross[a - 1, b - 1, c - 1] = x
-        # Chebyshev dilation by `width`, one axis at a time, down to the brick's own voxels.
-        d1 = _dilate_first(cross, width)  # [i, b, c]
-        d2 = _dilate_first(d1.transpose(1, 0, 2), width)  # [j, i, c]
-        near = _dilate_first(d2.transpose(2, 1, 0), width)  # [k, i, j]
-        for i in range(BRICK):
-            for j in range(BRICK):
-                for k in range(BRICK):
-                    v = phi[q, i, j, k]
-                    on = cross[i + width, j + width, k + width]
-                    mask[q, i, j, k] = on or (near[k, i, j] and -clamp < v < clamp)
-    return mask
 
 
 @nb.njit(cache=True, parallel=True)
@@ -514,89 +448,3 @@ def mesh_volume(vertices, faces):
         cx, cy, cz = float(vertices[c, 0]), float(vertices[c, 1]), float(vertices[c, 2])
         vol += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
     return vol / 6.0
-
-
-# ---------------------------------------------------------------- NumPy references (tests)
-
-
-def zb_reference(points: np.ndarray, pos: np.ndarray, radius: float, rbar: float) -> np.ndarray:
-    """Unclamped Zhu-Bridson phi at `points` (P, 3), brute force; +inf where no particle is near."""
-    d2 = ((points[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
-    w = np.clip(1.0 - d2 / radius**2, 0.0, None) ** 3
-    sw = w.sum(1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        xbar = (w @ pos) / sw[:, None]
-        phi = np.linalg.norm(points - xbar, axis=1) - rbar
-    return np.where(sw > 0, phi, np.inf)
-
-
-def shepard_reference(points, pos, val, radius):
-    d2 = ((points[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
-    w = np.clip(1.0 - d2 / radius**2, 0.0, None) ** 3
-    sw = w.sum(1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = (w @ val) / sw[:, None]
-    nearest = val[np.argmin(d2, axis=1)]
-    return np.where(sw[:, None] > 0, out, nearest)
-
-
-def mesh_volume_reference(vertices, faces):
-    v = np.asarray(vertices, dtype=np.float64)
-    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
-def band_mask_reference(brick_keys, phi, clamp, width):
-    """band_mask on a dense array over the bricks' bounding box (NumPy, for the tests)."""
-    b = unpack_keys(brick_keys)
-    lo = b.min(0) * BRICK - width - 1
-    shape = tuple((b.max(0) + 1) * BRICK - lo + width + 1)
-    sign = np.full(shape, -1, dtype=np.int8)
-    val = np.zeros(shape)
-    for q, c in enumerate(b * BRICK - lo):
-        sl = tuple(slice(x, x + BRICK) for x in c)
-        sign[sl] = phi[q] < 0
-        val[sl] = phi[q]
-    cross = np.zeros(shape, dtype=bool)
-    for axis in range(3):
-        for step in (-1, 1):
-            t = np.roll(sign, step, axis)  # the wrap-around lands in the unknown border
-            cross |= (sign >= 0) & (t >= 0) & (t != sign)
-    near = np.zeros(shape, dtype=bool)
-    r = range(-width, width + 1)
-    for d in itertools.product(r, r, r):
-        near |= np.roll(cross, d, (0, 1, 2))
-    dense = cross | (near & (np.abs(val) < clamp))
-    out = np.empty(phi.shape, dtype=bool)
-    for q, c in enumerate(b * BRICK - lo):
-        out[q] = dense[tuple(slice(x, x + BRICK) for x in c)]
-    return out
-
-
-def normalise_band_reference(brick_keys, phi, band, clamp, dx):
-    """normalise_band on a dense array over the bricks' bounding box (NumPy, for the tests)."""
-    b = unpack_keys(brick_keys)
-    lo = b.min(0) * BRICK - 1
-    shape = tuple((b.max(0) + 1) * BRICK - lo + 1)
-    dense = np.full(shape, np.nan)
-    for q, c in enumerate(b * BRICK - lo):
-        dense[tuple(slice(x, x + BRICK) for x in c)] = phi[q]
-    g2 = np.zeros(shape)
-    for axis in range(3):
-        hi = np.roll(dense, -1, axis)  # the border of NaN takes the wrap-around
-        lo_ = np.roll(dense, 1, axis)
-        d = np.where(
-            ~np.isnan(hi) & ~np.isnan(lo_),
-            0.5 * (hi - lo_),
-            np.where(~np.isnan(hi), hi - dense, np.where(~np.isnan(lo_), dense - lo_, 0.0)),
-        )
-        g2 += d * d
-    g = np.sqrt(g2) / dx
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scaled = np.clip(dense / g, -clamp, clamp)
-    out = phi.copy()
-    for q, c in enumerate(b * BRICK - lo):
-        sl = tuple(slice(x, x + BRICK) for x in c)
-        use = band[q] & (g[sl] > 0.25)
-        out[q][use] = scaled[sl][use]
-    return out

@@ -71,17 +71,3 @@ def taubin(vertices: np.ndarray, faces: np.ndarray, iterations: int) -> np.ndarr
         x = umbrella_step(x, indptr, indices, LAMBDA)
         x = umbrella_step(x, indptr, indices, MU)
     return x.astype(np.float32)
-
-
-def umbrella_reference(x, faces, factor):
-    """NumPy reference of one umbrella step (neighbours from the undirected edge set)."""
-    n = len(x)
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    s = np.zeros((n, 3))
-    c = np.zeros(n)
-    np.add.at(s, e[:, 0], x[e[:, 1]])
-    np.add.at(s, e[:, 1], x[e[:, 0]])
-    np.add.at(c, e[:, 0], 1)
-    np.add.at(c, e[:, 1], 1)
-    return x + factor * (s / c[:, None] - x)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from meshing import sdf, vdb
+from meshing import band, sdf, vdb
 from meshing.smooth import taubin
 
 METHOD = "zhu-bridson-2005"
@@ -56,7 +56,7 @@ class Settings:
             "kernel_radius": self.kernel_radius * self.particle_radius,
             "surface_radius": self.surface_radius * self.particle_radius,
             "half_width_voxels": vdb.HALF_WIDTH,
-            "band_voxels": vdb.BAND,
+            "band_voxels": band.EDGE_VOXELS,
             "velocity_grid": vdb.VELOCITY,
             "smooth_iterations": self.smooth,
         }
@@ -79,93 +79,126 @@ def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(sdf.mesh_volume(vertices, np.asarray(faces, dtype=np.int64)))
 
 
+@dataclass
+class _Field:
+    """Zhu-Bridson's field on the bricks the band needs: keys (M,) sorted, phi (M, 8, 8, 8)
+    float32 m and the mean velocity (M, 8, 8, 8, 3) float32 m/s."""
+
+    keys: np.ndarray
+    phi: np.ndarray
+    velocity: np.ndarray
+    stats: dict
+
+
+def _zhu_bridson(position: np.ndarray, velocity: np.ndarray, settings: Settings) -> _Field:
+    """phi on the bricks near the surface: every candidate brick but the deep ones (all inside),
+    and of those the ones with a sign change in their 27-neighbourhood (sdf.band_bricks)."""
+    dx, r = settings.voxel_size, settings.particle_radius
+    radius_v = settings.kernel_radius * r / dx
+    k = sdf.ZbConstants(
+        radius_v=radius_v,
+        rbar_v=settings.surface_radius * r / dx,
+        dx=dx,
+        clamp=0.999 * settings.background,
+        reach=int(np.ceil(radius_v / sdf.BRICK)),
+    )
+    bins = sdf.ParticleBins(position, dx)
+    occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
+    vel_sorted = np.ascontiguousarray(velocity[bins.order], dtype=np.float64)
+    cand = bins.candidate_bricks(k.reach)
+    # Surface particles: a weight sum short of a full lattice's, or a lopsided neighbourhood.
+    pw = sdf.particle_weights(*occ, radius_v)
+    spacing_v = 2.0 * r / dx
+    full = sdf.lattice_weight_sum(spacing_v, radius_v)
+    surf = (pw[:, 0] < SURFACE_WEIGHT * full) | (pw[:, 1] > SURFACE_OFFSET * spacing_v)
+    occ_surface = np.add.reduceat(surf, bins.occ_start) > 0
+    deep = sdf.deep_bricks(cand, bins.occ_keys, occ_surface, k.reach)
+    todo = np.flatnonzero(~deep)
+    phi, vel_bricks, flags_todo = sdf.zb_bricks(cand[todo], occ, vel_sorted, k)
+    flags = np.empty((len(cand), 2), dtype=np.bool_)
+    flags[deep] = (True, False)
+    flags[todo] = flags_todo
+    keep = sdf.band_bricks(cand, flags)
+    late = np.flatnonzero(keep & deep)  # deep bricks next to outside voxels (rare)
+    kept_todo = keep[todo]
+    keys = cand[todo][kept_todo]
+    phi = phi[kept_todo]
+    vel_bricks = vel_bricks[kept_todo]
+    if len(late):
+        phi_l, vel_l, _ = sdf.zb_bricks(cand[late], occ, vel_sorted, k)
+        keys = np.concatenate([keys, cand[late]])
+        order = np.argsort(keys, kind="stable")
+        keys = keys[order]
+        phi = np.concatenate([phi, phi_l])[order]
+        vel_bricks = np.concatenate([vel_bricks, vel_l])[order]
+    stats = {
+        "surface_particles": int(surf.sum()),
+        "evaluated_bricks": int(len(todo) + len(late)),
+        "bricks": int(len(keys)),
+        "candidate_bricks": int(len(cand)),
+    }
+    return _Field(keys, np.ascontiguousarray(phi), np.ascontiguousarray(vel_bricks), stats)
+
+
+def _band(field: _Field, settings: Settings) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The level set's values on the bricks, off the band at +background (signedFloodFill turns
+    those inside to -background), and the band; meshing/band.py says how."""
+    t0 = time.perf_counter()
+    dx = settings.voxel_size
+    # Zhu-Bridson's phi is not a distance (|grad phi| about 0.8 at the surface, less inside):
+    # divided by |grad phi| it is one on the crossing voxels, where the band starts from.
+    crossing = band.crossing_mask(field.keys, field.phi, np.arange(len(field.keys)))
+    clamp = np.float32(0.999 * settings.background)
+    phi = sdf.normalise_band(field.keys, field.phi, crossing, clamp, dx)
+    k = band.constants(dx, settings.background)
+    phi, on, stats = band.narrow_band(field.keys, phi, k)
+    n = len(field.keys)
+    phi = np.ascontiguousarray(phi)
+    sdf.fill_off_band(phi.reshape(n, -1, 1), on.reshape(n, -1), np.float32(settings.background))
+    stats.update(band_voxels=int(on.sum()), band_s=time.perf_counter() - t0)
+    return phi, on, stats
+
+
+def _empty(settings: Settings) -> FrameSurface:
+    surface, vel_grid = vdb.empty_grids(settings.voxel_size, settings.background)
+    none = np.zeros((0, 3), np.float32)
+    stats = {"particles": 0, "distance_field_s": 0.0, "grid_s": 0.0, "mesh_s": 0.0, "bricks": 0}
+    stats.update(active_voxels=0, vertices=0, triangles=0, volume=0.0)
+    return FrameSurface(surface, vel_grid, none, np.zeros((0, 3), np.int32), none.copy(), stats)
+
+
 def surface_from_particles(
     position: np.ndarray, velocity: np.ndarray, settings: Settings
 ) -> FrameSurface:
-    """Mesh one frame. Stage times (s) go into `stats` as distance_field, grid, mesh."""
-    dx = settings.voxel_size
-    r = settings.particle_radius
-    radius_v = settings.kernel_radius * r / dx
-    rbar_v = settings.surface_radius * r / dx
-    reach = int(np.ceil(radius_v / sdf.BRICK))
-    clamp = 0.999 * settings.background
-    bg = np.float32(settings.background)
+    """Mesh one frame. Stage times (s) go into `stats` as distance_field, grid (band_s of it:
+    the band's distances) and mesh."""
     position = np.asarray(position, dtype=np.float32).reshape(-1, 3)
     velocity = np.asarray(velocity, dtype=np.float32).reshape(-1, 3)
-    n = len(position)
-    stats: dict = {"particles": n}
-
+    if len(position) == 0:
+        return _empty(settings)
+    dx = settings.voxel_size
     t0 = time.perf_counter()
-    if n == 0:
-        surface, vel_grid = vdb.empty_grids(dx, settings.background)
-        stats.update(distance_field_s=0.0, grid_s=0.0, bricks=0)
-        verts = np.zeros((0, 3), np.float32)
-        faces = np.zeros((0, 3), np.int32)
-        vverts = np.zeros((0, 3), np.float32)
-        stats.update(mesh_s=0.0)
-    else:
-        bins = sdf.ParticleBins(position, dx)
-        occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
-        vel_sorted = np.ascontiguousarray(velocity[bins.order], dtype=np.float64)
-        cand = bins.candidate_bricks(reach)
-        # Surface particles: a weight sum short of a full lattice's, or a lopsided neighbourhood.
-        pw = sdf.particle_weights(*occ, radius_v)
-        spacing_v = 2.0 * r / dx
-        full = sdf.lattice_weight_sum(spacing_v, radius_v)
-        surf = (pw[:, 0] < SURFACE_WEIGHT * full) | (pw[:, 1] > SURFACE_OFFSET * spacing_v)
-        occ_surface = np.add.reduceat(surf, bins.occ_start) > 0
-        deep = sdf.deep_bricks(cand, bins.occ_keys, occ_surface, reach)
-        zb_args = (*occ, vel_sorted, radius_v, rbar_v, dx, clamp, reach)
-        todo = np.flatnonzero(~deep)
-        phi, vel_bricks, flags_todo = sdf.zb_bricks(cand[todo], *zb_args)
-        flags = np.empty((len(cand), 2), dtype=np.bool_)
-        flags[deep] = (True, False)
-        flags[todo] = flags_todo
-        keep = sdf.band_bricks(cand, flags)
-        late = np.flatnonzero(keep & deep)  # deep bricks next to outside voxels (rare)
-        kept_todo = keep[todo]
-        keys = cand[todo][kept_todo]
-        phi = phi[kept_todo]
-        vel_bricks = vel_bricks[kept_todo]
-        if len(late):
-            phi_l, vel_l, _ = sdf.zb_bricks(cand[late], *zb_args)
-            keys = np.concatenate([keys, cand[late]])
-            order = np.argsort(keys, kind="stable")
-            keys = keys[order]
-            phi = np.concatenate([phi, phi_l])[order]
-            vel_bricks = np.concatenate([vel_bricks, vel_l])[order]
-        stats.update(
-            surface_particles=int(surf.sum()),
-            evaluated_bricks=int(len(todo) + len(late)),
-        )
-        t1 = time.perf_counter()
-        stats.update(distance_field_s=t1 - t0, bricks=int(len(keys)), candidate_bricks=len(cand))
-        # The narrow band: voxels off it are written as +background (inactive) and
-        # signedFloodFill gives those inside -background; the velocity grid has the same band,
-        # masked after the vertex velocities are read (their corners may lie off the band).
-        phi = np.ascontiguousarray(phi)  # filled in place through reshaped views
-        vel_bricks = np.ascontiguousarray(vel_bricks)
-        # float32, as phi holds it: a clamped voxel is exactly float32(clamp), never below it
-        band = sdf.band_mask(keys, phi, np.float32(clamp), vdb.BAND)
-        stats["band_voxels"] = int(band.sum())
-        # Zhu-Bridson's phi is not a distance (|grad phi| about 0.8 at the surface, less
-        # inside); dividing by |grad phi| on the band keeps its zero set and signs and makes it
-        # one (OpenVDB's eikonal test, checkLevelSet's ninth, passes on most frames).
-        phi = sdf.normalise_band(keys, phi, band, np.float32(clamp), dx)
-        sdf.fill_off_band(phi.reshape(len(keys), -1, 1), band.reshape(len(keys), -1), bg)
-        surface = vdb.level_set_grid(keys, phi, dx, settings.background)
-        t2 = time.perf_counter()
-        verts, faces = vdb.to_mesh(surface)
-        verts = taubin(verts, faces, settings.smooth)
-        vverts = sdf.trilinear_bricks(
-            np.ascontiguousarray(verts, dtype=np.float64) / dx, keys, vel_bricks
-        )
-        t3 = time.perf_counter()
-        sdf.fill_off_band(vel_bricks.reshape(len(keys), -1, 3), band.reshape(len(keys), -1), 0.0)
-        vel_grid = vdb.velocity_grid(keys, vel_bricks, dx)
-        stats["grid_s"] = (t2 - t1) + (time.perf_counter() - t3)
-        stats["mesh_s"] = t3 - t2
+    field = _zhu_bridson(position, velocity, settings)
+    t1 = time.perf_counter()
+    phi, on, band_stats = _band(field, settings)
+    surface = vdb.level_set_grid(field.keys, phi, dx, settings.background)
+    t2 = time.perf_counter()
+    verts, faces = vdb.to_mesh(surface)
+    verts = taubin(verts, faces, settings.smooth)
+    vverts = sdf.trilinear_bricks(
+        np.ascontiguousarray(verts, dtype=np.float64) / dx, field.keys, field.velocity
+    )
+    t3 = time.perf_counter()
+    # The velocity grid has the level set's band, masked after the vertex velocities are read
+    # (their corners may lie off the band).
+    vel = field.velocity
+    sdf.fill_off_band(vel.reshape(len(field.keys), -1, 3), on.reshape(len(field.keys), -1), 0.0)
+    vel_grid = vdb.velocity_grid(field.keys, vel, dx)
+    stats = {"particles": len(position), **field.stats, **band_stats}
     stats.update(
+        distance_field_s=t1 - t0,
+        grid_s=(t2 - t1) + (time.perf_counter() - t3),
+        mesh_s=t3 - t2,
         active_voxels=int(surface.activeVoxelCount()),
         vertices=int(len(verts)),
         triangles=int(len(faces)),

@@ -1,8 +1,9 @@
 """OpenVDB side: level-set and velocity grids from sparse bricks, volume to mesh, .vdb files.
 
-See ../shared/NOTES.md: copyFromArray ignores strides (always pass contiguous float32), voxels
-equal to the background become inactive (values are clamped to 0.999 * background), the level set
-needs signedFloodFill, and convertToPolygons returns inward-facing quads.
+What the Python binding does that its documentation leaves out: copyFromArray ignores strides
+(always pass contiguous float32) and leaves voxels equal to the background inactive (the band's
+edge, meshing/band.py), the level set needs signedFloodFill for the inside's -background, and
+convertToPolygons returns inward-facing quads.
 """
 
 from __future__ import annotations
@@ -18,9 +19,6 @@ import numpy as np
 from baker.cache import atomic_path
 
 HALF_WIDTH = 3  # background in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
-# Active voxels: the zero crossing and the voxels within BAND voxels of it (sdf.band_mask), so
-# the band reaches about HALF_WIDTH voxels from the surface on either side.
-BAND = HALF_WIDTH - 1
 SURFACE = "surface"
 VELOCITY = "vel"  # Houdini's name; Blender reads it as velocity too
 
@@ -163,10 +161,11 @@ def vdb_bytes(grids: list) -> bytes:
     return bytes(data)
 
 
-def write_vdb(path: str | Path, grids: list) -> None:
+def write_vdb(path: str | Path, grids: list) -> str | None:
     """Write `grids` to `path` atomically (baker.cache.atomic_path: a temporary name, fsync,
     rename, folder fsync; a full disk is DiskFull). The temporary's size is checked against the
-    bytes before the rename, so a frame is never left looking done when it is not."""
+    bytes before the rename, so a frame is never left looking done when it is not. Returns the
+    file's id (file_id)."""
     data = vdb_bytes(grids)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
@@ -174,6 +173,22 @@ def write_vdb(path: str | Path, grids: list) -> None:
         written = tmp.stat().st_size
         if written != len(data):
             raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))
+    return _id_of(data[: _UUID.stop])
+
+
+def _id_of(head: bytes) -> str | None:
+    return bytes(head[_UUID]).decode("ascii") if _has_uuid(head) else None
+
+
+def file_id(path: str | Path) -> str | None:
+    """The UUID in a .vdb file's header, which vdb_bytes derives from the file's content: the
+    same id, the same file. None for a missing file or one without an id."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(_UUID.stop)
+    except OSError:
+        return None
+    return _id_of(head) if len(head) == _UUID.stop and head.startswith(_MAGIC) else None
 
 
 _MAX_NAME = 4096  # longest grid, type or metadata name a sane file holds, in bytes

@@ -12,11 +12,23 @@ from __future__ import annotations
 from baker.bake import BakeRequest, bake
 from baker.scene_io import docs_markdown as scene_docs
 from baker.scene_io import schema as scene_schema
-from meshing.run import mesh_cache as mesh
-from plugin.cachetools import format_info, free, info
-from plugin.plot import plot
-from plugin.preview import preview
-from plugin.usd import export_usd
+from meshing.run import mesh_cache
+from plugin.export.usd import export_usd
+from plugin.tools.cachetools import format_info, free, info
+from plugin.tools.plot import plot
+from plugin.tools.preview import preview
+
+
+def mesh(cache, *, scheduler: str | None = None, **options) -> dict:
+    """`capilla mesh`: meshing.run.mesh_cache's options; `scheduler`: a Dask scheduler address
+    whose workers mesh the frames (the client comes from plugin/farm/cluster.py)."""
+    if scheduler is None:
+        return mesh_cache(cache, **options)
+    from plugin.farm.cluster import dask_client
+
+    with dask_client(scheduler) as client:
+        return mesh_cache(cache, client=client, **options)
+
 
 __all__ = [
     "BakeRequest",

@@ -8,6 +8,7 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
 EXIT_INTERRUPTED = 130
+EXIT_PIPE = 141  # 128 + SIGPIPE: what a shell reports for a tool its closed pipe stopped
 
 
 class UsageError(Exception):

@@ -7,10 +7,10 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from baker.limits import MAX_FRAME
 from plugin.errors import UsageError
 
 _SIMPLE_RANGE = re.compile(r"^\s*(\d+)\s*[:-]\s*(\d+)\s*$")
-MAX_FRAME = 1048574  # Blender's last frame; keeps a typo like 1-100000000 from filling memory
 
 
 def parse_frame_set(text: str) -> list[int]:

@@ -1,8 +1,10 @@
-// OpenVDB's own tools::checkLevelSet (tests 1 to 8: value type, class, uniform voxels,
+// OpenVDB's own tools::checkLevelSet, all nine tests (value type, class, uniform voxels,
 // background, no active tiles, finite values, active values within the background, inactive
-// values at +-background) on the "surface" grid of each .vdb file named on the command line.
-// Prints one line a file; exits 1 when any file fails. Built by tests/test_meshing.py where
-// OpenVDB's headers are installed (Debian: libopenvdb-dev, libboost-dev).
+// values at +-background, and the eikonal test: |grad phi|^2 by fifth-order WENO and Godunov's
+// norm within [0.5, 1.5] on every active voxel of the zero crossing) on the "surface" grid of
+// each .vdb file named on the command line. Prints one line a file; exits 1 when any file
+// fails. Built by tests/test_meshing.py where OpenVDB's headers are installed (Debian:
+// libopenvdb-dev, libboost-dev).
 #include <openvdb/openvdb.h>
 #include <openvdb/tools/Diagnostics.h>
 
@@ -16,7 +18,7 @@ int main(int argc, char** argv) {
         file.open();
         auto grid = openvdb::gridPtrCast<openvdb::FloatGrid>(file.readGrid("surface"));
         file.close();
-        const std::string problem = openvdb::tools::checkLevelSet(*grid, 8);
+        const std::string problem = openvdb::tools::checkLevelSet(*grid, 9);
         std::cout << argv[a] << ": " << (problem.empty() ? "ok" : problem) << "\n";
         failed += !problem.empty();
     }

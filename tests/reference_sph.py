@@ -7,6 +7,17 @@ import numpy as np
 from baker.reference import COHESION_SPLINES, adhesion_g_np, cubic_grad_np, cubic_w_np
 
 
+def constants(m, rho0, h, **terms):
+    """The passes' constants (baker.passes.Constants) with every term off but those given."""
+    from baker.passes import Constants
+
+    off = Constants(
+        m=m, rho0=rho0, h=h, mu=h, nu=0.0, cohesion=0.0, curvature=0.0, density_spline=False,
+        gravity=(0.0, 0.0, 0.0), relaxation=0.5,
+    )  # fmt: skip
+    return off._replace(**terms)
+
+
 def pairs(xa, xb, h):
     d = xa[:, None, :] - xb[None, :, :]
     r = np.linalg.norm(d, axis=2)

@@ -13,35 +13,14 @@ import numpy as np
 import pytest
 from conftest import ROOT
 from conftest import run_capilla as capilla
+from harness import tank_scene
 
 from baker import cache as cache_io
 from baker import scene_io
 from baker.errors import SceneError
 from plugin.cli import main
 
-SMALL = """
-[scene]
-name = "small"
-fps = 24
-frames = [1, 5]
-domain = { min = [-0.1, -0.1, -0.1], max = [0.5, 0.5, 0.7] }
-
-[fluid]
-particle_radius = 0.025
-surface_tension = { cohesion = 1.0, curvature = 1.0 }
-
-[[fluid.source]]
-shape = "box"
-min = [0.0, 0.0, 0.0]
-max = [0.2, 0.4, 0.3]
-
-[[boundary]]
-name = "tank"
-shape = "box"
-min = [0.0, 0.0, 0.0]
-max = [0.4, 0.4, 0.6]
-inside = true
-"""
+SMALL = tank_scene("small", 5)
 
 
 @pytest.fixture
@@ -51,6 +30,7 @@ def small_scene(tmp_path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_bake_writes_the_cache_contract(small_scene: Path):
     cache = small_scene.parent / "cache"
     res = capilla("bake", str(small_scene), "--progress", "json", "--threads", "2")
@@ -246,14 +226,14 @@ BAD = [
         _sub("tank.obj", "folder.obj", MESH_TANK),
         "",
         [],
-        "is a folder, not a mesh file",
+        "is a folder, not a regular file",
     ),
     (
         "unreadable mesh",
         _sub("tank.obj", "garbage.stl", MESH_TANK),
         "",
         [],
-        "boundary[0].path: cannot read",
+        "is not a valid .stl mesh",
     ),
     ("not a mesh", _sub("tank.obj", "text.obj", MESH_TANK), "", [], "holds no triangles"),
     (

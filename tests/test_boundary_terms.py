@@ -6,6 +6,9 @@ from __future__ import annotations
 import numpy as np
 from physics_util import simulate
 
+from baker import scene_io
+from baker.solver import Simulation
+
 G = 9.81
 FRAMES = 6  # 0.25 s at 24 fps
 
@@ -42,11 +45,14 @@ def test_adhesion_alone_holds_fluid_under_a_ceiling():
     t = FRAMES / 24
     # Without adhesion the block falls freely (within 1 cm over 0.31 m) and leaves the board.
     x = falls.state.x
-    assert len(x) == 108 and abs(x[:, 2].mean() - (x0 - G * t**2 / 2)) < 0.01
+    assert falls.state.removed == 0 and abs(x[:, 2].mean() - (x0 - G * t**2 / 2)) < 0.01
     assert (x[:, 2] > 0.4).sum() == 0
-    # With adhesion the layer next to the board (36 particles) is held there: a hanging film.
+    # With adhesion the layer next to the board is held there, every particle of it within the
+    # adhesion's reach h = 0.1 m of the board (z > 0.4): a hanging film.
+    start = Simulation(scene_io.validate(hanging(50.0)), ".").state
+    top = start.ids[start.x[:, 2] > 0.425]
     held = sticks.state.x
-    assert (held[:, 2] > 0.4).sum() >= 30
+    assert len(top) > 0 and (held[np.isin(sticks.state.ids, top), 2] > 0.4).all()
     assert held[:, 2].mean() > x[:, 2].mean() + 0.05
 
 
@@ -90,5 +96,5 @@ def test_friction_alone_slows_fluid_sliding_on_a_floor():
     assert free.state.x[:, 0].max() > 0.0  # its front, at -0.25 m, went 1 m/s * 0.25 s on
     # With friction (nu_b = 0.01 m^2/s) it has lost most of its speed, but not reversed.
     vx = rough.state.v[:, 0].mean()
-    assert 0.0 < vx < 0.6, vx
+    assert 0.0 < vx < 0.5, vx
     assert rough.state.x[:, 0].max() < free.state.x[:, 0].max() - 0.05

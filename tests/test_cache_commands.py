@@ -1,6 +1,7 @@
-"""info / free / plot / preview on a synthetic cache (issue 5): info's JSON matches the files,
-free keeps the manifest true and leaves a cache info accepts, plot and preview write PNGs of the
-requested size that are not blank, and a meshed frame's preview differs from an empty scene's."""
+"""info / free / plot / preview on a synthetic cache (docs/cache-commands.md): info's JSON
+matches the files, free keeps the manifest true and leaves a cache info accepts, plot and preview
+write PNGs of the requested size that are not blank, and a meshed frame's preview differs from an
+empty scene's."""
 
 from __future__ import annotations
 
@@ -13,9 +14,9 @@ import pytest
 from matplotlib.image import imread
 
 from baker.cache import baked_frames, read_frame, read_manifest
-from plugin.cachetools import format_ranges, free, meshed_frames
 from plugin.cli import main
-from plugin.usd import export_usd
+from plugin.export.usd import export_usd
+from plugin.tools.cachetools import format_ranges, free, meshed_frames
 
 try:
     from tests.test_cache_synthetic import build_cache
@@ -73,7 +74,7 @@ def test_info_prints_missing_frames_as_ranges(tmp_path, capsys):
     for f in (2, 3, 5):
         (cache / "particles" / f"fluid_{f:04d}.npz").unlink()
     d = _info_json(cache, capsys)
-    assert d["frames"]["baked"] == [1, 4, 6, 7] and d["frames"]["missing"] == [2, 3, 5]
+    assert d["frames"]["baked"] == [1, 4, 6, 7] and d["frames"]["missing"] == [[2, 3], [5, 5]]
     assert main(["info", str(cache)]) == 0
     text = capsys.readouterr().out
     assert "4/7 frames: 1, 4, 6-7" in text and "missing    3 frames: 2-3, 5" in text
@@ -122,7 +123,14 @@ def test_free_default_keeps_scene_and_manifest(tmp_path, capsys):
     assert "--all" in capsys.readouterr().err and baked_frames(cache) == [1, 2, 3]
     assert free(cache)["removed"]  # the library's default: every bake product
     left = sorted(p.name for p in cache.iterdir())
-    assert left == [".manifest.lock", "input", "manifest.json", "notes.txt", "scene.toml"]
+    assert left == [
+        ".manifest.lock",
+        ".writers.lock",
+        "input",
+        "manifest.json",
+        "notes.txt",
+        "scene.toml",
+    ]
     manifest = read_manifest(cache)
     assert manifest["frame_stats"] == {} and manifest["complete"] is False
     assert manifest["scene"]["boundary"]  # the resolved scene stays, to bake again
@@ -132,10 +140,11 @@ def test_free_default_keeps_scene_and_manifest(tmp_path, capsys):
 
 def test_free_all_and_refusals(tmp_path, capsys):
     cache = build_cache(tmp_path / "c", n_frames=2)
-    # A live process holding the bake lock: free refuses (exit 2) and removes nothing.
+    # A live process holding the bake lock: free refuses (exit 2), naming it as the bake a pid
+    # in CACHE/lock is, and removes nothing.
     (cache / "lock").write_text(str(os.getppid()))
     assert main(["free", str(cache), "--all"]) == 2
-    assert "being baked by process" in capsys.readouterr().err
+    assert f"the cache is being baked by process {os.getppid()}" in capsys.readouterr().err
     assert baked_frames(cache) == [1, 2]
     (cache / "lock").unlink()
     assert main(["free", str(cache), "--all"]) == 0
@@ -169,6 +178,7 @@ def test_plot(tmp_path, capsys):
     assert main(["plot", str(cache), "--size", "big"]) == 2
 
 
+@pytest.mark.slow
 def test_preview_surface_particles_and_empty_scene(tmp_path, capsys):
     cache = build_cache(tmp_path / "c", n_frames=3, meshed=(2,))
     empty = build_cache(tmp_path / "e", n_frames=3, empty=True)
@@ -191,6 +201,7 @@ def test_preview_surface_particles_and_empty_scene(tmp_path, capsys):
     assert np.abs(particles - nothing).max(axis=2).mean() > 0.05
 
 
+@pytest.mark.slow
 def test_preview_sequence_and_bad_input(tmp_path, capsys):
     cache = build_cache(tmp_path / "c", n_frames=3)
     out = tmp_path / "seq"
@@ -216,3 +227,23 @@ def test_preview_says_when_it_leaves_a_collider_out(tmp_path, capsys):
     assert main(["preview", str(cache), "-o", str(tmp_path / "p.png"), "--size", "160x90"]) == 0
     err = capsys.readouterr().err
     assert "collider left out of the preview" in err and "obstacle.obj" in err
+
+
+def test_the_cache_says_what_is_stale(tmp_path, capsys):
+    """One answer for meshing, export, the farm and the Blender Load (baker/cache.py): a frame
+    is to mesh until its record and both its files are there; an export is current while it
+    spans the baked frames with every meshed surface."""
+    from baker.cache import Cache
+
+    cache = build_cache(tmp_path / "c", n_frames=3)  # frames 1-2 meshed, 3 particles only
+    c = Cache(cache)
+    assert c.unmeshed() == [3] and not c.export_current()
+    (cache / "mesh" / "fluid_0002.ply").unlink()  # a crash between the two renames, say
+    assert c.unmeshed() == [2, 3]
+    assert c.unmeshed([1], settings_id="other settings") == [1]
+    export_usd(cache)
+    assert c.export_current()
+    stale = _info_json(cache, capsys)["stale"]
+    assert stale == {"unmeshed": [2, 3], "export_current": True}
+    (cache / "mesh" / "fluid_0001.ply").unlink()
+    assert not c.export_current()  # it shows a surface the cache no longer has

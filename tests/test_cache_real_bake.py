@@ -8,33 +8,13 @@ import json
 import numpy as np
 import pytest
 from conftest import run_capilla as capilla
+from harness import tank_scene
 from matplotlib.image import imread
 from pxr import Usd, UsdGeom
 
 from baker.cache import baked_frames, read_frame, read_manifest
 
-TANK = """
-[scene]
-name = "tank"
-fps = 24
-frames = [1, 4]
-domain = { min = [-0.1, -0.1, -0.1], max = [0.5, 0.5, 0.7] }
-
-[fluid]
-particle_radius = 0.025
-
-[[fluid.source]]
-shape = "box"
-min = [0.0, 0.0, 0.0]
-max = [0.2, 0.4, 0.3]
-
-[[boundary]]
-name = "tank"
-shape = "box"
-min = [0.0, 0.0, 0.0]
-max = [0.4, 0.4, 0.6]
-inside = true
-"""
+TANK = tank_scene("tank", 4, tension=False)
 
 
 @pytest.mark.slow

@@ -1,12 +1,13 @@
 """Nothing outside the cache is ever touched, two writers at once lose nothing, and a cache that
-travels works where it lands (issue 14).
+travels works where it lands.
 
 - `bake` refuses a folder of the user's; `free` (every mode) removes only the files the cache
   format owns, keeps a foreign file in each of the cache's folders and says so, and removes the
   cache folder only when nothing else is in it.
-- `capilla mesh` (and `capilla export`) run in a loop while a bake runs: afterwards the
-  manifest's meshing record, the VDB files on disk and `info` agree, the export's record is
-  there, and the bake's frames and complete flag are intact.
+- `capilla mesh` (and `capilla export`) run in a loop while a bake runs (writers share the
+  cache; only free waits for them): afterwards the manifest's meshing record, the VDB files on
+  disk and `info` agree, the export's record is there, and the bake's frames and complete flag
+  are intact.
 - A cache moved elsewhere, its scene's meshes deleted, meshes, exports (with its collider),
   previews and resumes bitwise like an uninterrupted bake.
 """
@@ -26,9 +27,9 @@ from conftest import run_capilla as capilla
 from pxr import Usd, UsdGeom
 
 from baker.cache import SURFACE, Cache
-from plugin.cachetools import colliders
 from plugin.cli import main
-from plugin.usd import export_usd
+from plugin.export.usd import export_usd
+from plugin.tools.cachetools import colliders
 
 try:
     from tests.test_cache_synthetic import build_cache
@@ -177,7 +178,7 @@ def test_mesh_in_a_loop_while_baking_loses_nothing(tmp_path):
     mesh = ("mesh", str(cache), "--voxel-size", "0.025", "--progress", "none")
     overlapping = exports = 0
     try:
-        while bake.poll() is None:  # the issue's loop: `capilla mesh` again and again
+        while bake.poll() is None:  # an artist's loop: `capilla mesh` again and again
             res = capilla(*mesh)
             if res.returncode == 2 and "not a capilla cache" in res.stderr:
                 continue  # the bake has not written its manifest yet
@@ -244,7 +245,7 @@ def test_a_moved_cache_meshes_exports_previews_and_resumes(tmp_path):
     stage = Usd.Stage.Open(str(moved / "fluid.usdc"))
     tank = UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/tank"))
     assert len(tank.GetPointsAttr().Get()) >= 8
-    assert [c["name"] for c in colliders(moved) if "skipped" not in c] == ["tank"]
+    assert [c["name"] for c in colliders(Cache(moved)) if "skipped" not in c] == ["tank"]
     res = capilla("preview", str(moved), "-o", str(tmp_path / "p.png"), "--size", "160x90")
     assert res.returncode == 0 and "left out" not in res.stderr, res.stderr
 

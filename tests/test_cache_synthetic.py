@@ -1,7 +1,7 @@
-"""A small synthetic cache in the layout of DESIGN.md's "Cache folder", written with the cache's
-own writers, for the export / info / free / plot / preview tests while the baker is being built:
-a drop of particles falling onto a board, a count that changes per frame, a surface mesh with
-vertex velocities and a level-set VDB for the meshed frames, a box and a mesh collider.
+"""A small synthetic cache in the layout of README.md's "What the demo writes", written with the
+cache's own writers, for the export / info / free / plot / preview tests without a bake: a drop
+of particles falling onto a board, a count that changes per frame, a surface mesh with vertex
+velocities and a level-set VDB for the meshed frames, a box and a mesh collider.
 """
 
 from __future__ import annotations

@@ -126,11 +126,11 @@ def test_fixed_dt_limit_is_a_few_over_omega_c():
         _, late = run(sim)
         results[k] = (sim, late)
     calm, late = results[1.5]
-    assert len(calm.state.x) == 768 and late[:, 1].max() < 1.5
+    assert calm.state.removed == 0 and late[:, 1].max() < 1.5
     ratio, spread = shape(calm.state.x)
     assert ratio > 0.9 and spread < 0.6
     wild, late = results[3.3]
-    blown_up = len(wild.state.x) < 768 or not np.isfinite(wild.state.v).all()
+    blown_up = wild.state.removed > 0 or not np.isfinite(wild.state.v).all()
     assert blown_up or late[:, 0].mean() > 10 * results[1.5][1][:, 0].mean()
 
 
@@ -145,7 +145,7 @@ def test_force_bound_alone_lets_a_strong_drop_boil_the_capillary_bound_settles_i
     capped = cube(STRONG, 3.0, dt_max=0.05, capillary=1.0)
     c_steps, c_late = run(capped)
     omega = capped.omega_capillary
-    assert len(force.state.x) == len(capped.state.x) == 768  # boiling, not blowing up
+    assert force.state.removed == capped.state.removed == 0  # boiling, not blowing up
     assert max(s.dt for s in f_steps) * omega > 2.9  # past the fixed-dt limit (about 2.8)
     assert all(s.dt <= (1 / omega) * (1 + 1e-12) for s in c_steps)
     assert np.mean([s.dt for s in c_steps]) > 0.9 / omega  # the bound limits (frames split it)

@@ -259,11 +259,12 @@ def test_bad_frame_patterns():
         frame_path("out/f.png", 3)
 
 
+@pytest.mark.slow
 def test_stepped_frames_and_patterns_end_to_end(tmp_path, capsys):
     """`mesh --frames 1-5x2` meshes frames 1, 3 and 5 only; `preview --frames 1-5x2 -o
     f_$F4.png` names each picture after its frame; `export --frames 1-5x2` exports those three."""
     from baker.cache import read_manifest
-    from plugin.cachetools import meshed_frames
+    from plugin.tools.cachetools import meshed_frames
 
     cache = build_cache(tmp_path / "c", n_frames=5, meshed=())
     assert meshed_frames(cache) == []

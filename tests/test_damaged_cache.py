@@ -1,4 +1,4 @@
-"""A damaged file never crashes a command (issue 14): each cache file type in turn is truncated,
+"""A damaged file never crashes a command: each cache file type in turn is truncated,
 overwritten with random bytes or emptied, then every command runs on the cache. Each ends with
 status 0 or 2, and 2 comes with a message naming the damaged file; none raises (in-process, an
 unexpected exception would fail the test with its traceback); no other baked file is lost or
@@ -120,6 +120,7 @@ def test_every_command_survives_a_damaged_file(baked, tmp_path, capsys, kind, da
     assert must <= failed, (must, failed)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["particles", "manifest"])
 def test_damaged_frame_end_to_end(baked, tmp_path, kind):
     """The real `capilla` (a subprocess): exit 2, the file named, no traceback."""

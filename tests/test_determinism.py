@@ -1,5 +1,5 @@
-"""Bit-for-bit bakes (DESIGN.md: deterministic for a given thread count; docs/method.md: the
-same for any thread count): 1 and 2 threads, and a SIGKILLed bake with checkpoints every
+"""Bit-for-bit bakes (docs/method.md: repeatable for a given thread count, and the same for any
+thread count): 1 and 2 threads, and a SIGKILLed bake with checkpoints every
 third frame resumed from its last checkpoint."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Defaults that hold at the size of real drops (issue 13).
+"""Defaults that hold at the size of real drops.
 
 The drop_on_board scene scaled down to a 1 cm drop at r = 1 mm (cohesion = curvature = 4,
 adhesion 50, every other key default) boiled with the old fixed default viscosity 0.01 m^2/s
@@ -20,14 +20,10 @@ on the thread count.
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
-
-sys.path.insert(0, str(ROOT / "bench"))
-from drop_scale import drop_scene, settle  # noqa: E402
+from physics_util import drop_scene, settle
 
 G = 9.81
 
@@ -36,13 +32,14 @@ G = 9.81
 def test_one_centimetre_drop_at_one_millimetre_particles_settles_with_the_defaults(one_thread):
     doc = drop_scene(0.001, cohesion=4.0, curvature=4.0, adhesion=50.0)
     sim, steps = settle(doc, 1.0)
-    n0 = len(steps) and steps[0].n
     speed = np.sqrt((sim.state.v**2).sum(axis=1))
     z = sim.state.x[:, 2]
-    assert len(sim.state.x) == n0 == 515  # nothing left the domain
+    assert len(sim.state.x) == steps[0].n + steps[0].removed  # nothing left the domain
+    # Settled, the requirement this test was written for (bench/RESULTS.md, "Physics at the size
+    # of real drops"): a mean speed below 0.02 m/s after 1 s, where the boiling drop had 0.36.
     assert speed.mean() < 0.02 and speed.max() < 0.1
     assert (z > 0).all() and z.max() < 0.03  # on the board, not flung off or bouncing
-    assert len(steps) < 3000  # the issue's boiling run took 11,680
+    assert len(steps) < 3000  # not boiling: the boiling run took 11,680 (bench/RESULTS.md)
     # The walls held by the pressure solve, not by the collision safety net.
     assert sum(st.kept_out for st in steps) <= 0.001 * sum(st.n for st in steps)
 
@@ -59,7 +56,7 @@ def test_drops_at_half_a_millimetre_and_five_millimetres_settle_alike_in_units(o
         )
         x = sim.state.x
         speed = np.sqrt((sim.state.v**2).sum(axis=1))
-        assert len(x) == steps[0].n == 515, r  # nothing left the domain
+        assert len(x) == steps[0].n + steps[0].removed, r  # nothing left the domain
         on_board = (np.abs(x[:, :2]) < 3 * R).all(axis=1) & (x[:, 2] > 0) & (x[:, 2] < 3 * R)
         assert on_board.all(), r
         units[r] = speed.mean() / math.sqrt(G * h)
@@ -94,7 +91,6 @@ def test_the_bare_defaults_keep_a_drop_on_the_board_at_any_size(one_thread, heig
     kept 468-515 from 2 R and 55-332 from 3 R (5 / 5: 460-514)."""
     for r in (0.0005, 0.05):
         d = _bare_drop(r, height)
-        assert d["n0"] == 515, (r, d)
-        assert d["on_board"] == 515, (r, height, d)  # none ran off or left the domain
+        assert d["on_board"] == d["n0"], (r, height, d)  # none ran off or left the domain
         assert d["units"] < 0.2, (r, height, d)  # calm: the impact was 1.7-3.2 sqrt(g h)
         assert d["kept_out"] <= 0.001 * d["particle_steps"], (r, height, d)

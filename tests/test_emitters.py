@@ -264,6 +264,7 @@ def test_the_spout_holds_the_fluid_within_h_of_the_nozzle():
     np.testing.assert_array_equal(v[2:], 0.0)
 
 
+@pytest.mark.slow
 def test_slow_tap_drips_with_surface_tension_and_streams_without():
     """A dripping tap is the low-Weber regime: We = rho v^2 D / sigma = 0.73 here, with a capillary
     length sqrt(sigma / (rho g)) of 8.4 nozzle radii (water, 2.7 mm, from a needle of 0.32 mm
@@ -294,6 +295,8 @@ def test_slow_tap_drips_with_surface_tension_and_streams_without():
     assert max(sizes) >= 30 * layer, sizes
     drops = [size for f in wet for size in f["airborne"] if size >= 2 * layer]
     tate = 2 * math.pi * TAP_R * TAP_SIGMA / g / (1000.0 * (2 * r) ** 3)  # 448 particles
+    # Harkins & Brown (1919): a drop that falls from a tip carries 0.6-1 of Tate's weight (the
+    # rest stays on the tip); 0.5 and 1.1 leave a tenth for counting drops in particles.
     assert 0.5 * tate < np.median(drops) < 1.1 * tate, (tate, drops)
 
     dry, x, ids = tap(0.0)

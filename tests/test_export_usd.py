@@ -1,6 +1,6 @@
-"""USD export (issue 5): reopen the stage with usd-core and check prims, attributes, samples,
-counts, extents, metadata, relative VDB paths, and that the value-clip stage matches the single
-file at every frame."""
+"""USD export (plugin/export/usd.py): reopen the stage with usd-core and check prims, attributes,
+samples, counts, extents, metadata, relative VDB paths, and that the value-clip stage matches the
+single file at every frame."""
 
 from __future__ import annotations
 
@@ -10,19 +10,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from harness import tmpfs
 from pxr import Sdf, Usd, UsdGeom, UsdVol
 
-from baker.cache import read_frame, read_manifest
-from plugin.cachetools import read_surface_mesh
+from baker.cache import Cache, read_frame, read_manifest
 from plugin.cli import main
-from plugin.usd import export_usd
+from plugin.export.usd import export_usd
+from plugin.tools.cachetools import read_surface_mesh
 
 try:
     from tests.test_cache_synthetic import RADIUS_M, build_cache
-    from tests.test_meshing import folder_bytes, grow, small_disk
+    from tests.test_meshing import folder_bytes, grow
 except ImportError:  # pytest's rootdir-relative import when tests/ is not a package
     from test_cache_synthetic import RADIUS_M, build_cache
-    from test_meshing import folder_bytes, grow, small_disk
+    from test_meshing import folder_bytes, grow
 
 N_FRAMES = 4
 MESHED = (1, 2, 3)  # frame 4 is particles only
@@ -89,7 +90,7 @@ def test_surface_mesh_matches_the_ply_files(exported):
         assert len(_samples(prim, name)) == N_FRAMES, name
     assert mesh.GetSubdivisionSchemeAttr().Get() == UsdGeom.Tokens.none
     for f in MESHED:
-        ply = read_surface_mesh(cache, f)
+        ply = read_surface_mesh(Cache(cache), f)
         p = np.array(mesh.GetPointsAttr().Get(f))
         assert len(p) == len(ply["vertices"])
         counts = np.array(mesh.GetFaceVertexCountsAttr().Get(f))
@@ -259,6 +260,7 @@ def test_up_axis_y_turns_the_data_and_says_so(exported, tmp_path, per_frame):
         export_usd(cache, tmp_path / "x.usda", up_axis="x")
 
 
+@pytest.mark.slow
 def test_full_disk_while_exporting(exported, tmp_path):
     """`capilla export` on a small tmpfs: a second export that does not fit ends with exit 3
     and "the disk is full", and the first one's stage is left as it was; per-frame layers
@@ -268,7 +270,7 @@ def test_full_disk_while_exporting(exported, tmp_path):
     source, single, _ = exported
     usd_bytes = -(-Path(single["usd"]).stat().st_size // 4096) * 4096  # whole tmpfs pages
     disk = tmp_path / "disk"
-    with small_disk(disk, 64 * 2**20):
+    with tmpfs(disk, 64 * 2**20):
         cache = disk / "cache"
         shutil.copytree(
             source, cache, ignore=shutil.ignore_patterns("fluid.usdc", "clips*", "part.usda")

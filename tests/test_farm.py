@@ -1,4 +1,4 @@
-"""Farm scale on Dask (issue 11), with a real LocalCluster of 2 worker processes: wedges bitwise
+"""Farm scale on Dask (docs/farm.md), with a real LocalCluster of 2 worker processes: wedges bitwise
 equal to serial bakes, a bad combination reported while the others finish, a killed worker's
 bake resumed from its checkpoint, a finished wedge re-run doing nothing, per-frame export on
 the workers equal to a local one, and an unreachable scheduler refused within seconds."""
@@ -20,8 +20,8 @@ import pytest
 from conftest import run_capilla
 
 from baker.cache import Cache
-from plugin import farm
 from plugin.cli import main
+from plugin.farm import wedge as farm
 
 SCENE = """
 [scene]
@@ -152,7 +152,10 @@ def test_rerun_of_a_finished_wedge_does_nothing(wedged):
     t = time.monotonic()
     # No scheduler is contacted when nothing is left to do (this address has none).
     doc = farm.wedge(
-        root / "scene.toml", VARY, scheduler="tcp://127.0.0.1:9", mesh=True, export=True
+        root / "scene.toml",
+        VARY,
+        scheduler="tcp://127.0.0.1:9",
+        work=farm.Work(mesh=True, export=True),
     )
     assert time.monotonic() - t < 20
     assert all(r["status"] == "done" and r["skipped"] for r in doc["combinations"])
@@ -161,6 +164,7 @@ def test_rerun_of_a_finished_wedge_does_nothing(wedged):
     assert changed == {"wedge.json", "index.html"}
 
 
+@pytest.mark.slow
 def test_bad_combination_is_reported_while_the_others_finish(cluster, tmp_path):
     scene = write_scene(tmp_path, last=2)
     doc = farm.wedge(scene, ["fluid.viscosity=0.01,-1"], scheduler=cluster.scheduler_address)
@@ -230,6 +234,7 @@ def test_killed_worker_resumes_from_checkpoint(cluster, tmp_path):
         assert_same_particles(tmp_path / "wedge" / name, ref)
 
 
+@pytest.mark.slow
 def test_distributed_per_frame_export_equals_local(cluster, tmp_path):
     try:
         from tests.test_cache_synthetic import build_cache
@@ -260,6 +265,7 @@ def test_distributed_per_frame_export_equals_local(cluster, tmp_path):
             assert text[0] == text[1], rel
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_exits_2_within_seconds(tmp_path):
     try:
         from tests.test_cache_synthetic import build_cache
@@ -306,3 +312,10 @@ def test_names_of_combinations():
         "viscosity-2e-3_adhesion-0.5_a.x-1_b.x-2",
     ]
     assert combos[1]["values"]["fluid.viscosity"] == "2e-3"
+
+
+def test_wedge_children_run_this_copy_of_the_code():
+    """A wedge's child process gets this checkout on its path (not whatever is installed)."""
+    from plugin.farm.wedge import _code_root
+
+    assert (_code_root() / "plugin" / "farm" / "wedge.py").samefile(farm.__file__)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import shutil
 import subprocess
@@ -10,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import reference_meshing as ref
 import trimesh
+from harness import tmpfs
 
 from baker.cache import (
     mesh_path,
@@ -22,7 +23,7 @@ from baker.cache import (
     write_manifest,
     write_npz_atomic,
 )
-from meshing import sdf, vdb
+from meshing import vdb
 from meshing.ply import read_ply
 from meshing.run import mesh_cache
 from meshing.surface import SURFACE_RADIUS, Settings, mesh_volume, surface_from_particles
@@ -212,6 +213,133 @@ def crossing_gradient_norms(grid) -> np.ndarray:
     return np.sqrt(g2[cross]) / grid.transform.voxelSize()[0]
 
 
+def active_dense(grid, pad: int = 4):
+    """(values over the active voxels' bounding box with `pad` around it, active mask)."""
+    ijk = np.array([it.min for it in grid.iterOnValues() if it.count == 1])
+    lo = ijk.min(0) - pad
+    values = np.zeros(tuple(ijk.max(0) + pad + 1 - lo), np.float32)
+    grid.copyToArray(values, ijk=tuple(int(x) for x in lo))
+    active = np.zeros(values.shape, dtype=bool)
+    active[tuple((ijk - lo).T)] = True
+    return values, active
+
+
+def eikonal_failures(grid) -> int:
+    """checkLevelSet's ninth test in NumPy (tests/reference_meshing.py): active voxels on the
+    zero crossing whose WENO |grad phi|^2 is outside [0.5, 1.5]."""
+    values, active = active_dense(grid)
+    out = values > 0
+    crossing = np.zeros(values.shape, dtype=bool)
+    for axis in range(3):
+        for step in (-1, 1):
+            n = ref.shifted(values, axis, step)
+            crossing |= np.where(out, n < 0, n > 0)
+    g2 = ref.norm_sq_grad_dense(values, grid.transform.voxelSize()[0])
+    return int((active & crossing & ((g2 < 0.5) | (g2 > 1.5))).sum())
+
+
+def clamped_share(grid) -> float:
+    """The share of active voxels at 0.99 of the background or more: values a clamp left, not
+    distances. The band's rule is at most 1 %."""
+    values = np.array([it.value for it in grid.iterOnValues()])
+    return float((np.abs(values) >= 0.99 * grid.background).mean()) if len(values) else 0.0
+
+
+@pytest.fixture(scope="module")
+def check_level_set(tmp_path_factory):
+    """tests/check_level_set.cc built once: a function from .vdb paths to OpenVDB's verdict on
+    each ("ok" or the failed test's message). Skips where OpenVDB's headers are missing."""
+    header = Path("/usr/include/openvdb/tools/Diagnostics.h")
+    compiler = shutil.which("c++")
+    if not header.is_file() or compiler is None:
+        pytest.skip("no OpenVDB headers or C++ compiler (Debian: libopenvdb-dev, libboost-dev)")
+    exe = tmp_path_factory.mktemp("check") / "check_level_set"
+    source = Path(__file__).with_name("check_level_set.cc")
+    build = subprocess.run(
+        [compiler, "-std=c++17", str(source), "-o", str(exe), "-lopenvdb", "-ltbb"],
+        capture_output=True,
+        text=True,
+    )
+    if build.returncode != 0:
+        pytest.skip(f"check_level_set.cc does not build here: {build.stderr[-300:]}")
+
+    def check(paths) -> dict[str, str]:
+        res = subprocess.run([str(exe), *map(str, paths)], capture_output=True, text=True)
+        lines = [x for x in res.stdout.splitlines() if x.strip()]
+        return dict(line.rsplit(": ", 1) for line in lines)
+
+    return check
+
+
+def rotation(seed: int) -> np.ndarray:
+    q = np.random.default_rng(seed).normal(size=4)
+    a, b, c, d = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [a * a + b * b - c * c - d * d, 2 * (b * c - a * d), 2 * (b * d + a * c)],
+            [2 * (b * c + a * d), a * a - b * b + c * c - d * d, 2 * (c * d - a * b)],
+            [2 * (b * d - a * c), 2 * (c * d + a * b), a * a - b * b - c * c + d * d],
+        ]
+    )
+
+
+def thin_shapes():
+    """Liquid one particle thick, turned at random: a sheet of spacing 2r and one of 3r, a
+    filament, and a crown (a ring of particles four high, as a splash throws up)."""
+    g = np.arange(-8, 9)
+    sheet = np.stack(np.meshgrid(g, g, [0], indexing="ij"), -1).reshape(-1, 3).astype(float)
+    line = np.zeros((25, 3))
+    line[:, 0] = np.arange(-12, 13)
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    ring, z = np.meshgrid(t, np.arange(4))
+    crown = np.stack([6 * np.cos(ring), 6 * np.sin(ring), z], -1).reshape(-1, 3)
+    shapes = {"sheet": sheet * D, "sparse sheet": sheet * 1.5 * D, "filament": line * D}
+    out = {
+        name: (p @ rotation(i).T + 0.013).astype(np.float32)
+        for i, (name, p) in enumerate(shapes.items())
+    }
+    out["crown"] = (crown * D).astype(np.float32)
+    return out
+
+
+@pytest.mark.slow
+def test_thin_sheets_are_exact_narrow_bands():
+    """Sheets and filaments one particle thick keep a band of distances: no clamped values
+    and no crossing voxel outside the eikonal test's range (its NumPy version here; the C++
+    check in test_thin_sheets_pass_openvdb_check_level_set)."""
+    for name, p in thin_shapes().items():
+        fs = surface_from_particles(p, np.zeros_like(p), Settings(R, DX))
+        assert level_set_problems(fs.surface) == [], name
+        assert clamped_share(fs.surface) <= 0.01, name
+        assert eikonal_failures(fs.surface) == 0 == fs.stats["eikonal_failures"], name
+        assert tmesh(fs).is_watertight, name
+
+
+@pytest.mark.slow
+def test_thin_sheets_pass_openvdb_check_level_set(check_level_set, tmp_path):
+    """OpenVDB's own nine tests pass on the thin shapes; and the NumPy eikonal test counts what
+    OpenVDB counts, on a band it fails: the exact distance to the mesh
+    (createLevelSetFromPolygons), whose voxel-scale ridges break the WENO norm."""
+    ov = vdb.openvdb()
+    paths, exact = [], []
+    for name, p in thin_shapes().items():
+        fs = surface_from_particles(p, np.zeros_like(p), Settings(R, DX))
+        paths.append(tmp_path / f"{name}.vdb")
+        vdb.write_vdb(paths[-1], [fs.surface])
+        grid = ov.FloatGrid.createLevelSetFromPolygons(
+            fs.vertices, triangles=fs.faces, transform=fs.surface.transform, halfWidth=3.0
+        )
+        grid.name = "surface"
+        exact.append((tmp_path / f"{name} from the mesh.vdb", eikonal_failures(grid)))
+        vdb.write_vdb(exact[-1][0], [grid])
+    assert set(check_level_set(paths).values()) == {"ok"}
+    verdicts = check_level_set([p for p, _ in exact])
+    for path, count in exact:
+        assert count > 0 and verdicts[str(path)].startswith(
+            f"{count} voxels are outside the range of NormGrad"
+        ), path
+
+
 DROP = """
 [scene]
 name = "splash"
@@ -263,6 +391,7 @@ def test_real_frames_are_true_narrow_bands(splash):
     for f in result["meshed"]:
         grid = ov.read(str(surface_path(cache, f)), "surface")
         assert level_set_problems(grid) == [], f
+        assert clamped_share(grid) <= 0.01, f
         # A distance near the surface: |grad phi| (Godunov's upwind norm, as OpenVDB's eikonal
         # test takes it) at the zero crossing, about 0.8 before the band was normalised.
         norms = crossing_gradient_norms(grid)
@@ -284,18 +413,18 @@ def test_real_frames_are_true_narrow_bands(splash):
         x = np.unique(
             np.concatenate([rng.integers(lo, hi + 1, (15000, 3)), near.reshape(-1, 3)]), axis=0
         )
-        ref = np.concatenate(
+        zb = np.concatenate(
             [
-                sdf.zb_reference(x[i : i + 20000], pos, 4 * r / dx, SURFACE_RADIUS * r / dx)
+                ref.zb_reference(x[i : i + 20000], pos, 4 * r / dx, SURFACE_RADIUS * r / dx)
                 for i in range(0, len(x), 20000)
             ]
         )
         got = dense[tuple((x - lo).astype(int).T)]
-        clear = np.abs(ref) > 1e-3  # voxels: leave values within float noise of zero
-        assert (ref[clear] < 0).sum() > 100 and np.array_equal(got[clear] < 0, ref[clear] < 0), f
+        clear = np.abs(zb) > 1e-3  # voxels: leave values within float noise of zero
+        assert (zb[clear] < 0).sum() > 100 and np.array_equal(got[clear] < 0, zb[clear] < 0), f
         # Beyond every kernel: +background, inactive, but for the odd voxel on a crossing that
         # the field makes there (between droplets the mean position can come near a voxel).
-        far = ~np.isfinite(ref)
+        far = ~np.isfinite(zb)
         assert far.sum() > 1000 and grid.background == pytest.approx(bg, rel=1e-6), f
         acc = grid.getConstAccessor()
         for ijk in x[far & (got != np.float32(grid.background))].astype(int):
@@ -304,27 +433,45 @@ def test_real_frames_are_true_narrow_bands(splash):
 
 
 @pytest.mark.slow
-def test_openvdb_check_level_set_passes(splash, tmp_path):
-    """The same frames through OpenVDB's own tools::checkLevelSet (C++), where its headers are
-    installed."""
-    header = Path("/usr/include/openvdb/tools/Diagnostics.h")
-    compiler = shutil.which("c++")
-    if not header.is_file() or compiler is None:
-        pytest.skip("no OpenVDB headers or C++ compiler (Debian: libopenvdb-dev, libboost-dev)")
-    exe = tmp_path / "check_level_set"
-    source = Path(__file__).with_name("check_level_set.cc")
-    build = subprocess.run(
-        [compiler, "-std=c++17", str(source), "-o", str(exe), "-lopenvdb", "-ltbb"],
-        capture_output=True,
-        text=True,
-    )
-    if build.returncode != 0:
-        pytest.skip(f"check_level_set.cc does not build here: {build.stderr[-300:]}")
+def test_openvdb_check_level_set_passes(splash, check_level_set):
+    """The same frames through OpenVDB's own tools::checkLevelSet, all nine tests (C++)."""
     cache, result = splash
     files = [str(surface_path(cache, f)) for f in result["meshed"]]
-    res = subprocess.run([str(exe), *files], capture_output=True, text=True)
-    assert res.returncode == 0, res.stdout + res.stderr
-    assert res.stdout.count(": ok\n") == len(files)
+    assert check_level_set(files) == {f: "ok" for f in files}
+
+
+DEMO = Path(__file__).resolve().parents[1] / "examples" / "drop_on_board"
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """The README's demo (examples/drop_on_board), baked and meshed by the commands: all 72
+    frames, the fall, the splash with its thin sheet and the drop settling."""
+    from conftest import run_capilla
+
+    folder = tmp_path_factory.mktemp("demo")
+    for name in ("scene.toml", "board.obj"):
+        shutil.copy(DEMO / name, folder / name)
+    cache = folder / "cache"
+    res = run_capilla("bake", str(folder / "scene.toml"), "--cache", str(cache), "--threads", "1")
+    assert res.returncode == 0, res.stderr
+    res = run_capilla("mesh", str(cache), "--progress", "none")
+    assert res.returncode == 0, res.stderr
+    return cache
+
+
+@pytest.mark.slow
+def test_demo_frames_are_exact_narrow_bands(demo, check_level_set):
+    """Every frame of the demo: at most 1 % of the active voxels at 0.99 of the background or
+    more, and OpenVDB's checkLevelSet passes all nine tests, the eikonal one included."""
+    ov = vdb.openvdb()
+    frames = sorted(int(k) for k in read_manifest(demo)["meshing"]["frames"])
+    assert frames == list(range(1, 73))
+    for f in frames:
+        share = clamped_share(ov.read(str(surface_path(demo, f)), "surface"))
+        assert share <= 0.01, (f, share)
+    files = [str(surface_path(demo, f)) for f in frames]
+    assert check_level_set(files) == {f: "ok" for f in files}
 
 
 @pytest.mark.slow
@@ -341,23 +488,6 @@ def test_narrow_band_keeps_the_mesh(splash):
 
 
 # ---------------------------------------------------------------- a full disk
-
-
-@contextlib.contextmanager
-def small_disk(folder, size: int):
-    """A tmpfs of `size` bytes mounted at `folder` (root only; the test skips elsewhere)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    res = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)],
-        capture_output=True,
-        text=True,
-    )
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
-    try:
-        yield folder
-    finally:
-        subprocess.run(["umount", "-l", str(folder)], check=True)
 
 
 def grow(folder, size: int) -> None:
@@ -405,7 +535,7 @@ def test_full_disk_while_meshing(splash, tmp_path):
     need = folder_bytes(source / "surface") + folder_bytes(source / "mesh")
     disk = tmp_path / "disk"
     base = folder_bytes(source) - need
-    with small_disk(disk, (base + need // 2) // 4096 * 4096 + 4096):
+    with tmpfs(disk, (base + need // 2) // 4096 * 4096 + 4096):
         cache = disk / "cache"
         shutil.copytree(source, cache, ignore=shutil.ignore_patterns("surface", "mesh"))
         man = read_manifest(cache)

@@ -1,4 +1,5 @@
-"""Each Numba pass of meshing/sdf.py against a plain NumPy reference on a few hundred particles."""
+"""Each Numba pass of meshing/sdf.py, meshing/band.py and meshing/smooth.py against its plain
+NumPy version (tests/reference_meshing.py) on a few hundred particles."""
 
 from __future__ import annotations
 
@@ -7,13 +8,15 @@ import itertools
 import numba
 import numpy as np
 import pytest
+import reference_meshing as ref
 
-from meshing import sdf
+from meshing import band, sdf
 
 DX = 0.025
 R_KERNEL = 8.0  # voxels (4 r at r = 0.05, dx = r / 2)
 RBAR = 2.36  # voxels
 CLAMP = 0.999 * 3 * DX
+ZB = sdf.ZbConstants(radius_v=R_KERNEL, rbar_v=RBAR, dx=DX, clamp=CLAMP, reach=1)
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +36,22 @@ def blob():
 
 def _occ(bins):
     return bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos
+
+
+def _zb(bins, vel, keys):
+    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
+    return sdf.zb_bricks(keys, _occ(bins), vs, ZB)
+
+
+@pytest.fixture(scope="module")
+def surface_bricks(blob):
+    """The blob's bricks with a sign change near them, Zhu-Bridson's phi on them, and every
+    third one left out, so that missing neighbours are exercised."""
+    pos, vel, bins = blob
+    cand = bins.candidate_bricks(1)
+    phi, _, flags = _zb(bins, vel, cand)
+    keep = sdf.band_bricks(cand, flags)
+    return cand[keep][::3], np.ascontiguousarray(phi[keep][::3])
 
 
 def _voxels(keys):
@@ -82,16 +101,15 @@ def test_zb_bricks_matches_reference(blob):
     rng = np.random.default_rng(1)
     pick = np.sort(rng.choice(len(cand), size=min(24, len(cand)), replace=False))
     keys = cand[pick]
-    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
-    phi, mean, flags = sdf.zb_bricks(keys, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
+    phi, mean, flags = _zb(bins, vel, keys)
     x = _voxels(keys)
     pv = pos.astype(np.float64) / DX
-    ref = sdf.zb_reference(x, pv, R_KERNEL, RBAR) * DX
-    ref = np.clip(np.where(np.isfinite(ref), ref, CLAMP), -CLAMP, CLAMP)
-    assert np.abs(phi.reshape(-1) - ref).max() < 1e-5
-    assert (ref < 0).any() and (ref > 0).any()
-    mref = sdf.shepard_reference(x, pv, vel.astype(np.float64), R_KERNEL)
-    raw = sdf.zb_reference(x, pv, R_KERNEL, RBAR) * DX
+    expect = ref.zb_reference(x, pv, R_KERNEL, RBAR) * DX
+    expect = np.clip(np.where(np.isfinite(expect), expect, CLAMP), -CLAMP, CLAMP)
+    assert np.abs(phi.reshape(-1) - expect).max() < 1e-5
+    assert (expect < 0).any() and (expect > 0).any()
+    mref = ref.shepard_reference(x, pv, vel.astype(np.float64), R_KERNEL)
+    raw = ref.zb_reference(x, pv, R_KERNEL, RBAR) * DX
     reached = np.isfinite(raw)  # the mean wherever a particle's kernel reaches
     assert reached.sum() > 1000 and (~reached).sum() > 100
     got = mean.reshape(-1, 3)
@@ -106,7 +124,7 @@ def test_zb_bricks_thread_count_independent(blob):
     pos, vel, bins = blob
     cand = bins.candidate_bricks(1)
     vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
-    args = (cand, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
+    args = (cand, _occ(bins), vs, ZB)
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
@@ -157,45 +175,110 @@ def test_deep_and_band_bricks_match_reference(blob):
         assert keep[q] == (neg and pos_)
 
 
-@pytest.mark.parametrize("width", [1, 2])
-def test_band_mask_matches_reference(blob, width):
-    pos, vel, bins = blob
-    cand = bins.candidate_bricks(1)
-    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
-    phi, _, flags = sdf.zb_bricks(cand, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
-    keep = sdf.band_bricks(cand, flags)
-    keys, phi = cand[keep], phi[keep]
-    # Drop a few bricks so that missing neighbours (taken to share the sign) are exercised.
-    keys, phi = keys[::5], phi[::5]
-    got = sdf.band_mask(keys, phi, np.float32(CLAMP), width)
-    ref = sdf.band_mask_reference(keys, phi, np.float32(CLAMP), width)
-    assert np.array_equal(got, ref)
-    assert 0.02 < got.mean() < 0.9  # a band, neither empty nor everything
-    clamped = np.abs(phi) >= np.float32(CLAMP)
-    assert clamped.any() and not got[clamped].all()
-    # Every voxel with a neighbour of the other sign inside its brick is in the band.
-    neg = phi < 0
-    for axis in (1, 2, 3):
-        a = np.take(neg, range(7), axis=axis)
-        b = np.take(neg, range(1, 8), axis=axis)
-        assert np.all(np.take(got, range(7), axis=axis)[a != b])
-        assert np.all(np.take(got, range(1, 8), axis=axis)[a != b])
+def test_normalise_band_matches_reference(surface_bricks):
+    keys, phi = surface_bricks
+    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    got = sdf.normalise_band(keys, phi, crossing, np.float32(CLAMP), DX)
+    expect = ref.normalise_band_reference(keys, phi, crossing, CLAMP, DX)
+    assert np.abs(got - expect).max() < 1e-6
+    assert np.array_equal(got[~crossing], phi[~crossing])
+    assert np.array_equal(np.sign(got), np.sign(phi))  # the zero set stays
+    assert (got[crossing] != phi[crossing]).mean() > 0.5
 
 
-def test_normalise_band_matches_reference(blob):
-    pos, vel, bins = blob
-    cand = bins.candidate_bricks(1)
-    vs = np.ascontiguousarray(vel[bins.order], dtype=np.float64)
-    phi, _, flags = sdf.zb_bricks(cand, *_occ(bins), vs, R_KERNEL, RBAR, DX, CLAMP, 1)
-    keep = sdf.band_bricks(cand, flags)
-    keys, phi = cand[keep][::3], phi[keep][::3]  # missing neighbours: one-sided differences
-    band = sdf.band_mask(keys, phi, np.float32(CLAMP), 2)
-    got = sdf.normalise_band(keys, phi, band, np.float32(CLAMP), DX)
-    ref = sdf.normalise_band_reference(keys, phi, band, CLAMP, DX)
-    assert np.abs(got - ref).max() < 1e-6
-    assert np.array_equal(got[~band], phi[~band])
-    assert np.array_equal(np.sign(got[band]), np.sign(phi[band]))  # the zero set stays
-    assert (got[band] != phi[band]).mean() > 0.5
+def test_crossing_mask_matches_reference(surface_bricks):
+    keys, phi = surface_bricks
+    got = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    assert np.array_equal(got, ref.crossing_reference(keys, phi))
+    assert 0.005 < got.mean() < 0.5  # a surface's voxels, not none and not all
+    # Exactly zero is inside, as OpenVDB reads it: a zero beside a positive voxel crosses.
+    z = phi.copy()
+    z[0, 4, 4, 4], z[0, 4, 4, 5] = 0.0, 0.01
+    assert band.crossing_mask(keys, z, np.arange(len(keys)))[0, 4, 4, 4]
+
+
+def from_above(phi, crossing, k):
+    """The redistancing's start: the crossing's values, the band's edge elsewhere."""
+    return np.where(crossing, phi, np.where(phi > 0, np.float32(k.edge), np.float32(-k.edge)))
+
+
+def test_redistance_pass_matches_reference(surface_bricks):
+    keys, phi = surface_bricks
+    k = band.constants(DX, 3 * DX)
+    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    start = from_above(phi, crossing, k)
+    every = np.arange(len(keys))
+    got, moves = band.redistance_pass(keys, start, crossing, every, k)
+    expect = ref.redistance_pass_reference(keys, start, crossing, k.edge, DX)
+    assert np.abs(got - expect).max() < 1e-7
+    assert np.array_equal(got[crossing], start[crossing])
+    moved = np.abs(got - start).reshape(len(keys), -1).max(1)
+    assert np.allclose(moves, moved, rtol=0, atol=1e-9) and (moves >= k.tol).any()
+    assert not (moves >= k.tol).all()
+    # A list of some bricks gives those bricks' rows.
+    part, part_moves = band.redistance_pass(keys, start, crossing, every[1::2], k)
+    assert np.array_equal(part, got[1::2]) and np.array_equal(part_moves, moves[1::2])
+
+
+def test_redistance_solves_the_upwind_eikonal_equation(surface_bricks):
+    """After redistancing, every voxel off the crossing is the upwind distance of its
+    neighbours (another pass moves it by less than the tolerance), so at most one voxel further
+    from the surface than any neighbour on its side."""
+    keys, phi = surface_bricks
+    k = band.constants(DX, 3 * DX)
+    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    dist = from_above(phi, crossing, k)
+    bricks = (keys, band.neighbour_table(keys))
+    band.redistance(bricks, dist, crossing, k, np.ones(len(keys), dtype=np.bool_))
+    again = ref.redistance_pass_reference(keys, dist, crossing, k.edge, DX)
+    assert np.abs(again - dist).max() < k.tol
+    assert np.array_equal(dist > 0, phi > 0)
+    inner = ~crossing & (np.abs(dist) < k.edge)
+    assert inner.sum() > 1000
+    d, lo = ref.dense(keys, dist, 1)
+    free, _ = ref.dense(keys, (~crossing).astype(np.float64), 1, fill=0.0)
+    for axis in range(3):
+        for step in (-1, 1):
+            n = ref.shifted(d, axis, step)
+            same = (free > 0) & (np.sign(n) == np.sign(d))
+            assert np.nanmax(np.where(same, np.abs(d) - np.abs(n), 0)) <= DX * (1 + 1e-5)
+
+
+def test_spread_matches_reference(surface_bricks):
+    keys, _ = surface_bricks
+    flags = np.zeros(len(keys), dtype=np.bool_)
+    flags[[0, len(keys) // 2]] = True
+    got = band.spread(band.neighbour_table(keys), flags)
+    assert np.array_equal(got, ref.spread_reference(keys, flags))
+    assert got[flags].all() and 2 < got.sum() < len(keys)
+
+
+def test_eikonal_step_matches_reference(surface_bricks):
+    keys, phi = surface_bricks
+    k = band.constants(DX, 3 * DX)
+    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    # Zhu-Bridson's raw phi (|grad phi| about 0.8, clamped off the surface) fails the check
+    # in places, so both branches of the step run.
+    every = np.arange(len(keys))
+    got, counts = band.eikonal_step(keys, phi, crossing, every, k)
+    expect, expect_counts = ref.eikonal_reference(keys, phi, crossing, k)
+    assert tuple(counts.sum(0)) == expect_counts
+    assert 0 < expect_counts[0] <= expect_counts[1] < crossing.sum()
+    assert np.abs(got - expect).max() < 1e-6 * DX
+    # A list of some bricks gives those bricks' rows.
+    part, part_counts = band.eikonal_step(keys, phi, crossing, every[1::2], k)
+    assert np.array_equal(part, got[1::2]) and np.array_equal(part_counts, counts[1::2])
+
+
+def test_weno_norm_of_a_plane_is_one():
+    """OpenVDB's WENO5 + Godunov norm of an exact planar distance is 1 wherever its stencil
+    lies inside the band (the WENO weights reproduce a linear function exactly)."""
+    n = np.array([0.3, -0.5, 0.8])
+    n /= np.linalg.norm(n)
+    ijk = np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1)
+    u = ((ijk - 9.7) @ n * DX).astype(np.float32)
+    g2 = ref.norm_sq_grad_dense(u, DX)[3:-3, 3:-3, 3:-3]
+    assert np.abs(g2 - 1).max() < 1e-4
 
 
 def test_fill_off_band_matches_numpy():
@@ -240,7 +323,7 @@ def test_mesh_volume_matches_reference():
     m = trimesh.creation.icosphere(subdivisions=3, radius=0.7)
     v = (m.vertices + (0.3, -2.0, 5.0)).astype(np.float32)
     f = m.faces.astype(np.int64)
-    assert abs(sdf.mesh_volume(v, f) - sdf.mesh_volume_reference(v, f)) < 1e-6
+    assert abs(sdf.mesh_volume(v, f) - ref.mesh_volume_reference(v, f)) < 1e-6
     assert abs(sdf.mesh_volume(v, f) - m.volume) < 1e-5
 
 
@@ -257,4 +340,4 @@ def test_taubin_steps_match_reference():
     assert np.all(np.diff(indptr) >= 5)
     for factor in (smooth.LAMBDA, smooth.MU):
         got = smooth.umbrella_step(x, indptr, indices, factor)
-        assert np.allclose(got, smooth.umbrella_reference(x, f, factor), atol=1e-12)
+        assert np.allclose(got, ref.umbrella_reference(x, f, factor), atol=1e-12)

@@ -63,20 +63,9 @@ def test_merged_lists_are_all_pairs(setup):
 def test_friction_uses_the_relative_velocity(setup):
     s, w = setup, setup["walls"]
     rho = ref.density(s["x"], s["xb"], w.psi, M, H) + 500.0
+    const = ref.constants(M, RHO0, H)
     got = passes.nonpressure_acceleration(
-        s["x"],
-        s["v"],
-        rho,
-        np.zeros_like(s["x"]),
-        w,
-        M,
-        RHO0,
-        H,
-        0.0,
-        0.0,
-        0.0,
-        np.zeros(3),
-        s["nb"],
+        s["x"], s["v"], rho, np.zeros_like(s["x"]), w, const, s["nb"]
     )
     d, r, near = ref.pairs(s["x"], s["xb"], H)
     vib = s["v"][:, None, :] - s["vb"][None, :, :]
@@ -90,7 +79,7 @@ def test_advected_density_sees_the_boundary_velocity(setup):
     s, w, dt = setup, setup["walls"], 0.002
     rho = ref.density(s["x"], s["xb"], w.psi, M, H) + 500.0
     d_ii = np.zeros_like(s["x"])
-    got, _ = passes.predict_density(s["v"], d_ii, rho, w, M, dt, s["nb"])
+    got, _ = passes.predict_density(s["v"], d_ii, rho, w, ref.constants(M, RHO0, H), dt, s["nb"])
     g, gb = ref.grad(s["x"], s["x"], H), ref.grad(s["x"], s["xb"], H)
     vij = s["v"][:, None, :] - s["v"][None, :, :]
     vib = s["v"][:, None, :] - s["vb"][None, :, :]

@@ -13,6 +13,7 @@ H = 0.1
 M = 0.125
 RHO0 = 1000.0
 DT = 0.002
+CONST = ref.constants(M, RHO0, H)  # every term off; a test switches on what it checks
 
 
 @pytest.fixture(scope="module")
@@ -46,9 +47,28 @@ def test_neighbour_lists_equal_all_pairs(setup):
             np.testing.assert_allclose(ff.grad[k], g[i, ff.nbr[k]], rtol=1e-12, atol=1e-9)
 
 
+def test_lists_of_queries_on_every_side_of_the_grid():
+    """Queries around a grid and beyond its cells on every side (the scan clips the 27 cells to
+    the grid): the pairs of a brute-force search, in ascending index (cells in order)."""
+    rng = np.random.default_rng(4)
+    grid = NeighbourGrid(rng.uniform(0.1, 0.3, (200, 3)), H)
+    query = rng.uniform(-0.1, 0.5, (1000, 3))
+    got = neighbour_pairs(query, grid, H)
+    _, _, near = ref.pairs(query, grid.sorted_points, H)
+    g = ref.grad(query, grid.sorted_points, H)
+    for i in range(len(query)):
+        row = got.nbr[got.start[i] : got.start[i + 1]]
+        assert row.tolist() == np.flatnonzero(near[i]).tolist()
+        np.testing.assert_allclose(got.grad[got.start[i] : got.start[i + 1]], g[i, row], atol=1e-9)
+    outside = np.any((query < grid.origin) | (query >= grid.origin + grid.dims * H), axis=1)
+    counts = np.diff(got.start)
+    # The grid is padded by a cell, so a query beyond it has no neighbour (and reads no cell).
+    assert outside.sum() > 100 and not counts[outside].any() and (counts > 0).sum() > 100
+
+
 def test_density(setup):
     s = setup
-    got = passes.density(s["x"], s["walls"], M, H, s["nb"])
+    got = passes.density(s["x"], s["walls"], CONST, s["nb"])
     np.testing.assert_allclose(got, ref.density(s["x"], s["xb"], s["psi"], M, H), rtol=1e-12)
 
 
@@ -57,7 +77,7 @@ def _rho(s):
 
 
 def _normals(s, rho):
-    return passes.surface_normals(rho, M, H, s["nb"])
+    return passes.surface_normals(rho, CONST, s["nb"])
 
 
 def test_surface_normals(setup):
@@ -82,10 +102,11 @@ TERMS = {
 def _nonpressure(s, rho, n, nu, coh, curv, walls, gravity=(0.0, 0.0, 0.0), coh_density=0.0):
     """The pass with cohesion `coh` on Akinci's spline, or `coh_density` on the density spline."""
     assert not (coh and coh_density)
-    return passes.nonpressure_acceleration(
-        s["x"], s["v"], rho, n, walls, M, RHO0, H, nu, coh or coh_density, curv,
-        np.array(gravity), s["nb"], coh_density != 0.0,
+    const = CONST._replace(
+        nu=nu, cohesion=coh or coh_density, curvature=curv, density_spline=coh_density != 0.0,
+        gravity=gravity,
     )  # fmt: skip
+    return passes.nonpressure_acceleration(s["x"], s["v"], rho, n, walls, const, s["nb"])
 
 
 @pytest.mark.parametrize("term", sorted(TERMS))
@@ -222,8 +243,8 @@ def test_iisph_passes(setup):
     nb, walls, x, xb, psi = s["nb"], s["walls"], s["x"], s["xb"], s["psi"]
     rho = _rho(s)
     a = np.tile([0.0, 0.0, -9.81], (len(x), 1))
-    v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(s["v"], a, rho, walls, M, DT, nb)
-    rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, M, DT, nb)
+    v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(s["v"], a, rho, walls, CONST, DT, nb)
+    rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, CONST, DT, nb)
     r_v, r_d, r_rho, r_a = ref.iisph_setup(x, s["v"], a, rho, xb, psi, M, DT, H)
     np.testing.assert_allclose(v_adv, r_v, rtol=1e-12)
     np.testing.assert_allclose(d_ii, r_d, rtol=1e-9, atol=1e-15)
@@ -240,15 +261,17 @@ def test_iisph_passes(setup):
     np.testing.assert_allclose(s_dij, ref.dij_pj(p, rho, M, DT, x, H), rtol=1e-9, atol=1e-15)
     np.testing.assert_allclose(c, d_ii * p[:, None] + s_dij, rtol=1e-12)
     # The regrouped Jacobi sum against Ihmsen's per-pair form in the NumPy reference.
+    system = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
+    omega = 0.7  # not the default 0.5: the pass reads it from its constants
     p_new, err = passes.pressure_jacobi(
-        p, rho, rho_adv, a_ii, s_dij, c, grad_sum, grad_sq, M, RHO0, DT, 0.5, nb
+        p, s_dij, c, system, CONST._replace(relaxation=omega), DT, nb
     )
-    r_p, r_err = ref.jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, xb, psi, M, RHO0, DT, 0.5, x, H)
+    r_p, r_err = ref.jacobi(p, rho, rho_adv, a_ii, d_ii, s_dij, xb, psi, M, RHO0, DT, omega, x, H)
     np.testing.assert_allclose(p_new, r_p, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(err, r_err, rtol=1e-8, atol=1e-12)
     assert (p_new > 0).any() and (p_new == 0).any()  # both branches of the clamp exercised
 
-    ap = passes.pressure_acceleration(p, rho, walls, M, nb)
+    ap = passes.pressure_acceleration(p, rho, walls, CONST, nb)
     np.testing.assert_allclose(ap, ref.pressure_acc(p, rho, xb, psi, M, x, H), rtol=1e-9, atol=1e-9)
 
     x_new, v_new = passes.integrate(x, v_adv, ap, DT)
@@ -281,7 +304,7 @@ def test_density_spline_cohesion_is_a_uniform_negative_pressure(setup):
     delta = 1.3
     got = _nonpressure(s, rho, n, 0.0, 0.0, 0.0, walls, coh_density=delta)
     p = np.full(len(s["x"]), -delta * H * RHO0**2 / 48)
-    want = passes.pressure_acceleration(p, rho, walls, M, s["nb"])
+    want = passes.pressure_acceleration(p, rho, walls, CONST, s["nb"])
     assert np.abs(want).max() > 1e-3
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max())
     akinci = _nonpressure(s, rho, n, 0.0, delta, 0.0, walls)

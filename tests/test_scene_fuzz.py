@@ -219,7 +219,7 @@ def test_a_valid_scene_with_numeric_overrides_round_trips(overrides):
 
 
 def test_set_through_a_value_that_is_not_a_table_names_the_key():
-    """The case the issue found: `fluid = 3` with `--set fluid.viscosity=1` was a TypeError."""
+    """`fluid = 3` with `--set fluid.viscosity=1` was once a TypeError; the error names the key."""
     for doc, item, needle in [
         ({"fluid": 3}, "fluid.viscosity=1", "fluid.viscosity: --set: fluid is 3"),
         ({"fluid": [1]}, "fluid.viscosity=1", "fluid.viscosity: --set: fluid is a list"),

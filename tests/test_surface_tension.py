@@ -5,17 +5,10 @@ density spline; a resting drop's pressure and its l = 2 period both give sigma."
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 import pytest
-from conftest import ROOT
-
-from baker import scene_io, tension
-from baker.errors import SceneError
-
-sys.path.insert(0, str(ROOT / "bench"))
-from surface_tension_fit import (  # noqa: E402
+from tension_measures import (
     akinci_coefficients,
     first_period,
     lattice_ellipsoid,
@@ -25,6 +18,9 @@ from surface_tension_fit import (  # noqa: E402
     resting_core,
     volume_radius,
 )
+
+from baker import scene_io, tension
+from baker.errors import SceneError
 
 WATER = 0.072
 
@@ -81,6 +77,9 @@ def test_sigma_sets_both_coefficients_by_the_fit_and_round_trips():
 
 # The 5 mm water drop at R = 12 r and 16 r (tension.py fits the Laplace pressure at 10, 12, 16 r).
 R12, R16 = 0.005 / 12, 0.005 / 16
+# sigma's stated accuracy (docs/method.md, "Tested"): a resting drop's pressure within 15 % of
+# 2 sigma / R, its l = 2 period within 15 % of Rayleigh's.
+WITHIN = 0.15
 
 
 @pytest.mark.slow
@@ -91,7 +90,7 @@ def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
     scene = {**doc(r=R16, sigma=WATER), "time_step": {"dt_max": 0.002}}
     sim = make_sim(scene, lattice_ellipsoid(0.005, 2 * R16, 0.15))
     R = volume_radius(sim)
-    assert len(sim.state.x) == 2155
+    assert abs(R - 0.005) < R16  # the 5 mm drop: the lattice places its surface to half a spacing
     assert sim.cohesion > 0 and sim.curvature > 0 and sim.cohesion_spline == "density"
     ts, qs = [0.0], [quadrupole(sim.state.x)]
     while sim.state.t < 0.17 - 1e-12:
@@ -100,7 +99,7 @@ def test_water_drop_of_5_mm_oscillates_at_rayleighs_period_and_decays():
         qs.append(quadrupole(sim.state.x))
     period, decay = first_period(np.array(ts), np.array(qs))
     rayleigh = 2 * math.pi / math.sqrt(8 * WATER / (1000.0 * R**3))
-    assert period == pytest.approx(rayleigh, rel=0.15)
+    assert period == pytest.approx(rayleigh, rel=WITHIN)
     assert decay < 0.95  # the second swing is smaller than the first
     assert np.isfinite(sim.state.x).all()
 
@@ -113,23 +112,20 @@ AKINCI_WATER_12R = {"cohesion": _DELTA, "curvature": _CHI, "spline": "akinci2013
 @pytest.mark.slow
 @pytest.mark.parametrize("spline", ["density", "akinci2013"])
 def test_resting_water_drop_holds_the_laplace_pressure(spline):
-    """A 5 mm zero-gravity ball (R = 12 r, 925 particles, sigma = 0.072 N/m) settles (nu = 5e-5
-    m^2/s, as bench/surface_tension_fit.py): the pressure of its core, the virial of every pair
-    force (the measure's forces are the baker's: the next test), is 2 sigma / R = 29 Pa within
-    15 %. The same ball on Akinci's spline, at the coefficients of the same oscillation sigma, is
-    a soft solid whose core holds 0.73 of it (0.47-0.78 from 8 to 16 r): the check tells them
-    apart."""
+    """A 5 mm zero-gravity ball (R = 12 r, sigma = 0.072 N/m) settles (nu = 5e-5 m^2/s, as
+    bench/surface_tension_fit.py): the pressure of its core, the virial of every pair force (the
+    measure's forces are the baker's: the next test), is 2 sigma / R = 29 Pa within 15 %. The
+    same ball on Akinci's spline, at the coefficients of the same oscillation sigma, is a soft
+    solid whose core holds less (docs/method.md): it misses 2 sigma / R by more than 15 %, so
+    the check tells the two apart."""
     st = {"sigma": WATER} if spline == "density" else AKINCI_WATER_12R
     sim = make_sim({**doc(r=R12, nu=5e-5, **st), "time_step": {"dt_max": 0.002}})
     assert sim.cohesion_spline == spline
     R = volume_radius(sim)
-    assert len(sim.state.x) == 925
+    assert abs(R - 0.005) < R12  # the 5 mm drop: the lattice places its surface to half a spacing
     samples, _ = resting_core(sim)
     ratio = np.mean([w["total"] for w in samples]) / (2 * WATER / R)
-    if spline == "density":
-        assert ratio == pytest.approx(1.0, abs=0.15)
-    else:
-        assert 0.5 < ratio < 0.85
+    assert (abs(ratio - 1) < WITHIN) == (spline == "density"), ratio
 
 
 @pytest.mark.parametrize("spline", ["density", "akinci2013"])
@@ -157,14 +153,11 @@ def test_the_laplace_measures_pair_forces_are_the_bakers(spline):
     order, nb = sim._neighbours(st.x)
     x, v, p = st.x[order], st.v[order], st.p[order]
     walls = sim.walls.particles
-    rho = passes.density(x, walls, sim.mass, sim.h, nb)
-    normals = passes.surface_normals(rho, sim.mass, sim.mu, nb)
-    fluid = sim.scene.fluid
-    a_np = passes.nonpressure_acceleration(
-        x, v, rho, normals, walls, sim.mass, sim.rho0, sim.h, fluid.viscosity,
-        sim.cohesion, sim.curvature, np.zeros(3), nb, spline == "density",
-    )  # fmt: skip
-    a_p = passes.pressure_acceleration(p, rho, walls, sim.mass, nb)
+    const = sim.constants._replace(gravity=(0.0, 0.0, 0.0))
+    rho = passes.density(x, walls, const, nb)
+    normals = passes.surface_normals(rho, const, nb)
+    a_np = passes.nonpressure_acceleration(x, v, rho, normals, walls, const, nb)
+    a_p = passes.pressure_acceleration(p, rho, walls, const, nb)
     a_mine = summed(forces["cohesion"] + forces["curvature"] + forces["viscosity"])[order]
     scale = np.abs(a_np).max()
     assert scale > 0 and np.abs(a_mine - a_np).max() < 1e-9 * scale

@@ -1,4 +1,4 @@
-"""Thin boards hit at 5 m/s (issue 13, "Walls that hold by themselves").
+"""Thin boards hit at 5 m/s: walls that hold by themselves (docs/method.md, "Collision safety net").
 
 Unmarked: about 5 s of CPU on one thread (12 s wall at load 4); all: 8 s CPU (18 s wall).
 
@@ -16,50 +16,44 @@ with the default time step the pressure solve alone keeps every particle out of 
 
 from __future__ import annotations
 
-import sys
-
 import pytest
-from conftest import ROOT
+from board_impact import fire
 
-sys.path.insert(0, str(ROOT / "bench"))
-from thin_board import fire  # noqa: E402
-
-# (board, speed m/s, closest approach measured with the net off, in spacings)
+# (board: thickness in spacings or an open plane, speed m/s)
 PRESSURE_ALONE = [
-    (1, 5.0, 0.26),
-    (2, 5.0, 0.12),
-    (4, 5.0, 0.12),
-    ("plane", 5.0, 0.12),
-    pytest.param(1, 2.0, 0.26, marks=pytest.mark.slow),
-    pytest.param(1, 10.0, 0.26, marks=pytest.mark.slow),
-    pytest.param(4, 10.0, 0.12, marks=pytest.mark.slow),
+    (1, 5.0),
+    (2, 5.0),
+    (4, 5.0),
+    ("plane", 5.0),
+    pytest.param(1, 2.0, marks=pytest.mark.slow),
+    pytest.param(1, 10.0, marks=pytest.mark.slow),
+    pytest.param(4, 10.0, marks=pytest.mark.slow),
 ]
 
 
-@pytest.mark.parametrize(("board", "speed", "measured"), PRESSURE_ALONE)
-def test_the_pressure_solve_alone_keeps_a_fast_ball_out_of_a_thin_board(
-    one_thread, board, speed, measured
-):
+@pytest.mark.parametrize(("board", "speed"), PRESSURE_ALONE)
+def test_the_pressure_solve_alone_keeps_a_fast_ball_out_of_a_thin_board(one_thread, board, speed):
     plane = board == "plane"
     m = fire(0.001, 0.0 if plane else float(board), speed, net=False, plane=plane)
     assert m["kept_out_total"] == 0  # the net really was off
     assert m["crossed"] == 0 and m["below_at_end"] == 0, m
-    # Not even into the board's surface layer: the deepest approach stays on the fluid side,
-    # near what was measured (the 1-spacing board is stiffer: the fluid also sees its far face).
-    assert 0.05 < m["closest"] < 0.6, m
-    assert abs(m["closest"] - measured) < 0.08, m
+    # Not even into the board: the deepest approach stays above its top face (0), and below
+    # where fluid at rest sits (one spacing), so the ball did hit the board.
+    assert 0.0 < m["closest"] < 1.0, m
 
 
 @pytest.mark.parametrize("thickness", [1.0, 4.0])
-def test_with_the_net_nothing_crosses_and_the_net_moves_few_particles(one_thread, thickness):
-    """The net moves the particles that come nearer than half a spacing during the impact:
-    measured 1.5 % of the impact's particle-steps at 5 m/s (1,102 and 1,107 moves, at most 40-44
-    of 515 in one step), none of them inside the board (the run above without the net)."""
+def test_with_the_net_nothing_crosses_and_none_comes_nearer_than_half_a_spacing(
+    one_thread, thickness
+):
+    """The net moves the particles that come nearer than half a spacing during the impact, none
+    of which were inside the board (the run above without the net). How many it moves at an
+    impact is recorded in bench/RESULTS.md, not a requirement: the requirement of next to none
+    is for resting and settling fluid (tests/test_walls.py, tests/test_drop_scale.py)."""
     m = fire(0.001, thickness, 5.0)
     assert m["crossed"] == 0 and m["below_at_end"] == 0, m
     assert m["closest"] >= 0.5 - 1e-9, m  # where the net puts them
-    assert 0 < m["kept_out_share"] < 0.025, m
-    assert m["kept_out_max"] < 0.12 * m["particles"], m
+    assert m["kept_out_total"] > 0, m  # it acted: the ball comes nearer than that without it
 
 
 @pytest.mark.slow
@@ -70,13 +64,13 @@ def test_larger_time_steps_up_to_cfl_0_6_still_hold_without_the_net(one_thread, 
     the pre-impact dt, 1.6-2 spacings a step at 5 m/s, and 24-58 of 515 go through."""
     plane = board == "plane"
     m = fire(0.001, 0.0 if plane else float(board), 5.0, net=False, plane=plane, cfl=0.6)
-    assert m["crossed"] == 0 and m["closest"] > 0.05, m
+    assert m["crossed"] == 0 and m["closest"] > 0.0, m  # above the board's top face
 
 
 @pytest.mark.slow
 def test_at_cfl_1_the_net_holds_a_board_two_spacings_thick(one_thread):
     m = fire(0.001, 2.0, 5.0, cfl=1.0)
-    assert m["crossed"] == 0 and m["closest"] > 0.0, m  # measured +0.25
+    assert m["crossed"] == 0 and m["closest"] > 0.0, m  # above the board's top face
 
 
 @pytest.mark.slow

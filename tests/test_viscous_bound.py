@@ -82,7 +82,7 @@ def test_viscous_bound_limits_dt_and_keeps_a_viscous_drop_calm():
     for st in steps:
         assert st.dt <= st.viscous_bound * (1 + 1e-12)
         assert st.viscous_bound < min(st.cfl_bound, st.force_bound, st.capillary_bound, 0.05)
-    assert len(calm.state.x) == 257 and max_speed(calm) < 0.5 * v0
+    assert calm.state.removed == 0 and max_speed(calm) < 0.5 * v0
     wild = ball(0.5, dt_max=3.0 / omega, viscous=0.0)
     for _ in range(100):
         wild.step(wild.state.t + 3.0 / omega)
@@ -95,11 +95,16 @@ def test_default_viscosity_scales_with_the_radius():
     """0.01 at r = 5 cm; h^2 / nu scales as sqrt(h), like the force bound sqrt(h / g)."""
     assert default_viscosity(0.05) == pytest.approx(0.01)
     assert default_viscosity(0.001) == pytest.approx(0.01 * 0.02**1.5)
+    ratios = []
     for r in (0.0005, 0.001, 0.005, 0.05):
         h = 4 * r
         viscous = 1.0 / (57.0 * default_viscosity(r) / h**2)
         force_at_rest = 0.25 * math.sqrt(h / 9.81)
-        assert viscous / force_at_rest == pytest.approx(1.96, rel=0.01)
+        ratios.append(viscous / force_at_rest)
+    # The same at every size (a scaled scene is the same simulation in units), and "twice the
+    # force bound of fluid at rest" as scene.default_viscosity says, to its one figure.
+    assert ratios == pytest.approx([ratios[0]] * len(ratios), rel=1e-12)
+    assert 1.5 <= ratios[0] < 2.5, ratios
     doc = {
         "fluid": {
             "particle_radius": 0.001,

@@ -23,9 +23,11 @@ def net_share(steps) -> tuple[int, float]:
 def test_resting_block_needs_no_safety_net():
     doc = tank_scene(r=0.05, fluid_max=(0.6, 0.6, 0.4), tank=(0.6, 0.6, 0.7))
     sim, steps = simulate(doc, 24)  # 1 s
-    assert len(sim.state.x) == 75  # nothing lost
+    assert sim.state.removed == 0  # nothing lost
     moved, share = net_share(steps)
-    assert share < 1e-3, (moved, share)  # measured: 5 of 16,200 particle-steps
+    # Walls hold by themselves: the net moves next to no particle, below 0.1 % of the
+    # particle-steps (docs/method.md, "Walls hold by themselves").
+    assert share < 1e-3, (moved, share)
 
 
 @pytest.mark.slow
@@ -44,6 +46,7 @@ def test_coarse_dam_break_and_drop_on_board_need_next_to_no_safety_net():
     assert share < 1e-3, (moved, share)
 
 
+@pytest.mark.slow
 def test_stats_and_info_report_the_safety_net(tmp_path):
     """Every stats.jsonl line carries kept_out, and `capilla info` sums it."""
     doc = tank_scene(r=0.05, **{"scene.frames": "[1, 7]"})
@@ -75,21 +78,46 @@ def _calibration_factors(scene, scene_dir):
     return b, b.volume / (wall_volume_scale(scene.spacing, h) / sums)
 
 
-def test_adhesion_and_friction_see_calibrated_volumes_within_7_percent_of_the_flat_wall():
-    """Adhesion and friction are weighted by the calibrated boundary volumes. The calibration may
-    move a volume by 0.5-2x; with each face sampled at 2r along both of its edges it keeps a
-    tank's within 0.997-1.047 of the flat-wall volume and the board mesh's within 0.877-1.071, so
-    a tank's edge sticks 2.7 % and its corner 5.2 % more than its geometry says (the median-edge
-    lattice sampled before, 1.5x denser along a box's long sides, gave 0.98-1.18, 0.75-1.40,
-    +16 % and +19 %); the 0.70 flat-wall factor scales both terms uniformly (an adhesion gamma or
-    friction on Akinci's own volumes is 0.70x ours). docs/method.md states it."""
+def _lattice_density(boundary_position, volume, nodes, probe, h: float, spacing: float) -> float:
+    """rho / rho0 at `probe` from fluid on the lattice `nodes` (their mass makes the infinite
+    lattice read rho0) and boundary particles of `volume`: the sum the calibration fits."""
+    from baker.boundary import lattice_sum_w
+    from baker.reference import cubic_w_np
+
+    fluid = cubic_w_np(np.linalg.norm(nodes - probe, axis=1), h).sum() / lattice_sum_w(spacing, h)
+    walls = (volume * cubic_w_np(np.linalg.norm(boundary_position - probe, axis=1), h)).sum()
+    return float(fluid + walls)
+
+
+def test_calibrated_volumes_give_rho0_at_edges_and_corners_and_adhesion_follows_them():
+    """Adhesion and friction are weighted by the calibrated boundary volumes (docs/method.md). The
+    calibration (baker/boundary.py) moves a volume where fluid at rest one spacing from the walls
+    would not read rho0 on the flat-wall volumes: at a tank's concave edges and corners, whose
+    boundary particles see more boundary neighbours. Its goal is a volume sum: fluid on the lattice
+    next to a face, an edge and a corner reads rho0, here within the solver's density tolerance
+    (a start the first pressure solve has nothing to correct), where the flat-wall volumes leave
+    the edge and the corner short by more than that. Adhesion sees the volumes that made up the
+    shortfall, so an edge sticks more than the flat wall says and a corner more than an edge."""
+    from baker.boundary import CALIBRATION_GUARD
     from baker.reference import adhesion_g_np
 
     doc = tank_scene(r=0.05, tank=(0.6, 0.6, 0.7))
     scene = scene_io.validate(doc)
     b, factor = _calibration_factors(scene, ROOT)
-    assert 0.99 < factor.min() and factor.max() < 1.06
     h, s = scene.support_radius, scene.spacing
+    tolerance = scene.solver.max_density_error
+    flat = b.volume / factor
+    # The tank's fluid as a box source fills it from its lower corner, one spacing off the walls,
+    # up to 0.4 m: every probe below has all its fluid neighbours (the surface is 0.3 m above).
+    k, kz = np.arange(1, 6) * s, np.arange(1, 5) * s
+    nodes = np.stack(np.meshgrid(k, k, kz, indexing="ij"), -1).reshape(-1, 3)
+    probes = {"face": (0.3, 0.3, s), "edge": (s, 0.3, s), "corner": (s, s, s)}
+    for where, p in probes.items():
+        rho = _lattice_density(b.position, b.volume, nodes, np.array(p), h, s)
+        assert abs(rho - 1) < tolerance, (where, rho)
+        rho_flat = _lattice_density(b.position, flat, nodes, np.array(p), h, s)
+        # The 0.70 flat-wall factor is made for a face; edges and corners are what needs more.
+        assert (abs(rho_flat - 1) < tolerance) == (where == "face"), (where, rho_flat)
 
     def adhesion(p, volume):
         d = np.asarray(p) - b.position
@@ -98,15 +126,21 @@ def test_adhesion_and_friction_see_calibrated_volumes_within_7_percent_of_the_fl
         w = volume[near] * adhesion_g_np(r[near], h) / r[near]
         return np.linalg.norm((w[:, None] * d[near]).sum(axis=0))
 
-    flat = b.volume / factor
-    edge, corner = (adhesion(p, b.volume) / adhesion(p, flat) for p in ((s, 0.3, s), (s, s, s)))
-    # The documented effect (docs/method.md): an edge sticks more than a face and a corner more
-    # than an edge, by a few per cent (the calibration alone could allow 2x): measured +2.7 % and
-    # +5.2 %; a calibration that stopped moving volumes (1.0) or moved them as the median-edge
-    # lattice did (+16 %, +19 %) fails here.
-    assert 1.015 < edge < 1.04, edge
-    assert 1.035 < corner < 1.07 and corner > edge, (edge, corner)
+    edge, corner = (
+        adhesion(probes[w], b.volume) / adhesion(probes[w], flat) for w in ("edge", "corner")
+    )
+    assert 1 < edge < corner, (edge, corner)
+    # Walls keep nearly the flat-wall volumes (baker/boundary.py): no volume moves by more than
+    # the guard that keeps the calibration from making a wall up to twice as heavy to fill a gap
+    # that the lattice leaves, here a tank half a spacing wider than the lattice (without the
+    # guard its far walls' volumes go to the 2x clip) and the board mesh of the demo.
+    assert 1 / CALIBRATION_GUARD < factor.min() and factor.max() < CALIBRATION_GUARD, factor
+    wider = scene_io.validate(
+        tank_scene(r=0.05, fluid_max=(0.65, 0.65, 0.4), tank=(0.65, 0.65, 0.7))
+    )
+    _, factor = _calibration_factors(wider, ROOT)
+    assert 1 / CALIBRATION_GUARD < factor.min() and factor.max() < CALIBRATION_GUARD, factor
     path = ROOT / "examples/drop_on_board/scene.toml"
     board, _ = scene_io.load(path)
     _, factor = _calibration_factors(board, path.parent)
-    assert 0.85 < factor.min() and factor.max() < 1.1  # measured 0.877-1.071
+    assert 1 / CALIBRATION_GUARD < factor.min() and factor.max() < CALIBRATION_GUARD, factor

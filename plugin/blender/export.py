@@ -14,9 +14,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from . import scenefile, schema
-
-INPUT = "input"
+from . import layout, scenefile, schema
 
 
 class ExportError(ValueError):
@@ -112,10 +110,11 @@ def _world_mesh(obj, depsgraph, scale: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _file_name(obj: bpy.types.Object, taken: set[str]) -> str:
     stem = re.sub(r"[^A-Za-z0-9_.-]", "_", obj.name) or "object"
-    name, n = f"{INPUT}/{stem}.ply", 1
+    folder = layout.name("input")
+    name, n = f"{folder}/{stem}.ply", 1
     while name in taken:
         n += 1
-        name = f"{INPUT}/{stem}_{n}.ply"
+        name = f"{folder}/{stem}_{n}.ply"
     taken.add(name)
     return name
 
@@ -222,13 +221,49 @@ def build(scene: bpy.types.Scene, table: dict) -> Exported:
 def _build(scene, table: dict, first: int, last: int) -> Exported:
     depsgraph = bpy.context.evaluated_depsgraph_get()
     scale = unit_scale(scene)
-    rate = fps(scene)
+    out = Exported(_scene_settings(scene, table, depsgraph, first, last), {})
+    roles = schema.role_params(table)
+    taken: set[str] = set()
+    emitting = role_objects(scene, "EMITTER") and schema.supports(table, "fluid.emitter", "disk")
+    fluids = role_objects(scene, "FLUID")
+    if not fluids and not emitting:
+        raise ExportError(
+            "No fluid: mark a closed mesh as Fluid, or add an Emitter (Physics > capilla > Role)"
+        )
+    sources = []
+    for obj in fluids:
+        path = _file_name(obj, taken)
+        out.meshes[path] = _world_mesh(obj, depsgraph, scale)
+        sources.append({"shape": "mesh", "path": path, **_item_settings(obj, roles["FLUID"])})
+    _set(out.doc, "fluid.source", sources)
+    moving = schema.supports(table, "boundary", "mesh", "keyframe")
+    boundaries = [
+        _boundary(obj, scene, depsgraph, out, _file_name(obj, taken), roles["OBSTACLE"], moving)
+        for obj in role_objects(scene, "OBSTACLE")
+    ]
+    if boundaries:
+        out.doc["boundary"] = boundaries
+    emitters = role_objects(scene, "EMITTER")
+    if emitters and not emitting:
+        out.warnings.append(
+            f"{', '.join(o.name for o in emitters)}: this capilla has no emitters; ignored"
+        )
+    elif emitters:
+        items = [_emitter(obj, depsgraph, scale, roles["EMITTER"]) for obj in emitters]
+        _set(out.doc, "fluid.emitter", items)
+    return out
+
+
+def _scene_settings(scene, table: dict, depsgraph, first: int, last: int) -> dict:
+    """The scene document's own keys: Blender's fps, frames, gravity and domain, then every
+    scene key the artist set in the panel."""
+    scale = unit_scale(scene)
     gravity = [float(g) * scale for g in scene.gravity] if scene.use_gravity else [0.0, 0.0, 0.0]
     name = bpy.path.display_name_from_filepath(bpy.data.filepath) or scene.name
     doc: dict = {
         "scene": {
             "name": name,
-            "fps": rate,
+            "fps": fps(scene),
             "frames": [first, last],
             "gravity": [scenefile.f32_value(g) for g in gravity],
             "domain": _domain(scene, depsgraph, scale),
@@ -242,88 +277,67 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
         _set(doc, p.key, _value(p, value))
     _drop_excluded(doc, params)
     _set(doc, "output.cache", ".")  # the scene file lies in its cache folder
+    return doc
 
-    roles = schema.role_params(table)
-    out = Exported(doc, {})
-    taken: set[str] = set()
 
-    fluids = role_objects(scene, "FLUID")
-    emitting = role_objects(scene, "EMITTER") and schema.supports(table, "fluid.emitter", "disk")
-    if not fluids and not emitting:
-        raise ExportError(
-            "No fluid: mark a closed mesh as Fluid, or add an Emitter (Physics > capilla > Role)"
+def _boundary(obj, scene, depsgraph, out: Exported, path: str, params, moving: bool) -> dict:
+    """One obstacle: its mesh into `out.meshes[path]` (object space with keyframes when it is
+    animated and this capilla moves obstacles, world space otherwise) and its scene item."""
+    scale = unit_scale(scene)
+    first, last = scene.frame_start, scene.frame_end
+    item = {"name": obj.name, "shape": "mesh", "path": path}
+    item.update(_item_settings(obj, params))
+    if is_animated(obj) and moving:
+        verts, tris = _mesh_arrays(obj, depsgraph)
+        _, _, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
+        out.meshes[path] = ((verts * np.array(size) * scale).astype(np.float32), tris)
+        item["keyframe"] = _keyframes(
+            obj, scene, depsgraph, scale, first, last, fps(scene), out.warnings.append
         )
-    sources = []
-    for obj in fluids:
-        path = _file_name(obj, taken)
-        out.meshes[path] = _world_mesh(obj, depsgraph, scale)
-        sources.append({"shape": "mesh", "path": path, **_item_settings(obj, roles["FLUID"])})
-    _set(doc, "fluid.source", sources)
-
-    moving = schema.supports(table, "boundary", "mesh", "keyframe")
-    boundaries = []
-    for obj in role_objects(scene, "OBSTACLE"):
-        path = _file_name(obj, taken)
-        item = {"name": obj.name, "shape": "mesh", "path": path}
-        item.update(_item_settings(obj, roles["OBSTACLE"]))
-        if is_animated(obj) and moving:
-            verts, tris = _mesh_arrays(obj, depsgraph)
-            _, _, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
-            out.meshes[path] = ((verts * np.array(size) * scale).astype(np.float32), tris)
-            item["keyframe"] = _keyframes(
-                obj, scene, depsgraph, scale, first, last, rate, out.warnings.append
-            )
-            scene.frame_set(first)
-        else:
-            if is_animated(obj):
-                out.warnings.append(
-                    f"{obj.name} is animated, but this capilla bakes static obstacles only: "
-                    f"it stays where it is at frame {first}"
-                )
-            out.meshes[path] = _world_mesh(obj, depsgraph, scale)
-        boundaries.append(item)
-    if boundaries:
-        doc["boundary"] = boundaries
-
-    emitters = role_objects(scene, "EMITTER")
-    if emitters and not schema.supports(table, "fluid.emitter", "disk"):
+        scene.frame_set(first)
+        return item
+    if is_animated(obj):
         out.warnings.append(
-            f"{', '.join(o.name for o in emitters)}: this capilla has no emitters; ignored"
+            f"{obj.name} is animated, but this capilla bakes static obstacles only: "
+            f"it stays where it is at frame {first}"
         )
-    elif emitters:
-        items = []
-        for obj in emitters:
-            ev = obj.evaluated_get(depsgraph)
-            m = ev.matrix_world
-            axis = (m.to_3x3() @ Vector((0.0, 0.0, 1.0))).normalized()
-            radius = 0.5 * max(ev.dimensions.x, ev.dimensions.y) * scale
-            if radius <= 0:
-                raise ExportError(f"{obj.name}: an emitter needs a size (its radius is half of it)")
-            item = {
-                "shape": "disk",
-                "center": [float(x) * scale for x in m.translation],
-                "normal": [float(x) for x in axis],
-                "radius": radius,
-            }
-            item.update(_item_settings(obj, roles["EMITTER"]))
-            items.append(item)
-        _set(doc, "fluid.emitter", items)
-    return out
+    out.meshes[path] = _world_mesh(obj, depsgraph, scale)
+    return item
+
+
+def _emitter(obj, depsgraph, scale: float, params) -> dict:
+    """A disk emitter from an object: centred at its origin, facing its local +Z, with half its
+    larger x/y dimension as the radius."""
+    ev = obj.evaluated_get(depsgraph)
+    m = ev.matrix_world
+    axis = (m.to_3x3() @ Vector((0.0, 0.0, 1.0))).normalized()
+    radius = 0.5 * max(ev.dimensions.x, ev.dimensions.y) * scale
+    if radius <= 0:
+        raise ExportError(f"{obj.name}: an emitter needs a size (its radius is half of it)")
+    item = {
+        "shape": "disk",
+        "center": [float(x) * scale for x in m.translation],
+        "normal": [float(x) for x in axis],
+        "radius": radius,
+    }
+    item.update(_item_settings(obj, params))
+    return item
 
 
 def write(cache: Path, exported: Exported) -> Path:
     """CACHE/input/*.ply and CACHE/scene.toml; returns the scene file. Called only for a folder
     that holds no bake yet: meshes an earlier export wrote for objects that are gone or renamed
     are removed (capilla refuses to bake into a folder with files its scene does not use)."""
-    if (cache / "manifest.json").exists():
+    if (cache / layout.name("manifest")).exists():
         raise ExportError(f"{cache} already holds a bake: Free it before exporting again")
     cache.mkdir(parents=True, exist_ok=True)
-    for old in (cache / INPUT).glob("*.ply"):
-        if f"{INPUT}/{old.name}" not in exported.meshes:
+    folder = layout.name("input")
+    for old in (cache / folder).glob("*.ply"):
+        if f"{folder}/{old.name}" not in exported.meshes:
             old.unlink()
     for rel, (verts, tris) in exported.meshes.items():
         scenefile.write_atomic(cache / rel, scenefile.ply_bytes(verts, tris))
-    scene_file = cache / "scene.toml"
+    scene_file = cache / layout.name("scene")
     header = "# Written by the capilla Blender extension; bake it with `capilla bake scene.toml`.\n"
     scenefile.write_atomic(scene_file, (header + scenefile.to_toml(exported.doc)).encode("utf-8"))
     return scene_file

@@ -1,49 +1,23 @@
 """Load a cache into Blender: the surface as a VDB volume sequence, the surface mesh and the
-particles through the cache's USD export. `capilla mesh` and `capilla export` run first when the
-meshes or the USD file are missing or older than the particles. Loading again replaces what an
+particles through the cache's USD export. `capilla mesh` and `capilla export` run first where
+`capilla info --json` says the meshes or the USD file are stale. Loading again replaces what an
 earlier load brought in, so the objects follow a bake that has gone on."""
 
 from __future__ import annotations
 
-import re
+import json
 from pathlib import Path
 
 import bpy
 
-from . import export, runner
+from . import export, layout, runner
 
 TAG = "capilla_cache"  # custom property on loaded objects: the cache they show
 KIND = "capilla_kind"
-USD_FILE = "fluid.usdc"
-_FRAME_RE = re.compile(r"^fluid_(\d{4,})\.(npz|vdb|ply)$")
 
 
 class LoadError(RuntimeError):
     pass
-
-
-def frames_in(folder: Path, ext: str) -> dict[int, Path]:
-    out = {}
-    if folder.is_dir():
-        for p in folder.iterdir():
-            m = _FRAME_RE.match(p.name)
-            if m and m.group(2) == ext:
-                out[int(m.group(1))] = p
-    return out
-
-
-def _stale(particles: dict[int, Path], derived: dict[int, Path]) -> tuple[list[int], bool]:
-    """Frames whose derived file is missing or older than the particles; and whether any was
-    older (those need `--force`)."""
-    todo, older = [], False
-    for f, p in particles.items():
-        d = derived.get(f)
-        if d is None:
-            todo.append(f)
-        elif d.stat().st_mtime < p.stat().st_mtime:
-            todo.append(f)
-            older = True
-    return sorted(todo), older
 
 
 def _check(result: runner.Result, what: str) -> None:
@@ -51,23 +25,31 @@ def _check(result: runner.Result, what: str) -> None:
         raise LoadError(f"{what} failed: {result.message}")
 
 
+def stale(exe: str, cache: Path) -> dict:
+    """What the cache says is stale ({"unmeshed": frames, "export_current": bool}), from
+    `capilla info --json`: the extension never decides it by itself."""
+    result = runner.run(exe, "info", str(cache), "--json")
+    _check(result, "capilla info")
+    try:
+        return json.loads(result.stdout)["stale"]
+    except (ValueError, KeyError, TypeError):
+        raise LoadError(f"{cache}: `capilla info --json` did not say what is stale") from None
+
+
 def prepare(exe: str, cache: Path) -> dict[int, Path]:
-    """Mesh and export what is missing or stale; returns the baked frames' particle files."""
-    particles = frames_in(cache / "particles", "npz")
+    """Mesh and export what the cache says is stale; returns the baked frames' particle files."""
+    particles = layout.frame_files(cache, "particles")
     if not particles:
         raise LoadError(f"{cache}: no baked frames to load")
-    surfaces, meshes = frames_in(cache / "surface", "vdb"), frames_in(cache / "mesh", "ply")
-    todo_s, older_s = _stale(particles, surfaces)
-    todo_m, older_m = _stale(particles, meshes)
-    todo = sorted(set(todo_s) | set(todo_m))
-    if todo:
-        args = ["mesh", str(cache), "--frames", f"{todo[0]}:{todo[-1]}", "--progress", "none"]
-        if older_s or older_m:
-            args.append("--force")
-        _check(runner.run(exe, *args), "capilla mesh")
-    usd = cache / USD_FILE
-    newest = max(p.stat().st_mtime for p in cache.glob("*/fluid_*.*") if _FRAME_RE.match(p.name))
-    if not usd.is_file() or usd.stat().st_mtime < newest:
+    todo = stale(exe, cache)
+    unmeshed = todo["unmeshed"]
+    if unmeshed:
+        frames = f"{unmeshed[0]}:{unmeshed[-1]}"  # mesh skips the frames in it that are current
+        _check(
+            runner.run(exe, "mesh", str(cache), "--frames", frames, "--progress", "none"),
+            "capilla mesh",
+        )
+    if unmeshed or not todo["export_current"]:
         _check(runner.run(exe, "export", str(cache), "--progress", "none"), "capilla export")
     return particles
 
@@ -107,7 +89,7 @@ def load_volume(scene, cache: Path, frames: list[int], coll) -> bpy.types.Object
     """The level set as a VDB sequence: cache frame N shows at scene frame N."""
     first, last = frames[0], frames[-1]
     volume = bpy.data.volumes.new(f"capilla_surface_{cache.name}")
-    volume.filepath = _path_for_blend(cache / "surface" / f"fluid_{first:04d}.vdb")
+    volume.filepath = _path_for_blend(layout.frame_file(cache, "surface", first))
     volume.is_sequence = True
     volume.frame_start = first
     volume.frame_duration = last - first + 1
@@ -131,7 +113,7 @@ def load_usd(scene, cache: Path, coll) -> list[bpy.types.Object]:
     as VDB above; the colliders are the blend's own objects)."""
     before = set(bpy.data.objects)
     result = bpy.ops.wm.usd_import(
-        filepath=str(cache / USD_FILE),
+        filepath=str(cache / layout.name("usd")),
         scale=1.0 / export.unit_scale(scene),
         set_frame_range=False,
         import_volumes=False,
@@ -141,7 +123,7 @@ def load_usd(scene, cache: Path, coll) -> list[bpy.types.Object]:
         relative_path=bool(bpy.data.filepath),
     )
     if "FINISHED" not in result:
-        raise LoadError(f"{cache / USD_FILE}: Blender could not import the USD file")
+        raise LoadError(f"{cache / layout.name('usd')}: Blender could not import the USD file")
     new = [o for o in bpy.data.objects if o not in before]
     for obj in new:
         obj[TAG] = str(cache)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import bpy
 
-from . import export, load, runner, schema
+from . import export, layout, load, runner, schema
 
 POLL_INTERVAL = 0.25  # s between timer polls while a bake runs
 
@@ -208,7 +208,7 @@ class CAPILLA_OT_bake(bpy.types.Operator, _BakeOperator):
         return self.execute(context)
 
     def prepare(self, context, scene, cache: Path) -> Path:
-        if (cache / "manifest.json").exists():
+        if (cache / layout.name("manifest")).exists():
             raise RuntimeError(f"{cache} already holds a bake: Resume it, or Free it to bake again")
         exported = export.build(scene, session.table)
         for warning in exported.warnings:
@@ -228,8 +228,8 @@ class CAPILLA_OT_resume(bpy.types.Operator, _BakeOperator):
     resume = True
 
     def prepare(self, context, scene, cache: Path) -> Path:
-        scene_file = cache / "scene.toml"
-        if not (cache / "manifest.json").exists() or not scene_file.exists():
+        scene_file = cache / layout.name("scene")
+        if not (cache / layout.name("manifest")).exists() or not scene_file.exists():
             raise RuntimeError(f"{cache} holds no bake to resume: Bake first")
         return scene_file
 

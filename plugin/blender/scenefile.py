@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import struct
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,23 @@ def f32_value(x: float) -> float:
     return float(x)
 
 
+# JSON's escapes within the Basic Multilingual Plane (TOML has the same), TOML's \UXXXXXXXX
+# beyond it, where JSON's surrogate pairs are not TOML: as baker/scene_io.py writes a scene.
+_ESCAPE = re.compile(r'[\x00-\x1f"\\\x7f-\U0010ffff]')
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def _string(text: str) -> str:
+    if _SURROGATE.search(text):
+        raise ValueError(f"cannot write {text!r} to TOML: it holds a lone surrogate")
+
+    def escape(m: re.Match) -> str:
+        code = ord(m[0])
+        return f"\\U{code:08x}" if code > 0xFFFF else json.dumps(m[0])[1:-1]
+
+    return '"' + _ESCAPE.sub(escape, text) + '"'
+
+
 def _value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -32,7 +50,7 @@ def _value(v: Any) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return _string(v)
     if isinstance(v, list | tuple):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, dict):

@@ -93,15 +93,22 @@ class Param:
 
 
 def load(path: Path = SCHEMA_FILE) -> dict:
+    return read_built_json(path, "the scene schema", "`capilla scene-schema`")
+
+
+def read_built_json(path: Path, what: str, source: str) -> dict:
+    """A JSON file `make blender-extension` wrote into the extension from capilla (`source`):
+    Blender never imports capilla, so this is how the extension learns the scene model and the
+    cache layout. SchemaError when it is missing or unreadable."""
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SchemaError(
-            f"{path}: the scene schema is missing; build the extension with "
-            "`make blender-extension`, which writes it from `capilla scene-schema`"
+            f"{path}: {what} is missing; build the extension with `make blender-extension`, "
+            f"which writes it from {source}"
         ) from None
     except (OSError, ValueError) as e:
-        raise SchemaError(f"{path}: unreadable scene schema: {e}") from None
+        raise SchemaError(f"{path}: unreadable {what.removeprefix('the ')}: {e}") from None
 
 
 def _resolve(node: dict, defs: dict) -> dict:

@@ -16,8 +16,9 @@ import pytest
 from conftest import MODULE, poll_until, run_capilla
 from scenes import ADHESION, RADIUS, drop_on_plane
 
-# Scene keys that come from Blender itself (DESIGN.md "Blender extension"): the blend's name, fps
-# and frame range, the scene's gravity, the Domain object's box, and Scene.capilla.cache_dir.
+# Scene keys that come from Blender itself (docs/blender.md, "Which scene key becomes what"): the
+# blend's name, fps and frame range, the scene's gravity, the Domain object's box, and
+# Scene.capilla.cache_dir.
 FROM_BLENDER = {
     "scene.name",
     "scene.fps",
@@ -27,7 +28,7 @@ FROM_BLENDER = {
     "scene.domain.max",
     "output.cache",
 }
-# Names that scripts rely on (DESIGN.md).
+# Names that scripts rely on (the README's Blender section: `bpy.ops.capilla.bake(blocking=True)`).
 OPERATORS = ("bake", "cancel", "resume", "free", "load", "export_scene")
 OBJECT_SETTINGS = ("adhesion", "friction", "inside", "velocity", "speed", "start", "end")
 

@@ -1,17 +1,20 @@
-"""The `capilla` command. Each group of subcommands lives in a `plugin/cli_*.py` module that
+"""The `capilla` command. Each group of subcommands lives in a module of this package
+(bake.py, mesh.py, cache.py, farm.py) that
 registers its parsers; this file only parses, dispatches and turns known errors into messages and
-exit statuses (0 done, 2 bad input, 3 simulation failed, 130 interrupted)."""
+exit statuses (0 done, 2 bad input, 3 simulation failed, 130 interrupted, 141 the reader
+of stdout went away)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
-from plugin.errors import EXIT_INTERRUPTED, exit_status
+from plugin.errors import EXIT_INTERRUPTED, EXIT_PIPE, exit_status
 from plugin.progress import MODES
 
-SUBCOMMAND_MODULES = ("plugin.cli_bake", "plugin.cli_mesh", "plugin.cli_cache", "plugin.cli_farm")
+SUBCOMMAND_MODULES = ("plugin.cli.bake", "plugin.cli.mesh", "plugin.cli.cache", "plugin.cli.farm")
 
 
 def add_progress_flag(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("capilla: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `capilla scene-docs | head`: the reader of stdout has gone
+        _stdout_to_null()
+        print("capilla: stopped: the reader of the output closed the pipe", file=sys.stderr)
+        return EXIT_PIPE
     except Exception as err:  # noqa: BLE001 - known errors become messages, the rest re-raise
         status = exit_status(err)
         if status is None:
@@ -73,6 +80,14 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps({"event": "error", "message": str(err), "status": status}), flush=True)
         print(f"capilla: error: {err}", file=sys.stderr)
         return status
+
+
+def _stdout_to_null() -> None:
+    """Point stdout at /dev/null: the interpreter's last flush of what is still buffered would
+    meet the closed pipe again and print a warning of its own."""
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, sys.stdout.fileno())
+    os.close(null)
 
 
 if __name__ == "__main__":

@@ -10,8 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from baker.limits import NAME_BYTES, long_name
 from baker.threads import ONE_THREAD_BELOW
 from plugin.cli import add_progress_flag
+from plugin.errors import UsageError
 from plugin.frames import parse_frames
 from plugin.progress import Progress
 
@@ -19,13 +21,16 @@ from plugin.progress import Progress
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("bake", help="simulate a scene into a particle cache")
     p.add_argument("scene", type=Path, help="scene file (.toml or .json)")
-    p.add_argument("--cache", type=Path, help="cache folder (default: output.cache of the scene)")
+    p.add_argument(
+        "--cache", type=_cache_folder, help="cache folder (default: output.cache of the scene)"
+    )
     p.add_argument("--frames", help="frames to write, A:B within the scene's frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument(
         "--threads",
-        type=int,
-        help="threads for every step (default: all cores, one while under "
+        type=_thread_count,
+        help="threads for every step, at least 1; more than the cores (or NUMBA_NUM_THREADS) "
+        "runs on all of them, with a warning (default: all cores, one while under "
         f"{ONE_THREAD_BELOW:,} fluid particles)",
     )
     p.add_argument(
@@ -53,6 +58,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(run=run_scene_schema)
 
 
+def _thread_count(text: str) -> int:
+    """argparse's type for --threads: a whole number of at least 1 (its message: exit 2)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n}: a bake needs at least 1 thread")
+    return n
+
+
+def _cache_folder(text: str) -> Path:
+    """argparse's type for --cache: Path("") would be the working folder, which nobody means."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: an empty path; name the cache folder, or leave --cache out for the "
+            "scene's output.cache"
+        )
+    return Path(text)
+
+
+def _check_cache_path(cache: Path | None) -> None:
+    if cache is not None and (part := long_name(cache)) is not None:
+        raise UsageError(
+            f"--cache {cache}: the name {part[:40]!r}... is longer than the {NAME_BYTES} bytes a "
+            "folder name may have"
+        )
+
+
 def run_scene_docs(_args: argparse.Namespace) -> int:
     from baker import scene_io
 
@@ -72,7 +106,18 @@ def run_bake(args: argparse.Namespace) -> int:
     from baker.bake import BakeRequest, bake
 
     frames = parse_frames(args.frames) if args.frames else None
+    _check_cache_path(args.cache)
     scene, _ = scene_io.load(args.scene, args.overrides)  # early, clear errors
+    if args.threads is not None:
+        import numba
+
+        cores = numba.config.NUMBA_NUM_THREADS  # all cores, or NUMBA_NUM_THREADS
+        if args.threads > cores:
+            print(
+                f"capilla: warning: --threads {args.threads}: only {cores} available (the "
+                f"machine's cores, or NUMBA_NUM_THREADS); using {cores}",
+                file=sys.stderr,
+            )
     first, last = frames or scene.scene.frames
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
 

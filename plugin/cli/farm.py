@@ -1,4 +1,4 @@
-"""`capilla farm wedge`: one bake per combination of --vary values, on Dask (plugin/farm.py)."""
+"""`capilla farm wedge`: one bake per combination of --vary values, on Dask (plugin/farm/)."""
 
 from __future__ import annotations
 
@@ -57,7 +57,14 @@ def register(subparsers) -> None:
 
 
 def run_wedge(args: argparse.Namespace) -> int:
-    from plugin.farm import combinations, parse_vary, wedge
+    from plugin.tools.guards import os_errors
+
+    with os_errors(f"capilla farm wedge {args.scene}"):
+        return _wedge(args)
+
+
+def _wedge(args: argparse.Namespace) -> int:
+    from plugin.farm.wedge import Work, combinations, parse_vary, wedge
     from plugin.progress import Progress
 
     total = len(combinations(parse_vary(args.vary)))
@@ -84,9 +91,7 @@ def run_wedge(args: argparse.Namespace) -> int:
             out=args.out,
             scheduler=args.scheduler,
             workers=args.workers,
-            threads_per_bake=args.threads_per_bake,
-            mesh=args.mesh,
-            export=args.export,
+            work=Work(args.threads_per_bake, args.mesh, args.export),
             on_done=on_done,
         )
     except BaseException:
@@ -94,6 +99,14 @@ def run_wedge(args: argparse.Namespace) -> int:
         raise
     recs = doc["combinations"]
     failed = [r for r in recs if r["status"] != "done"]
+    for r in recs:
+        if "renamed_from" in r:
+            values = ", ".join(f"{k}={v}" for k, v in r["values"].items())
+            print(
+                f"capilla: warning: {values} makes the folder name {r['renamed_from']}, as other "
+                f"values do; its cache is {r['name']}",
+                file=sys.stderr,
+            )
     progress.close(combinations=len(recs), failed=len(failed))
     if progress.mode != "json":
         skipped = sum(1 for r in recs if r.get("skipped"))

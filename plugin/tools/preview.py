@@ -19,10 +19,11 @@ import numpy as np
 
 from baker.cache import MESH, Cache, atomic_write, frame_name
 from baker.errors import CacheError
-from plugin.cachetools import box_mesh, colliders, read_surface_mesh, select_frames
 from plugin.errors import UsageError
 from plugin.frames import frame_path, has_frame_pattern
-from plugin.plot import DPI
+from plugin.tools.cachetools import box_mesh, colliders, read_surface_mesh, select_frames
+from plugin.tools.guards import record_pictures
+from plugin.tools.plot import DPI
 
 FLUID_RGB = np.array([0.16, 0.45, 0.82])
 RIM_RGB = np.array([0.78, 0.9, 1.0])
@@ -283,6 +284,23 @@ def _render(
     ax = fig.add_axes([0, 0, 1, 1])
     ax.set_axis_off()
     (x0, x1), (y0, y1) = cam.limits
+    _background(ax, cam)
+    # (polygons (N,K,2), face rgb, edge rgb, line width, depth), drawn far to near
+    groups = [_collider_group(cam, c, fluid["particles"], radius_m) for c in tiles]
+    if fluid["mode"] == "surface" and len(fluid["faces"]):
+        groups.append(_surface_group(cam, fluid))
+    elif fluid["mode"] == "particles" and len(fluid["particles"]):
+        groups.extend(_particle_groups(cam, fluid, radius_m, speed_max, w / (x1 - x0)))
+    _draw_sorted(ax, groups, PolyCollection)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    _overlay(fig, ax, labels, fluid, speed_max)
+    return fig
+
+
+def _background(ax, cam: Camera) -> None:
+    """A vertical sky gradient behind everything."""
+    (x0, x1), (y0, y1) = cam.limits
     grad = np.linspace(0, 1, 256)[:, None, None]
     bg = BG_BOTTOM[None, None, :] * (1 - grad) + BG_TOP[None, None, :] * grad
     ax.imshow(
@@ -294,78 +312,78 @@ def _render(
         interpolation="bicubic",
     )
 
-    groups: list[tuple] = []  # (polygons (N,K,2), face rgb, edge rgb, line width, depth)
+
+def _collider_group(cam: Camera, c: dict, particles: np.ndarray, radius_m: float) -> tuple:
+    """One collider tile's visible faces, shaded, with the fluid's shadow on them."""
+    v, f = c["vertices"], c["faces"]
+    tri = v[f]
+    n = _face_normals(tri)
+    center = tri.mean(axis=1)
+    view = cam.eye[None, :] - center
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    facing = np.sum(n * view, axis=1)
+    if c["inside"]:
+        keep = facing < 0  # a container: hide the walls toward the camera, see inside
+        n = -n
+    elif c["closed"]:
+        keep = facing > 0
+    else:  # an open mesh: both sides, lit from the side we see
+        keep = np.ones(len(f), bool)
+        n = np.where(facing[:, None] < 0, -n, n)
+    tri, n, center, view = tri[keep], n[keep], center[keep], view[keep]
+    shadow = _shadow_of(particles, center, cam.key_light(), radius_m)
+    rgb = _shade(COLLIDER_RGB, n, view, cam, spec=0.04, shadow=shadow, ambient=0.45)
+    xy, z = cam.project(tri)
+    ok = (z > cam.near).all(axis=1)
+    # Sorted as if 2 r farther: the board just in front of a resting drop is nearer by
+    # centroid than the drop's lower half, which it would otherwise paint over.
+    depth = z[ok].mean(axis=1) + CONTACT_BIAS_RADII * radius_m
+    return (xy[ok], rgb[ok], rgb[ok], EDGE_PT, depth)
+
+
+def _surface_group(cam: Camera, fluid: dict) -> tuple:
+    """The fluid's surface mesh, front faces, smooth-shaded."""
+    v, f = fluid["vertices"].astype(np.float64), fluid["faces"]
+    tri = v[f]
+    n = _face_normals(tri)
+    # Outward normals whatever the mesher's winding: a closed surface has positive volume.
+    signed_volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
+    if signed_volume < 0:
+        n = -n
+    sn = _smooth_face_normals(v, f, n) * (1 if signed_volume >= 0 else -1)
+    center = tri.mean(axis=1)
+    view = cam.eye[None, :] - center
+    view /= np.linalg.norm(view, axis=1, keepdims=True)
+    keep = np.sum(n * view, axis=1) > -0.05  # back faces are hidden behind front ones
+    rgb = _shade(FLUID_RGB, sn[keep], view[keep], cam, spec=0.55, rim=0.45)
+    xy, z = cam.project(tri[keep])
+    ok = (z > cam.near).all(axis=1)
+    return (xy[ok], rgb[ok], rgb[ok], EDGE_PT, z[ok].mean(axis=1))
+
+
+def _particle_groups(
+    cam: Camera, fluid: dict, radius_m: float, speed_max: float, px_per_unit: float
+) -> list[tuple]:
+    """The particles as discs coloured by speed, each with a highlight toward the key light."""
+    xy, z = cam.project(fluid["particles"])
+    ok = z > cam.near
+    r_screen = radius_m / np.maximum(z[ok], cam.near) / cam.tan_half
+    sides = 12 if np.median(r_screen) * px_per_unit < 8 else 24
+    ring = _disc_offsets(sides)
+    base = _speed_colors(fluid["speed"][ok], speed_max)
+    discs = xy[ok][:, None, :] + r_screen[:, None, None] * ring[None, :, :]
+    # The highlight is drawn just after its disc, so the cloud reads as round drops rather than
+    # flat dots.
     key = cam.key_light()
-    particles = fluid["particles"]
-
-    for c in tiles:
-        v, f = c["vertices"], c["faces"]
-        tri = v[f]
-        n = _face_normals(tri)
-        center = tri.mean(axis=1)
-        view = cam.eye[None, :] - center
-        view /= np.linalg.norm(view, axis=1, keepdims=True)
-        facing = np.sum(n * view, axis=1)
-        if c["inside"]:
-            keep = facing < 0  # a container: hide the walls toward the camera, see inside
-            n = -n
-        elif c["closed"]:
-            keep = facing > 0
-        else:  # an open mesh: both sides, lit from the side we see
-            keep = np.ones(len(f), bool)
-            n = np.where(facing[:, None] < 0, -n, n)
-        tri, n, center, view = tri[keep], n[keep], center[keep], view[keep]
-        shadow = _shadow_of(particles, center, key, radius_m)
-        rgb = _shade(COLLIDER_RGB, n, view, cam, spec=0.04, shadow=shadow, ambient=0.45)
-        xy, z = cam.project(tri)
-        ok = (z > cam.near).all(axis=1)
-        # Sorted as if 2 r farther: the board just in front of a resting drop is nearer by
-        # centroid than the drop's lower half, which it would otherwise paint over.
-        depth = z[ok].mean(axis=1) + CONTACT_BIAS_RADII * radius_m
-        groups.append((xy[ok], rgb[ok], rgb[ok], EDGE_PT, depth))
-
-    if fluid["mode"] == "surface" and len(fluid["faces"]):
-        v, f = fluid["vertices"].astype(np.float64), fluid["faces"]
-        tri = v[f]
-        n = _face_normals(tri)
-        # Outward normals whatever the mesher's winding: a closed surface has positive volume.
-        signed_volume = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6
-        if signed_volume < 0:
-            n = -n
-        sn = _smooth_face_normals(v, f, n) * (1 if signed_volume >= 0 else -1)
-        center = tri.mean(axis=1)
-        view = cam.eye[None, :] - center
-        view /= np.linalg.norm(view, axis=1, keepdims=True)
-        keep = np.sum(n * view, axis=1) > -0.05  # back faces are hidden behind front ones
-        rgb = _shade(FLUID_RGB, sn[keep], view[keep], cam, spec=0.55, rim=0.45)
-        xy, z = cam.project(tri[keep])
-        ok = (z > cam.near).all(axis=1)
-        groups.append((xy[ok], rgb[ok], rgb[ok], EDGE_PT, z[ok].mean(axis=1)))
-    elif fluid["mode"] == "particles" and len(particles):
-        xy, z = cam.project(particles)
-        ok = z > cam.near
-        r_screen = radius_m / np.maximum(z[ok], cam.near) / cam.tan_half
-        px_per_unit = w / (x1 - x0)
-        sides = 12 if np.median(r_screen) * px_per_unit < 8 else 24
-        ring = _disc_offsets(sides)
-        base = _speed_colors(fluid["speed"][ok], speed_max)
-        discs = xy[ok][:, None, :] + r_screen[:, None, None] * ring[None, :, :]
-        groups.append((discs, base * 0.92, base * 0.6, 0.4, z[ok]))
-        # A highlight toward the key light on every disc, drawn just after it, so the cloud reads
-        # as round drops rather than flat dots.
-        kx, ky = key @ cam.right, key @ cam.up
-        shift = np.array([kx, ky]) / max(math.hypot(kx, ky), 1e-9)
-        spot = xy[ok] + 0.33 * r_screen[:, None] * shift[None, :]
-        spots = spot[:, None, :] + 0.42 * r_screen[:, None, None] * ring[None, :, :]
-        light = np.clip(base * 0.55 + 0.45, 0, 1)
-        groups.append((spots, light, light, 0.0, z[ok] - 1e-4 * radius_m))
-
-    _draw_sorted(ax, groups, PolyCollection)
-
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
-    _overlay(fig, ax, labels, fluid, speed_max)
-    return fig
+    kx, ky = key @ cam.right, key @ cam.up
+    shift = np.array([kx, ky]) / max(math.hypot(kx, ky), 1e-9)
+    spot = xy[ok] + 0.33 * r_screen[:, None] * shift[None, :]
+    spots = spot[:, None, :] + 0.42 * r_screen[:, None, None] * ring[None, :, :]
+    light = np.clip(base * 0.55 + 0.45, 0, 1)
+    return [
+        (discs, base * 0.92, base * 0.6, 0.4, z[ok]),
+        (spots, light, light, 0.0, z[ok] - 1e-4 * radius_m),
+    ]
 
 
 def _draw_sorted(ax, groups: list[tuple], PolyCollection) -> None:
@@ -497,7 +515,7 @@ def _fluid_for(cache: Cache, frame: int, show: str, meshed: set[int]) -> dict:
             raise CacheError(
                 f"{cache.root}: frame {frame} is not meshed (run `capilla mesh` first)"
             )
-        m = read_surface_mesh(cache.root, frame)
+        m = read_surface_mesh(cache, frame)
         out["vertices"], out["faces"] = m["vertices"], m["faces"]
     return out
 
@@ -505,6 +523,8 @@ def _fluid_for(cache: Cache, frame: int, show: str, meshed: set[int]) -> dict:
 def _outputs(cache: Cache, output, frames: list[int], sequence: bool) -> list[Path]:
     if output is None:
         return [cache.preview(f) for f in frames]
+    if not str(output).strip():
+        raise UsageError("-o '': an empty path; name a .png file (or a folder for --frames)")
     if has_frame_pattern(output):  # shot/f_$F4.png, f_####.png, f_%04d.png
         if Path(output).suffix.lower() != ".png":
             raise UsageError(f"-o {output}: preview writes PNG; name the files *.png")
@@ -522,45 +542,12 @@ def _outputs(cache: Cache, output, frames: list[int], sequence: bool) -> list[Pa
     return [out]
 
 
-def preview(
-    cache: str | Path,
-    output: str | Path | None = None,
-    *,
-    frame: int | None = None,
-    frames: tuple[int, int] | None = None,
-    size: tuple[int, int] = (960, 540),
-    show: str = "auto",
-    progress: str = "none",
-) -> list[Path]:
-    """Render frame `frame` (default: the last baked frame), or every baked frame in `frames`
-    (A, B inclusive) with one camera for the whole sequence, to PNGs of `size` (width, height)
-    pixels. `output`: a .png for one frame, a folder for a sequence (default CACHE/preview/,
-    files fluid_####.png). `show`: "auto" (surface where meshed, else particles by speed),
-    "surface" or "particles". Returns the paths written."""
-    from plugin.progress import Progress
-
-    cache = Cache(cache)
-    manifest = cache.manifest()
-    if show not in ("auto", "surface", "particles"):
-        raise UsageError(f"show {show!r}: expected auto, surface or particles")
-    if frame is not None and frames is not None:
-        raise UsageError("preview: give frame or frames, not both")
-    sequence = frames is not None
-    if frame is not None:
-        chosen = select_frames(cache.root, (frame, frame))
-    elif frames is not None:
-        chosen = select_frames(cache.root, frames)
-    else:
-        chosen = select_frames(cache.root, None)[-1:]
-    paths = _outputs(cache, output, chosen, sequence)
+def _sequence_view(cache: Cache, manifest, fluids: dict, aspect: float):
+    """(camera, collider tiles, speed scale) for the frames of `fluids` (frame -> its fluid, or
+    None for one read here): one camera and one speed scale for the whole sequence, since a
+    preview that jumps is useless."""
+    chosen = list(fluids)
     radius_m = manifest.particle_radius
-    meshed = set(cache.frames(MESH))
-    aspect = size[0] / size[1]
-
-    fluids = {}
-    for f in chosen:
-        fluids[f] = _fluid_for(cache, f, show, meshed) if len(chosen) <= 8 else None
-    # One camera and one speed scale for the whole sequence: a preview that jumps is useless.
     pts = []
     speeds = []
     for f in chosen:
@@ -576,7 +563,7 @@ def preview(
     all_speed = np.concatenate(speeds) if speeds else np.zeros(0)
     speed_max = float(np.percentile(all_speed, 99)) if len(all_speed) else 1.0
     speed_max = speed_max if speed_max > 1e-6 else 1.0
-    raw_colliders = colliders(cache.root, manifest)
+    raw_colliders = colliders(cache, manifest)
     solid = [c for c in raw_colliders if "skipped" not in c]
     for c in raw_colliders:
         if "skipped" in c:  # drawn without it, but never silently
@@ -587,6 +574,48 @@ def preview(
     lo, hi = _frame_box(_fluid_bounds(pts), solid, radius_m)
     cam = Camera(lo, hi, aspect)
     tiles = _clip_colliders(solid, lo, hi)
+    return cam, tiles, speed_max
+
+
+def preview(
+    cache: Cache | str | Path,
+    output: str | Path | None = None,
+    *,
+    frame: int | None = None,
+    frames: tuple[int, int] | None = None,
+    size: tuple[int, int] = (960, 540),
+    show: str = "auto",
+    progress: str = "none",
+) -> list[Path]:
+    """Render frame `frame` (default: the last baked frame), or every baked frame in `frames`
+    (A, B inclusive) with one camera for the whole sequence, to PNGs of `size` (width, height)
+    pixels. `output`: a .png for one frame, a folder for a sequence (default CACHE/preview/,
+    files fluid_####.png). `show`: "auto" (surface where meshed, else particles by speed),
+    "surface" or "particles". Returns the paths written. Pictures written into the cache are
+    recorded there, so `free` removes them."""
+    from plugin.progress import Progress
+
+    cache = Cache.of(cache)
+    manifest = cache.manifest()
+    if show not in ("auto", "surface", "particles"):
+        raise UsageError(f"show {show!r}: expected auto, surface or particles")
+    if frame is not None and frames is not None:
+        raise UsageError("preview: give frame or frames, not both")
+    sequence = frames is not None
+    if frame is not None:
+        chosen = select_frames(cache, (frame, frame))
+    elif frames is not None:
+        chosen = select_frames(cache, frames)
+    else:
+        chosen = select_frames(cache, None)[-1:]
+    paths = _outputs(cache, output, chosen, sequence)
+    record_pictures(cache, paths)  # free removes what preview writes into the cache
+    radius_m = manifest.particle_radius
+    meshed = set(cache.frames(MESH))
+    aspect = size[0] / size[1]
+
+    fluids = {f: _fluid_for(cache, f, show, meshed) if len(chosen) <= 8 else None for f in chosen}
+    cam, tiles, speed_max = _sequence_view(cache, manifest, fluids, aspect)
 
     name = manifest.scene_name or cache.root.name
     bar = Progress(progress, len(chosen), "preview")

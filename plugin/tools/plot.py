@@ -9,17 +9,34 @@ from pathlib import Path
 
 import numpy as np
 
-from baker.cache import Cache, atomic_write
+from baker.cache import PLOT, Cache, atomic_write
 from baker.errors import CacheError
+from plugin.errors import UsageError
+from plugin.tools.guards import record_pictures
 
 DPI = 100
+FORMATS = (".png", ".svg", ".pdf")  # what plot writes, chosen by the output's suffix
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """`WxH` in pixels, e.g. 960x540."""
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(
+            f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 960x540"
+        ) from None
+    if not (16 <= w <= 16384 and 16 <= h <= 16384):
+        raise UsageError(f"--size {text!r}: width and height must be 16 to 16384 pixels")
+    return w, h
+
+
 STAT_KEYS = ("frame", "t", "dt", "iterations", "density_error", "v_max", "a_max", "n")
 
 
-def read_stats(cache: str | Path) -> dict[str, np.ndarray]:
+def read_stats(c: Cache) -> dict[str, np.ndarray]:
     """stats.jsonl as arrays: frame, t (s), dt (s), iterations, density_error (fraction), v_max
     (m/s), a_max (m/s^2), n; a key a step lacks is NaN."""
-    c = Cache(cache)
     if not c.stats_path.is_file():
         raise CacheError(f"{c.stats_path}: no step statistics (the cache has no baked steps)")
     steps = c.read_stats()
@@ -43,34 +60,39 @@ def _figure(size: tuple[int, int]):
     return fig
 
 
-def save_png(fig, path: Path) -> Path:
-    """Render to memory and write atomically (a half-written PNG is never left behind)."""
+def save_figure(fig, path: Path) -> Path:
+    """Render to memory and write atomically (a half-written picture is never left behind), as
+    PNG, SVG or PDF by the suffix of `path`."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
+    fig.savefig(buf, format=path.suffix.lower().lstrip(".") or "png", dpi=DPI)
     atomic_write(path, buf.getvalue())
     return path
 
 
-def plot(
-    cache: str | Path, output: str | Path | None = None, size: tuple[int, int] = (1600, 1000)
-) -> Path:
-    """Write the statistics figure of `cache` as a PNG of `size` (width, height) pixels to
-    `output` (default CACHE/stats.png); returns its path."""
-    c = Cache(cache)
-    manifest = c.manifest()
-    s = read_stats(c.root)
-    out = c.plot_path if output is None else Path(output)
-    order = np.argsort(s["t"], kind="stable")
-    s = {k: v[order] for k, v in s.items()}
-    t = s["t"]
-    scene = manifest.scene
-    solver = scene.get("solver") or {}
-    time_step = scene.get("time_step") or {}
-    tol = solver.get("max_density_error")
-    dt_max = time_step.get("dt_max")
+def plot_output(c: Cache, output: str | Path | None) -> Path:
+    """The file plot writes: CACHE/stats.png by default, stats.png inside a folder given as -o,
+    else -o itself, which must end in one of FORMATS."""
+    if output is None:
+        return c.plot_path
+    if not str(output).strip():
+        raise UsageError("-o '': an empty path; name the picture, e.g. -o stats.png")
+    out = Path(output)
+    if out.is_dir() or str(output).endswith(("/", "\\")):
+        return out / PLOT
+    if out.suffix.lower() not in FORMATS:
+        raise UsageError(
+            f"-o {output}: plot writes {', '.join(FORMATS)} (chosen by the suffix); "
+            "name the file so, e.g. stats.png"
+        )
+    return out
 
-    fig = _figure(size)
-    axes = fig.subplots(4, 1, sharex=True, gridspec_kw={"hspace": 0.08})
+
+def _panels(axes, s: dict[str, np.ndarray], scene: dict) -> None:
+    """The four panels over simulated time: time step, solver iterations, density error and
+    particle count, with dt_max and the solver's tolerance where the scene sets them."""
+    t = s["t"]
+    tol = (scene.get("solver") or {}).get("max_density_error")
+    dt_max = (scene.get("time_step") or {}).get("dt_max")
     blue, orange, green, purple = "#1f6fb4", "#e07b00", "#2a9d3a", "#7b3fa0"
 
     ax = axes[0]
@@ -107,11 +129,14 @@ def plot(
     pad = max(1.0, 0.05 * (hi - lo) if hi > lo else 0.05 * hi)
     ax.set_ylim(lo - pad, hi + pad)
 
-    # Frame boundaries: thin lines at each output frame's time; with many frames, every k-th is
-    # drawn so the lines stay readable, and the top axis names the frames.
+
+def _frame_marks(axes, s: dict[str, np.ndarray], manifest) -> list[int]:
+    """Thin lines at each output frame's time on every panel, the top axis naming them;
+    returns the frames the steps belong to."""
     frames_done = sorted({int(f) for f in s["frame"][np.isfinite(s["frame"])]})
     first = manifest.frames[0]
     frame_list = sorted(set([first] + frames_done))
+    # With many frames every k-th is drawn, so the lines stay readable.
     step = max(1, int(np.ceil(len(frame_list) / 60)))
     marks = [(f, manifest.frame_time(f)) for f in frame_list[::step]]
     for a in axes:
@@ -129,7 +154,29 @@ def plot(
     top.set_xticks([tf for _, tf in marks[::label_every]])
     top.set_xticklabels([str(f) for f, _ in marks[::label_every]], fontsize=8)
     top.set_xlabel("frame", fontsize=9)
+    return frames_done
 
+
+def plot(
+    cache: Cache | str | Path,
+    output: str | Path | None = None,
+    size: tuple[int, int] = (1600, 1000),
+) -> Path:
+    """Write the statistics figure of `cache`, `size` (width, height) pixels, to
+    `output` (default CACHE/stats.png; a folder: stats.png in it; .svg and .pdf too); returns
+    its path. A picture written into the cache is recorded there, so `free` removes it."""
+    c = Cache.of(cache)
+    manifest = c.manifest()
+    s = read_stats(c)
+    out = plot_output(c, output)
+    record_pictures(c, [out])
+    order = np.argsort(s["t"], kind="stable")
+    s = {k: v[order] for k, v in s.items()}
+    t = s["t"]
+    fig = _figure(size)
+    axes = fig.subplots(4, 1, sharex=True, gridspec_kw={"hspace": 0.08})
+    _panels(axes, s, manifest.scene)
+    frames_done = _frame_marks(axes, s, manifest)
     steps = len(t)
     wall = manifest.wall_s
     title = f"{manifest.scene_name or c.root.name}: {steps} steps over {len(frames_done)} frames"
@@ -139,4 +186,4 @@ def plot(
         title += f", bake {wall:.0f} s"
     fig.suptitle(title, fontsize=11)
     fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.07)
-    return save_png(fig, out)
+    return save_figure(fig, out)

@@ -1,4 +1,4 @@
-"""USD export of a cache (DESIGN.md "Cache folder", issue 5).
+"""USD export of a cache (its layout: baker/cache.py).
 
 One stage, default CACHE/fluid.usdc (.usda is accepted):
   /Fluid/Particles  UsdGeom.Points: points, velocities (m/s), widths = particle diameter, ids
@@ -29,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import sys
 import time
 import uuid
@@ -36,22 +37,24 @@ from pathlib import Path
 
 import numpy as np
 
-from baker.cache import USD_SUFFIXES, Cache, Manifest, atomic_path, damaged, frame_key
+from baker.cache import USD, USD_SUFFIXES, Cache, Manifest, atomic_path, damaged, frame_key
 from baker.errors import CacheError, DiskFull
 from baker.motion import collider_transforms
 from meshing import vdb
-from plugin.cachetools import (
+from plugin.tools.cachetools import (
     colliders,
     meshed_frames,
     read_surface_mesh,
     select_frames,
     surface_frames,
 )
+from plugin.tools.guards import stale_temporaries
 
 FLUID_COLOR = (0.25, 0.55, 0.9)
 COLLIDER_COLOR = (0.6, 0.6, 0.6)
 UP_AXES = ("Z", "Y")
 _INT32_MAX = 2**31 - 1
+_PARTS = ("topology", "manifest")  # the layers a per-frame stage has beside it
 _NO_SPACE = (os.strerror(errno.ENOSPC), os.strerror(errno.EDQUOT))
 
 
@@ -121,7 +124,7 @@ class _Plan:
     """What one export writes, shared by the single-file and per-frame paths (and sent to Dask
     workers, so it holds only plain data)."""
 
-    def __init__(self, cache: Path, frames: list[int], manifest: Manifest, up_axis: str):
+    def __init__(self, cache: Cache, frames: list[int], manifest: Manifest, up_axis: str):
         if up_axis not in UP_AXES:
             raise ValueError(f"up axis must be one of {', '.join(UP_AXES)}, not {up_axis!r}")
         self.cache = cache
@@ -133,9 +136,8 @@ class _Plan:
         chosen = set(frames)
         self.meshed = [f for f in meshed_frames(cache) if f in chosen]
         self.surfaced = [f for f in surface_frames(cache) if f in chosen]
-        c = Cache(cache)
         self.vdb_grids: dict[int, list[str]] = {
-            f: _vdb_grid_names(c.surface(f)) for f in self.surfaced
+            f: _vdb_grid_names(cache.surface(f)) for f in self.surfaced
         }
         self.has_velocity_grid = any(vdb.VELOCITY in g for g in self.vdb_grids.values())
 
@@ -185,8 +187,7 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
     """Author one frame's samples at timeCode = frame; returns counts for the summary."""
     _, Sdf, _, _, UsdGeom, _, _, Vt = _pxr()
     t = float(frame)
-    c = Cache(plan.cache)
-    p = c.read_frame(frame)
+    p = plan.cache.read_frame(frame)
     pos = np.ascontiguousarray(p["position"], dtype=np.float32).reshape(-1, 3)
     vel = np.ascontiguousarray(p["velocity"], dtype=np.float32).reshape(-1, 3)
     ids = np.asarray(p["id"]).astype(np.int64)
@@ -228,7 +229,7 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
     if "volume" in prims:
         vol = prims["volume"]
         if frame in plan.vdb_grids:
-            asset = Sdf.AssetPath(_relative_asset(c.surface(frame), layer_dir))
+            asset = Sdf.AssetPath(_relative_asset(plan.cache.surface(frame), layer_dir))
             grids = plan.vdb_grids[frame]
         else:
             asset, grids = Sdf.AssetPath(""), []
@@ -241,7 +242,7 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
 
 
 def define_colliders(
-    stage, cache: Path, manifest: Manifest, up_axis: str = "Z", frames: list[int] = ()
+    stage, cache: Cache, manifest: Manifest, up_axis: str = "Z", frames: list[int] = ()
 ) -> tuple[int, list[str]]:
     """/Colliders/<name>: each boundary of the scene as a mesh, under one /Colliders Xform that
     carries the up-axis rotation. A static boundary's mesh is in world space; a keyframed one's
@@ -336,11 +337,32 @@ def write_frame_layer(plan: _Plan, frame: int, layer: Path) -> dict:
     return counts
 
 
-def _usd_path(cache: Path, usd: str | Path | None) -> Path:
-    path = Cache(cache).usd_path if usd is None else Path(usd)
+def _usd_path(cache: Cache, usd: str | Path | None) -> Path:
+    path = cache.usd_path if usd is None else Path(usd)
     if path.suffix not in USD_SUFFIXES:
         raise CacheError(f"{path}: the USD file must end in {', '.join(USD_SUFFIXES)}")
+    if path.is_dir():
+        raise CacheError(f"{path}: a folder; name the USD file to write, e.g. {path / USD}")
     return path
+
+
+def _stage_files(path: Path) -> tuple[set[str], re.Pattern]:
+    """(the names an export to `path` writes beside it, the pattern of its clip layers' names
+    in <stem>_frames/)."""
+    beside = {path.name} | {path.with_name(f"{path.stem}.{k}{path.suffix}").name for k in _PARTS}
+    return beside, re.compile(rf"{re.escape(path.stem)}_\d{{4,}}{re.escape(path.suffix)}")
+
+
+def _remove_stale_temporaries(path: Path) -> list[Path]:
+    """Temporaries a killed export to `path` left (NAME.tmp-PID.usdc, as big as the layer),
+    beside the stage and among its clip layers: only the names this export writes, only those
+    whose writer is dead."""
+    beside, clip = _stage_files(path)
+    stale = stale_temporaries(path.parent, beside.__contains__)
+    stale += stale_temporaries(path.parent / f"{path.stem}_frames", clip.fullmatch)
+    for p in stale:
+        p.unlink()
+    return stale
 
 
 def _frame_layers(plan: _Plan, clips: dict[int, Path], scheduler: str | None, advance) -> None:
@@ -350,10 +372,10 @@ def _frame_layers(plan: _Plan, clips: dict[int, Path], scheduler: str | None, ad
         for f, clip in clips.items():
             advance(f, write_frame_layer(plan, f, clip))
         return
-    from plugin.farm import connect, finished
+    from plugin.farm.cluster import dask_client, finished
 
     run = uuid.uuid4().hex[:8]  # keys of this export only: a scheduler keeps finished keys
-    with connect(scheduler) as client:
+    with dask_client(scheduler) as client:
         futures = {
             client.submit(write_frame_layer, plan, f, clip, key=f"capilla-usd-{run}-{f}"): f
             for f, clip in clips.items()
@@ -409,7 +431,7 @@ def _stitch(path: Path, clips: dict[int, Path], plan: _Plan) -> tuple[int, list[
 
 
 def export_usd(
-    cache: str | Path,
+    cache: Cache | str | Path,
     usd: str | Path | None = None,
     frames: tuple[int, int] | None = None,
     per_frame: bool = False,
@@ -422,91 +444,112 @@ def export_usd(
     plugin.progress.Progress. up_axis: "Z" (the cache's own) or "Y". scheduler: a Dask
     scheduler address whose workers write the per-frame layers (per_frame only). Returns a
     summary: {"usd", "frames", "particles_frames", "surface_frames", "volume_frames",
-    "colliders", "layers", "wall_s", "skipped", "up_axis"}; records it under the manifest's
-    "export" key. Raises CacheError (not a cache, no such frames, a damaged file), DiskFull,
-    ValueError (a bad up axis, a scheduler without per_frame)."""
+    "colliders", "layers", "wall_s", "skipped", "up_axis", "stale_removed"}; records it under
+    the manifest's "export" key. Holds the writers' lock (baker/cache.py) from before the first
+    write to the record, so a cache it cannot record in gets nothing written, and first removes
+    the temporaries a killed export to the same stage left. Raises CacheError (not a cache, no
+    such frames, a damaged file), CacheInUse, DiskFull, ValueError (a bad up axis, a scheduler
+    without per_frame)."""
     _pxr()
     if scheduler is not None and not per_frame:
         raise ValueError("a scheduler spreads the per-frame layers: it needs per_frame")
     started = time.monotonic()
-    cache = Path(cache)
-    c = Cache(cache)
+    c = Cache.of(cache)
     manifest = c.manifest()
-    chosen = select_frames(cache, frames)
-    plan = _Plan(cache, chosen, manifest, up_axis)
-    path = _usd_path(cache, usd)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    first, last = chosen[0], chosen[-1]
-    layers: list[str] = []
-    totals = {"particles": 0, "triangles": 0}
+    chosen = select_frames(c, frames)
+    plan = _Plan(c, chosen, manifest, up_axis)
+    path = _usd_path(c, usd)
+    with c.writing("exported"), c.exporting():
+        stale = _remove_stale_temporaries(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if per_frame:
+            written = _write_per_frame(plan, path, scheduler, progress)
+        else:
+            written = _write_single(plan, path, progress)
+        for s in written["skipped"]:
+            print(f"capilla: warning: collider left out of the USD: {s}", file=sys.stderr)
+        summary = {
+            "usd": str(path),
+            "frames": [chosen[0], chosen[-1]],
+            "particles_frames": len(chosen),
+            "surface_frames": len(plan.meshed),
+            "volume_frames": len(plan.surfaced),
+            "per_frame": bool(per_frame),
+            "up_axis": up_axis,
+            **written,
+            "stale_removed": [str(p) for p in stale],
+            "wall_s": round(time.monotonic() - started, 3),
+        }
+        _record(c, path, summary)
+    return summary
+
+
+def _progress(progress, totals: dict):
+    """The `advance(frame, counts)` the layer writers call: sums the counts, moves the bar."""
 
     def advance(frame: int, counts: dict) -> None:
-        totals["particles"] += counts["particles"]
-        totals["triangles"] += counts["triangles"]
+        totals["particle_samples"] += counts["particles"]
+        totals["triangle_samples"] += counts["triangles"]
         if progress is not None:
             progress.advance(frame=frame, status=f"frame {frame}")
 
-    if not per_frame:
-        _, _, _, Usd, _, _, _, _ = _pxr()
-        stage = Usd.Stage.CreateInMemory()
-        _set_stage_metadata(stage, first, last, plan)
-        prims = _define_prims(stage, plan)
-        for f in chosen:
-            advance(f, _write_frame(prims, plan, f, path.parent))
-        n_colliders, skipped = define_colliders(stage, cache, manifest, up_axis, chosen)
-        _export_layer(stage, path)
-        clip_folder = None
-    else:
-        clip_folder = path.parent / f"{path.stem}_frames"
-        clips = {f: clip_folder / f"{path.stem}_{frame_key(f)}{path.suffix}" for f in chosen}
-        _frame_layers(plan, clips, scheduler, advance)
-        layers = [_relative_asset(clips[f], path.parent) for f in chosen]
-        # Clip layers from an earlier, longer export would sit there unused: remove them.
-        keep = {p.name for p in clips.values()}
-        for old in clip_folder.glob(f"{path.stem}_[0-9][0-9][0-9][0-9]*{path.suffix}"):
-            if old.name not in keep:
-                old.unlink()
-        n_colliders, skipped = _stitch(path, clips, plan)
+    return advance
 
-    for s in skipped:
-        print(f"capilla: warning: collider left out of the USD: {s}", file=sys.stderr)
-    rel = os.path.relpath(path.resolve(), cache.resolve())
-    summary = {
-        "usd": str(path),
-        "frames": [first, last],
-        "particles_frames": len(chosen),
-        "surface_frames": len(plan.meshed),
-        "volume_frames": len(plan.surfaced),
-        "colliders": n_colliders,
-        "per_frame": bool(per_frame),
-        "up_axis": up_axis,
-        "layers": layers,
-        "particle_samples": totals["particles"],
-        "triangle_samples": totals["triangles"],
-        "skipped": skipped,
-        "wall_s": round(time.monotonic() - started, 3),
-    }
-    # Record the export in the manifest (free removes it with the frames it shows). Paths inside
-    # the cache are kept relative so the record survives moving the folder.
+
+def _write_single(plan: _Plan, path: Path, progress) -> dict:
+    """One stage holding every frame's samples; returns its part of the summary."""
+    _, _, _, Usd, _, _, _, _ = _pxr()
+    totals = {"particle_samples": 0, "triangle_samples": 0}
+    advance = _progress(progress, totals)
+    stage = Usd.Stage.CreateInMemory()
+    _set_stage_metadata(stage, plan.frames[0], plan.frames[-1], plan)
+    prims = _define_prims(stage, plan)
+    for f in plan.frames:
+        advance(f, _write_frame(prims, plan, f, path.parent))
+    n_colliders, skipped = define_colliders(
+        stage, plan.cache, plan.manifest, plan.up_axis, plan.frames
+    )
+    _export_layer(stage, path)
+    return {"colliders": n_colliders, "skipped": skipped, "layers": [], **totals}
+
+
+def _write_per_frame(plan: _Plan, path: Path, scheduler: str | None, progress) -> dict:
+    """One layer per frame under <stem>_frames/ and the stage that stitches them."""
+    totals = {"particle_samples": 0, "triangle_samples": 0}
+    clip_folder = path.parent / f"{path.stem}_frames"
+    clips = {f: clip_folder / f"{path.stem}_{frame_key(f)}{path.suffix}" for f in plan.frames}
+    _frame_layers(plan, clips, scheduler, _progress(progress, totals))
+    # Clip layers from an earlier, longer export would sit there unused: remove them.
+    keep = {p.name for p in clips.values()}
+    _, clip_name = _stage_files(path)
+    for old in clip_folder.iterdir():
+        if clip_name.fullmatch(old.name) and old.name not in keep:
+            old.unlink()
+    n_colliders, skipped = _stitch(path, clips, plan)
+    layers = [_relative_asset(clips[f], path.parent) for f in plan.frames]
+    return {"colliders": n_colliders, "skipped": skipped, "layers": layers, **totals}
+
+
+def _record(c: Cache, path: Path, summary: dict) -> None:
+    """Record the export in the manifest (free removes it with the frames it shows). Paths
+    inside the cache are kept relative so the record survives moving the folder."""
+    root = c.root.resolve()
+    rel = os.path.relpath(path.resolve(), root)
     inside = not rel.startswith("..")
     record = {
         "usd": rel if inside else str(path.resolve()),
-        "frames": [first, last],
-        "per_frame": bool(per_frame),
-        "up_axis": up_axis,
-        "surface_frames": len(plan.meshed),
-        "volume_frames": len(plan.surfaced),
+        **{k: summary[k] for k in ("frames", "per_frame", "up_axis", "surface_frames")},
+        "volume_frames": summary["volume_frames"],
         "wall_s": summary["wall_s"],
         "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    if per_frame and clip_folder is not None:
+    if summary["per_frame"]:
         for key, p in (
-            ("layers_folder", clip_folder),
+            ("layers_folder", path.parent / f"{path.stem}_frames"),
             ("topology", path.with_name(f"{path.stem}.topology{path.suffix}")),
             ("clip_manifest", path.with_name(f"{path.stem}.manifest{path.suffix}")),
         ):
-            r = os.path.relpath(p.resolve(), cache.resolve())
+            r = os.path.relpath(p.resolve(), root)
             record[key] = r if inside else str(p.resolve())
-    with c.update_manifest() as m:  # locked: a bake or a mesher may be recording
+    with c.update_manifest() as m:  # locked: a preview may be recording its picture
         m.export = record
-    return summary

@@ -1,14 +1,28 @@
-"""`capilla export | info | free | plot | preview`: the cache commands (issue 5, DESIGN.md
-"Commands"). Each parser's `run` returns the exit status; bad input raises CacheError or
-UsageError, which plugin/cli.py turns into a message and status 2."""
+"""`capilla export | info | free | plot | preview`: the cache commands (docs/cache-commands.md).
+Each parser's `run` returns the exit status; bad input raises CacheError or UsageError, which
+plugin/cli/__init__.py turns into a message and status 2, and an OSError on the way becomes a
+CacheError naming the path (plugin/tools/guards.py)."""
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 from plugin.errors import UsageError
+
+
+def _os_errors(run: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    @functools.wraps(run)
+    def wrapped(args: argparse.Namespace) -> int:
+        from plugin.tools.guards import os_errors  # here: `capilla --help` loads no numpy
+
+        with os_errors(f"capilla {args.command} {args.cache}"):
+            return run(args)
+
+    return wrapped
 
 
 def _frames(text: str | None) -> tuple[int, int] | frozenset[int] | None:
@@ -17,37 +31,25 @@ def _frames(text: str | None) -> tuple[int, int] | frozenset[int] | None:
     return None if text is None else parse_frame_selection(text)
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """`WxH` in pixels, e.g. 960x540."""
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise UsageError(
-            f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 960x540"
-        ) from None
-    if not (16 <= w <= 16384 and 16 <= h <= 16384):
-        raise UsageError(f"--size {text!r}: width and height must be 16 to 16384 pixels")
-    return w, h
+def _cache(path: str):
+    """The Cache the command works on (baker.cache.Cache): every tool below takes it."""
+    from baker.cache import Cache, CacheError
+
+    if not Path(path).is_dir():
+        raise CacheError(f"{path}: no such cache folder")
+    return Cache(path)
 
 
-def _cache(path: str) -> Path:
-    p = Path(path)
-    if not p.is_dir():
-        from baker.cache import CacheError
-
-        raise CacheError(f"{p}: no such cache folder")
-    return p
-
-
+@_os_errors
 def _run_export(args: argparse.Namespace) -> int:
+    from plugin.export.usd import export_usd
     from plugin.progress import Progress
-    from plugin.usd import export_usd
 
     if args.scheduler is not None and not args.per_frame:
         raise UsageError("--scheduler spreads the per-frame layers: add --per-frame")
     cache = _cache(args.cache)
     frames = _frames(args.frames)
-    from plugin.cachetools import select_frames
+    from plugin.tools.cachetools import select_frames
 
     progress = Progress(args.progress, len(select_frames(cache, frames)), "export")
     try:
@@ -79,16 +81,18 @@ def _run_export(args: argparse.Namespace) -> int:
     return 0
 
 
+@_os_errors
 def _run_info(args: argparse.Namespace) -> int:
-    from plugin.cachetools import format_info, info
+    from plugin.tools.cachetools import format_info, info
 
     d = info(_cache(args.cache))
     print(json.dumps(d, indent=1) if args.json else format_info(d))
     return 0
 
 
+@_os_errors
 def _run_free(args: argparse.Namespace) -> int:
-    from plugin.cachetools import format_free, free
+    from plugin.tools.cachetools import format_free, free
 
     if not (args.all or args.meshes or args.from_frame is not None):
         raise UsageError(
@@ -103,16 +107,19 @@ def _run_free(args: argparse.Namespace) -> int:
     return 0
 
 
+@_os_errors
 def _run_plot(args: argparse.Namespace) -> int:
-    from plugin.plot import plot
+    from plugin.tools.plot import parse_size, plot
 
     out = plot(_cache(args.cache), args.output, size=parse_size(args.size))
     print(f"wrote {out}")
     return 0
 
 
+@_os_errors
 def _run_preview(args: argparse.Namespace) -> int:
-    from plugin.preview import preview
+    from plugin.tools.plot import parse_size
+    from plugin.tools.preview import preview
 
     if args.frame is not None and args.frames is not None:
         raise UsageError("preview: give --frame N or --frames A:B, not both")
@@ -134,6 +141,12 @@ def _run_preview(args: argparse.Namespace) -> int:
 
 
 def register(subparsers) -> None:
+    _register_export(subparsers)
+    _register_info_and_free(subparsers)
+    _register_pictures(subparsers)
+
+
+def _register_export(subparsers) -> None:
     from plugin.cli import add_progress_flag
 
     p = subparsers.add_parser(
@@ -163,6 +176,8 @@ def register(subparsers) -> None:
     add_progress_flag(p)
     p.set_defaults(run=_run_export)
 
+
+def _register_info_and_free(subparsers) -> None:
     p = subparsers.add_parser("info", help="what a cache holds: frames, counts, dt, disk use")
     p.add_argument("cache", help="cache folder")
     p.add_argument("--json", action="store_true", help="one JSON object (for scripts)")
@@ -187,6 +202,10 @@ def register(subparsers) -> None:
     )
     g.add_argument("--meshes", action="store_true", help="remove mesh/ and surface/ only")
     p.set_defaults(run=_run_free)
+
+
+def _register_pictures(subparsers) -> None:
+    from plugin.cli import add_progress_flag
 
     p = subparsers.add_parser(
         "plot", help="dt, iterations, density error and particle count over simulated time"

@@ -2,7 +2,7 @@
 is asked, keeping the manifest true), plus the readers that export and preview share (frame
 selection, surface meshes, collider geometry).
 
-The cache layout is DESIGN.md's "Cache folder"; files are read through baker.cache.
+The cache layout is baker/cache.py's, and files are read through it.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from baker.cache import (
     STATS,
     SURFACE,
     TMP_MARK,
+    WRITERS_LOCK,
     Cache,
     FrameSelection,
     Manifest,
@@ -36,25 +37,26 @@ from baker.cache import (
     frames_in,
 )
 from baker.errors import CacheError
+from plugin.tools.guards import PICTURES, holding_lock, live_writer, recorded_pictures
 
 # ---------------------------------------------------------------------------------------------
 # Frames
 
 
-def meshed_frames(cache: str | Path) -> list[int]:
+def meshed_frames(cache: Cache | str | Path) -> list[int]:
     """Frames with a surface mesh (mesh/fluid_####.ply), ascending."""
-    return Cache(cache).frames(MESH)
+    return Cache.of(cache).frames(MESH)
 
 
-def surface_frames(cache: str | Path) -> list[int]:
+def surface_frames(cache: Cache | str | Path) -> list[int]:
     """Frames with a level set (surface/fluid_####.vdb), ascending."""
-    return Cache(cache).frames(SURFACE)
+    return Cache.of(cache).frames(SURFACE)
 
 
-def select_frames(cache: str | Path, frames: FrameSelection) -> list[int]:
+def select_frames(cache: Cache, frames: FrameSelection) -> list[int]:
     """Baked frames that `frames` selects (a (first, last) range inclusive, a set of frames, or
     None: all). Raises CacheError when none are."""
-    baked = Cache(cache).frames(PARTICLES)
+    baked = cache.frames(PARTICLES)
     if not baked:
         raise CacheError(f"{cache}: no baked frames (particles/ is empty)")
     chosen = frames_in(baked, frames)
@@ -81,16 +83,38 @@ def format_ranges(frames: list[int]) -> str:
     return ", ".join(parts)
 
 
+def missing_spans(first: int, last: int, present: list[int]) -> list[list[int]]:
+    """The frames of first..last (inclusive) not in `present` (ascending), as [a, b] spans:
+    from the gaps between present frames, so a range of two billion frames costs no more
+    than the frames there are."""
+    spans = []
+    expected = first
+    for f in present:
+        if f > last:
+            break
+        if f > expected:
+            spans.append([expected, f - 1])
+        expected = max(expected, f + 1)
+    if expected <= last:
+        spans.append([expected, last])
+    return spans
+
+
+def format_spans(spans: list[list[int]]) -> str:
+    """[[2, 3], [5, 5]] -> '2-3, 5'."""
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in spans) or "none"
+
+
 # ---------------------------------------------------------------------------------------------
 # Geometry readers
 
 
-def read_surface_mesh(cache: str | Path, frame: int) -> dict[str, np.ndarray]:
+def read_surface_mesh(cache: Cache, frame: int) -> dict[str, np.ndarray]:
     """mesh/fluid_####.ply: vertices (V,3) float32 m, faces (F,3) int32, velocity (V,3) float32
     m/s (zeros when the file has no vx vy vz)."""
     import trimesh
 
-    path = Cache(cache).mesh(frame)
+    path = cache.mesh(frame)
     if not path.is_file():
         raise CacheError(f"{path}: frame {frame} is not meshed")
     try:
@@ -134,7 +158,7 @@ def box_mesh(lo, hi) -> tuple[np.ndarray, np.ndarray]:
     return corners, np.array(faces, dtype=np.int32)
 
 
-def colliders(cache: str | Path, manifest: Manifest | None = None) -> list[dict]:
+def colliders(c: Cache, manifest: Manifest | None = None) -> list[dict]:
     """The scene's boundaries as meshes: [{"name", "vertices" (V,3) float32, "faces" (F,3) int32,
     "inside" bool, "shape", "index" (in the scene's boundary list)}]. Boxes become 8-vertex
     boxes; a mesh path is relative to the cache folder (input/..., beside the resolved
@@ -143,7 +167,6 @@ def colliders(cache: str | Path, manifest: Manifest | None = None) -> list[dict]
     colliders are context, not the product."""
     import trimesh
 
-    c = Cache(cache)
     scene = (c.manifest() if manifest is None else manifest).scene
     out: list[dict] = []
     for i, b in enumerate(scene.get("boundary") or []):
@@ -187,12 +210,8 @@ def _folder_bytes(path: Path) -> int:
 
 
 def _export_record(c: Cache, m: Manifest) -> dict | None:
-    rec = m.export
-    if not isinstance(rec, dict) or not isinstance(rec.get("usd"), str):
-        return None
-    usd = Path(rec["usd"])
-    usd = usd if usd.is_absolute() else c.root / usd
-    return {**rec, "exists": usd.is_file()}
+    stage = c.export_stage(m)
+    return None if stage is None else {**m.export, "exists": stage.is_file()}
 
 
 def _weighted_mean(records: list[dict], key: str) -> float | None:
@@ -202,37 +221,18 @@ def _weighted_mean(records: list[dict], key: str) -> float | None:
     return sum(float(s[key]) * int(s["steps"]) for s in rows) / w if w else None
 
 
-def info(cache: str | Path) -> dict:
+def info(cache: Cache | str | Path) -> dict:
     """What a cache holds, as a JSON-ready dict: scene, frames baked / missing / meshed /
-    exported, particle counts, dt range, mean solver iterations, bake wall time, disk bytes by
-    folder, and `problems` (disagreements between the manifest and the files on disk)."""
-    c = Cache(cache)
+    exported, particle counts, dt range, mean solver iterations, bake wall time, what is stale
+    (frames to mesh, whether the export is current), disk bytes by folder, and `problems`
+    (disagreements between the manifest and the files on disk)."""
+    c = Cache.of(cache)
     m = c.manifest()
     baked = c.frames(PARTICLES)
     meshed = c.frames(MESH)
     surfaced = c.frames(SURFACE)
     stats = m.frame_stats
-    problems: list[str] = []
-
-    counts: dict[str, int] = {}
-    for f in baked:
-        s = stats.get(frame_key(f))
-        if s is not None and isinstance(s.get("particles"), int):
-            counts[frame_key(f)] = s["particles"]
-        else:
-            problems.append(f"frame {f}: particle file without a manifest entry")
-            counts[frame_key(f)] = c.frame_count(f)
-    baked_set = set(baked)
-    for key in stats:
-        if int(key) not in baked_set:
-            problems.append(f"frame {int(key)}: manifest entry without a particle file")
-    recorded = sorted(int(k) for k in m.meshed())
-    both = sorted(set(meshed) & set(surfaced))
-    if recorded != both:
-        problems.append(
-            f"meshing record ({format_ranges(recorded)}) differs from the meshed files on disk "
-            f"({format_ranges(both)}); `capilla mesh` re-meshes the difference"
-        )
+    counts, problems = _counts_and_problems(c, m, baked, sorted(set(meshed) & set(surfaced)))
 
     on_disk = [stats[frame_key(f)] for f in baked if frame_key(f) in stats]
     dt_mins = [float(s["dt_min"]) for s in on_disk if s.get("dt_min") is not None]
@@ -241,14 +241,6 @@ def info(cache: str | Path) -> dict:
     exported = _export_record(c, m)
     if exported is not None and not exported["exists"]:
         problems.append(f"export {exported['usd']}: recorded in the manifest but missing")
-
-    disk: dict[str, int] = {}
-    for name in (PARTICLES, CHECKPOINT, MESH, SURFACE, PREVIEW, INPUT):
-        if (c.root / name).exists():
-            disk[name] = _folder_bytes(c.root / name)
-    counted = set(disk)
-    disk["other"] = sum(_folder_bytes(p) for p in c.root.iterdir() if p.name not in counted)
-    disk["total"] = sum(disk.values())
 
     first, last = m.frames
     values = list(counts.values())
@@ -263,10 +255,10 @@ def info(cache: str | Path) -> dict:
         "complete": m.complete,
         "frames": {
             "baked": baked,
-            "missing": [f for f in range(first, last + 1) if f not in baked_set],
+            "missing": missing_spans(first, last, baked),
             "meshed": meshed,
             "surface": surfaced,
-            "exported": list(range(ex_frames[0], ex_frames[1] + 1))
+            "exported": frames_in(baked, (ex_frames[0], ex_frames[1]))
             if isinstance(ex_frames, list) and len(ex_frames) == 2
             else [],
         },
@@ -291,9 +283,53 @@ def info(cache: str | Path) -> dict:
         "bake_wall_s": m.wall_s,
         "meshing": {k: v for k, v in m.meshing.items() if k != "frames"},
         "export": exported,
-        "disk_bytes": disk,
+        # What `capilla mesh` and `capilla export` would do now (baker/cache.py answers).
+        "stale": {
+            "unmeshed": c.unmeshed(baked, manifest=m),
+            "export_current": c.export_current(m),
+        },
+        "disk_bytes": _disk_bytes(c),
         "problems": problems,
     }
+
+
+def _counts_and_problems(
+    c: Cache, m: Manifest, baked: list[int], meshed: list[int]
+) -> tuple[dict[str, int], list[str]]:
+    """(particle count per baked frame, disagreements between the manifest and the files):
+    a count missing from the manifest is read from the particle file's header."""
+    stats = m.frame_stats
+    problems: list[str] = []
+    counts: dict[str, int] = {}
+    for f in baked:
+        s = stats.get(frame_key(f))
+        if s is not None and isinstance(s.get("particles"), int):
+            counts[frame_key(f)] = s["particles"]
+        else:
+            problems.append(f"frame {f}: particle file without a manifest entry")
+            counts[frame_key(f)] = c.frame_count(f)
+    baked_set = set(baked)
+    for key in stats:
+        if int(key) not in baked_set:
+            problems.append(f"frame {int(key)}: manifest entry without a particle file")
+    recorded = sorted(int(k) for k in m.meshed())
+    if recorded != meshed:
+        problems.append(
+            f"meshing record ({format_ranges(recorded)}) differs from the meshed files on disk "
+            f"({format_ranges(meshed)}); `capilla mesh` re-meshes the difference"
+        )
+    return counts, problems
+
+
+def _disk_bytes(c: Cache) -> dict[str, int]:
+    disk: dict[str, int] = {}
+    for name in (PARTICLES, CHECKPOINT, MESH, SURFACE, PREVIEW, INPUT):
+        if (c.root / name).exists():
+            disk[name] = _folder_bytes(c.root / name)
+    counted = set(disk)
+    disk["other"] = sum(_folder_bytes(p) for p in c.root.iterdir() if p.name not in counted)
+    disk["total"] = sum(disk.values())
+    return disk
 
 
 def _human_bytes(n: int) -> str:
@@ -324,7 +360,8 @@ def format_info(d: dict) -> str:
         + ("   complete" if d["complete"] else ""),
     ]
     if fr["missing"]:
-        lines.append(f"missing    {len(fr['missing'])} frames: {format_ranges(fr['missing'])}")
+        count = sum(b - a + 1 for a, b in fr["missing"])
+        lines.append(f"missing    {count} frames: {format_spans(fr['missing'])}")
     lines += [
         f"meshed     {len(fr['meshed'])} frames: {format_ranges(fr['meshed'])}"
         + (f"   (voxel {d['meshing']['voxel_size']:g} m)" if "voxel_size" in d["meshing"] else ""),
@@ -353,7 +390,7 @@ def format_info(d: dict) -> str:
 # What each part of the format is, for free: kept by every free but --all, the bake's products,
 # the meshing stage's, and what is derived from frames (previews, the plot, USD exports, and
 # writers' temporaries), which goes whenever frames go.
-_KEPT = (MANIFEST, SCENE, INPUT, LOCK, MANIFEST_LOCK)
+_KEPT = (MANIFEST, SCENE, INPUT, LOCK, MANIFEST_LOCK, WRITERS_LOCK)
 _BAKED = (PARTICLES, CHECKPOINT, BOUNDARY, STATS)
 _MESHED = (MESH, SURFACE)
 
@@ -372,17 +409,18 @@ def _part(c: Cache, p: Path) -> str:
 
 
 def free(
-    cache: str | Path,
+    cache: Cache | str | Path,
     *,
     everything: bool = False,
     from_frame: int | None = None,
     meshes: bool = False,
 ) -> dict:
-    """Remove what is asked, only ever files the cache format owns (Cache.owned), and keep the
-    manifest true. Returns {"removed": [relative paths], "kept": [relative paths of files that
-    are not the cache's, left in place], "folder_removed": bool, "everything": bool,
-    "frames_left": [...],
-    "freed_bytes": n}.
+    """Remove what is asked, only ever files the cache format owns (Cache.owned) and pictures a
+    command recorded writing into it, and keep the manifest true. Holds the bake's lock and the
+    writers' lock exclusively throughout (no bake, mesh or export beside it). Returns
+    {"removed": [relative paths], "kept": [relative paths of files that are not the cache's,
+    left in place], "skipped": [what was left alone and why], "folder_removed": bool,
+    "everything": bool, "frames_left": [...], "freed_bytes": n}.
 
     - no flag: every bake product (particles, checkpoint, stats, boundary samples, meshes, level
       sets, export, previews, plot); scene.toml, input/ and manifest.json stay, so the cache can
@@ -392,32 +430,71 @@ def free(
     - `meshes=True`: mesh/, surface/ and the "meshing" record; particles stay.
     - `everything=True`: every file of the cache, then the folder itself if nothing else is in
       it.
-    Any of these also removes previews, the plot and the USD export, which show frames.
+    Any of these also removes previews, the plot and the USD export, which show frames. A
+    folder of the format that is a link (mesh/ -> elsewhere) is never entered, and a writer's
+    temporary whose writer is alive stays.
     """
-    c = Cache(cache)
+    c = Cache.of(cache)
     m = c.manifest()  # refuses folders that are not capilla caches
     if sum([everything, from_frame is not None, meshes]) > 1:
         raise CacheError("free: choose one of everything (--all), from_frame, meshes")
-    c.check_not_baking("freeing")
-    before = _folder_bytes(c.root)
-    owned = c.owned(m)
+    # By its absolute name: `free . --all` cannot rmdir "." (EINVAL), and "." of a removed
+    # working folder still exists.
+    folder = Path(os.path.abspath(c.root))
+    with holding_lock(c, "freeing"), c.freeing():
+        m = c.manifest()  # again inside the locks: a writer may have recorded meanwhile
+        before = _folder_bytes(c.root)
+        result = _free_locked(c, m, everything, from_frame, meshes)
+    if everything and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()  # the lock was the last file in it
+    folder_removed = not folder.exists()
+    result.update(
+        folder_removed=folder_removed,
+        everything=everything,
+        frames_left=[] if folder_removed else _frames_left(c),
+        freed_bytes=before - (0 if folder_removed else _folder_bytes(c.root)),
+    )
+    if folder_removed:
+        result["kept"] = []
+    return result
+
+
+def _frames_left(c: Cache) -> list[int]:
+    """The frames with a particle file left (a folder named like one is no frame)."""
+    return [f for f in c.frames(PARTICLES) if c.particles(f).is_file()]
+
+
+def _free_locked(
+    c: Cache, m: Manifest, everything: bool, from_frame: int | None, meshes: bool
+) -> dict:
+    owned = [p for p in c.owned(m) if p != c.root / LOCK]  # held by this free
     notes: list[str] = []
+    skipped = [f"{name}/ (a link: free never deletes outside the cache)" for name in _linked(c)]
+    busy = {p: pid for p in owned if (pid := live_writer(p.name)) is not None}
+    skipped += [f"{p.relative_to(c.root)} (process {pid} is writing it)" for p, pid in busy.items()]
+    owned = [p for p in owned if p not in busy]
+    pictures, refused = recorded_pictures(c, m.extra)
+    skipped += refused
 
     if everything:
-        targets = owned
+        targets = owned + pictures
     else:
         parts = {"derived"} | ({"meshed"} if meshes else set())
         if from_frame is None and not meshes:
             parts |= {"baked", "meshed"}
-        targets = [p for p in owned if _part(c, p) in parts]
+        targets = [p for p in owned if _part(c, p) in parts] + pictures
         if from_frame is not None:
-            targets += _past_frame(c, owned, int(from_frame), notes)
-
+            targets += _past_frame(c, set(owned), int(from_frame), skipped)
+    _check_writable(c, targets)
+    if not everything:
+        _check_manifest_lock(c)
+    if from_frame is not None:
+        _truncate_stats(c, int(from_frame), notes, skipped)
     removed = c.remove(targets) + notes
-    folder_removed = not c.root.exists()
     if not everything:
         with c.update_manifest() as m:
             m.export = None
+            m.extra.pop(PICTURES, None)
             if meshes:
                 m.meshing = {}
             elif from_frame is not None:
@@ -425,17 +502,40 @@ def free(
             else:
                 m.frame_stats, m.meshing = {}, {}
                 m.complete, m.wall_s, m.removed_particles = False, 0.0, 0
-    return {
-        "removed": removed,
-        "kept": [] if folder_removed else c.foreign(None if everything else m),
-        "folder_removed": folder_removed,
-        "everything": everything,
-        "frames_left": c.frames(PARTICLES),
-        "freed_bytes": before - (0 if folder_removed else _folder_bytes(c.root)),
-    }
+    kept = c.foreign(None if everything else m) if c.root.exists() else []
+    return {"removed": removed, "kept": kept, "skipped": skipped}
 
 
-def format_free(cache: str | Path, result: dict) -> str:
+def _linked(c: Cache) -> list[str]:
+    """The format's folders in the cache that are links (to a folder of the user's, or a
+    decoy): free neither enters nor removes them."""
+    names = (PARTICLES, MESH, SURFACE, PREVIEW, CHECKPOINT, INPUT)
+    return [n for n in names if (c.root / n).is_symlink()]
+
+
+def _check_writable(c: Cache, targets: list[Path]) -> None:
+    """Refuse before the first deletion when a folder to delete from is read-only, so a free
+    never stops half done."""
+    for folder in sorted({p.parent for p in targets}):
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise CacheError(
+                f"{folder}: cannot remove files from it (read-only?); nothing was removed"
+            )
+
+
+def _check_manifest_lock(c: Cache) -> None:
+    """Refuse before the first deletion when the manifest's update after it could not take its
+    lock file (a folder or a link there): the files would go and their records stay."""
+    path = c.root / MANIFEST_LOCK
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        kind = "a link" if path.is_symlink() else "a folder" if path.is_dir() else "not a file"
+        raise CacheError(
+            f"{path}: {kind} where the manifest's lock file belongs (capilla never makes one); "
+            "remove it and run free again; nothing was removed"
+        )
+
+
+def format_free(cache: Cache | str | Path, result: dict) -> str:
     """free()'s result as what a person reads: what went, what stayed and why."""
     mib = result["freed_bytes"] / 2**20
     if result["folder_removed"]:
@@ -443,36 +543,55 @@ def format_free(cache: str | Path, result: dict) -> str:
     kept = result["kept"]
     shown = ", ".join(kept[:10]) + (f" and {len(kept) - 10} more" if len(kept) > 10 else "")
     if result["everything"]:
-        return (
-            f"removed the cache's files from {cache} ({mib:.1f} MiB); the folder stays, holding "
-            f"{len(kept)} file(s) that capilla did not write: {shown}"
+        text = f"removed the cache's files from {cache} ({mib:.1f} MiB); the folder stays"
+        if kept:
+            text += f", holding {len(kept)} file(s) that capilla did not write: {shown}"
+    else:
+        text = (
+            f"freed {mib:.1f} MiB in {cache}: {len(result['removed'])} items; "
+            f"baked frames left: {format_ranges(result['frames_left'])}"
         )
-    text = (
-        f"freed {mib:.1f} MiB in {cache}: {len(result['removed'])} items; "
-        f"baked frames left: {format_ranges(result['frames_left'])}"
-    )
-    if kept:
-        text += f"\nkept {len(kept)} file(s) that capilla did not write: {shown}"
+        if kept:
+            text += f"\nkept {len(kept)} file(s) that capilla did not write: {shown}"
+    for note in result.get("skipped", []):
+        text += f"\nleft alone: {note}"
     return text
 
 
-def _past_frame(c: Cache, owned: list[Path], first_removed: int, notes: list[str]) -> list[Path]:
-    """Frame files of frames >= first_removed, the checkpoint if it resumes past them (or cannot
-    be read), and the stats lines of those frames (truncated here, listed in `notes`)."""
+def _past_frame(c: Cache, owned: set[Path], first_removed: int, skipped: list[str]) -> list[Path]:
+    """Frame files of frames >= first_removed and the checkpoint if it resumes past them (or
+    cannot be read): only files `owned` lists, so a frame folder that is a link is left alone."""
     out = []
     for folder in (PARTICLES, MESH, SURFACE):
-        out += [c.frame_path(folder, f) for f in c.frames(folder) if f >= first_removed]
+        if folder in _linked(c):
+            continue  # named in `skipped` already
+        frames = [c.frame_path(folder, f) for f in c.frames(folder) if f >= first_removed]
+        out += [p for p in frames if p in owned]
+        skipped += [
+            f"{p.relative_to(c.root)} (not a file capilla wrote)" for p in frames if p not in owned
+        ]
+    if c.checkpoint_path not in owned:
+        return out
     try:
         next_frame = c.checkpoint_next_frame()
     except CacheError:
         next_frame = first_removed + 1  # a damaged checkpoint resumes nothing
     # A checkpoint past frame N would let a resume skip the frames just removed.
-    if next_frame is not None and next_frame > first_removed and c.checkpoint_path in owned:
+    if next_frame is not None and next_frame > first_removed:
         out.append(c.checkpoint_path)
+    return out
+
+
+def _truncate_stats(c: Cache, first_removed: int, notes: list[str], skipped: list[str]) -> None:
+    """Drop the step lines of frames >= first_removed (listed in `notes`); a stats.jsonl that is
+    a link or not a file is left alone (listed in `skipped`)."""
+    path = c.stats_path
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        skipped.append(f"{STATS} (not a file capilla wrote: its lines stay)")
+        return
     dropped = c.truncate_stats(first_removed)
     if dropped:
         notes.append(f"{STATS} ({dropped} lines)")
-    return out
 
 
 def _forget_from(m: Manifest, first_removed: int) -> None:

@@ -1,5 +1,5 @@
-"""Farm scale on Dask (DESIGN.md "Scaling out", issue 11): wedges of bakes, and the connection
-helpers that `mesh --scheduler` and `export --per-frame --scheduler` use.
+"""Farm scale on Dask (docs/farm.md): wedges of bakes. The Dask connections, which
+`mesh --scheduler` and `export --per-frame --scheduler` use too, are plugin/farm/cluster.py's.
 
 A wedge is the cartesian product of `--vary KEY=V1,V2,...` lists over one scene; each
 combination is one bake into its own cache, `OUT/<key>-<value>_<key>-<value>/`, then optionally
@@ -18,102 +18,76 @@ Importing this module costs nothing: dask loads inside the functions that use it
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import html
 import itertools
 import json
-import logging
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from plugin.errors import UsageError
+from plugin.farm.cluster import dask_client
 
-CONNECT_TIMEOUT_S = 5.0  # an unreachable scheduler is an error after this long
 LOCK_WAIT_S = 60.0  # a retried bake waits this long for a dying earlier attempt's lock
 PREVIEW_SIZE = "480x270"
 MESSAGE_LIMIT = 300  # characters of a child's error text kept in the report
+NAME_LIMIT = 200  # characters of a combination's name: NAME.log stays under 255 bytes in ASCII
 WEDGE_JSON = "wedge.json"
 WEDGE_HTML = "index.html"
-
-
-# ---------------------------------------------------------------------------------------------
-# Dask connections
-
-
-@contextlib.contextmanager
-def connect(address: str, timeout: float = CONNECT_TIMEOUT_S) -> Iterator[object]:
-    """A dask.distributed Client of the scheduler at `address`; UsageError (exit 2) when none
-    answers within `timeout` seconds or the address is not one."""
-    from dask.distributed import Client
-
-    try:
-        client = Client(address, timeout=timeout)
-    except (OSError, ValueError, TimeoutError) as e:
-        raise UsageError(
-            f"--scheduler {address}: no Dask scheduler reachable there ({e})"
-        ) from None
-    try:
-        yield client
-    finally:
-        client.close()
-
-
-@contextlib.contextmanager
-def cluster(scheduler: str | None, workers: int) -> Iterator[object]:
-    """A Client of `scheduler`, or of a LocalCluster of `workers` processes with one thread
-    each (each task is one bake that uses its own threads)."""
-    if scheduler is not None:
-        with connect(scheduler) as client:
-            yield client
-        return
-    from dask.distributed import Client, LocalCluster
-
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,  # not the nannies' notes on slow worker shutdowns
-        ) as local,
-        Client(local) as client,
-    ):
-        yield client
-
-
-def finished(futures) -> Iterator[tuple[object, object]]:
-    """(future, result) as each future finishes; the first failure raises its exception."""
-    from dask.distributed import as_completed
-
-    for fut in as_completed(list(futures)):
-        yield fut, fut.result()
 
 
 # ---------------------------------------------------------------------------------------------
 # Wedge combinations
 
 
+def split_values(text: str) -> list[str]:
+    """`V1,V2,...` split at the commas outside brackets, braces and quotes, so a vector is one
+    value as on `bake --set`: `[0,0,1],[0,0,2]` -> ['[0,0,1]', '[0,0,2]']."""
+    values, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            values.append(text[start:i].strip())
+            start = i + 1
+    values.append(text[start:].strip())
+    return values
+
+
 def parse_vary(items: list[str]) -> list[tuple[str, list[str]]]:
-    """`KEY=V1,V2,...` items to [(key, [values])]; UsageError names the bad item."""
+    """`KEY=V1,V2,...` items to [(key, [values])]; UsageError names the bad item. A value is
+    written as on `bake --set` (TOML, else a string): a vector as `[0,0,-1]`."""
     out: list[tuple[str, list[str]]] = []
     for item in items:
         key, sep, values = item.partition("=")
         key = key.strip()
-        vals = [v.strip() for v in values.split(",")]
+        vals = split_values(values)
         if not sep or not key or not all(vals):
             raise UsageError(
-                f"--vary {item!r}: expected KEY=V1,V2,... e.g. fluid.viscosity=0.01,0.02"
+                f"--vary {item!r}: expected KEY=V1,V2,... e.g. fluid.viscosity=0.01,0.02 "
+                "(a vector in brackets: fluid.source[0].velocity=[0,0,-1],[0,0,-2])"
             )
         if any(k == key for k, _ in out):
             raise UsageError(f"--vary {key}: the key is given twice")
-        if len(set(vals)) != len(vals):
-            raise UsageError(f"--vary {item!r}: a value is given twice")
+        twice = sorted({v for v in vals if vals.count(v) > 1})
+        if twice:
+            raise UsageError(
+                f"--vary {item!r}: {twice[0]} is given twice (values are separated by commas; "
+                "a vector is one value in brackets, e.g. [0,0,-1],[0,0,-2])"
+            )
         out.append((key, vals))
     if not out:
         raise UsageError("farm wedge: give at least one --vary KEY=V1,V2,...")
@@ -125,15 +99,36 @@ def _label(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.+-]+", "~", text).strip("~") or "~"
 
 
+def _fit(name: str) -> str:
+    """A name short enough for a folder and for the NAME.png and NAME.log beside it (a file
+    system allows 255 bytes): a long one is cut and ends in a hash of the whole."""
+    if len(name) <= NAME_LIMIT:
+        return name
+    digest = hashlib.sha256(name.encode("utf-8")).hexdigest()[:12]
+    return f"{name[: NAME_LIMIT - len(digest) - 1]}~{digest}"
+
+
 def combinations(varies: list[tuple[str, list[str]]]) -> list[dict]:
     """The cartesian product: [{"name", "values": {key: value}}], named after the last part of
-    each key (the whole key where two keys end alike): cohesion-0.5_viscosity-0.02."""
+    each key (the whole key where two keys end alike): cohesion-0.5_viscosity-0.02. Names are
+    unique, ignoring case (a folder of a case-blind file system): values that make the same
+    name (`a b` and `a/b` both make `a~b`) get `~2`, `~3` in the order given, and the record
+    says so under "renamed_from"."""
     short = [k.rsplit(".", 1)[-1] for k, _ in varies]
     names = [s if short.count(s) == 1 else k for s, (k, _) in zip(short, varies, strict=True)]
     out = []
+    taken: set[str] = set()
     for vals in itertools.product(*(v for _, v in varies)):
-        name = "_".join(f"{_label(n)}-{_label(v)}" for n, v in zip(names, vals, strict=True))
-        out.append({"name": name, "values": dict(zip((k for k, _ in varies), vals, strict=True))})
+        name = _fit("_".join(f"{_label(n)}-{_label(v)}" for n, v in zip(names, vals, strict=True)))
+        combo = {"name": name, "values": dict(zip((k for k, _ in varies), vals, strict=True))}
+        k = 1
+        while combo["name"].casefold() in taken:
+            k += 1
+            combo["name"] = f"{name[: NAME_LIMIT - len(str(k)) - 1]}~{k}"
+        if combo["name"] != name:
+            combo["renamed_from"] = name
+        taken.add(combo["name"].casefold())
+        out.append(combo)
     return out
 
 
@@ -143,7 +138,7 @@ def combinations(varies: list[tuple[str, list[str]]]) -> list[dict]:
 
 def _code_root() -> Path:
     """The folder that holds this copy of the plugin package, so children run the same code."""
-    return Path(__file__).resolve().parents[1]
+    return Path(__file__).resolve().parents[2]  # plugin/farm/wedge.py -> the repository
 
 
 def _capilla(args: list[str], threads: int, log) -> tuple[int, str]:
@@ -204,8 +199,8 @@ def _state(spec: dict) -> dict:
         return out
     out["complete"] = bool(m.complete)
     baked = c.frames(PARTICLES)
-    out["meshed"] = bool(baked) and {int(k) for k in m.meshed()} >= set(baked)
-    out["exported"] = m.export is not None and m.export.get("frames") == [baked[0], baked[-1]]
+    out["meshed"] = bool(baked) and not c.unmeshed(baked, manifest=m)
+    out["exported"] = c.export_current(m)
     out["previewed"] = Path(spec["preview"]).is_file()
     return out
 
@@ -224,11 +219,14 @@ def _in_process(what: str, call: Callable[[], object], log) -> tuple[int, str]:
     """Run a cache command in this worker (numba, OpenVDB and USD need no main thread); a known
     error becomes (its exit status, its message) like the CLI's."""
     from plugin.errors import exit_status
+    from plugin.tools.guards import as_user_error
 
     log(f"capilla {what}")
     try:
         call()
     except Exception as e:  # noqa: BLE001 - known errors become a failed record
+        if isinstance(e, OSError):
+            e = as_user_error(e, what)
         status = exit_status(e)
         if status is None:
             raise
@@ -304,14 +302,14 @@ def _mesh(spec: dict) -> None:
 
 
 def _export(spec: dict) -> None:
-    from plugin.usd import export_usd
+    from plugin.export.usd import export_usd
 
     export_usd(spec["cache"])
 
 
 def _preview(spec: dict) -> None:
-    from plugin.cli_cache import parse_size
-    from plugin.preview import preview
+    from plugin.tools.plot import parse_size
+    from plugin.tools.preview import preview
 
     Path(spec["preview"]).parent.mkdir(parents=True, exist_ok=True)
     preview(spec["cache"], spec["preview"], size=parse_size(PREVIEW_SIZE))
@@ -367,80 +365,56 @@ def _html(doc: dict) -> str:
     )
 
 
+@dataclass(frozen=True)
+class Work:
+    """What each combination of a wedge does: its bake's threads (the same T gives the same
+    bits as a serial bake), then, if asked, meshing and a USD export."""
+
+    threads_per_bake: int = 1
+    mesh: bool = False
+    export: bool = False
+
+
 def wedge(
     scene: str | Path,
     vary: list[str],
     out: str | Path | None = None,
     scheduler: str | None = None,
     workers: int = 2,
-    threads_per_bake: int = 1,
-    mesh: bool = False,
-    export: bool = False,
+    work: Work = Work(),
     on_done: Callable[[dict], None] | None = None,
 ) -> dict:
     """Bake every combination of `vary` (["KEY=V1,V2", ...]) of `scene` on Dask: a LocalCluster
     of `workers` processes, or the scheduler at `scheduler`. out: the wedge folder (default
     SCENE_DIR/wedge). Returns the report (what wedge.json holds). `on_done(record)` as each
     combination ends (skipped ones included). Raises UsageError (bad --vary, unreachable
-    scheduler) and SceneError (the scene itself is bad)."""
+    scheduler, --out a file) and SceneError (the scene itself is bad)."""
     from baker import scene_io
-    from baker.errors import SceneError
 
     scene = Path(scene).resolve()
     base, _ = scene_io.load(scene)  # a bad scene stops the whole wedge (exit 2)
     if workers < 1:
         raise UsageError(f"--workers {workers}: must be at least 1")
-    if threads_per_bake < 1:
-        raise UsageError(f"--threads-per-bake {threads_per_bake}: must be at least 1")
+    if work.threads_per_bake < 1:
+        raise UsageError(f"--threads-per-bake {work.threads_per_bake}: must be at least 1")
     varies = parse_vary(vary)
     out = (scene.parent / "wedge" if out is None else Path(out)).resolve()
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: a file; the wedge writes a folder there, give another")
     out.mkdir(parents=True, exist_ok=True)
-    records = []
-    specs = {}
-    for combo in combinations(varies):
-        name = combo["name"]
-        spec = {
-            "name": name,
-            "values": combo["values"],
-            "scene": str(scene),
-            "cache": str(out / name),
-            "threads": threads_per_bake,
-            "mesh": mesh,
-            "export": export,
-            "preview": str(out / "previews" / f"{name}.png"),
-            "log": str(out / "logs" / f"{name}.log"),
-        }
-        rec = {
-            "name": name,
-            "values": combo["values"],
-            "cache": name,
-            "preview": f"previews/{name}.png",
-            "log": f"logs/{name}.log",
-            "status": "pending",
-        }
-        try:  # a combination the scene model refuses never reaches a worker
-            scene_io.load(scene, [f"{k}={v}" for k, v in combo["values"].items()])
-        except SceneError as e:
-            rec.update(status="failed", exit=2, error=str(e))
-        else:
-            if finished_already(spec):
-                rec.update(status="done", exit=0, skipped=True, **_cache_stats(out / name))
-            else:
-                specs[name] = spec
-        records.append(rec)
+    records, specs = _settle(scene, varies, out, work)
     doc = {
         "format": "capilla-wedge",
         "scene": str(scene),
         "out": str(out),
         "scene_name": base.scene.name,
         "vary": {k: v for k, v in varies},
-        "threads_per_bake": threads_per_bake,
-        "mesh": mesh,
-        "export": export,
+        "threads_per_bake": work.threads_per_bake,
+        "mesh": work.mesh,
+        "export": work.export,
         "combinations": records,
         "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    by_name = {r["name"]: r for r in records}
 
     def done(rec: dict) -> None:
         doc["written"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
@@ -453,41 +427,84 @@ def wedge(
         if rec["status"] != "pending" and on_done is not None:
             on_done(rec)
     if specs:
-        run = uuid.uuid4().hex[:8]
-        with cluster(scheduler, workers) as client:
-            futures = {
-                client.submit(run_combination, spec, key=f"capilla-wedge-{run}-{name}"): name
-                for name, spec in specs.items()
-            }
-            from dask.distributed import as_completed
-
-            for fut in as_completed(list(futures)):
-                rec = by_name[futures[fut]]
-                try:
-                    rec.update(fut.result())
-                except Exception as e:  # noqa: BLE001 - a lost task is reported, the rest go on
-                    text = str(e)
-                    rec.update(status="failed", exit=None, error=text[:MESSAGE_LIMIT])
+        by_name = {r["name"]: r for r in records}
+        with dask_client(scheduler, workers) as client:
+            for name, result in _results(client, specs):
+                rec = by_name[name]
+                rec.update(result)
+                if rec["status"] != "done" and not rec.get("error"):
+                    rec["error"] = f"failed with exit status {rec.get('exit')} and no message"
                 done(rec)
     return doc
 
 
-def _die_with_parent(parent: int) -> None:
-    """Ask Linux to SIGKILL this process when its parent (a Dask worker) dies, so a killed
-    worker never leaves a bake writing behind it; the retried task resumes from the
-    checkpoint instead."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
+def _settle(
+    scene: Path, varies: list[tuple[str, list[str]]], out: Path, work: Work
+) -> tuple[list[dict], dict[str, dict]]:
+    """(a record per combination, the specs of those left to run): a combination the scene
+    model refuses is failed here and never reaches a worker, a finished one is done."""
+    from baker import scene_io
+    from baker.errors import SceneError
 
-    pr_set_pdeathsig = 1
-    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
-    if os.getppid() != parent:  # the parent died before prctl took effect
-        os._exit(137)
+    records = []
+    specs = {}
+    for combo in combinations(varies):
+        name = combo["name"]
+        spec = {
+            "name": name,
+            "values": combo["values"],
+            "scene": str(scene),
+            "cache": str(out / name),
+            "threads": work.threads_per_bake,
+            "mesh": work.mesh,
+            "export": work.export,
+            "preview": str(out / "previews" / f"{name}.png"),
+            "log": str(out / "logs" / f"{name}.log"),
+        }
+        rec = {
+            "name": name,
+            "values": combo["values"],
+            "cache": name,
+            "preview": f"previews/{name}.png",
+            "log": f"logs/{name}.log",
+            "status": "pending",
+        }
+        if "renamed_from" in combo:
+            rec["renamed_from"] = combo["renamed_from"]
+        try:
+            scene_io.load(scene, [f"{k}={v}" for k, v in combo["values"].items()])
+        except SceneError as e:
+            rec.update(status="failed", exit=2, error=str(e))
+        else:
+            if finished_already(spec):
+                rec.update(status="done", exit=0, skipped=True, **_cache_stats(out / name))
+            else:
+                specs[name] = spec
+        records.append(rec)
+    return records, specs
 
 
-if __name__ == "__main__":  # the child of _capilla: `python -m plugin.farm PARENT_PID ARGS...`
-    _die_with_parent(int(sys.argv[1]))
-    from plugin.cli import main
+def _results(client, specs: dict[str, dict]):
+    """(name, record update) of each combination as it ends on the cluster; a lost task is a
+    failed record with its message, and the others go on."""
+    from dask.distributed import as_completed
 
-    sys.exit(main(sys.argv[2:]))
+    run = uuid.uuid4().hex[:8]  # keys of this wedge only: a scheduler keeps finished keys
+    futures = {
+        client.submit(run_combination, spec, key=f"capilla-wedge-{run}-{name}"): name
+        for name, spec in specs.items()
+    }
+    for fut in as_completed(list(futures)):
+        try:
+            result = fut.result()
+        except Exception as e:  # noqa: BLE001 - a lost task is reported, the rest go on
+            result = {"status": "failed", "exit": None, "error": _message(e)}
+        yield futures[fut], result
+
+
+def _message(e: BaseException) -> str:
+    """An exception as a report's error text: never empty (a KilledWorker or a bare
+    RuntimeError() says nothing of itself)."""
+    text = str(e).strip()
+    text = f"{type(e).__name__}: {text}" if text else type(e).__name__
+    return text[:MESSAGE_LIMIT]

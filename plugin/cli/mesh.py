@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 
 from plugin.cli import add_progress_flag
@@ -50,8 +51,14 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from meshing.run import frames_to_mesh, mesh_cache, settings_for
-    from meshing.vdb import VdbUnavailable
+    from plugin.tools.guards import os_errors
+
+    with os_errors(f"capilla mesh {args.cache}"):  # a read-only cache: a message, no traceback
+        return _mesh(args)
+
+
+def _mesh(args: argparse.Namespace) -> int:
+    from meshing.run import frames_to_mesh, settings_for
 
     frames = parse_frame_selection(args.frames) if args.frames else None
     if args.voxel_size is not None and not (args.voxel_size > 0 and math.isfinite(args.voxel_size)):
@@ -65,12 +72,20 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError(f"--voxel-size: {err}") from None
     todo, _ = frames_to_mesh(args.cache, settings, frames, args.force)
-    if args.scheduler is not None and todo:
-        from plugin.farm import connect
+    with contextlib.ExitStack() as stack:
+        client = None
+        if args.scheduler is not None and todo:
+            from plugin.farm.cluster import dask_client
 
-        with connect(args.scheduler):  # an unreachable one: exit 2 within seconds
-            pass
-    progress = Progress(args.progress, len(todo), "mesh")
+            client = stack.enter_context(dask_client(args.scheduler))  # unreachable: exit 2
+        return _mesh_frames(args, frames, len(todo), client)
+
+
+def _mesh_frames(args: argparse.Namespace, frames, todo: int, client) -> int:
+    from meshing.run import mesh_cache
+    from meshing.vdb import VdbUnavailable
+
+    progress = Progress(args.progress, todo, "mesh")
 
     def on_frame(frame: int, stats: dict) -> None:
         progress.advance(
@@ -90,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             force=args.force,
             on_frame=on_frame,
             smooth=args.smooth,
-            scheduler=args.scheduler,
+            client=client,
         )
     except VdbUnavailable as err:
         progress.close(ok=False)

@@ -1,0 +1,7 @@
+"""`python -m plugin.cli ARGS` runs the `capilla` command."""
+
+import sys
+
+from plugin.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Exports of a cache for other tools: USD (usd.py)."""

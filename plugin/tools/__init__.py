@@ -1,0 +1,1 @@
+"""Tools that read a cache: info and free (cachetools.py), plot (plot.py), preview (preview.py)."""
