@@ -12,6 +12,7 @@ alternatives tried.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,6 +40,9 @@ class BoundarySet:
     normal: np.ndarray  # (M,3) unit normals towards the fluid side; zero for open meshes
     adhesion: np.ndarray  # (M,) float64, gamma of the owning boundary
     friction: np.ndarray  # (M,) float64, m^2/s
+    wall_colour: np.ndarray  # (M,) float64, the solid's weight in the surface normals (wetting.py)
+    pinning: np.ndarray  # (M,) float64, N/m, the owning solid's contact-line hold (wetting.py)
+    contact_angle: np.ndarray  # (M,) float64, radians, the owning solid's; -1 where unset
     object_index: np.ndarray  # (M,) int32, index into scene.boundary
     meshes: tuple[trimesh.Trimesh, ...]  # the source geometry (own space), for containment tests
     motions: tuple[Motion | None, ...] = ()  # per scene boundary; None: no keyframes
@@ -288,14 +292,13 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         xs, ns, rest, rest_n = ([np.zeros((0, 3))] for _ in range(4))
         vols, owners = [np.zeros(0)], [np.zeros(0, np.int32)]
     owner = np.concatenate(owners)
-    adhesion = np.array([b.adhesion for b in scene.boundary] + [0.0], float)[owner]
     friction = np.array([b.friction for b in scene.boundary] + [0.0], float)[owner]
     return BoundarySet(
         position=np.ascontiguousarray(np.concatenate(xs)),
         volume=np.concatenate(vols),
         normal=np.ascontiguousarray(np.concatenate(ns)),
-        adhesion=adhesion,
         friction=friction,
+        **wetting_arrays(scene, owner),
         object_index=owner,
         meshes=tuple(meshes),
         motions=tuple(motions),
@@ -303,6 +306,31 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         rest_normal=np.ascontiguousarray(np.concatenate(rest_n)),
         moving=tuple(ranges),
     )
+
+
+def wetting_arrays(scene: Scene, owner: np.ndarray) -> dict[str, np.ndarray]:
+    """Per boundary particle, from its solid: the seed's adhesion gamma, the solid's weight in the
+    surface normals, the contact line's hold (N/m) and the contact angle (radians). The adhesion
+    as given, or with the rest from the solid's contact angle and hysteresis (baker/wetting.py);
+    weight and hold 0 and angle -1 where no angle is set."""
+    from baker import wetting
+
+    fluid = scene.fluid
+    delta = fluid.surface_tension.coefficients(fluid.rest_density, scene.support_radius)[0]
+    sigma = fluid.surface_tension.model_sigma(fluid.rest_density, scene.support_radius)
+    rows = []
+    for b in scene.boundary:
+        theta = b.contact_angle
+        if theta is None:
+            rows.append((b.adhesion, 0.0, 0.0, -1.0))
+            continue
+        share, adhesion = wetting.dials(theta)
+        hold = wetting.line_hold(theta, b.contact_angle_hysteresis, sigma)
+        rows.append((adhesion * delta, share, hold, math.radians(theta)))
+    rows.append((0.0, 0.0, 0.0, -1.0))
+    table = np.array(rows, float)[owner]
+    names = ("adhesion", "wall_colour", "pinning", "contact_angle")
+    return {name: table[:, k].copy() for k, name in enumerate(names)}
 
 
 def _volume_sums(grid, h: float) -> np.ndarray:

@@ -98,7 +98,17 @@ class Walls:
     @property
     def particles(self) -> BoundaryParticles:
         b = self.boundary
-        return BoundaryParticles(self.x, self.psi, b.adhesion, b.friction, self.normal, self.v)
+        return BoundaryParticles(
+            self.x,
+            self.psi,
+            b.adhesion,
+            b.friction,
+            self.normal,
+            self.v,
+            b.wall_colour,
+            b.pinning,
+            b.contact_angle,
+        )
 
     def pairs(self, query: np.ndarray) -> Pairs:
         """Boundary neighbours within h of each query point: static ones, then moving ones."""

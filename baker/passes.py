@@ -30,6 +30,9 @@ class BoundaryParticles(NamedTuple):
     friction: np.ndarray  # (M,) m^2/s, kinematic viscosity against the owning boundary
     normal: np.ndarray  # (M,3) unit normals towards the fluid; zero for open meshes
     v: np.ndarray  # (M,3) m/s, rigid velocity of moving boundaries (baker/moving.py), else 0
+    colour: np.ndarray  # (M,) the solid's weight in the surface normals (baker/wetting.py)
+    pinning: np.ndarray  # (M,) N/m, the contact line's hold per unit length (baker/wetting.py)
+    angle: np.ndarray  # (M,) radians, the solid's contact angle; < 0 where it has none
 
 
 class Constants(NamedTuple):
@@ -47,6 +50,16 @@ class Constants(NamedTuple):
     density_spline: bool  # cohesion along the density slope (kernels.cohesion_density_c)
     gravity: tuple[float, float, float]  # m/s^2
     relaxation: float  # omega of the relaxed Jacobi update (pressure_jacobi)
+    line_area: float  # m^2, the contact line's length per unit of colour gradient (wetting.py)
+
+
+class WallLayer(NamedTuple):
+    """The liquid next to solids with a contact angle (wall_layer, contact_line)."""
+
+    near: np.ndarray  # (N,) int64, each fluid particle's nearest such boundary particle, or -1
+    first: np.ndarray  # (N,) bool, in the wall's first layer (within 3 h / 4)
+    wall: np.ndarray  # (N,3) the wall's unit normal towards the fluid
+    line: np.ndarray  # (N,3) m, the particle's share of the contact line, outwards
 
 
 class PressureSystem(NamedTuple):
@@ -119,6 +132,134 @@ def surface_normals(rho, const, nb):
     return out
 
 
+@njit(cache=True, parallel=True)
+def wall_normal_share(rho, bnd, const, nb):
+    """The wetting solids' share of seed eq. (4): mu sum_b w_b psi_b / rho0 grad W_ib, w_b the
+    solid's weight (bnd.colour): 0 leaves the wall vapour to the curvature term, 1 makes it read
+    as more liquid (baker/wetting.py). Added to surface_normals."""
+    fb_start, fb_nbr, fb_grad = nb.fb
+    psi, colour, angle = bnd.psi, bnd.colour, bnd.angle
+    mu, rho0 = const.mu, const.rho0
+    n = rho.shape[0]
+    out = np.zeros((n, 3))
+    for i in prange(n):
+        for k in range(fb_start[i], fb_start[i + 1]):
+            b = fb_nbr[k]
+            if angle[b] < 0.0:
+                continue
+            w = colour[b] * mu * psi[b] / rho0
+            out[i, 0] += w * fb_grad[k, 0]
+            out[i, 1] += w * fb_grad[k, 1]
+            out[i, 2] += w * fb_grad[k, 2]
+    return out
+
+
+@njit(cache=True, parallel=True)
+def wall_layer(x, bnd, const, nb):
+    """The liquid next to solids with a contact angle: for each fluid particle within h of such a
+    solid, its nearest boundary particle (else -1), the wall's unit normal towards the fluid
+    (the solid's normal there, or for open meshes, which have none, the direction of
+    -sum_b psi_b grad W_ib), and whether it is in the wall's first layer (within 3 h / 4)."""
+    fb_start, fb_nbr, fb_grad = nb.fb
+    xb, psi, normal, angle = bnd.x, bnd.psi, bnd.normal, bnd.angle
+    h = const.h
+    n = x.shape[0]
+    near = np.full(n, -1, np.int64)
+    wall = np.zeros((n, 3))
+    first = np.zeros(n, np.bool_)
+    for i in prange(n):
+        lo, hi = fb_start[i], fb_start[i + 1]
+        b = _nearest_boundary(x[i], lo, hi, fb_nbr, xb)
+        if b < 0 or angle[b] < 0.0:
+            continue
+        wx, wy, wz = normal[b, 0], normal[b, 1], normal[b, 2]
+        if wx == 0.0 and wy == 0.0 and wz == 0.0:
+            for k in range(lo, hi):
+                p = psi[fb_nbr[k]]
+                wx -= p * fb_grad[k, 0]
+                wy -= p * fb_grad[k, 1]
+                wz -= p * fb_grad[k, 2]
+        size = np.sqrt(wx * wx + wy * wy + wz * wz)
+        if size == 0.0:
+            continue
+        near[i] = b
+        wall[i, 0] = wx / size
+        wall[i, 1] = wy / size
+        wall[i, 2] = wz / size
+        first[i] = offset(x, i, xb, b)[3] <= 0.5625 * h * h
+    return near, wall, first
+
+
+@njit(cache=True, parallel=True)
+def contact_line(rho, first, wall, const, nb):
+    """Each wall-layer particle's share of the contact line, as a vector along the wall, out of
+    the wetted patch, whose length is the line's length there: -grad_t c_i const.line_area, c the
+    colour sum_j m / rho_j W_ij over the wall's first layer alone (wall_layer), grad_t its
+    part along the wall. c falls from a full lattice layer's colour inside the patch to 0 outside
+    it, so the lengths sum to the patch's perimeter; inside the patch they vanish."""
+    ff_start, ff_nbr, ff_grad = nb.ff
+    m, area = const.m, const.line_area
+    n = rho.shape[0]
+    line = np.zeros((n, 3))
+    for i in prange(n):
+        if not first[i]:
+            continue
+        gx = gy = gz = 0.0
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            if not first[j]:
+                continue
+            vol = m / rho[j]
+            gx += vol * ff_grad[k, 0]
+            gy += vol * ff_grad[k, 1]
+            gz += vol * ff_grad[k, 2]
+        wx, wy, wz = wall[i, 0], wall[i, 1], wall[i, 2]
+        gn = gx * wx + gy * wy + gz * wz
+        line[i, 0] = -(gx - gn * wx) * area
+        line[i, 1] = -(gy - gn * wy) * area
+        line[i, 2] = -(gz - gn * wz) * area
+    return line
+
+
+@njit(cache=True, parallel=True)
+def contact_line_pinning(x, v, layer, bnd, const, dt, nb):
+    """Velocity change of each first-layer particle (`layer`, a WallLayer) from the contact
+    line's static friction (baker/wetting.py): its velocity along the wall, relative to the wall,
+    is taken away up to l_i F dt / m, l_i its share of the line and F the solid's hold per unit
+    length. x: the step's start (its neighbour lists); v: the velocity after it."""
+    fb_start, fb_nbr = nb.fb[0], nb.fb[1]
+    near, first, wall, line = layer
+    xb, psi, vb, hold = bnd.x, bnd.psi, bnd.v, bnd.pinning
+    m, h = const.m, const.h
+    n = x.shape[0]
+    dv = np.zeros((n, 3))
+    for i in prange(n):
+        b = near[i]
+        if not first[i] or hold[b] <= 0.0:
+            continue
+        wsum = ux = uy = uz = 0.0
+        for k in range(fb_start[i], fb_start[i + 1]):
+            c = fb_nbr[k]
+            w = psi[c] * cubic_w(np.sqrt(offset(x, i, xb, c)[3]), h)
+            wsum += w
+            ux += w * vb[c, 0]
+            uy += w * vb[c, 1]
+            uz += w * vb[c, 2]
+        wx, wy, wz = wall[i, 0], wall[i, 1], wall[i, 2]
+        ux, uy, uz = v[i, 0] - ux / wsum, v[i, 1] - uy / wsum, v[i, 2] - uz / wsum
+        un = ux * wx + uy * wy + uz * wz
+        ux, uy, uz = ux - un * wx, uy - un * wy, uz - un * wz
+        slip = np.sqrt(ux * ux + uy * uy + uz * uz)
+        if slip == 0.0:
+            continue
+        length = np.sqrt(line[i, 0] ** 2 + line[i, 1] ** 2 + line[i, 2] ** 2)
+        take = min(1.0, length * hold[b] * dt / (m * slip))
+        dv[i, 0] = -take * ux
+        dv[i, 1] = -take * uy
+        dv[i, 2] = -take * uz
+    return dv
+
+
 # -- the non-pressure terms, one pair function each ---------------------------------------------
 # Each returns the acceleration of particle i due to one neighbour, as a 3-tuple; x_ij = x_i - x_j,
 # v_ij = v_i - v_j, grad = grad W(x_ij). nonpressure_acceleration adds them in a fixed order.
@@ -189,8 +330,8 @@ def adhesion_liu(gamma, psi_b, xib, r, h):
 @njit(cache=True, parallel=True)
 def nonpressure_acceleration(x, v, rho, normals, bnd, const, nb):
     """Gravity + viscosity + cohesion (along Akinci's spline, or the density slope's with
-    `const.density_spline`) + curvature over fluid neighbours, then friction + adhesion over
-    boundary neighbours (a term whose coefficient is 0 adds nothing)."""
+    `const.density_spline`) + curvature over fluid neighbours, then friction + adhesion
+    over boundary neighbours (a term whose coefficient is 0 adds nothing)."""
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     xb, psi, b_adhesion, b_friction, vb = bnd.x, bnd.psi, bnd.adhesion, bnd.friction, bnd.v

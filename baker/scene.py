@@ -193,6 +193,17 @@ class SurfaceTension(_Model):
             return self.spline
         return "density" if self.sigma is not None else "akinci2013"
 
+    def model_sigma(self, rest_density: float, h: float) -> float:
+        """N/m: sigma as given, or the surface tension the coefficients give (baker/tension.py)."""
+        if self.sigma is not None:
+            return float(self.sigma)
+        from baker.tension import sigma_of_coefficients
+
+        mu = self.normal_scale or h
+        return sigma_of_coefficients(
+            self.cohesion, self.curvature, rest_density, h, mu, self.cohesion_spline
+        )
+
     def coefficients(self, rest_density: float, h: float) -> tuple[float, float]:
         """(cohesion delta, curvature chi) to use: as given, or from sigma (baker/tension.py)."""
         if self.sigma is None:
@@ -256,12 +267,66 @@ class _Boundary(_Model):
         "Martin & Moyce's, free slip 2 % (docs/method.md).",
         ge=0,
     )
+    contact_angle: Float | None = _param(
+        None,
+        "equilibrium contact angle of the liquid on this solid (Young), 30-155; excludes adhesion",
+        "degrees",
+        excludes=("adhesion",),
+        note="contact_angle sets the solid's weight in the surface normals and an adhesion from a "
+        "calibration on sessile drops (baker/wetting.py, docs/method.md): a drop of 10 or 16 "
+        "particle radii settles within 5 degrees of it. It needs surface tension (sigma or the "
+        "coefficients), and is calibrated with sigma.",
+        ge=30,
+        le=155,
+    )
+    contact_angle_hysteresis: Float = _param(
+        0.0,
+        "advancing minus receding contact angle, which pins the contact line; needs contact_angle",
+        "degrees",
+        note="The contact line holds up to sigma (cos theta_R - cos theta_A) per unit length "
+        "(Furmidge's relation for a drop on an incline; docs/method.md) with theta_A and "
+        "theta_R half the hysteresis either side of contact_angle.",
+        ge=0,
+        le=180,
+    )
     inside: StrictBool = _param(False, "true: a container whose inside holds the fluid (a tank)")
     keyframe: list[Keyframe] = _param(
         [],
         "rigid motion (baker/motion.py): the shape is in the boundary's own space, world = R x + "
         "translation; linear translation and slerp rotation between keys, the pose holds outside",
     )
+
+    @model_validator(mode="after")
+    def _one_wetting_model(self) -> _Boundary:
+        if self.contact_angle is not None and "adhesion" in self.model_fields_set:
+            raise ValueError(
+                "contact_angle and adhesion exclude each other: give the contact angle in degrees "
+                "or the seed's adhesion coefficient, not both"
+            )
+        if self.contact_angle is None and self.contact_angle_hysteresis > 0:
+            raise ValueError(
+                "contact_angle_hysteresis needs contact_angle: the hysteresis is the spread of "
+                "angles around it"
+            )
+        if self.contact_angle is not None:
+            half = 0.5 * self.contact_angle_hysteresis
+            if self.contact_angle - half < 0 or self.contact_angle + half > 180:
+                raise ValueError(
+                    f"contact_angle {self.contact_angle:g} +- half the hysteresis "
+                    f"({half:g}) leaves 0-180 degrees: lower contact_angle_hysteresis"
+                )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump_wetting_when_set(self, handler: Any) -> dict:
+        """The wetting keys stay out of the resolved scene while unset, so caches baked before
+        they existed keep their scene hash (and --resume)."""
+        data = handler(self)
+        if self.contact_angle is None:
+            data.pop("contact_angle", None)
+            if self.contact_angle_hysteresis == 0:
+                data.pop("contact_angle_hysteresis", None)
+        return data
 
     @field_validator("keyframe")
     @classmethod
@@ -461,6 +526,20 @@ class Scene(_Model):
     solver: Solver = _param(Solver(), "IISPH pressure solver")
     time_step: TimeStep = _param(TimeStep(), "time stepping, Liu et al. section 3")
     output: Output = _param(Output(), "cache output")
+
+    @model_validator(mode="after")
+    def _wetting_needs_tension(self) -> Scene:
+        tension = self.fluid.surface_tension
+        without = tension.sigma == 0 or (
+            tension.sigma is None and tension.cohesion == 0 and tension.curvature == 0
+        )
+        for i, b in enumerate(self.boundary):
+            if b.contact_angle is not None and without:
+                raise ValueError(
+                    f"boundary[{i}].contact_angle needs surface tension: the liquid has none "
+                    "(fluid.surface_tension), so it has no angle to keep"
+                )
+        return self
 
     @property
     def support_radius(self) -> float:

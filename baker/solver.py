@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from baker import emitters, passes, timestep
+from baker import emitters, passes, timestep, wetting
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.errors import SceneError
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
@@ -188,6 +188,9 @@ class Simulation:
         tension = s.fluid.surface_tension
         self.cohesion, self.curvature = tension.coefficients(self.rho0, self.h)
         self.cohesion_spline = tension.cohesion_spline
+        self.wets = bool(np.any(self.boundary.contact_angle >= 0.0))
+        self.pins = bool(np.any(self.boundary.pinning > 0.0))
+        self.line_area = wetting.line_area(s.spacing, self.h)
         self._check_bounds()
 
     @property
@@ -206,6 +209,7 @@ class Simulation:
             density_spline=self.cohesion_spline == "density",
             gravity=tuple(float(g) for g in self.gravity),
             relaxation=float(s.solver.relaxation),
+            line_area=float(self.line_area),
         )
 
     def _check_bounds(self) -> None:
@@ -256,6 +260,8 @@ class Simulation:
         normals = (
             passes.surface_normals(rho, const, nb) if self.curvature > 0 else np.zeros_like(st.x)
         )
+        if self.wets and self.curvature > 0:
+            normals += passes.wall_normal_share(rho, walls, const, nb)
         a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
         v_max, a_max, size = self._step_size(a_np, remaining)
         dt = size.dt
@@ -264,6 +270,8 @@ class Simulation:
         a_p = passes.pressure_acceleration(p, rho, walls, const, nb)
         x_start = st.x
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
+        if self.pins:
+            self._pin_contact_lines(x_start, rho, walls, dt, nb)
         if self.nozzles:
             # The fluid still in a spout moves at the flow speed (emitters.in_spout).
             held, v_flow = emitters.in_spout(self.nozzles, x_start)
@@ -310,6 +318,18 @@ class Simulation:
             ts, self.h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
         )
         return v_max, a_max, size
+
+    def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
+        """The contact line's static friction (baker/wetting.py) on the step's end velocities,
+        and the positions moved with the change: the liquid's first layer on pinning solids and
+        its share of the line come from the step's start."""
+        st, const = self.state, self.constants
+        near, wall, first = passes.wall_layer(x_start, walls, const, nb)
+        line = passes.contact_line(rho, first, wall, const, nb)
+        layer = passes.WallLayer(near, first, wall, line)
+        dv = passes.contact_line_pinning(x_start, st.v, layer, walls, const, dt, nb)
+        st.v += dv
+        st.x += dt * dv
 
     def _keep_out(self, x_start: np.ndarray, walls, nb: Neighbours) -> int:
         """The collision safety net on the integrated state; how many particles it moved."""

@@ -13,7 +13,7 @@ def constants(m, rho0, h, **terms):
 
     off = Constants(
         m=m, rho0=rho0, h=h, mu=h, nu=0.0, cohesion=0.0, curvature=0.0, density_spline=False,
-        gravity=(0.0, 0.0, 0.0), relaxation=0.5,
+        gravity=(0.0, 0.0, 0.0), relaxation=0.5, line_area=0.0,
     )  # fmt: skip
     return off._replace(**terms)
 
@@ -144,3 +144,49 @@ def pressure_acc(p, rho, xb, psi, m, x, h):
     return -(m * (pi[:, None] + pi[None, :])[..., None] * g).sum(1) - (
         psi[None, :, None] * pi[:, None, None] * gb
     ).sum(1)
+
+
+def wall_normal_share(x, xb, psi, colour, angle, mu, rho0, h):
+    """mu sum_b w_b psi_b / rho0 grad W_ib over boundary particles with a contact angle."""
+    w = np.where(angle >= 0, colour * psi, 0.0) * mu / rho0
+    return (w[None, :, None] * grad(x, xb, h)).sum(1)
+
+
+def wall_layer(x, xb, psi, normal, angle, h):
+    """Nearest boundary particle within h (if its solid has an angle), the wall's normal there
+    (its own, or -sum_b psi_b grad W_ib normalised) and whether it lies within 3 h / 4."""
+    _, r, near = pairs(x, xb, h)
+    rr = np.where(near, r, np.inf)
+    b = rr.argmin(1)
+    has = np.isfinite(rr.min(1)) & (angle[b] >= 0)
+    own = normal[b]
+    summed = -(psi[None, :, None] * grad(x, xb, h)).sum(1)
+    use = np.where((np.abs(own).sum(1) > 0)[:, None], own, summed)
+    size = np.linalg.norm(use, axis=1)
+    has &= size > 0
+    wall = np.where(has[:, None], use / np.where(size > 0, size, 1)[:, None], 0.0)
+    first = has & (rr.min(1) <= 0.75 * h)
+    return np.where(has, b, -1), wall, first
+
+
+def contact_line(x, rho, first, wall, m, h, area):
+    """-grad_t c_i area over first-layer neighbours, first-layer particles only."""
+    g = grad(x, x, h) * (first[None, :] & first[:, None])[..., None]
+    col = (m / rho[None, :, None] * g).sum(1)
+    tangential = col - (col * wall).sum(1)[:, None] * wall
+    return np.where(first[:, None], -tangential * area, 0.0)
+
+
+def contact_line_pinning(x, v, near, first, wall, line, xb, psi, vb, hold, m, h, dt):
+    """Slip along the wall relative to its W-weighted velocity, removed up to |line| F dt / m."""
+    _, r, within = pairs(x, xb, h)
+    w = psi[None, :] * cubic_w_np(r, h) * within
+    wsum = w.sum(1)
+    vw = (w[..., None] * vb[None, :, :]).sum(1) / np.where(wsum > 0, wsum, 1)[:, None]
+    u = v - vw
+    u = u - (u * wall).sum(1)[:, None] * wall
+    slip = np.linalg.norm(u, axis=1)
+    cap = np.linalg.norm(line, axis=1) * hold[np.maximum(near, 0)] * dt / m
+    take = np.minimum(1.0, cap / np.where(slip > 0, slip, 1))
+    active = first & (hold[np.maximum(near, 0)] > 0) & (slip > 0) & (wsum > 0)
+    return np.where(active[:, None], -take[:, None] * u, 0.0)

@@ -40,7 +40,15 @@ def setup():
     normal = rng.normal(size=xb.shape)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     walls = passes.BoundaryParticles(
-        xb, psi, np.zeros(len(xb)), rng.uniform(0, 0.02, len(xb)), normal, vb
+        xb,
+        psi,
+        np.zeros(len(xb)),
+        rng.uniform(0, 0.02, len(xb)),
+        normal,
+        vb,
+        np.zeros(len(xb)),
+        np.zeros(len(xb)),
+        np.full(len(xb), -1.0),
     )
     v = rng.normal(0, 0.5, x.shape)
     return dict(x=x, xb=xb, vb=vb, nb=nb, static=static, n_static=len(xs), v=v, walls=walls)

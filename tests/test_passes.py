@@ -31,8 +31,17 @@ def setup():
     adh = rng.uniform(0, 3, len(xb))
     fric = rng.uniform(0, 0.02, len(xb))
     normal = np.tile([0.0, 0.0, 1.0], (len(xb), 1))
-    walls = passes.BoundaryParticles(xb, psi, adh, fric, normal, np.zeros_like(xb))
-    return dict(x=x, xb=xb, nb=nb, v=v, psi=psi, adh=adh, fric=fric, walls=walls)
+    angle = np.where(rng.uniform(0, 1, len(xb)) < 0.3, -1.0, rng.uniform(0.2, 3.0, len(xb)))
+    hold = np.where(rng.uniform(0, 1, len(xb)) < 0.3, 0.0, rng.uniform(0, 0.05, len(xb)))
+    vb = rng.normal(0, 0.1, xb.shape)
+    none = np.zeros(len(xb))
+    walls = passes.BoundaryParticles(
+        xb, psi, adh, fric, normal, np.zeros_like(xb), none, none, none - 1
+    )
+    # Wetting solids, moving: what the wetting passes read (walls itself has no wetting).
+    colour = rng.uniform(-1.0, 4.0, len(xb))
+    wetting = walls._replace(v=vb, angle=angle, colour=colour, pinning=hold, adhesion=none)
+    return dict(x=x, xb=xb, nb=nb, v=v, psi=psi, adh=adh, fric=fric, walls=walls, wetting=wetting)
 
 
 def test_neighbour_lists_equal_all_pairs(setup):
@@ -310,3 +319,34 @@ def test_density_spline_cohesion_is_a_uniform_negative_pressure(setup):
     akinci = _nonpressure(s, rho, n, 0.0, delta, 0.0, walls)
     best = (akinci * want).sum() / (want * want).sum()  # the closest uniform pressure's forces
     assert np.abs(akinci - best * want).max() > 0.1 * np.abs(akinci).max()
+
+
+def test_wetting_passes(setup):
+    """The wetting passes (baker/wetting.py) against their NumPy forms, on solids with and
+    without contact angles, moving, with normals given and (open meshes) not."""
+    s = setup
+    bnd, x, xb, nb = s["wetting"], s["x"], s["xb"], s["nb"]
+    rng = np.random.default_rng(3)
+    bnd = bnd._replace(normal=np.where(rng.uniform(0, 1, (len(xb), 1)) < 0.5, bnd.normal, 0.0))
+    rho = _rho(s)
+    got = passes.wall_normal_share(rho, bnd, CONST, nb)
+    want = ref.wall_normal_share(x, xb, bnd.psi, bnd.colour, bnd.angle, H, RHO0, H)
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+    near, wall, first = passes.wall_layer(x, bnd, CONST, nb)
+    r_near, r_wall, r_first = ref.wall_layer(x, xb, bnd.psi, bnd.normal, bnd.angle, H)
+    np.testing.assert_array_equal(near, r_near)
+    np.testing.assert_array_equal(first, r_first)
+    np.testing.assert_allclose(wall, r_wall, rtol=1e-10, atol=1e-12)
+    assert first.sum() > 20 and (near >= 0).sum() > first.sum()  # the cases are there
+    const = CONST._replace(line_area=3e-4)
+    line = passes.contact_line(rho, first, wall, const, nb)
+    np.testing.assert_allclose(
+        line, ref.contact_line(x, rho, first, wall, M, H, 3e-4), rtol=1e-10, atol=1e-14
+    )
+    layer = passes.WallLayer(near, first, wall, line)
+    dv = passes.contact_line_pinning(x, s["v"], layer, bnd, const, DT, nb)
+    want = ref.contact_line_pinning(
+        x, s["v"], near, first, wall, line, xb, bnd.psi, bnd.v, bnd.pinning, M, H, DT
+    )
+    np.testing.assert_allclose(dv, want, rtol=1e-10, atol=1e-14)
+    assert 0 < np.count_nonzero(np.abs(dv).sum(1)) < first.sum()  # some held, some free

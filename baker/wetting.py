@@ -1,0 +1,88 @@
+"""Wetting in degrees: a solid's contact angle and hysteresis to what the passes read.
+
+The angle is set by two dials of the solid, both calibrated on sessile drops (bench/wetting.py,
+docs/method.md):
+- its weight w in the surface normals (passes.wall_normal_share): seed eq. (4) sums the fluid's
+  colour gradient, and the solid's boundary particles join the sum with weight w. At w = 0 the
+  curvature term treats the wall as vapour, so liquid on it has a free surface there and beads;
+  at w = 1 the wall reads as more liquid; w > 1 draws the liquid's surface onto it and w < 0
+  pushes it off. This is the colour-function form of a wetting boundary (the solid given a
+  colour of its own), with the triple-line normal of Breinlinger et al. 2013 left to emerge
+  from the sum instead of being imposed;
+- the seed's adhesion (eq. 6-7, passes.adhesion_liu) at ADHESION_PER_COHESION times the
+  cohesion coefficient where w >= 0, fading to 0 at w = -1: without it a drop on a wetting
+  solid rocks on its contact line (its angle swung 89-125 degrees at w = 4).
+CALIBRATION holds the angle a drop settles to along that path, at 10 and 16 particle radii
+(they agree within 3 degrees from 45 to 160); `dials` inverts it.
+
+Hysteresis pins the contact line (passes.contact_line_pinning): a static friction on the
+liquid's first layer at the line, up to sigma (cos theta_R - cos theta_A) / pi per unit length,
+so that a round contact line, resisting along its whole length, holds a drop with Furmidge's
+w sigma (cos theta_R - cos theta_A), w = 2 a its width (Furmidge 1962; the contact-line force of
+Huber et al. 2016 is bounded the same way).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+ADHESION_PER_COHESION = 35.0  # the seed's gamma over the cohesion delta on wetting solids
+
+# (w, angle reached at 10 r, at 16 r) in degrees, water's sigma, Bond number 0.2, 12 capillary
+# times, the mean of the last 3 (bench/wetting.py --calibrate; bench/RESULTS.md, 2026-12-22).
+# `dials` inverts the 16 r column; at 10 r a cap below 45 degrees is three or four lattice layers
+# tall, and the drop settles to one or the other (23 or 37-41 degrees).
+CALIBRATION: tuple[tuple[float, float, float], ...] = (
+    (-1.0, 159.9, 157.4),
+    (-0.5, 137.5, 139.5),
+    (0.0, 120.3, 122.2),
+    (1.0, 93.7, 95.6),
+    (2.0, 68.6, 67.3),
+    (3.0, 45.8, 46.5),
+    (3.25, 40.7, 43.5),
+    (3.5, 37.2, 40.6),
+    (3.75, 23.0, 35.9),
+    (4.0, 21.2, 28.6),
+)
+# The angles a scene may set: within the calibrated ones (28.6-157.4 at 16 r).
+LOWEST_ANGLE, HIGHEST_ANGLE = 30.0, 155.0
+
+
+def dials(theta_deg: float) -> tuple[float, float]:
+    """(w, gamma / delta) for a solid of contact angle theta: w from CALIBRATION's 16 r angles
+    (interpolated), the adhesion along the path of the module doc."""
+    share = np.array([row[0] for row in CALIBRATION])
+    angle = np.array([row[2] for row in CALIBRATION])
+    w = float(np.interp(theta_deg, angle[::-1], share[::-1]))
+    return w, ADHESION_PER_COHESION * min(max(1.0 + w, 0.0), 1.0)
+
+
+def line_hold(theta_deg: float, hysteresis_deg: float, sigma: float) -> float:
+    """N/m: what the contact line holds per unit length, sigma (cos theta_R - cos theta_A) / pi
+    (module doc), theta_A and theta_R half the hysteresis either side of theta."""
+    half = 0.5 * hysteresis_deg
+    receding = math.radians(theta_deg - half)
+    advancing = math.radians(theta_deg + half)
+    return sigma * (math.cos(receding) - math.cos(advancing)) / math.pi
+
+
+# The length of the contact line over the sum of the first layer's line shares (contact_line):
+# 1.40 and 1.45 on drops at 90 and 60 degrees (10 r, their cap's base 2 pi a against the sum):
+# the colour's kernel-smoothed fall at the rim of the layer undercounts a round line.
+LINE_CALIBRATION = 1.42
+
+
+def line_area(spacing: float, h: float) -> float:
+    """m^2: s^2 / c_mono times LINE_CALIBRATION, c_mono = sum_j W_ij / sum_lattice W of a
+    particle in a full lone lattice layer: the colour the wall's first layer of liquid reads
+    inside a wetted patch when only that layer counts (passes.contact_line)."""
+    from baker.reference import cubic_w_np
+
+    n = int(math.ceil(h / spacing)) + 1
+    k = np.arange(-n, n + 1) * spacing
+    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    w = cubic_w_np(np.linalg.norm(g, axis=1), h)
+    mono = w[np.abs(g[:, 2]) < 1e-9 * spacing].sum() / w.sum()
+    return float(spacing * spacing / mono * LINE_CALIBRATION)

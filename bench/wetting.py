@@ -1,0 +1,106 @@
+"""Sessile drops on a board of each contact angle: the angle set against the angle reached.
+
+A ball of 10 r or 16 r (515 or 2,109 particles at r = 0.125 mm, water's sigma) is set one
+spacing above a board whose `contact_angle` is each angle in --angles, at Bond number 0.2, and
+settles for --units capillary times sqrt(rho R^3 / sigma); the cap's angle and base radius are
+measured from a sphere fit to the outer particles (tests/wetting_measures.py), averaged over the
+last three capillary times. The last column is the cost of a step against the same drop on a
+board without a contact angle (same steps, same thread count).
+
+With --calibrate W,W,... it runs the solid's normal weight w itself (baker/wetting.py's
+dials, the adhesion along its path) instead of an angle: the table CALIBRATION holds.
+
+    python bench/wetting.py [--angles 30,60,90,120,150] [--radii 10,16] [--units 12]
+                            [--calibrate -1,-0.5,0,1,2,3,3.5,4] [--threads 1]
+
+Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(theta: float | None, radius: float, units: int, weight: float | None = None) -> dict:
+    """A sessile drop on a board of contact angle theta (None: none), or, with `weight`, of
+    that normal weight w (the scene then says 90 degrees and the dials are replaced)."""
+    from baker import wetting
+    from tests import wetting_measures as wm
+    from tests.tension_measures import make_sim
+
+    if weight is not None:
+        adhesion = wetting.ADHESION_PER_COHESION * min(max(1.0 + weight, 0.0), 1.0)
+        wetting.dials = lambda _theta: (weight, adhesion)
+        theta = 90.0
+    sim = make_sim(wm.sessile_scene(theta, radius))
+    tc = wm.capillary_time(radius)
+    volume = len(sim.state.x) * sim.scene.spacing**3
+    angles, bases, start = [], [], time.perf_counter()
+    for _ in range(units):
+        wm.settle(sim, tc)
+        c = wm.cap(sim.state.x, sim.scene.spacing, sim.h)
+        angles.append(c["angle"])
+        bases.append(c["base"])
+    seconds = time.perf_counter() - start
+    reached = sum(angles[-3:]) / 3
+    return {
+        "n": len(sim.state.x),
+        "reached": reached,
+        "base_ratio": (
+            sum(bases[-3:]) / 3 / wm.cap_base_radius(volume, theta) if theta else float("nan")
+        ),
+        "steps": sim.state.steps,
+        "step_ms": 1e3 * seconds / sim.state.steps,
+        "history": angles,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--angles", default="30,60,90,120,150")
+    ap.add_argument("--radii", default="10,16")
+    ap.add_argument("--units", type=int, default=12)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--calibrate", help="normal weights w to run instead of angles")
+    args = ap.parse_args()
+    sys.path.insert(0, str(ROOT))
+    import numba
+
+    numba.set_num_threads(args.threads)
+    if args.calibrate:
+        calibrate([float(v) for v in args.radii.split(",")], args.calibrate, args.units)
+        return
+    rows = []
+    for radius in (float(v) for v in args.radii.split(",")):
+        bare = run(None, radius, args.units)
+        print(f"R = {radius:g} r, no contact angle: {bare['reached']:.1f} degrees", flush=True)
+        for theta in (float(v) for v in args.angles.split(",")):
+            got = run(theta, radius, args.units)
+            cost = got["step_ms"] / bare["step_ms"]
+            line = " ".join(f"{a:.0f}" for a in got["history"])
+            print(f"R = {radius:g} r, set {theta:g}: reached {got['reached']:.1f} ({line})")
+            rows.append((radius, got["n"], theta, got, cost))
+    print("\n| R | particles | angle set | reached | base / cap's | steps | ms/step | cost |")
+    print("|---|---|---|---|---|---|---|---|")
+    for radius, n, theta, got, cost in rows:
+        print(
+            f"| {radius:g} r | {n} | {theta:g} | {got['reached']:.1f} | "
+            f"{got['base_ratio']:.2f} | {got['steps']} | {got['step_ms']:.2f} | {cost:.2f} |"
+        )
+
+
+def calibrate(radii: list[float], weights: str, units: int) -> None:
+    print("| w | " + " | ".join(f"{r:g} r" for r in radii) + " |")
+    print("|---|" + "---|" * len(radii))
+    for weight in (float(v) for v in weights.split(",")):
+        got = [run(None, radius, units, weight)["reached"] for radius in radii]
+        print(f"| {weight:g} | " + " | ".join(f"{a:.1f}" for a in got) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
