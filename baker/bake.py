@@ -39,6 +39,8 @@ from baker.scene import Scene
 from baker.solver import PARTICLE_FIELDS, FluidState, Simulation, StepStats
 from baker.threads import StepThreads
 
+# Per-particle fields a checkpoint written before them lacks (read_checkpoint fills them in).
+LATER_FIELDS = ("age", "source")
 STUCK_SOLVER_STEPS = 50  # consecutive steps at max_iterations that count as a failed bake
 SANE_SPEED = 1000.0  # m/s; faster than this is a blown-up state, not a splash
 # Weakly compressible SPH holds a liquid's density within 1 % (Monaghan 1994: a speed of sound
@@ -137,7 +139,13 @@ def read_checkpoint(
 ) -> tuple[FluidState, int, FrameAccumulator, str]:
     """The state a resume continues; `emitters`: the scene's count, which the meta's layer
     counts must match (None: not checked)."""
-    arrays, meta = cache.read_checkpoint(tuple(f.name for f in PARTICLE_FIELDS))
+    names = tuple(f.name for f in PARTICLE_FIELDS if f.name not in LATER_FIELDS)
+    arrays, meta = cache.read_checkpoint(names, LATER_FIELDS)
+    n = len(arrays["x"]) if arrays["x"].ndim else 0
+    # A checkpoint written before the attributes existed: its fluid counts as the first
+    # source's, there since t = 0.
+    arrays.setdefault("age", np.full(n, float(meta.get("t", 0.0))))
+    arrays.setdefault("source", np.zeros(n, np.int32))
     _check_state_arrays(cache.checkpoint_path, arrays)
     _check_state_meta(cache.checkpoint_path, meta, emitters)
     try:
@@ -626,6 +634,13 @@ def _record_in_manifest(run: _Run, frame: int, stats: dict) -> Manifest:
     return manifest
 
 
+def _palette(scene: Scene) -> np.ndarray:
+    """(sources + emitters, 3) float32: the colour of each source, then each emitter (the
+    numbering of FluidState.source)."""
+    items = [*scene.fluid.source, *scene.fluid.emitter]
+    return np.array([i.color for i in items], np.float32).reshape(-1, 3)
+
+
 def _record_frame(
     run: _Run, frame: int, acc: FrameAccumulator, stats: dict
 ) -> tuple[Manifest, FrameAccumulator]:
@@ -634,7 +649,9 @@ def _record_frame(
     sim, cache, scene = run.sim, run.cache, run.sim.scene
     if frame >= run.write_from:
         _write_or_fail(
-            lambda f=frame, s=sim.state: cache.write_frame(f, **s.frame_arrays()),
+            lambda f=frame, s=sim.state: cache.write_frame(
+                f, **s.frame_arrays(), color=_palette(scene)[s.source]
+            ),
             f"frame {frame}",
         )
     _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")

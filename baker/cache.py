@@ -87,6 +87,10 @@ _FRAME_FILE = re.compile(r"^fluid_(\d{4,})\.([a-z]+)$")
 # or was killed before its first file.
 _FOLDERS = (*FRAME_FOLDERS, CHECKPOINT, INPUT)
 
+# Per-particle attributes a frame file may hold beside position, velocity and id: name ->
+# (shape of one particle's value, dtype kind). Caches baked before they existed lack them.
+FRAME_ATTRIBUTES = {"speed": ((), "f"), "age": ((), "f"), "source": ((), "i"), "color": ((3,), "f")}
+
 # Exceptions that numpy's np.load and zipfile raise for a truncated, empty or garbled .npz.
 _NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
 
@@ -280,10 +284,13 @@ def _npz_bytes(**arrays: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _load_npz(path: Path, what: str, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
-    """Arrays of an .npz (all, or `names`); FileNotFoundError passes through for the caller's
-    own message, every other failure is CacheError naming the file. Only a regular file is
-    opened, and an array is read only when the archive holds the bytes its header claims."""
+def _load_npz(
+    path: Path, what: str, names: tuple[str, ...] | None = None, optional: tuple[str, ...] = ()
+) -> dict[str, np.ndarray]:
+    """Arrays of an .npz (all, or `names` and those of `optional` it holds); FileNotFoundError
+    passes through for the caller's own message, every other failure is CacheError naming the
+    file. Only a regular file is opened, and an array is read only when the archive holds the
+    bytes its header claims."""
     try:
         with open_regular(path, ARRAYS_BYTES) as f:
             if f.read(len(_ZIP_MAGIC)) != _ZIP_MAGIC:
@@ -294,6 +301,7 @@ def _load_npz(path: Path, what: str, names: tuple[str, ...] | None = None) -> di
                 missing = [k for k in keys if k not in data.files]
                 if missing:
                     raise KeyError(f"no array {missing[0]!r}")
+                keys = [*keys, *(k for k in optional if k in data.files)]
                 for k in keys:
                     _npy_shape(data.zip, k)
                 return {k: data[k] for k in keys}
@@ -679,29 +687,61 @@ class Cache:
     # -- frames --------------------------------------------------------------------------------
 
     def write_frame(
-        self, frame: int, position: np.ndarray, velocity: np.ndarray, ids: np.ndarray
+        self,
+        frame: int,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        ids: np.ndarray,
+        age: np.ndarray | None = None,
+        source: np.ndarray | None = None,
+        *,
+        color: np.ndarray | None = None,
     ) -> None:
-        atomic_write(
-            self.particles(frame),
-            _npz_bytes(
-                position=np.asarray(position, np.float32),
-                velocity=np.asarray(velocity, np.float32),
-                id=np.asarray(ids, np.uint32),
-            ),
-        )
+        """One frame's particles; `speed` is written as |velocity| of the float32 velocity, so
+        the two agree in the file. age, source and color are left out when not given."""
+        vel = np.asarray(velocity, np.float32)
+        arrays = {
+            "position": np.asarray(position, np.float32),
+            "velocity": vel,
+            "id": np.asarray(ids, np.uint32),
+            "speed": np.sqrt((vel.astype(np.float64) ** 2).sum(axis=-1)).astype(np.float32),
+        }
+        for name, a, dtype in (("age", age, np.float32), ("source", source, np.int32)):
+            if a is not None:
+                arrays[name] = np.asarray(a, dtype)
+        if color is not None:
+            arrays["color"] = np.asarray(color, np.float32)
+        atomic_write(self.particles(frame), _npz_bytes(**arrays))
 
     def read_frame(self, frame: int) -> dict[str, np.ndarray]:
         """One frame's particles: position (N,3) float32 m, velocity (N,3) float32 m/s, id (N,)
-        uint32. CacheError if it is not baked or cannot be read."""
+        uint32, and the attributes the frame has (FRAME_ATTRIBUTES: caches baked before them
+        lack them). CacheError if it is not baked or cannot be read."""
         path = self.particles(frame)
         try:
-            d = _load_npz(path, "particle file", ("position", "velocity", "id"))
+            d = _load_npz(
+                path, "particle file", ("position", "velocity", "id"), tuple(FRAME_ATTRIBUTES)
+            )
         except FileNotFoundError:
             raise CacheError(f"{path}: frame {frame} is not baked") from None
         n = len(d["id"])
         if d["id"].ndim != 1 or d["position"].shape != (n, 3) or d["velocity"].shape != (n, 3):
             raise damaged(path, "particle file", "arrays of mismatched shapes")
+        for name, (shape, kind) in FRAME_ATTRIBUTES.items():
+            a = d.get(name)
+            if a is not None and (a.shape != (n, *shape) or a.dtype.kind != kind):
+                raise damaged(path, "particle file", f"its {name} is not one value a particle")
         return d
+
+    def attributes(self, frame: int) -> list[str]:
+        """The per-particle arrays a frame file holds (without reading the data)."""
+        path = self.particles(frame)
+        try:
+            with open_regular(path, ARRAYS_BYTES) as f, zipfile.ZipFile(f) as z:
+                names = [n[: -len(".npy")] for n in z.namelist() if n.endswith(".npy")]
+        except (*_NPZ_ERRORS, IndexError) as e:
+            raise damaged(path, "particle file", e) from None
+        return [n for n in ("position", "velocity", "id", *FRAME_ATTRIBUTES) if n in names]
 
     def frame_count(self, frame: int) -> int:
         """A frame's particle count from the .npy header in its archive, without the data."""
@@ -799,12 +839,14 @@ class Cache:
     def has_checkpoint(self) -> bool:
         return self.checkpoint_path.is_file()
 
-    def read_checkpoint(self, names: tuple[str, ...]) -> tuple[dict[str, np.ndarray], dict]:
-        """(arrays `names`, meta) of the checkpoint; CacheError if there is none or it is
-        damaged."""
-        path = self.checkpoint_path
+    def read_checkpoint(
+        self, names: tuple[str, ...], optional: tuple[str, ...] = (), path: Path | None = None
+    ) -> tuple[dict[str, np.ndarray], dict]:
+        """(arrays `names` and those of `optional` it holds, meta) of the checkpoint (`path`:
+        a kept one, default the latest); CacheError if there is none or it is damaged."""
+        path = self.checkpoint_path if path is None else path
         try:
-            data = _load_npz(path, "checkpoint", ("meta", *names))
+            data = _load_npz(path, "checkpoint", ("meta", *names), optional)
         except FileNotFoundError:
             raise CacheError(f"{self.root}: no checkpoint to resume from") from None
         return data, self._meta(path, data.pop("meta"))

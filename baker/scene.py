@@ -202,7 +202,42 @@ class SurfaceTension(_Model):
         return coefficients(self.sigma, rest_density, h, self.normal_scale or h)
 
 
-class _Source(_Model):
+# The colour of a source or emitter that sets none: a light water blue (linear RGB).
+WATER_COLOR = (0.25, 0.55, 0.9)
+
+
+class _Coloured(_Model):
+    """A source or emitter: its liquid's colour, which particles and mesh vertices carry."""
+
+    color: Vec3 = _param(
+        WATER_COLOR,
+        "colour of this liquid (linear RGB, each in [0, 1]), carried by its particles and mixed "
+        "on the surface mesh",
+        "RGB",
+        note="Particles keep their source's colour. A mesh vertex gets the kernel-weighted mean "
+        "of the colours of the particles within the meshing kernel's radius (4 r; the same "
+        "weights as its velocity), so colours blend where liquids meet, over a few particle "
+        "spacings; the liquids themselves do not mix.",
+    )
+
+    @field_validator("color")
+    @classmethod
+    def _unit_range(cls, color: tuple) -> tuple:
+        if not all(0.0 <= c <= 1.0 for c in color):
+            raise ValueError(f"color {list(color)}: each of red, green, blue must be in [0, 1]")
+        return color
+
+    @model_serializer(mode="wrap")
+    def _color_when_set(self, handler: Any) -> dict:
+        """The default colour stays out of the resolved scene, so caches baked before the key
+        existed keep their scene hash (and --resume)."""
+        data = handler(self)
+        if tuple(float(c) for c in self.color) == WATER_COLOR:
+            data.pop("color", None)
+        return data
+
+
+class _Source(_Coloured):
     velocity: Vec3 = _param((0.0, 0.0, 0.0), "initial velocity of this fluid", "m/s")
 
 
@@ -297,7 +332,7 @@ class MeshBoundary(_Boundary):
 Boundary = Annotated[BoxBoundary | MeshBoundary, Field(discriminator="shape")]
 
 
-class DiskEmitter(_Model):
+class DiskEmitter(_Coloured):
     shape: Literal["disk"]
     center: Vec3 = _param(..., "centre of the nozzle", "m")
     normal: Vec3 = _param(..., "flow direction (normalised; must not be zero)")

@@ -20,7 +20,7 @@ from baker.errors import SceneError
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
 from baker.moving import Walls
 from baker.scene import Scene
-from baker.sources import initial_fluid
+from baker.sources import initial_fluid_sources
 from baker.timestep import StepSize
 
 # Collision safety net (passes.keep_out_of_solids): the nearest a particle may come to a boundary
@@ -83,6 +83,9 @@ PARTICLE_FIELDS = (
     Field("p", np.float64, (), None),  # Pa, the last solve's pressures (IISPH warm start)
     Field("a_p", np.float64, (3,), None),  # m/s^2, the last step's pressure acceleration
     Field("ids", np.uint32, (), "ids"),  # stable particle ids (never reused)
+    Field("age", np.float64, (), "age"),  # s since the particle entered the scene
+    # The fluid.source it started in, or len(fluid.source) + the index of the emitter it left.
+    Field("source", np.int32, (), "source"),
 )
 
 
@@ -101,6 +104,8 @@ class FluidState:
     p: np.ndarray
     a_p: np.ndarray
     ids: np.ndarray
+    age: np.ndarray
+    source: np.ndarray
     t: float = 0.0
     steps: int = 0
     removed: int = 0
@@ -108,10 +113,13 @@ class FluidState:
     emitted: tuple[int, ...] = ()  # layers each emitter has emitted (its phase; emitters.py)
 
     @classmethod
-    def start(cls, x: np.ndarray, v: np.ndarray, emitters: int) -> FluidState:
-        """The state at t = 0 of fluid at x moving at v: ids 0..N-1, every other array zero."""
+    def start(
+        cls, x: np.ndarray, v: np.ndarray, emitters: int, source: np.ndarray | None = None
+    ) -> FluidState:
+        """The state at t = 0 of fluid at x moving at v from the given sources (None: 0): ids
+        0..N-1, every other array zero."""
         state = cls(**_zeros(0), emitted=(0,) * emitters)
-        state.append(x, v)
+        state.append(x, v, source)
         return state
 
     def permute(self, order: np.ndarray) -> None:
@@ -126,11 +134,14 @@ class FluidState:
         for f in PARTICLE_FIELDS:
             setattr(self, f.name, np.ascontiguousarray(getattr(self, f.name)[index]))
 
-    def append(self, x: np.ndarray, v: np.ndarray) -> None:
-        """Add particles at x moving at v, with the next ids and every other array zero."""
+    def append(self, x: np.ndarray, v: np.ndarray, source: np.ndarray | None = None) -> None:
+        """Add particles at x moving at v from `source` (None: 0), with the next ids, age 0 and
+        every other array zero."""
         n = len(x)
         new = _zeros(n)
         new.update(x=x, v=v, ids=np.arange(self.next_id, self.next_id + n, dtype=np.uint32))
+        if source is not None:
+            new["source"] = np.asarray(source, np.int32).reshape(n)
         for f in PARTICLE_FIELDS:
             setattr(self, f.name, np.concatenate([getattr(self, f.name), new[f.name]]))
         self.next_id += n
@@ -179,8 +190,8 @@ class Simulation:
         self.boundary = build_boundary(s, self.scene_dir)
         self.nozzles = emitters.build_nozzles(s)
         if self.state is None:
-            x, v = initial_fluid(s, self.scene_dir, self.boundary)
-            self.state = FluidState.start(x, v, len(self.nozzles))
+            x, v, source = initial_fluid_sources(s, self.scene_dir, self.boundary)
+            self.state = FluidState.start(x, v, len(self.nozzles), source)
         # Boundary particles at the state's time (moving ones re-posed every step).
         self.walls = Walls(self.boundary, self.rho0, self.h, self.state.t)
         # Akinci's cohesion and curvature coefficients: as given, or from sigma (baker/tension.py),
@@ -278,6 +289,7 @@ class Simulation:
         kept_out = self._keep_out(x_start, walls, nb)
         st.p, st.a_p = p, a_p
         removed = self._remove_outside_domain()
+        st.age += t_end - st.t  # before emission: what enters at t_end is 0 s old
         if self.nozzles:
             self._emit(t_end)
         st.t = t_end
@@ -348,9 +360,16 @@ class Simulation:
     def _emit(self, t_end: float) -> None:
         """Append the layers the emitters release by t_end, with ids after every id given."""
         st = self.state
+        before = st.emitted
         x, v, st.emitted = emitters.emit(self.nozzles, st.emitted, t_end)
         if len(x):
-            st.append(x, v)
+            # emit() goes nozzle by nozzle: each one's new layers of its points, in that order.
+            first = len(self.scene.fluid.source)
+            counts = [
+                (k1 - k0) * len(nz.points)
+                for nz, k0, k1 in zip(self.nozzles, before, st.emitted, strict=True)
+            ]
+            st.append(x, v, np.repeat(np.arange(first, first + len(counts)), counts))
 
     def _remove_outside_domain(self) -> int:
         st = self.state

@@ -66,11 +66,20 @@ def initial_fluid(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions (N,3) and velocities (N,3) of the fluid at t = 0, float64 (none: a scene that
     starts empty and fills from its emitters). Boundaries that move are where they are at t = 0."""
+    x, v, _ = initial_fluid_sources(scene, scene_dir, boundary)
+    return x, v
+
+
+def initial_fluid_sources(
+    scene: Scene, scene_dir: Path, boundary: BoundarySet
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """initial_fluid and each particle's fluid.source index (N,) int32; where sources overlap,
+    the particle is the first source's."""
     spacing = scene.spacing
     if not scene.fluid.source:
-        return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int32)
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
-    xs, vs = [], []
+    xs, vs, ss = [], [], []
     for i, src in enumerate(scene.fluid.source):
         key = f"fluid.source[{i}]"
         pts = fill_source(src, scene_dir, spacing, key)
@@ -81,8 +90,10 @@ def initial_fluid(
             raise SceneError(None, key, "this fluid lies entirely outside scene.domain")
         xs.append(pts[in_domain])
         vs.append(np.broadcast_to(np.asarray(src.velocity, float), (int(in_domain.sum()), 3)))
+        ss.append(np.full(int(in_domain.sum()), i, np.int32))
     x = np.concatenate(xs)
     v = np.concatenate(vs)
+    s = np.concatenate(ss)
     keep = np.ones(len(x), bool)
     for i, (mesh, b) in enumerate(zip(boundary.meshes, scene.boundary, strict=True)):
         inside = contains(b, mesh, x, boundary.pose0(i))
@@ -98,7 +109,7 @@ def initial_fluid(
             "swallow the whole fluid",
         )
     # Drop duplicates where sources overlap.
-    x, v = x[keep], v[keep]
+    x, v, s = x[keep], v[keep], s[keep]
     _, first = np.unique(np.round(x / (spacing * 1e-3)).astype(np.int64), axis=0, return_index=True)
     first = np.sort(first)
-    return np.ascontiguousarray(x[first]), np.ascontiguousarray(v[first])
+    return np.ascontiguousarray(x[first]), np.ascontiguousarray(v[first]), s[first]

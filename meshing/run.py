@@ -76,14 +76,17 @@ def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dic
     if not np.isfinite(data["position"]).all():
         raise CacheError(f"{c.particles(frame)}: frame {frame} has non-finite particle positions")
     with _KERNELS:  # one frame at a time per process: each uses every core
-        fs = surface.surface_from_particles(data["position"], data["velocity"], settings)
+        attributes = {k: data[k] for k in ("age", "source", "color") if k in data}
+        fs = surface.surface_from_particles(
+            data["position"], data["velocity"], settings, attributes
+        )
     t1 = time.perf_counter()
     for grid in (fs.surface, fs.velocity):
         grid["voxel_size"] = settings.voxel_size
         grid["particle_radius"] = settings.particle_radius
         grid["capilla_method"] = surface.METHOD
     level_set = vdb.write_vdb(c.surface(frame), [fs.surface, fs.velocity])
-    ply = ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity, level_set)
+    ply = ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity, level_set, fs.normals, fs.attributes)
     atomic_write(c.mesh(frame), ply)
     st = fs.stats
     stats = {

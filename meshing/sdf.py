@@ -125,16 +125,17 @@ def _axis_q(q, p, inv_r2):
 
 
 @nb.njit(cache=True, inline="always")
-def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
-    """Add one particle (brick-relative voxel units) to a brick's sums (7, 64, 8): weight, the
-    weighted position and the weighted vector. Full rows of 8 voxels, branch-free inside, so
-    the innermost loop vectorises."""
+def _add_particle(sums, px, py, pz, val, w_row, inv_r2):
+    """Add one particle (brick-relative voxel units) to a brick's sums (4 + C, 64, 8): weight,
+    the weighted position and the weighted values `val` (C,). Full rows of 8 voxels, branch-free
+    inside, so the innermost loops vectorise; w_row is scratch for a row's weights."""
     qx = np.empty(BRICK)
     qy = np.empty(BRICK)
     qz = np.empty(BRICK)
     _axis_q(qx, px, inv_r2)
     _axis_q(qy, py, inv_r2)
     _axis_q(qz, pz, inv_r2)
+    nc = val.shape[0]
     for i in range(BRICK):
         ci = 1.0 - qx[i]
         if ci <= 0.0:
@@ -147,20 +148,23 @@ def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
             for k in range(BRICK):
                 t = max(c - qz[k], 0.0)
                 w = t * t * t
+                w_row[k] = w
                 sums[0, row, k] += w
                 sums[1, row, k] += w * px
                 sums[2, row, k] += w * py
                 sums[3, row, k] += w * pz
-                sums[4, row, k] += w * vx
-                sums[5, row, k] += w * vy
-                sums[6, row, k] += w * vz
+            for d in range(nc):
+                vd = val[d]
+                for k in range(BRICK):
+                    sums[4 + d, row, k] += w_row[k] * vd
 
 
 @nb.njit(cache=True, inline="always")
 def _brick_sums(bi, bj, bk, particles, val, k):
-    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
+    """The sums (4 + C, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
     occ_keys, occ_start, occ_count, pos = particles
-    sums = np.zeros((7, BRICK * BRICK, BRICK))
+    sums = np.zeros((4 + val.shape[1], BRICK * BRICK, BRICK))
+    w_row = np.empty(BRICK)
     inv_r2 = 1.0 / (k.radius_v * k.radius_v)
     for di in range(-k.reach, k.reach + 1):
         for dj in range(-k.reach, k.reach + 1):
@@ -174,9 +178,8 @@ def _brick_sums(bi, bj, bk, particles, val, k):
                         pos[p, 0] - bi * BRICK,
                         pos[p, 1] - bj * BRICK,
                         pos[p, 2] - bk * BRICK,
-                        val[p, 0],
-                        val[p, 1],
-                        val[p, 2],
+                        val[p],
+                        w_row,
                         inv_r2,
                     )
     return sums
@@ -185,16 +188,18 @@ def _brick_sums(bi, bj, bk, particles, val, k):
 @nb.njit(cache=True, parallel=True, fastmath=True)
 def zb_bricks(brick_keys, particles, val, k):
     """Zhu-Bridson phi (world units, clamped to [-k.clamp, k.clamp]) on every voxel of every
-    brick, and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity)
-    on the voxels that a particle reaches (0 elsewhere).
+    brick, and the kernel-weighted mean of the per-particle values `val` (N, C) (the velocity,
+    then the attributes meshing/surface.py carries) on the voxels that a particle reaches (0
+    elsewhere).
 
     particles: (occ_keys, occ_start, occ_count, pos) of ParticleBins, pos in voxel units sorted
-    by brick; k: ZbConstants. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and
+    by brick; k: ZbConstants. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, C) float32 and
     sign flags (M, 2) bool: a voxel < 0, a voxel >= 0.
     """
     m = brick_keys.shape[0]
     phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
-    mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
+    nc = val.shape[1]
+    mean = np.zeros((m, BRICK, BRICK, BRICK, nc), dtype=np.float32)
     flags = np.zeros((m, 2), dtype=np.bool_)
     for q in nb.prange(m):
         key = brick_keys[q]
@@ -214,7 +219,7 @@ def zb_bricks(brick_keys, particles, val, k):
                         ez = c - s[3, row, c] / w
                         v = (np.sqrt(ex * ex + ey * ey + ez * ez) - k.rbar_v) * k.dx
                         v = min(k.clamp, max(-k.clamp, v))
-                        for d in range(3):
+                        for d in range(nc):
                             mean[q, i, j, c, d] = s[4 + d, row, c] / w
                     neg = neg or v < 0.0
                     pos_ = pos_ or v >= 0.0

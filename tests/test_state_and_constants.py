@@ -43,7 +43,9 @@ def test_the_table_declares_every_array_of_the_state():
 
 
 def test_a_frame_gets_what_cache_write_frame_takes():
-    taken = list(inspect.signature(Cache.write_frame).parameters)[2:]  # after self, frame
+    params = list(inspect.signature(Cache.write_frame).parameters.values())[2:]  # self, frame
+    # The keyword-only ones (color) the bake derives from the state and the scene.
+    taken = [p.name for p in params if p.kind != inspect.Parameter.KEYWORD_ONLY]
     assert list(_state(3).frame_arrays()) == taken
 
 
@@ -69,7 +71,7 @@ def test_permute_remove_and_emit_keep_the_rows_together():
     np.testing.assert_array_equal(state.x[-2:], x_new)
     np.testing.assert_array_equal(state.v[-2:], v_new)
     for f in PARTICLE_FIELDS:
-        if f.name not in ("x", "v", "ids"):
+        if f.name not in ("x", "v", "ids"):  # source 0 and age 0 included
             assert not getattr(state, f.name)[-2:].any(), f.name  # no pressure history yet
 
 

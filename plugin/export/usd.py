@@ -140,6 +140,14 @@ class _Plan:
             f: _vdb_grid_names(cache.surface(f)) for f in self.surfaced
         }
         self.has_velocity_grid = any(vdb.VELOCITY in g for g in self.vdb_grids.values())
+        # The mesh attributes of the first meshed frame (a frame without a mesh gets them
+        # empty, so every clip layer has the same attributes): name -> shape of one value.
+        self.mesh_attributes: dict[str, tuple[int, ...]] = {}
+        if self.meshed:
+            first = read_surface_mesh(cache, self.meshed[0])
+            self.mesh_attributes = {
+                k: a.shape[1:] for k, a in first.items() if k in ("normal", *_PRIMVARS)
+            }
 
 
 def _define_prims(stage, plan: _Plan):
@@ -205,6 +213,7 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
         UsdGeom.Tokens.vertex,
     )
     pv.Set(Vt.Int64Array.FromNumpy(ids) if big else Vt.IntArray.FromNumpy(ids.astype(np.int32)), t)
+    _set_attributes(pts, p, n, t)
     # Points' extent includes the spheres' radius, as UsdGeom.Points.ComputeExtent does.
     pts.CreateExtentAttr().Set(_extent(Vt, pos, plan.radius_m), t)
     counts = {"particles": n, "vertices": 0, "triangles": 0}
@@ -217,6 +226,11 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
         else:  # a frame not meshed shows no surface rather than holding the last one
             v = mv = np.zeros((0, 3), np.float32)
             f = np.zeros((0, 3), np.int32)
+            m = {name: np.zeros((0, *shape)) for name, shape in plan.mesh_attributes.items()}
+        if "normal" in m:
+            mesh.CreateNormalsAttr().Set(Vt.Vec3fArray.FromNumpy(_f32(m["normal"], 3)), t)
+            mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+        _set_attributes(mesh, m, len(v), t)
         mesh.CreatePointsAttr().Set(Vt.Vec3fArray.FromNumpy(v), t)
         mesh.CreateFaceVertexCountsAttr().Set(
             Vt.IntArray.FromNumpy(np.full(len(f), 3, np.int32)), t
@@ -239,6 +253,34 @@ def _write_frame(prims: dict, plan: _Plan, frame: int, layer_dir: Path) -> dict:
         box = v if "mesh" in prims and len(v) else pos
         vol.CreateExtentAttr().Set(_extent(Vt, box, 2.0 * plan.radius_m), t)
     return counts
+
+
+# The per-point attributes a frame may carry, as vertex primvars: name -> (USD type, width).
+_PRIMVARS = {"speed": ("FloatArray", 1), "age": ("FloatArray", 1), "source": ("IntArray", 1)}
+_PRIMVARS["color"] = ("Color3fArray", 3)
+
+
+def _f32(a: np.ndarray, width: int) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float32).reshape(-1, width)
+
+
+def _set_attributes(prim, values: dict, n: int, t: float) -> None:
+    """Vertex primvars speed, age, source and color of a Points or Mesh prim at time t, those
+    `values` holds with one value a point (caches baked before them hold none)."""
+    _, Sdf, _, _, UsdGeom, _, _, Vt = _pxr()
+    api = UsdGeom.PrimvarsAPI(prim)
+    for name, (kind, width) in _PRIMVARS.items():
+        a = values.get(name)
+        if a is None or len(a) != n:
+            continue
+        if kind == "IntArray":
+            value = Vt.IntArray.FromNumpy(np.ascontiguousarray(a, dtype=np.int32).reshape(-1))
+        elif width == 3:
+            value = Vt.Vec3fArray.FromNumpy(_f32(a, 3))
+        else:
+            value = Vt.FloatArray.FromNumpy(_f32(a, 1).reshape(-1))
+        pv = api.CreatePrimvar(name, getattr(Sdf.ValueTypeNames, kind), UsdGeom.Tokens.vertex)
+        pv.Set(value, t)
 
 
 def define_colliders(

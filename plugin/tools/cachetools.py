@@ -37,6 +37,7 @@ from baker.cache import (
     frames_in,
 )
 from baker.errors import CacheError
+from meshing.ply import vertex_attributes as ply_vertex_attributes
 from plugin.tools.guards import PICTURES, holding_lock, live_writer, recorded_pictures
 
 # ---------------------------------------------------------------------------------------------
@@ -111,7 +112,8 @@ def format_spans(spans: list[list[int]]) -> str:
 
 def read_surface_mesh(cache: Cache, frame: int) -> dict[str, np.ndarray]:
     """mesh/fluid_####.ply: vertices (V,3) float32 m, faces (F,3) int32, velocity (V,3) float32
-    m/s (zeros when the file has no vx vy vz)."""
+    m/s (zeros when the file has no vx vy vz), and those of normal (V,3), speed, age, source and
+    color (V,3) in [0, 1] that the file holds."""
     import trimesh
 
     path = cache.mesh(frame)
@@ -133,7 +135,11 @@ def read_surface_mesh(cache: Cache, frame: int) -> dict[str, np.ndarray]:
         velocity = np.ascontiguousarray(velocity.reshape(-1, 3))
     if len(velocity) != len(vertices):
         raise CacheError(f"{path}: {len(velocity)} vertex velocities for {len(vertices)} vertices")
-    return {"vertices": vertices, "faces": faces, "velocity": velocity}
+    out = {"vertices": vertices, "faces": faces, "velocity": velocity}
+    # normal, speed, age, source, color: those the file has (meshes of earlier versions: none).
+    if raw is not None and raw.dtype.names and len(raw) == len(vertices):
+        out.update(ply_vertex_attributes(raw))
+    return out
 
 
 def box_mesh(lo, hi) -> tuple[np.ndarray, np.ndarray]:
@@ -288,8 +294,20 @@ def info(cache: Cache | str | Path) -> dict:
             "unmeshed": c.unmeshed(baked, manifest=m),
             "export_current": c.export_current(m),
         },
+        "attributes": _attributes(c, baked, meshed),
         "disk_bytes": _disk_bytes(c),
         "problems": problems,
+    }
+
+
+def _attributes(c: Cache, baked: list[int], meshed: list[int]) -> dict[str, list[str]]:
+    """The per-particle arrays of the last baked frame and the per-vertex ones of the last
+    meshed frame's mesh (caches of earlier versions have fewer)."""
+    from meshing.ply import vertex_attribute_names
+
+    return {
+        "particles": c.attributes(baked[-1]) if baked else [],
+        "mesh": vertex_attribute_names(c.mesh(meshed[-1])) if meshed else [],
     }
 
 
@@ -375,6 +393,10 @@ def format_info(d: dict) -> str:
         f"walls      the safety net moved {num(d['kept_out'], 'd')} particles back out "
         "(summed over steps; the pressure solve should leave it nothing)",
         f"bake time  {num(d['bake_wall_s'], '.1f')} s",
+        "attributes particles: "
+        + (", ".join(d["attributes"]["particles"]) or "-")
+        + "; mesh vertices: "
+        + (", ".join(d["attributes"]["mesh"]) or "-"),
         "disk       "
         + ", ".join(f"{k} {_human_bytes(v)}" for k, v in d["disk_bytes"].items() if k != "total")
         + f"; total {_human_bytes(d['disk_bytes']['total'])}",
