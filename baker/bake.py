@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import datetime as _dt
-import json
 import math
 import os
 import signal
@@ -23,7 +22,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from baker import memory, scene_io
+from baker import memory, rebake, scene_io
 from baker.cache import (
     TMP_MARK,
     WRITERS_LOCK,
@@ -106,6 +105,8 @@ class BakeRequest:
     )
     overrides: list[str] = field(default_factory=list)
     resume: bool = False
+    from_frame: int | None = None  # bake again from this frame with the scene as it is now
+    blend_file: str | None = None  # the .blend that made the scene, recorded in the manifest
     threads: int | None = None
     on_frame: Callback | None = None  # on_frame(frame=, of=, sim_time=, particles=, ...)
     on_step: Callback | None = None  # on_step(frame, StepStats)
@@ -135,12 +136,13 @@ def write_checkpoint(
 
 
 def read_checkpoint(
-    cache: Cache, emitters: int | None = None
+    cache: Cache, emitters: int | None = None, path: Path | None = None
 ) -> tuple[FluidState, int, FrameAccumulator, str]:
-    """The state a resume continues; `emitters`: the scene's count, which the meta's layer
-    counts must match (None: not checked)."""
+    """The state a resume continues (`path`: a kept checkpoint instead of the latest);
+    `emitters`: the scene's count, which the meta's layer counts must match (None: not
+    checked)."""
     names = tuple(f.name for f in PARTICLE_FIELDS if f.name not in LATER_FIELDS)
-    arrays, meta = cache.read_checkpoint(names, LATER_FIELDS)
+    arrays, meta = cache.read_checkpoint(names, LATER_FIELDS, path)
     n = len(arrays["x"]) if arrays["x"].ndim else 0
     # A checkpoint written before the attributes existed: its fluid counts as the first
     # source's, there since t = 0.
@@ -342,16 +344,21 @@ def _with_paths(scene: Scene, paths: list[str], **changes: str) -> Scene:
     return scene_io.validate(doc)
 
 
-def _check_inputs(cache: Cache, inputs: list[_Input], scene_path: Path, resume: bool) -> list[str]:
+def _check_inputs(
+    cache: Cache, inputs: list[_Input], scene_path: Path, resume: bool, rebaking: bool = False
+) -> list[str]:
     """Where each input mesh is read from: the scene's file, or the cache's copy when the
-    scene's is gone (a cache that travelled). A resume refuses a mesh that changed."""
+    scene's is gone (a cache that travelled). A resume refuses a mesh that changed; a re-bake
+    from a frame takes it (its copy is replaced)."""
     where = []
     for inp in inputs:
         copy, _ = cache.input_file(inp.name)
         if resume and not inp.source.exists() and copy.is_file():
             where.append(str(copy.resolve()))
             continue
-        if resume and inp.source.is_file() and copy.is_file() and copy.resolve() != inp.source:
+        if rebaking:
+            pass
+        elif resume and inp.source.is_file() and copy.is_file() and copy.resolve() != inp.source:
             if _mesh_bytes(copy, inp.key, scene_path) != _mesh_bytes(
                 inp.source, inp.key, scene_path
             ):
@@ -393,8 +400,8 @@ def _check_folder(cache: Cache, scene_path: Path, inputs: list[_Input]) -> None:
 
 
 def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
-    """Run (or resume) a bake; returns the final manifest (its JSON document). Raises
-    SceneError, CacheError, CacheInUse, BakeError (DiskFull) or Interrupted.
+    """Run (or resume, or re-bake from a frame) a bake; returns the final manifest (its JSON
+    document). Raises SceneError, CacheError, CacheInUse, BakeError (DiskFull) or Interrupted.
 
     The cache gets a copy of every mesh the scene uses (CACHE/input/) and a scene.toml that
     refers to those copies, so it meshes, exports, previews and resumes wherever it is moved;
@@ -413,56 +420,142 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
     inputs = _inputs(scene, scene_path)
     if cache.is_cache():
         cache.manifest()  # another tool's manifest.json, or a damaged one: CacheError naming it
-    if cache.is_cache() and not req.resume:
+    if req.from_frame is not None:
+        rebake.check_from_frame(scene, scene_path, cache, req.from_frame)
+        write_from = req.from_frame
+    elif cache.is_cache() and not req.resume:
         raise SceneError(
             scene_path,
             None,
-            f"the cache {cache.root} already exists: pass --resume to continue it, or run "
-            f"`capilla free {cache.root} --all` to start over",
+            f"the cache {cache.root} already exists: pass --resume to continue it, --from-frame "
+            f"N to bake it again from frame N, or run `capilla free {cache.root} --all` to start "
+            "over",
         )
-    resume = req.resume and cache.is_cache()
+    resume = (req.resume or req.from_frame is not None) and cache.is_cache()
     if not resume:
         _check_folder(cache, scene_path, inputs)
-    sources = _check_inputs(cache, inputs, scene_path, resume)
+    sources = _check_inputs(cache, inputs, scene_path, resume, req.from_frame is not None)
     readable = _with_paths(scene, sources)  # meshes read from where they are now
     memory.check_fits(readable, scene_path)
     # The cache's own scene: meshes in input/, the cache where the scene file is.
     scene = _with_paths(scene, [cache.input_file(i.name)[1] for i in inputs], cache=".")
     sha = scene_io.scene_sha256(scene)
     created = _make_writable(cache, scene_path)
-    threads = StepThreads(req.threads)
-
+    ctx = _Start(req, cache, scene, readable, sha, scene_path, inputs, sources)
     with _holding(cache, created, warn):
         cache.remove_temporaries()
-        state = None
-        manifest = _check_resume(cache, scene, sha, scene_path, warn) if resume else None
-        if manifest is not None and cache.has_checkpoint():
-            if manifest.complete and req.frames is None:
-                warn(f"{cache.root}: the bake is already complete ({first}:{last}); nothing to do")
-                return manifest.to_json()
-            state, next_frame, acc, _ = read_checkpoint(cache, len(scene.fluid.emitter))
-        try:
-            sim = Simulation(readable, scene_path.parent, state)
-        except SceneError as e:  # geometry errors know the key, not the file
-            raise SceneError(scene_path, e.key, e.problem) from None
-        if state is not None:
-            wall_before = _drop_records_from(cache, next_frame)
+        if req.from_frame is not None:
+            sim, next_frame, acc, wall_before = _start_from_frame(ctx)
         else:
-            for inp, src in zip(inputs, sources, strict=True):
-                _write_or_fail(lambda i=inp, s=src: cache.write_input(i.name, Path(s)), inp.key)
-            text = scene_io.resolved_toml(scene).encode("utf-8")
-            _write_or_fail(lambda: atomic_write(cache.scene_path, text), "scene.toml")
-            b = sim.boundary
-            # Rest pose: a moving boundary's particles in its own space (its poses are per frame).
-            _write_or_fail(
-                lambda: cache.write_boundary(b.rest_position, b.volume, b.object_index),
-                "boundary.npz",
-            )
-            cache.clear_stats()
-            _write_or_fail(lambda: cache.write_manifest(new_manifest(scene, sha)), "manifest.json")
-            next_frame, acc, wall_before = first, FrameAccumulator(), 0.0
+            started = _start(ctx, resume, warn)
+            if isinstance(started, Manifest):  # already complete
+                return started.to_json()
+            sim, next_frame, acc, wall_before = started
+        threads = StepThreads(req.threads)
         run = _Run(sim, req, cache, sha, threads, write_from, write_to, wall_before)
+        run.record_from = write_from if req.from_frame is not None else first
         return _run_frames(run, next_frame, acc).to_json()
+
+
+@dataclass
+class _Start:
+    """What starting a bake needs: the request, its cache, the cache's own scene and the one
+    whose meshes are read from where they are now, its hash, the scene file and the inputs."""
+
+    req: BakeRequest
+    cache: Cache
+    scene: Scene
+    readable: Scene
+    sha: str
+    scene_path: Path
+    inputs: list[_Input]
+    sources: list[str]
+
+
+def _simulation(ctx: _Start, state: FluidState | None) -> Simulation:
+    try:
+        return Simulation(ctx.readable, ctx.scene_path.parent, state)
+    except SceneError as e:  # geometry errors know the key, not the file
+        raise SceneError(ctx.scene_path, e.key, e.problem) from None
+
+
+def _start(ctx: _Start, resume: bool, warn: Callable[[str], None]):
+    """A fresh bake's files, or a resume's state: (simulation, next frame, accumulator, wall
+    time before), or the manifest of a resume that has nothing left to do."""
+    cache, scene, sha = ctx.cache, ctx.scene, ctx.sha
+    first, last = scene.scene.frames
+    state = None
+    manifest = _check_resume(cache, scene, sha, ctx.scene_path, warn) if resume else None
+    if manifest is not None and cache.has_checkpoint():
+        if manifest.complete and ctx.req.frames is None and manifest.frames[1] >= last:
+            warn(f"{cache.root}: the bake is already complete ({first}:{last}); nothing to do")
+            return manifest
+        state, next_frame, acc, _ = read_checkpoint(cache, len(scene.fluid.emitter))
+    sim = _simulation(ctx, state)
+    if state is not None:
+        if manifest.scene_sha256 != sha:  # a change a resume allows (rebake.resume_allowed)
+            _adopt_scene(ctx, next_frame)
+        wall_before = _drop_records_from(cache, next_frame)
+        return sim, next_frame, acc, wall_before
+    _write_scene_files(ctx, sim)
+    cache.clear_stats()
+    m = new_manifest(scene, sha)
+    m.blend_file = ctx.req.blend_file
+    _write_or_fail(lambda: cache.write_manifest(m), "manifest.json")
+    return sim, first, FrameAccumulator(), 0.0
+
+
+def _write_scene_files(ctx: _Start, sim: Simulation) -> None:
+    """The input meshes' copies, scene.toml and boundary.npz of the scene being baked."""
+    cache = ctx.cache
+    for inp, src in zip(ctx.inputs, ctx.sources, strict=True):
+        _write_or_fail(lambda i=inp, s=src: cache.write_input(i.name, Path(s)), inp.key)
+    text = scene_io.resolved_toml(ctx.scene).encode("utf-8")
+    _write_or_fail(lambda: atomic_write(cache.scene_path, text), "scene.toml")
+    b = sim.boundary
+    # Rest pose: a moving boundary's particles in its own space (its poses are per frame).
+    _write_or_fail(
+        lambda: cache.write_boundary(b.rest_position, b.volume, b.object_index), "boundary.npz"
+    )
+
+
+def _adopt_scene(ctx: _Start, from_frame: int) -> None:
+    """The cache's scene becomes ctx.scene from `from_frame` on: scene.toml and the manifest's
+    scene, hash, frame range and scene_ranges (the blend file too, when the request names one)."""
+    cache, scene = ctx.cache, ctx.scene
+    text = scene_io.resolved_toml(scene).encode("utf-8")
+    _write_or_fail(lambda: atomic_write(cache.scene_path, text), "scene.toml")
+    baked = cache.frames()
+    with cache.update_manifest() as m:
+        rebake.start_range(m, from_frame, ctx.sha, baked)
+        m.scene = scene.model_dump(mode="json")
+        m.scene_sha256 = ctx.sha
+        m.frames = list(scene.scene.frames)
+        m.scene_name = scene.scene.name
+        m.complete = False
+        if ctx.req.blend_file is not None:
+            m.blend_file = ctx.req.blend_file
+
+
+def _start_from_frame(ctx: _Start):
+    """--from-frame N: the state of the kept checkpoint nearest at or before N (or the scene's
+    start), the cache's scene replaced by this one, and the old scene's records from N on
+    dropped. Returns (simulation, next frame, accumulator, wall time before)."""
+    cache, scene, n = ctx.cache, ctx.scene, ctx.req.from_frame
+    path, next_frame = rebake.starting_checkpoint(cache, n)
+    state, acc = None, FrameAccumulator()
+    if path is not None:
+        state, next_frame, acc, _ = read_checkpoint(cache, len(scene.fluid.emitter), path)
+    else:
+        next_frame = scene.scene.frames[0]
+    sim = _simulation(ctx, state)
+    _write_scene_files(ctx, sim)
+    with cache.update_manifest() as m:
+        rebake.forget_from(cache, m, n, next_frame)
+        wall_before = m.wall_s
+    _adopt_scene(ctx, n)
+    cache.truncate_stats(n)
+    return sim, next_frame, acc if state is not None else FrameAccumulator(), wall_before
 
 
 def _make_writable(cache: Cache, scene_path: Path) -> bool:
@@ -487,7 +580,8 @@ def _check_resume(
     without a checkpoint: the frames of another scene stay on disk beyond the ones a resume
     bakes again, and the two would read as one simulation."""
     manifest = cache.manifest()
-    if manifest.scene_sha256 != sha:
+    new = scene.model_dump(mode="json")
+    if manifest.scene_sha256 != sha and not rebake.resume_allowed(manifest.scene, new):
         raise SceneError(scene_path, None, _scene_change_message(manifest.scene, scene))
     if not cache.has_checkpoint():
         first = scene.scene.frames[0]
@@ -531,29 +625,12 @@ def _removed_if_refused(cache: Path, created: bool):
 
 
 def _scene_change_message(old: dict, scene: Scene) -> str:
-    new = scene.model_dump(mode="json")
-    changed = []
-
-    def walk(a: object, b: object, path: str) -> None:
-        if isinstance(a, dict) and isinstance(b, dict):
-            for k in sorted(set(a) | set(b)):
-                walk(a.get(k), b.get(k), f"{path}.{k}" if path else k)
-        elif (
-            isinstance(a, list)
-            and isinstance(b, list)
-            and len(a) == len(b)
-            and any(isinstance(x, dict) for x in a)
-        ):
-            for i, (x, y) in enumerate(zip(a, b, strict=True)):
-                walk(x, y, f"{path}[{i}]")
-        elif a != b:
-            changed.append(f"{path}: {json.dumps(a)} -> {json.dumps(b)}")
-
-    walk(old, new, "")
-    what = "; ".join(changed[:5]) or "the resolved scene differs"
+    what = rebake.describe(rebake.scene_changes(old, scene.model_dump(mode="json")))
     return (
-        f"the scene changed since this cache was baked ({what}); resuming would mix two "
-        "simulations. Bake into a new cache, or run `capilla free CACHE --all` first"
+        f"the scene changed since this cache was baked ({what or 'the resolved scene differs'}); "
+        "resuming would mix two simulations (a resume may only add frames at the end). Bake it "
+        "again from a frame with --from-frame N, bake into a new cache, or run `capilla free "
+        "CACHE --all` first"
     )
 
 
@@ -572,6 +649,7 @@ class _Run:
     write_to: int
     wall_before: float
     started: float = field(default_factory=time.monotonic)
+    record_from: int = 0  # frames before it are simulated only (a re-bake's gap): no records
 
 
 def _run_frames(run: _Run, next_frame: int, acc: FrameAccumulator) -> Manifest:
@@ -591,7 +669,8 @@ def _run_frames(run: _Run, next_frame: int, acc: FrameAccumulator) -> Manifest:
                 "removed_total": run.sim.state.removed,
                 "wall_s": round(time.monotonic() - frame_started, 4),
             }
-            manifest, acc = _record_frame(run, frame, acc, stats)
+            recorded, acc = _record_frame(run, frame, acc, stats)
+            manifest = recorded or manifest
             if run.req.on_frame:
                 run.req.on_frame(frame=frame, sim_time=stats["time"], **stats)
     finally:
@@ -628,6 +707,8 @@ def _record_in_manifest(run: _Run, frame: int, stats: dict) -> Manifest:
         # Moving boundaries' poses by boundary index: world = rotation @ x + translation.
         poses = {"poses": sim.walls.poses(stats["time"])} if sim.walls.moves else {}
         manifest.frame_stats[frame_key(frame)] = {**stats, **poses}
+        if frame >= run.write_from:
+            rebake.record_frame(manifest, frame, run.sha)
         manifest.removed_particles = sim.state.removed
         manifest.complete = frame == sim.scene.scene.frames[1]
         manifest.wall_s = round(run.wall_before + time.monotonic() - run.started, 3)
@@ -643,9 +724,9 @@ def _palette(scene: Scene) -> np.ndarray:
 
 def _record_frame(
     run: _Run, frame: int, acc: FrameAccumulator, stats: dict
-) -> tuple[Manifest, FrameAccumulator]:
-    """Write the frame, its step lines, its manifest record and, when due, the checkpoint;
-    returns the manifest and the next frame's accumulator."""
+) -> tuple[Manifest | None, FrameAccumulator]:
+    """Write the frame, its step lines, its manifest record and the checkpoints; returns the
+    manifest (None for a frame of a re-bake's gap) and the next frame's accumulator."""
     sim, cache, scene = run.sim, run.cache, run.sim.scene
     if frame >= run.write_from:
         _write_or_fail(
@@ -654,18 +735,22 @@ def _record_frame(
             ),
             f"frame {frame}",
         )
-    _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")
+    manifest = None
+    if frame >= run.record_from:  # a re-bake's gap keeps the records of the frames on disk
+        _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")
     acc = FrameAccumulator(stuck=acc.stuck)
-    # Manifest before checkpoint: a kill between them only repeats frames on resume.
-    manifest = _write_or_fail(
-        lambda: _record_in_manifest(run, frame, stats), f"frame {frame}'s record in manifest.json"
-    )
-    if (
-        frame == run.write_to
-        or (frame - scene.scene.frames[0]) % scene.output.checkpoint_every == 0
-    ):
-        _write_or_fail(
-            lambda f=frame, a=acc: write_checkpoint(cache, sim.state, f + 1, a, run.sha),
-            "the checkpoint",
+    if frame >= run.record_from:
+        # Manifest before checkpoint: a kill between them only repeats frames on resume.
+        manifest = _write_or_fail(
+            lambda: _record_in_manifest(run, frame, stats),
+            f"frame {frame}'s record in manifest.json",
         )
+    # The latest state after every frame (a resume loses at most the frame being baked); every
+    # output.checkpoint_every frames it is also kept, for a re-bake from a later frame.
+    _write_or_fail(
+        lambda f=frame, a=acc: write_checkpoint(cache, sim.state, f + 1, a, run.sha),
+        "the checkpoint",
+    )
+    if (frame - scene.scene.frames[0] + 1) % scene.output.checkpoint_every == 0:
+        _write_or_fail(lambda f=frame: cache.keep_checkpoint(f), "a kept checkpoint")
     return manifest, acc

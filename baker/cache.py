@@ -67,6 +67,9 @@ MESH = "mesh"
 BOUNDARY = "boundary.npz"
 CHECKPOINT = "checkpoint"
 CHECKPOINT_FILE = "state.npz"
+# Kept checkpoints, one every output.checkpoint_every frames: the state after frame ####.
+_KEPT_CHECKPOINT = re.compile(r"^state_(\d{4,})\.npz$")
+WETNESS = "wetness"  # wetness/fluid_####.npz: each boundary particle's wetness at the frame
 STATS = "stats.jsonl"
 LOCK = "lock"  # the bake's lock: holds the owner's pid
 MANIFEST_LOCK = ".manifest.lock"  # flocked around every read-modify-write of the manifest
@@ -81,7 +84,7 @@ USD = "fluid.usdc"  # export's default stage
 USD_SUFFIXES = (".usdc", ".usda", ".usd")
 
 # Per-frame files: folder -> extension, named fluid_####.EXT.
-FRAME_FOLDERS = {PARTICLES: "npz", SURFACE: "vdb", MESH: "ply", PREVIEW: "png"}
+FRAME_FOLDERS = {PARTICLES: "npz", SURFACE: "vdb", MESH: "ply", PREVIEW: "png", WETNESS: "npz"}
 _FRAME_FILE = re.compile(r"^fluid_(\d{4,})\.([a-z]+)$")
 # The format's own folders: one that is empty is a writer's that made it and failed (a full disk)
 # or was killed before its first file.
@@ -131,6 +134,8 @@ def layout() -> dict:
         "frame_file_pattern": _FRAME_FILE.pattern,  # group 1: the frame, group 2: the extension
         "frame_stem": frame_name(0, "x").split(frame_key(0))[0],
         "frame_digits": len(frame_key(0)),
+        "checkpoint": f"{CHECKPOINT}/{CHECKPOINT_FILE}",
+        "kept_checkpoint_pattern": f"{CHECKPOINT}/{_KEPT_CHECKPOINT.pattern}",
     }
 
 
@@ -360,6 +365,10 @@ class Manifest:
     frame_stats: dict[str, dict] = field(default_factory=dict)
     meshing: dict = field(default_factory=dict)
     export: dict | None = None
+    # Which resolved scene made which frames: [{"frames": [a, b], "scene_sha256": ...}], in
+    # frame order; a re-bake from frame N starts a new range (empty in caches baked before).
+    scene_ranges: list[dict] = field(default_factory=list)
+    blend_file: str | None = None  # the .blend whose extension made this cache, when one did
     extra: dict = field(default_factory=dict)
     format: str = FORMAT
     version: int = VERSION
@@ -379,6 +388,8 @@ class Manifest:
         "frame_stats": dict,
         "meshing": dict,
         "export": (dict, type(None)),
+        "scene_ranges": list,
+        "blend_file": (str, type(None)),
         "version": int,
     }
 
@@ -431,6 +442,10 @@ class Manifest:
             del doc["meshing"]
         if self.export is None:
             del doc["export"]
+        if not self.scene_ranges:
+            del doc["scene_ranges"]
+        if self.blend_file is None:
+            del doc["blend_file"]
         return {"format": self.format, "version": self.version, **doc, **self.extra}
 
     def frame_time(self, frame: int) -> float:
@@ -839,6 +854,32 @@ class Cache:
     def has_checkpoint(self) -> bool:
         return self.checkpoint_path.is_file()
 
+    def kept_checkpoint_path(self, frame: int) -> Path:
+        """checkpoint/state_####.npz: the state after `frame`, kept for a re-bake from later."""
+        return self.root / CHECKPOINT / f"state_{frame_key(frame)}.npz"
+
+    def kept_checkpoints(self) -> dict[int, Path]:
+        """frame -> the kept checkpoint of the state after it, in frame order."""
+        folder = self.root / CHECKPOINT
+        if not folder.is_dir():
+            return {}
+        found = {}
+        for p in folder.iterdir():
+            m = _KEPT_CHECKPOINT.match(p.name)
+            if m and p.is_file():
+                found[int(m.group(1))] = p
+        return dict(sorted(found.items()))
+
+    def keep_checkpoint(self, frame: int) -> None:
+        """Keep the checkpoint just written (the state after `frame`) as state_####.npz: a hard
+        link, so it costs no second write (a copy where the file system has no links)."""
+        dest = self.kept_checkpoint_path(frame)
+        with atomic_path(dest) as tmp:
+            try:
+                os.link(self.checkpoint_path, tmp)
+            except OSError:
+                tmp.write_bytes(read_regular(self.checkpoint_path, ARRAYS_BYTES))
+
     def read_checkpoint(
         self, names: tuple[str, ...], optional: tuple[str, ...] = (), path: Path | None = None
     ) -> tuple[dict[str, np.ndarray], dict]:
@@ -1094,7 +1135,7 @@ class Cache:
             if folder in FRAME_FOLDERS:
                 return frame_of(name, FRAME_FOLDERS[folder]) is not None
             if folder == CHECKPOINT:
-                return name == CHECKPOINT_FILE
+                return name == CHECKPOINT_FILE or _KEPT_CHECKPOINT.match(name) is not None
             if folder == INPUT:
                 return rel in inputs
         if p.parent in export_folders:

@@ -486,7 +486,18 @@ class Output(_Model):
     cache: PathStr = _param(
         "cache", "cache folder, relative to the scene file unless --cache is given"
     )
-    checkpoint_every: StrictInt = _param(1, "frames between resumable checkpoints", "frames", ge=1)
+    checkpoint_every: StrictInt = _param(
+        10,
+        "frames between kept checkpoints, which `capilla bake --from-frame` re-bakes from",
+        "frames",
+        note="A resume continues from the last frame baked whatever this is (that checkpoint is "
+        "overwritten every frame); every this many frames the state is also kept, at full "
+        "precision: about 100 bytes a particle each (position, velocity, pressure acceleration "
+        "and pressure in float64, id, age, source), so 10 kept checkpoints of 100,000 particles "
+        "take 100 MB. `capilla info` shows the checkpoints' size. This key does not change the "
+        "simulation: a resume may change it.",
+        ge=1,
+    )
 
 
 class Scene(_Model):

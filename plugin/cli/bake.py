@@ -27,6 +27,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frames", help="frames to write, A:B within the scene's frames")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument(
+        "--from-frame",
+        type=_frame_number,
+        metavar="N",
+        help="bake frames N onward again with the scene as it is now, from the kept checkpoint "
+        "nearest at or before N (output.checkpoint_every); frames before N stay as they are",
+    )
+    p.add_argument(
+        "--blend-file",
+        metavar="PATH",
+        help="the .blend file that made this scene, recorded in the manifest (blend_file)",
+    )
+    p.add_argument(
         "--threads",
         type=_thread_count,
         help="threads for every step, at least 1; more than the cores (or NUMBA_NUM_THREADS) "
@@ -69,6 +81,17 @@ def _thread_count(text: str) -> int:
     return n
 
 
+def _frame_number(text: str) -> int:
+    """argparse's type for --from-frame: a frame number, 0 or more."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a frame number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n}: frame numbers are 0 or more")
+    return n
+
+
 def _cache_folder(text: str) -> Path:
     """argparse's type for --cache: Path("") would be the working folder, which nobody means."""
     if not text.strip():
@@ -106,6 +129,8 @@ def run_bake(args: argparse.Namespace) -> int:
     from baker.bake import BakeRequest, bake
 
     frames = parse_frames(args.frames) if args.frames else None
+    if frames is not None and args.from_frame is not None:
+        raise UsageError("--frames and --from-frame exclude each other: --from-frame N bakes N on")
     _check_cache_path(args.cache)
     scene, _ = scene_io.load(args.scene, args.overrides)  # early, clear errors
     if args.threads is not None:
@@ -119,6 +144,8 @@ def run_bake(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
     first, last = frames or scene.scene.frames
+    if args.from_frame is not None:
+        first = args.from_frame
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
 
     def on_step(frame: int, st) -> None:
@@ -149,6 +176,8 @@ def run_bake(args: argparse.Namespace) -> int:
         frames=frames,
         overrides=args.overrides,
         resume=args.resume,
+        from_frame=args.from_frame,
+        blend_file=str(Path(args.blend_file).absolute()) if args.blend_file else None,
         threads=args.threads,
         on_frame=on_frame,
         on_step=on_step,

@@ -295,8 +295,30 @@ def info(cache: Cache | str | Path) -> dict:
             "export_current": c.export_current(m),
         },
         "attributes": _attributes(c, baked, meshed),
+        "checkpoints": _checkpoints(c, m, counts),
+        "blend_file": m.blend_file,
+        "scene_ranges": m.scene_ranges,
         "disk_bytes": _disk_bytes(c),
         "problems": problems,
+    }
+
+
+def _checkpoints(c: Cache, m: Manifest, counts: dict[str, int]) -> dict:
+    """The kept checkpoints (frames whose state a re-bake can start after), how often the scene
+    keeps one, and their disk cost: bytes in all and per particle of one checkpoint."""
+    kept = c.kept_checkpoints()
+    every = (m.scene.get("output") or {}).get("checkpoint_every")
+    sizes = {f: p.stat().st_size for f, p in kept.items()}
+    per_particle = None
+    for f, size in sizes.items():
+        n = counts.get(frame_key(f))
+        if n:
+            per_particle = round(size / n, 1)
+    return {
+        "kept": list(kept),
+        "every": every,
+        "kept_bytes": sum(sizes.values()),
+        "bytes_per_particle": per_particle,
     }
 
 
@@ -393,6 +415,10 @@ def format_info(d: dict) -> str:
         f"walls      the safety net moved {num(d['kept_out'], 'd')} particles back out "
         "(summed over steps; the pressure solve should leave it nothing)",
         f"bake time  {num(d['bake_wall_s'], '.1f')} s",
+        f"checkpoints kept after frames {format_ranges(d['checkpoints']['kept']) or '-'}"
+        f" (every {d['checkpoints']['every'] or '-'} frames, "
+        f"{_human_bytes(d['checkpoints']['kept_bytes'])}, "
+        f"{num(d['checkpoints']['bytes_per_particle'], 'g')} bytes a particle each)",
         "attributes particles: "
         + (", ".join(d["attributes"]["particles"]) or "-")
         + "; mesh vertices: "
