@@ -37,6 +37,7 @@ from baker.limits import MESH_BYTES, read_regular
 from baker.scene import Scene
 from baker.solver import PARTICLE_FIELDS, FluidState, Simulation, StepStats
 from baker.threads import StepThreads
+from baker.wetness import Wetness
 
 # Per-particle fields a checkpoint written before them lacks (read_checkpoint fills them in).
 LATER_FIELDS = ("age", "source")
@@ -454,7 +455,20 @@ def bake(req: BakeRequest, warn: Callable[[str], None] = print) -> dict:
         threads = StepThreads(req.threads)
         run = _Run(sim, req, cache, sha, threads, write_from, write_to, wall_before)
         run.record_from = write_from if req.from_frame is not None else first
+        run.wetness = _wetness(sim, cache, next_frame)
         return _run_frames(run, next_frame, acc).to_json()
+
+
+def _wetness(sim: Simulation, cache: Cache, next_frame: int) -> Wetness | None:
+    """The wetness map a bake continues: dry at the scene's first frame, else the saved map of
+    the frame before `next_frame` (dry when it has none)."""
+    if not sim.boundary.count:
+        return None
+    scene = sim.scene
+    w = Wetness(sim.boundary.object_index, [b.drying_time for b in scene.boundary], sim.h)
+    if next_frame > scene.scene.frames[0]:
+        w.restore(cache.read_wetness(next_frame - 1), scene.frame_time(next_frame - 1))
+    return w
 
 
 @dataclass
@@ -650,6 +664,7 @@ class _Run:
     wall_before: float
     started: float = field(default_factory=time.monotonic)
     record_from: int = 0  # frames before it are simulated only (a re-bake's gap): no records
+    wetness: Wetness | None = None  # the obstacles' wetness map (None: no boundary)
 
 
 def _run_frames(run: _Run, next_frame: int, acc: FrameAccumulator) -> Manifest:
@@ -735,6 +750,10 @@ def _record_frame(
             ),
             f"frame {frame}",
         )
+    if run.wetness is not None:
+        wet = run.wetness.update(sim.walls.x, sim.state.x, sim.state.t)
+        if frame >= run.write_from:
+            _write_or_fail(lambda f=frame: cache.write_wetness(f, wet), f"frame {frame}'s wetness")
     manifest = None
     if frame >= run.record_from:  # a re-bake's gap keeps the records of the frames on disk
         _write_or_fail(lambda a=acc: cache.append_stats(a.lines), "stats.jsonl")

@@ -767,6 +767,26 @@ class Cache:
         except (*_NPZ_ERRORS, IndexError) as e:  # NotReadable included; IndexError: no rows
             raise damaged(path, "particle file", e) from None
 
+    def wetness(self, frame: int) -> Path:
+        return self.frame_path(WETNESS, frame)
+
+    def write_wetness(self, frame: int, wetness: np.ndarray) -> None:
+        """wetness/fluid_####.npz: each boundary particle's wetness (boundary.npz's order) at
+        the frame, float16 (0 dry to 1 wet; half precision is 1/2048 near 1)."""
+        atomic_write(self.wetness(frame), _npz_bytes(wetness=np.asarray(wetness, np.float16)))
+
+    def read_wetness(self, frame: int) -> np.ndarray | None:
+        """A frame's wetness as float32 (M,), None when the frame has none (a cache baked
+        before wetness, or without boundaries); CacheError if the file is damaged."""
+        path = self.wetness(frame)
+        try:
+            a = _load_npz(path, "wetness file", ("wetness",))["wetness"]
+        except FileNotFoundError:
+            return None
+        if a.ndim != 1 or a.dtype.kind != "f":
+            raise damaged(path, "wetness file", "not one value a boundary particle")
+        return a.astype(np.float32)
+
     def write_boundary(self, position: np.ndarray, volume: np.ndarray, obj: np.ndarray) -> None:
         atomic_write(
             self.boundary_path,

@@ -310,7 +310,34 @@ class _Boundary(_Model):
         return keys
 
 
-class BoxBoundary(_Boundary):
+DRYING_TIME = 1.0  # s, boundary[].drying_time's default
+
+
+class _Drying(_Model):
+    """A boundary's wetness map (baker/wetness.py): how fast it dries."""
+
+    drying_time: Float = _param(
+        DRYING_TIME,
+        "time the wetness map of this obstacle takes to fade from 1 (touched) to 0 (dry)",
+        "s",
+        note="Each boundary particle is wet (1) while fluid lies within the support radius h of "
+        "it, checked at every frame, and dries linearly to 0 over drying_time after the fluid "
+        "leaves. The USD export maps it to the collider's mesh vertices as the time-sampled "
+        "vertex primvar `wetness`.",
+        gt=0,
+    )
+
+    @model_serializer(mode="wrap")
+    def _drying_time_when_set(self, handler: Any) -> dict:
+        """The default stays out of the resolved scene, so caches baked before the key existed
+        keep their scene hash (and --resume)."""
+        data = handler(self)
+        if float(self.drying_time) == DRYING_TIME:
+            data.pop("drying_time", None)
+        return data
+
+
+class BoxBoundary(_Boundary, _Drying):
     shape: Literal["box"]
     min: Vec3 = _param(..., "lower corner of the box", "m")
     max: Vec3 = _param(..., "upper corner of the box", "m")
@@ -322,7 +349,7 @@ class BoxBoundary(_Boundary):
         return self
 
 
-class MeshBoundary(_Boundary):
+class MeshBoundary(_Boundary, _Drying):
     shape: Literal["mesh"]
     path: PathStr = _param(
         ..., "mesh file (any format trimesh reads), sampled into boundary particles"

@@ -41,6 +41,7 @@ from baker.cache import USD, USD_SUFFIXES, Cache, Manifest, atomic_path, damaged
 from baker.errors import CacheError, DiskFull
 from baker.motion import collider_transforms
 from meshing import vdb
+from plugin.export.wetness import collider_wetness, object_wetness, wetness_frames
 from plugin.tools.cachetools import (
     colliders,
     meshed_frames,
@@ -293,6 +294,7 @@ def define_colliders(
     Gf, _, Tf, _, UsdGeom, _, _, Vt = _pxr()
     _orient(UsdGeom.Xform.Define(stage, "/Colliders"), up_axis)
     placed = collider_transforms(manifest.scene, manifest.frame_stats, frames)
+    wet_frames = wetness_frames(cache, list(frames))
     used: set[str] = set()
     n = 0
     skipped = []
@@ -308,6 +310,13 @@ def define_colliders(
         used.add(name)
         mesh = UsdGeom.Mesh.Define(stage, f"/Colliders/{name}")
         v, f = c["vertices"], c["faces"]
+        wet = (
+            collider_wetness(cache, c["index"], v, f, manifest.particle_radius)
+            if wet_frames
+            else None
+        )
+        if wet is not None:
+            v, f = wet.vertices, wet.faces
         mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(v))
         mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(f), 3, np.int32)))
         mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.reshape(-1)))
@@ -317,6 +326,8 @@ def define_colliders(
         mesh.CreateDoubleSidedAttr(True)
         mesh.CreateDisplayColorAttr([COLLIDER_COLOR])
         mesh.GetPrim().SetCustomDataByKey("capilla:inside", bool(c["inside"]))
+        if wet is not None:
+            _wetness_primvar(mesh, cache, wet, c["index"], wet_frames)
         if c["index"] in placed:
             # USD multiplies row vectors: its matrix is the transpose of world = M @ [x, 1].
             op = mesh.AddTransformOp()
@@ -327,6 +338,19 @@ def define_colliders(
                 op.Set(Gf.Matrix4d(m.T.tolist()), frame)
         n += 1
     return n, skipped
+
+
+def _wetness_primvar(mesh, cache: Cache, wet, index: int, frames: list[int]) -> None:
+    """The collider's vertex primvar `wetness` (0 dry to 1 wet), sampled at every frame that
+    has a wetness file (plugin/export/wetness.py)."""
+    _, Sdf, _, _, UsdGeom, _, _, Vt = _pxr()
+    pv = UsdGeom.PrimvarsAPI(mesh.GetPrim()).CreatePrimvar(
+        "wetness", Sdf.ValueTypeNames.FloatArray, UsdGeom.Tokens.vertex
+    )
+    for frame in frames:
+        values = object_wetness(cache, frame, index)
+        if values is not None:
+            pv.Set(Vt.FloatArray.FromNumpy(wet.at(values)), float(frame))
 
 
 def _write_error(path: Path, reason: str) -> Exception:
