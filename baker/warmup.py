@@ -52,6 +52,9 @@ def main() -> int:
         sim = Simulation(scene, path.parent)
         for _ in range(3):
             sim.step(0.01)
+        from baker.wetness import touched
+
+        touched(sim.walls.x, sim.state.x, sim.h)  # the wetness map's gather
         baked = time.perf_counter() - t0
         from meshing import surface
 

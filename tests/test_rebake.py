@@ -142,3 +142,17 @@ def test_info_states_the_checkpoints_and_the_blend_file(baked):
     assert d["checkpoints"]["bytes_per_particle"] > 90
     assert d["blend_file"].endswith("shot.blend")
     assert "speed" in d["attributes"]["particles"]
+
+
+def test_free_from_a_frame_takes_the_kept_checkpoints_and_ranges_past_it(baked):
+    scene, cache = baked
+    res = capilla("free", str(cache), "--from-frame", "15")
+    assert res.returncode == 0, res.stderr
+    c = Cache(cache)
+    assert list(c.kept_checkpoints()) == [10]
+    assert c.frames("wetness") == list(range(1, 15))
+    assert [r["frames"] for r in c.manifest().scene_ranges] == [[1, 14]]
+    res = capilla("bake", str(scene), "--cache", str(cache), "--resume")
+    assert res.returncode == 0, res.stderr
+    assert list(c.kept_checkpoints()) == [10, 20] and c.frames("wetness") == list(range(1, 21))
+    assert [r["frames"] for r in c.manifest().scene_ranges] == [[1, 20]]

@@ -27,6 +27,7 @@ from baker.cache import (
     STATS,
     SURFACE,
     TMP_MARK,
+    WETNESS,
     WRITERS_LOCK,
     Cache,
     FrameSelection,
@@ -363,7 +364,7 @@ def _counts_and_problems(
 
 def _disk_bytes(c: Cache) -> dict[str, int]:
     disk: dict[str, int] = {}
-    for name in (PARTICLES, CHECKPOINT, MESH, SURFACE, PREVIEW, INPUT):
+    for name in (PARTICLES, CHECKPOINT, WETNESS, MESH, SURFACE, PREVIEW, INPUT):
         if (c.root / name).exists():
             disk[name] = _folder_bytes(c.root / name)
     counted = set(disk)
@@ -439,7 +440,7 @@ def format_info(d: dict) -> str:
 # the meshing stage's, and what is derived from frames (previews, the plot, USD exports, and
 # writers' temporaries), which goes whenever frames go.
 _KEPT = (MANIFEST, SCENE, INPUT, LOCK, MANIFEST_LOCK, WRITERS_LOCK)
-_BAKED = (PARTICLES, CHECKPOINT, BOUNDARY, STATS)
+_BAKED = (PARTICLES, CHECKPOINT, BOUNDARY, STATS, WETNESS)
 _MESHED = (MESH, SURFACE)
 
 
@@ -557,7 +558,7 @@ def _free_locked(
 def _linked(c: Cache) -> list[str]:
     """The format's folders in the cache that are links (to a folder of the user's, or a
     decoy): free neither enters nor removes them."""
-    names = (PARTICLES, MESH, SURFACE, PREVIEW, CHECKPOINT, INPUT)
+    names = (PARTICLES, MESH, SURFACE, PREVIEW, CHECKPOINT, INPUT, WETNESS)
     return [n for n in names if (c.root / n).is_symlink()]
 
 
@@ -610,7 +611,7 @@ def _past_frame(c: Cache, owned: set[Path], first_removed: int, skipped: list[st
     """Frame files of frames >= first_removed and the checkpoint if it resumes past them (or
     cannot be read): only files `owned` lists, so a frame folder that is a link is left alone."""
     out = []
-    for folder in (PARTICLES, MESH, SURFACE):
+    for folder in (PARTICLES, MESH, SURFACE, WETNESS):
         if folder in _linked(c):
             continue  # named in `skipped` already
         frames = [c.frame_path(folder, f) for f in c.frames(folder) if f >= first_removed]
@@ -618,6 +619,8 @@ def _past_frame(c: Cache, owned: set[Path], first_removed: int, skipped: list[st
         skipped += [
             f"{p.relative_to(c.root)} (not a file capilla wrote)" for p in frames if p not in owned
         ]
+    # Kept checkpoints of states after the frames removed: a re-bake can no longer reach them.
+    out += [p for f, p in c.kept_checkpoints().items() if f >= first_removed and p in owned]
     if c.checkpoint_path not in owned:
         return out
     try:
@@ -648,6 +651,14 @@ def _forget_from(m: Manifest, first_removed: int) -> None:
         m.meshing["frames"] = {k: v for k, v in m.meshed().items() if int(k) < first_removed}
     if first_removed <= m.frames[1]:
         m.complete = False
+    # Which scene made which frames: only of the frames left.
+    m.scene_ranges = [
+        {**r, "frames": [r["frames"][0], min(r["frames"][1], first_removed - 1)]}
+        for r in m.scene_ranges
+        if isinstance(r, dict)
+        and isinstance(r.get("frames"), list)
+        and r["frames"][0] < first_removed
+    ]
     # The bake's wall time now counts only the frames that are left.
     m.wall_s = sum(float(v.get("wall_s", 0.0)) for v in m.frame_stats.values())
 
