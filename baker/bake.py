@@ -144,13 +144,13 @@ def read_checkpoint(
     checked)."""
     names = tuple(f.name for f in PARTICLE_FIELDS if f.name not in LATER_FIELDS)
     arrays, meta = cache.read_checkpoint(names, LATER_FIELDS, path)
+    _check_state_meta(cache.checkpoint_path, meta, emitters)
     n = len(arrays["x"]) if arrays["x"].ndim else 0
     # A checkpoint written before the attributes existed: its fluid counts as the first
     # source's, there since t = 0.
     arrays.setdefault("age", np.full(n, float(meta.get("t", 0.0))))
     arrays.setdefault("source", np.zeros(n, np.int32))
     _check_state_arrays(cache.checkpoint_path, arrays)
-    _check_state_meta(cache.checkpoint_path, meta, emitters)
     try:
         state = FluidState(
             **arrays,
@@ -559,6 +559,8 @@ def _start_from_frame(ctx: _Start):
     path, next_frame = rebake.starting_checkpoint(cache, n)
     state, acc = None, FrameAccumulator()
     if path is not None:
+        old = cache.manifest().scene
+        rebake.check_checkpoint_fits(old, scene.model_dump(mode="json"), ctx.scene_path, n)
         state, next_frame, acc, _ = read_checkpoint(cache, len(scene.fluid.emitter), path)
     else:
         next_frame = scene.scene.frames[0]

@@ -135,6 +135,33 @@ def check_from_frame(scene: Scene, scene_path: Path, cache: Cache, from_frame: i
         )
 
 
+# Keys a checkpoint's state depends on: a re-bake from a checkpoint keeps them (from the scene's
+# first frame, anything may change).
+_STATE_KEYS = ("fluid.particle_radius", "fluid.rest_density", "scene.fps", "scene.frames")
+
+
+def check_checkpoint_fits(old: dict, new: dict, scene_path: Path, from_frame: int) -> None:
+    """A kept checkpoint holds particles of the old scene's size and emitters' phases: refuse a
+    re-bake from one when the particle size, density, frame timing or emitter count changed."""
+    changed = [
+        (k, a, b)
+        for k, a, b in scene_changes(old, new)
+        if k in _STATE_KEYS and not (k == "scene.frames" and a[0] == b[0])
+    ]
+    old_emitters = len((old.get("fluid") or {}).get("emitter") or [])
+    new_emitters = len((new.get("fluid") or {}).get("emitter") or [])
+    if old_emitters != new_emitters:
+        changed.append(("fluid.emitter", f"{old_emitters} emitters", f"{new_emitters} emitters"))
+    if changed:
+        raise SceneError(
+            scene_path,
+            changed[0][0],
+            f"--from-frame {from_frame} continues a checkpoint of the baked scene, which this "
+            f"change does not fit ({describe(changed)}); re-bake from the first frame "
+            "(--from-frame with the scene's first frame) or into a new cache",
+        )
+
+
 def forget_from(cache: Cache, manifest: Manifest, from_frame: int, next_frame: int) -> None:
     """What the old scene made from `from_frame` on no longer describes the cache: its frame
     and meshing records go (meshing redoes those frames), the export record stops counting as

@@ -36,7 +36,11 @@ def test_real_bake_info_export_preview_free_resume(tmp_path):
     stage = Usd.Stage.Open(str(cache / "fluid.usdc"))
     pts = UsdGeom.Points(stage.GetPrimAtPath("/Fluid/Particles"))
     assert len(pts.GetPointsAttr().Get(2)) == len(read_frame(cache, 2)["id"])
-    assert len(UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/tank")).GetPointsAttr().Get()) == 8
+    # The tank's box, subdivided to show the wetness map it carries (plugin/export/wetness.py).
+    tank = UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/tank"))
+    assert len(tank.GetPointsAttr().Get()) > 8
+    wetness = UsdGeom.PrimvarsAPI(tank.GetPrim()).GetPrimvar("wetness")
+    assert len(wetness.Get(2)) == len(tank.GetPointsAttr().Get()) and max(wetness.Get(2)) == 1
 
     out = tmp_path / "tank.png"
     res = capilla("preview", str(cache), "-o", str(out), "--size", "320x180")

@@ -156,3 +156,28 @@ def test_free_from_a_frame_takes_the_kept_checkpoints_and_ranges_past_it(baked):
     assert res.returncode == 0, res.stderr
     assert list(c.kept_checkpoints()) == [10, 20] and c.frames("wetness") == list(range(1, 21))
     assert [r["frames"] for r in c.manifest().scene_ranges] == [[1, 20]]
+
+
+def test_from_frame_refuses_a_checkpoint_the_new_scene_does_not_fit(baked):
+    scene, cache = baked
+    res = capilla("bake", str(scene), "--cache", str(cache), "--from-frame", "15", "--set",
+                  "fluid.particle_radius=0.04")  # fmt: skip
+    assert res.returncode == 2
+    assert "fluid.particle_radius" in res.stderr and "first frame" in res.stderr
+    res = capilla("bake", str(scene), "--cache", str(cache), "--from-frame", "1", "--set",
+                  "fluid.particle_radius=0.04")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert [r["frames"] for r in Cache(cache).manifest().scene_ranges] == [[1, 20]]
+
+
+def test_a_cache_resolved_with_another_checkpoint_interval_resumes(tmp_path):
+    scene = tmp_path / "scene.toml"
+    scene.write_text(SCENE.replace("frames = [1, 20]", "frames = [1, 4]"))
+    cache = tmp_path / "cache"
+    res = capilla("bake", str(scene), "--cache", str(cache), "--set", "output.checkpoint_every=1")
+    assert res.returncode == 0, res.stderr
+    assert list(Cache(cache).kept_checkpoints()) == [1, 2, 3, 4]
+    res = capilla("bake", str(scene), "--cache", str(cache), "--resume", "--set",
+                  "scene.frames=[1, 6]")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert Cache(cache).frames() == list(range(1, 7))
