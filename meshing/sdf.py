@@ -125,17 +125,16 @@ def _axis_q(q, p, inv_r2):
 
 
 @nb.njit(cache=True, inline="always")
-def _add_particle(sums, px, py, pz, val, w_row, inv_r2):
-    """Add one particle (brick-relative voxel units) to a brick's sums (4 + C, 64, 8): weight,
-    the weighted position and the weighted values `val` (C,). Full rows of 8 voxels, branch-free
-    inside, so the innermost loops vectorise; w_row is scratch for a row's weights."""
+def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
+    """Add one particle (brick-relative voxel units) to a brick's sums (7, 64, 8): weight, the
+    weighted position and the weighted vector. Full rows of 8 voxels, branch-free inside, so
+    the innermost loop vectorises."""
     qx = np.empty(BRICK)
     qy = np.empty(BRICK)
     qz = np.empty(BRICK)
     _axis_q(qx, px, inv_r2)
     _axis_q(qy, py, inv_r2)
     _axis_q(qz, pz, inv_r2)
-    nc = val.shape[0]
     for i in range(BRICK):
         ci = 1.0 - qx[i]
         if ci <= 0.0:
@@ -148,23 +147,20 @@ def _add_particle(sums, px, py, pz, val, w_row, inv_r2):
             for k in range(BRICK):
                 t = max(c - qz[k], 0.0)
                 w = t * t * t
-                w_row[k] = w
                 sums[0, row, k] += w
                 sums[1, row, k] += w * px
                 sums[2, row, k] += w * py
                 sums[3, row, k] += w * pz
-            for d in range(nc):
-                vd = val[d]
-                for k in range(BRICK):
-                    sums[4 + d, row, k] += w_row[k] * vd
+                sums[4, row, k] += w * vx
+                sums[5, row, k] += w * vy
+                sums[6, row, k] += w * vz
 
 
 @nb.njit(cache=True, inline="always")
 def _brick_sums(bi, bj, bk, particles, val, k):
-    """The sums (4 + C, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
+    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
     occ_keys, occ_start, occ_count, pos = particles
-    sums = np.zeros((4 + val.shape[1], BRICK * BRICK, BRICK))
-    w_row = np.empty(BRICK)
+    sums = np.zeros((7, BRICK * BRICK, BRICK))
     inv_r2 = 1.0 / (k.radius_v * k.radius_v)
     for di in range(-k.reach, k.reach + 1):
         for dj in range(-k.reach, k.reach + 1):
@@ -178,8 +174,9 @@ def _brick_sums(bi, bj, bk, particles, val, k):
                         pos[p, 0] - bi * BRICK,
                         pos[p, 1] - bj * BRICK,
                         pos[p, 2] - bk * BRICK,
-                        val[p],
-                        w_row,
+                        val[p, 0],
+                        val[p, 1],
+                        val[p, 2],
                         inv_r2,
                     )
     return sums
@@ -188,18 +185,16 @@ def _brick_sums(bi, bj, bk, particles, val, k):
 @nb.njit(cache=True, parallel=True, fastmath=True)
 def zb_bricks(brick_keys, particles, val, k):
     """Zhu-Bridson phi (world units, clamped to [-k.clamp, k.clamp]) on every voxel of every
-    brick, and the kernel-weighted mean of the per-particle values `val` (N, C) (the velocity,
-    then the attributes meshing/surface.py carries) on the voxels that a particle reaches (0
-    elsewhere).
+    brick, and the kernel-weighted mean of the per-particle vectors `val` (N, 3) (the velocity)
+    on the voxels that a particle reaches (0 elsewhere).
 
     particles: (occ_keys, occ_start, occ_count, pos) of ParticleBins, pos in voxel units sorted
-    by brick; k: ZbConstants. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, C) float32 and
+    by brick; k: ZbConstants. Returns phi (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and
     sign flags (M, 2) bool: a voxel < 0, a voxel >= 0.
     """
     m = brick_keys.shape[0]
     phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
-    nc = val.shape[1]
-    mean = np.zeros((m, BRICK, BRICK, BRICK, nc), dtype=np.float32)
+    mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
     flags = np.zeros((m, 2), dtype=np.bool_)
     for q in nb.prange(m):
         key = brick_keys[q]
@@ -219,7 +214,7 @@ def zb_bricks(brick_keys, particles, val, k):
                         ez = c - s[3, row, c] / w
                         v = (np.sqrt(ex * ex + ey * ey + ez * ez) - k.rbar_v) * k.dx
                         v = min(k.clamp, max(-k.clamp, v))
-                        for d in range(nc):
+                        for d in range(3):
                             mean[q, i, j, c, d] = s[4 + d, row, c] / w
                     neg = neg or v < 0.0
                     pos_ = pos_ or v >= 0.0
@@ -453,3 +448,47 @@ def mesh_volume(vertices, faces):
         cx, cy, cz = float(vertices[c, 0]), float(vertices[c, 1]), float(vertices[c, 2])
         vol += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
     return vol / 6.0
+
+
+@nb.njit(cache=True, parallel=True, fastmath=True)
+def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
+    """The kernel-weighted mean of the per-particle values `val` (N, C) at each of `points`
+    (P, 3), both in voxel units, with Zhu-Bridson's kernel k(s) = max(0, 1 - s^2)^3 of radius
+    `radius_v`: the mean zb_bricks takes at voxel centres, taken at the points themselves (the
+    mesh's vertices). 0 where no particle reaches. (P, C) float32; a gather over the particles'
+    bricks, in their fixed order."""
+    n = points.shape[0]
+    nc = val.shape[1]
+    out = np.zeros((n, nc), dtype=np.float32)
+    inv_r2 = 1.0 / (radius_v * radius_v)
+    reach = int(np.ceil(radius_v / BRICK))
+    for q in nb.prange(n):
+        x = points[q, 0]
+        y = points[q, 1]
+        z = points[q, 2]
+        bi = int(np.floor(x / BRICK))
+        bj = int(np.floor(y / BRICK))
+        bk = int(np.floor(z / BRICK))
+        acc = np.zeros(nc)
+        wsum = 0.0
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        ex = pos[p, 0] - x
+                        ey = pos[p, 1] - y
+                        ez = pos[p, 2] - z
+                        t = 1.0 - (ex * ex + ey * ey + ez * ez) * inv_r2
+                        if t <= 0.0:
+                            continue
+                        w = t * t * t
+                        wsum += w
+                        for d in range(nc):
+                            acc[d] += w * val[p, d]
+        if wsum > 0.0:
+            for d in range(nc):
+                out[q, d] = acc[d] / wsum
+    return out

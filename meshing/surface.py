@@ -62,7 +62,7 @@ class Settings:
             "smooth_iterations": self.smooth,
             # Meshes of earlier versions lack normals and attributes: a new record re-meshes them.
             "vertex_normals": "area-weighted",
-            "vertex_attributes": ["velocity", "speed", *(n for n, _ in BRICK_ATTRIBUTES), "source"],
+            "vertex_attributes": ["velocity", "speed", *(n for n, _ in POINT_ATTRIBUTES), "source"],
         }
 
 
@@ -80,10 +80,11 @@ class FrameSurface:
     attributes: dict = field(default_factory=dict)
 
 
-# Particle attributes carried to the vertices as kernel-weighted means on the bricks, beside the
-# velocity (name, values per particle). source is an index: a mean of two sources' numbers is
-# neither, so a vertex takes its nearest particle's (vertex_attributes).
-BRICK_ATTRIBUTES = (("age", 1), ("color", 3))
+# Particle attributes a vertex takes as the kernel-weighted mean of the particles within the
+# kernel radius (sdf.point_means, the weights of the velocity's mean): name, values a particle.
+# source is an index, and a mean of two sources' numbers is neither: a vertex takes its nearest
+# particle's (vertex_attributes).
+POINT_ATTRIBUTES = (("age", 1), ("color", 3))
 
 
 def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -96,8 +97,7 @@ def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 @dataclass
 class _Field:
     """Zhu-Bridson's field on the bricks the band needs: keys (M,) sorted, phi (M, 8, 8, 8)
-    float32 m and the mean values (M, 8, 8, 8, C) float32: the velocity (m/s) in the first
-    three, then the attributes of BRICK_ATTRIBUTES the particles have."""
+    float32 m and the mean velocity (M, 8, 8, 8, 3) float32 m/s."""
 
     keys: np.ndarray
     phi: np.ndarray
@@ -105,7 +105,7 @@ class _Field:
     stats: dict
 
 
-def _zhu_bridson(position: np.ndarray, values: np.ndarray, settings: Settings) -> _Field:
+def _zhu_bridson(position: np.ndarray, velocity: np.ndarray, settings: Settings) -> _Field:
     """phi on the bricks near the surface: every candidate brick but the deep ones (all inside),
     and of those the ones with a sign change in their 27-neighbourhood (sdf.band_bricks)."""
     dx, r = settings.voxel_size, settings.particle_radius
@@ -119,7 +119,7 @@ def _zhu_bridson(position: np.ndarray, values: np.ndarray, settings: Settings) -
     )
     bins = sdf.ParticleBins(position, dx)
     occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
-    vel_sorted = np.ascontiguousarray(values[bins.order], dtype=np.float64)
+    vel_sorted = np.ascontiguousarray(velocity[bins.order], dtype=np.float64)
     cand = bins.candidate_bricks(k.reach)
     # Surface particles: a weight sum short of a full lattice's, or a lopsided neighbourhood.
     pw = sdf.particle_weights(*occ, radius_v)
@@ -182,33 +182,39 @@ def _empty(settings: Settings) -> FrameSurface:
     return FrameSurface(surface, vel_grid, none, np.zeros((0, 3), np.int32), none.copy(), stats)
 
 
-def _values(velocity: np.ndarray, attributes: dict[str, np.ndarray]) -> np.ndarray:
-    """(N, 3 + C) float32: the velocity, then the BRICK_ATTRIBUTES that `attributes` holds."""
-    columns = [velocity] + [
-        np.asarray(attributes[name], np.float32).reshape(-1, width)
-        for name, width in BRICK_ATTRIBUTES
-        if name in attributes
-    ]
-    return np.ascontiguousarray(np.concatenate(columns, axis=1), dtype=np.float32)
-
-
 def vertex_attributes(
     vertices: np.ndarray,
-    vertex_values: np.ndarray,
+    vertex_velocity: np.ndarray,
     position: np.ndarray,
     attributes: dict[str, np.ndarray],
+    settings: Settings,
 ) -> dict[str, np.ndarray]:
-    """Per vertex: speed = |vertex velocity|, the BRICK_ATTRIBUTES from the interpolated brick
-    means (columns after the velocity), and source from the nearest particle."""
-    out = {"speed": np.sqrt((vertex_values[:, :3].astype(np.float64) ** 2).sum(axis=1))}
-    out["speed"] = out["speed"].astype(np.float32)
-    col = 3
-    for name, width in BRICK_ATTRIBUTES:
-        if name in attributes:
-            block = vertex_values[:, col : col + width]
+    """Per vertex: speed = |vertex velocity|, the POINT_ATTRIBUTES the particles have as their
+    kernel-weighted means at the vertex (sdf.point_means), and source from the nearest particle."""
+    speed = np.sqrt((np.asarray(vertex_velocity, np.float64) ** 2).sum(axis=1))
+    out = {"speed": speed.astype(np.float32)}
+    names = [(n, w) for n, w in POINT_ATTRIBUTES if n in attributes]
+    if names and len(vertices):
+        dx = settings.voxel_size
+        bins = sdf.ParticleBins(position, dx)
+        val = np.concatenate(
+            [np.asarray(attributes[n], np.float64).reshape(-1, w) for n, w in names], axis=1
+        )
+        means = sdf.point_means(
+            np.ascontiguousarray(vertices, np.float64) / dx,
+            bins.occ_keys,
+            bins.occ_start,
+            bins.occ_count,
+            bins.pos,
+            np.ascontiguousarray(val[bins.order]),
+            settings.kernel_radius * settings.particle_radius / dx,
+        )
+        col = 0
+        for name, width in names:
+            block = means[:, col : col + width]
             out[name] = np.ascontiguousarray(block[:, 0] if width == 1 else block)
             col += width
-    if "source" in attributes and len(position):
+    if "source" in attributes and len(position) and len(vertices):
         from scipy.spatial import cKDTree
 
         _, nearest = cKDTree(position).query(np.asarray(vertices, np.float64))
@@ -223,32 +229,33 @@ def surface_from_particles(
     attributes: dict[str, np.ndarray] | None = None,
 ) -> FrameSurface:
     """Mesh one frame. Stage times (s) go into `stats` as distance_field, grid (band_s of it:
-    the band's distances) and mesh. `attributes`: the frame's per-particle age, source, color
-    (any of them), carried to the vertices (vertex_attributes)."""
+    the band's distances) and mesh (vertex normals and attributes included). `attributes`: the
+    frame's per-particle age, source, color (any of them), carried to the vertices
+    (vertex_attributes)."""
     position = np.asarray(position, dtype=np.float32).reshape(-1, 3)
     velocity = np.asarray(velocity, dtype=np.float32).reshape(-1, 3)
-    attributes = attributes or {}
     if len(position) == 0:
         return _empty(settings)
     dx = settings.voxel_size
     t0 = time.perf_counter()
-    field = _zhu_bridson(position, _values(velocity, attributes), settings)
+    field = _zhu_bridson(position, velocity, settings)
     t1 = time.perf_counter()
     phi, on, band_stats = _band(field, settings)
     surface = vdb.level_set_grid(field.keys, phi, dx, settings.background)
     t2 = time.perf_counter()
     verts, faces = vdb.to_mesh(surface)
     verts = taubin(verts, faces, settings.smooth)
-    values = sdf.trilinear_bricks(
+    vverts = sdf.trilinear_bricks(
         np.ascontiguousarray(verts, dtype=np.float64) / dx, field.keys, field.velocity
     )
-    vverts = np.ascontiguousarray(values[:, :3])
     normals = vertex_normals(verts, faces)
-    per_vertex = vertex_attributes(verts, values, position, attributes) if attributes else {}
+    per_vertex = (
+        vertex_attributes(verts, vverts, position, attributes, settings) if attributes else {}
+    )
     t3 = time.perf_counter()
     # The velocity grid has the level set's band, masked after the vertex velocities are read
     # (their corners may lie off the band).
-    vel = np.ascontiguousarray(field.velocity[..., :3])
+    vel = field.velocity
     sdf.fill_off_band(vel.reshape(len(field.keys), -1, 3), on.reshape(len(field.keys), -1), 0.0)
     vel_grid = vdb.velocity_grid(field.keys, vel, dx)
     stats = {"particles": len(position), **field.stats, **band_stats}

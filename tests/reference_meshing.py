@@ -188,3 +188,14 @@ def eikonal_reference(brick_keys, phi, crossing, k):
     s = np.where(phi > 0, 1.0, -1.0)
     moved = phi - k.tau * k.dx * s * (np.sqrt(g2) - 1.0)
     return np.where(step, moved, phi).astype(np.float32), (int(failing.sum()), int(step.sum()))
+
+
+def point_means(points, positions, values, radius):
+    """Brute force of sdf.point_means: at each point the mean of `values` weighted by
+    max(0, 1 - d^2 / R^2)^3 over every particle (0 where none is within R)."""
+    d2 = ((points[:, None, :] - positions[None, :, :]) ** 2).sum(axis=2)
+    w = np.clip(1.0 - d2 / radius**2, 0.0, None) ** 3
+    total = w.sum(axis=1, keepdims=True)
+    out = np.zeros((len(points), values.shape[1]))
+    np.divide(w @ values, total, out=out, where=total > 0)
+    return out

@@ -196,3 +196,19 @@ def test_the_default_colour_stays_out_of_the_resolved_scene(tmp_path):
     assert scene.fluid.source[1].color == WATER_COLOR
     text = scene_io.resolved_toml(scene)
     assert text.count("color") == 1  # the red source's; the default keeps old scene hashes
+
+
+def test_per_frame_clips_carry_the_same_primvars(cache, tmp_path):
+    usd = tmp_path / "clips.usda"
+    res = capilla("export", str(cache), "--usd", str(usd), "--per-frame")
+    assert res.returncode == 0, res.stderr
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(usd))
+    d = Cache(cache).read_frame(5)
+    pts = UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/Fluid/Particles"))
+    np.testing.assert_array_equal(np.array(pts.GetPrimvar("color").Get(5)), d["color"])
+    np.testing.assert_array_equal(np.array(pts.GetPrimvar("age").Get(5)), d["age"])
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Fluid/Surface"))
+    m = read_surface_mesh(Cache(cache), 5)
+    np.testing.assert_array_equal(np.array(mesh.GetNormalsAttr().Get(5)), m["normal"])

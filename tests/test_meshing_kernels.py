@@ -341,3 +341,25 @@ def test_taubin_steps_match_reference():
     for factor in (smooth.LAMBDA, smooth.MU):
         got = smooth.umbrella_step(x, indptr, indices, factor)
         assert np.allclose(got, ref.umbrella_reference(x, f, factor), atol=1e-12)
+
+
+def test_point_means_matches_reference(blob):
+    """The kernel-weighted mean of per-particle values at points (mesh vertices' age and
+    colour): the points are random, near the blob and far from it (0 there)."""
+    pos, _, bins = blob
+    rng = np.random.default_rng(11)
+    values = rng.uniform(size=(len(pos), 4))
+    points = rng.uniform(-0.7, 0.7, (200, 3)) + (0.31, -0.17, 0.52)
+    got = sdf.point_means(
+        points / DX,
+        bins.occ_keys,
+        bins.occ_start,
+        bins.occ_count,
+        bins.pos,
+        np.ascontiguousarray(values[bins.order]),
+        R_KERNEL,
+    )
+    want = ref.point_means(points / DX, pos.astype(np.float64) / DX, values, R_KERNEL)
+    # float32 output of a mean of values in [0, 1]; fastmath reorders the sums.
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert (want == 0).all(axis=1).any() and (want > 0).all(axis=1).any()
