@@ -4,6 +4,7 @@ third frame resumed from its last checkpoint."""
 
 from __future__ import annotations
 
+import shutil
 import signal
 import subprocess
 import sys
@@ -65,16 +66,16 @@ def test_one_and_two_threads_agree_on_the_drop_on_board(tmp_path):
     assert min(lowest) > top  # and never passes through it
 
 
-def test_resume_with_checkpoints_every_third_frame(reference, tmp_path):
-    """Killed (SIGKILL, no chance to checkpoint) after frame 3 with checkpoint_every = 3: the
-    last checkpoint is frame 1's (checkpoints follow frames 1, 4, ...), so the resume redoes
-    frames 2 and 3 and must write the same bits, and the steps' stats of the redone frames
-    once."""
+def test_resume_from_an_older_checkpoint_redoes_frames_bitwise(reference, tmp_path):
+    """Killed (SIGKILL, no chance to checkpoint) after frame 3 with checkpoint_every = 2, and the
+    latest checkpoint replaced by the one kept after frame 2 (as if the kill had come before
+    frame 3's was written): the resume redoes frame 3 (and 4 when it was baked) and must write
+    the same bits, and the steps' stats of the redone frames once."""
     scene, ref = reference
     cache = tmp_path / "every2"
     proc = subprocess.Popen(
         [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(cache)]
-        + ["--threads", "2", "--set", "output.checkpoint_every=3"],
+        + ["--threads", "2", "--set", "output.checkpoint_every=2"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -91,6 +92,10 @@ def test_resume_with_checkpoints_every_third_frame(reference, tmp_path):
     assert 3 <= len(baked) < 5, baked
     for f in baked:
         assert cache_io.particles_path(cache, f).read_bytes() == ref[f]
+    c = cache_io.Cache(cache)
+    # Unlinked first: the latest may still be the kept one itself (a hard link to it).
+    c.checkpoint_path.unlink()
+    shutil.copy(c.kept_checkpoint_path(2), c.checkpoint_path)
     res = capilla(
         "bake",
         str(scene),
@@ -100,7 +105,7 @@ def test_resume_with_checkpoints_every_third_frame(reference, tmp_path):
         "--threads",
         "2",
         "--set",
-        "output.checkpoint_every=3",
+        "output.checkpoint_every=2",
     )
     assert res.returncode == 0, res.stderr
     assert _frames_bytes(cache) == ref
