@@ -67,6 +67,9 @@ MESH = "mesh"
 BOUNDARY = "boundary.npz"
 CHECKPOINT = "checkpoint"
 CHECKPOINT_FILE = "state.npz"
+# Kept checkpoints, one every output.checkpoint_every frames: the state after frame ####.
+_KEPT_CHECKPOINT = re.compile(r"^state_(\d{4,})\.npz$")
+WETNESS = "wetness"  # wetness/fluid_####.npz: each boundary particle's wetness at the frame
 STATS = "stats.jsonl"
 LOCK = "lock"  # the bake's lock: holds the owner's pid
 MANIFEST_LOCK = ".manifest.lock"  # flocked around every read-modify-write of the manifest
@@ -81,11 +84,15 @@ USD = "fluid.usdc"  # export's default stage
 USD_SUFFIXES = (".usdc", ".usda", ".usd")
 
 # Per-frame files: folder -> extension, named fluid_####.EXT.
-FRAME_FOLDERS = {PARTICLES: "npz", SURFACE: "vdb", MESH: "ply", PREVIEW: "png"}
+FRAME_FOLDERS = {PARTICLES: "npz", SURFACE: "vdb", MESH: "ply", PREVIEW: "png", WETNESS: "npz"}
 _FRAME_FILE = re.compile(r"^fluid_(\d{4,})\.([a-z]+)$")
 # The format's own folders: one that is empty is a writer's that made it and failed (a full disk)
 # or was killed before its first file.
 _FOLDERS = (*FRAME_FOLDERS, CHECKPOINT, INPUT)
+
+# Per-particle attributes a frame file may hold beside position, velocity and id: name ->
+# (shape of one particle's value, dtype kind). Caches baked before they existed lack them.
+FRAME_ATTRIBUTES = {"speed": ((), "f"), "age": ((), "f"), "source": ((), "i"), "color": ((3,), "f")}
 
 # Exceptions that numpy's np.load and zipfile raise for a truncated, empty or garbled .npz.
 _NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error)
@@ -127,6 +134,8 @@ def layout() -> dict:
         "frame_file_pattern": _FRAME_FILE.pattern,  # group 1: the frame, group 2: the extension
         "frame_stem": frame_name(0, "x").split(frame_key(0))[0],
         "frame_digits": len(frame_key(0)),
+        "checkpoint": f"{CHECKPOINT}/{CHECKPOINT_FILE}",
+        "kept_checkpoint_pattern": f"{CHECKPOINT}/{_KEPT_CHECKPOINT.pattern}",
     }
 
 
@@ -280,10 +289,13 @@ def _npz_bytes(**arrays: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _load_npz(path: Path, what: str, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
-    """Arrays of an .npz (all, or `names`); FileNotFoundError passes through for the caller's
-    own message, every other failure is CacheError naming the file. Only a regular file is
-    opened, and an array is read only when the archive holds the bytes its header claims."""
+def _load_npz(
+    path: Path, what: str, names: tuple[str, ...] | None = None, optional: tuple[str, ...] = ()
+) -> dict[str, np.ndarray]:
+    """Arrays of an .npz (all, or `names` and those of `optional` it holds); FileNotFoundError
+    passes through for the caller's own message, every other failure is CacheError naming the
+    file. Only a regular file is opened, and an array is read only when the archive holds the
+    bytes its header claims."""
     try:
         with open_regular(path, ARRAYS_BYTES) as f:
             if f.read(len(_ZIP_MAGIC)) != _ZIP_MAGIC:
@@ -294,6 +306,7 @@ def _load_npz(path: Path, what: str, names: tuple[str, ...] | None = None) -> di
                 missing = [k for k in keys if k not in data.files]
                 if missing:
                     raise KeyError(f"no array {missing[0]!r}")
+                keys = [*keys, *(k for k in optional if k in data.files)]
                 for k in keys:
                     _npy_shape(data.zip, k)
                 return {k: data[k] for k in keys}
@@ -352,6 +365,10 @@ class Manifest:
     frame_stats: dict[str, dict] = field(default_factory=dict)
     meshing: dict = field(default_factory=dict)
     export: dict | None = None
+    # Which resolved scene made which frames: [{"frames": [a, b], "scene_sha256": ...}], in
+    # frame order; a re-bake from frame N starts a new range (empty in caches baked before).
+    scene_ranges: list[dict] = field(default_factory=list)
+    blend_file: str | None = None  # the .blend whose extension made this cache, when one did
     extra: dict = field(default_factory=dict)
     format: str = FORMAT
     version: int = VERSION
@@ -371,6 +388,8 @@ class Manifest:
         "frame_stats": dict,
         "meshing": dict,
         "export": (dict, type(None)),
+        "scene_ranges": list,
+        "blend_file": (str, type(None)),
         "version": int,
     }
 
@@ -423,6 +442,10 @@ class Manifest:
             del doc["meshing"]
         if self.export is None:
             del doc["export"]
+        if not self.scene_ranges:
+            del doc["scene_ranges"]
+        if self.blend_file is None:
+            del doc["blend_file"]
         return {"format": self.format, "version": self.version, **doc, **self.extra}
 
     def frame_time(self, frame: int) -> float:
@@ -679,29 +702,61 @@ class Cache:
     # -- frames --------------------------------------------------------------------------------
 
     def write_frame(
-        self, frame: int, position: np.ndarray, velocity: np.ndarray, ids: np.ndarray
+        self,
+        frame: int,
+        position: np.ndarray,
+        velocity: np.ndarray,
+        ids: np.ndarray,
+        age: np.ndarray | None = None,
+        source: np.ndarray | None = None,
+        *,
+        color: np.ndarray | None = None,
     ) -> None:
-        atomic_write(
-            self.particles(frame),
-            _npz_bytes(
-                position=np.asarray(position, np.float32),
-                velocity=np.asarray(velocity, np.float32),
-                id=np.asarray(ids, np.uint32),
-            ),
-        )
+        """One frame's particles; `speed` is written as |velocity| of the float32 velocity, so
+        the two agree in the file. age, source and color are left out when not given."""
+        vel = np.asarray(velocity, np.float32)
+        arrays = {
+            "position": np.asarray(position, np.float32),
+            "velocity": vel,
+            "id": np.asarray(ids, np.uint32),
+            "speed": np.sqrt((vel.astype(np.float64) ** 2).sum(axis=-1)).astype(np.float32),
+        }
+        for name, a, dtype in (("age", age, np.float32), ("source", source, np.int32)):
+            if a is not None:
+                arrays[name] = np.asarray(a, dtype)
+        if color is not None:
+            arrays["color"] = np.asarray(color, np.float32)
+        atomic_write(self.particles(frame), _npz_bytes(**arrays))
 
     def read_frame(self, frame: int) -> dict[str, np.ndarray]:
         """One frame's particles: position (N,3) float32 m, velocity (N,3) float32 m/s, id (N,)
-        uint32. CacheError if it is not baked or cannot be read."""
+        uint32, and the attributes the frame has (FRAME_ATTRIBUTES: caches baked before them
+        lack them). CacheError if it is not baked or cannot be read."""
         path = self.particles(frame)
         try:
-            d = _load_npz(path, "particle file", ("position", "velocity", "id"))
+            d = _load_npz(
+                path, "particle file", ("position", "velocity", "id"), tuple(FRAME_ATTRIBUTES)
+            )
         except FileNotFoundError:
             raise CacheError(f"{path}: frame {frame} is not baked") from None
         n = len(d["id"])
         if d["id"].ndim != 1 or d["position"].shape != (n, 3) or d["velocity"].shape != (n, 3):
             raise damaged(path, "particle file", "arrays of mismatched shapes")
+        for name, (shape, kind) in FRAME_ATTRIBUTES.items():
+            a = d.get(name)
+            if a is not None and (a.shape != (n, *shape) or a.dtype.kind != kind):
+                raise damaged(path, "particle file", f"its {name} is not one value a particle")
         return d
+
+    def attributes(self, frame: int) -> list[str]:
+        """The per-particle arrays a frame file holds (without reading the data)."""
+        path = self.particles(frame)
+        try:
+            with open_regular(path, ARRAYS_BYTES) as f, zipfile.ZipFile(f) as z:
+                names = [n[: -len(".npy")] for n in z.namelist() if n.endswith(".npy")]
+        except (*_NPZ_ERRORS, IndexError) as e:
+            raise damaged(path, "particle file", e) from None
+        return [n for n in ("position", "velocity", "id", *FRAME_ATTRIBUTES) if n in names]
 
     def frame_count(self, frame: int) -> int:
         """A frame's particle count from the .npy header in its archive, without the data."""
@@ -711,6 +766,26 @@ class Cache:
                 return int(_npy_shape(z, "id")[0])
         except (*_NPZ_ERRORS, IndexError) as e:  # NotReadable included; IndexError: no rows
             raise damaged(path, "particle file", e) from None
+
+    def wetness(self, frame: int) -> Path:
+        return self.frame_path(WETNESS, frame)
+
+    def write_wetness(self, frame: int, wetness: np.ndarray) -> None:
+        """wetness/fluid_####.npz: each boundary particle's wetness (boundary.npz's order) at
+        the frame, float16 (0 dry to 1 wet; half precision is 1/2048 near 1)."""
+        atomic_write(self.wetness(frame), _npz_bytes(wetness=np.asarray(wetness, np.float16)))
+
+    def read_wetness(self, frame: int) -> np.ndarray | None:
+        """A frame's wetness as float32 (M,), None when the frame has none (a cache baked
+        before wetness, or without boundaries); CacheError if the file is damaged."""
+        path = self.wetness(frame)
+        try:
+            a = _load_npz(path, "wetness file", ("wetness",))["wetness"]
+        except FileNotFoundError:
+            return None
+        if a.ndim != 1 or a.dtype.kind != "f":
+            raise damaged(path, "wetness file", "not one value a boundary particle")
+        return a.astype(np.float32)
 
     def write_boundary(self, position: np.ndarray, volume: np.ndarray, obj: np.ndarray) -> None:
         atomic_write(
@@ -799,12 +874,40 @@ class Cache:
     def has_checkpoint(self) -> bool:
         return self.checkpoint_path.is_file()
 
-    def read_checkpoint(self, names: tuple[str, ...]) -> tuple[dict[str, np.ndarray], dict]:
-        """(arrays `names`, meta) of the checkpoint; CacheError if there is none or it is
-        damaged."""
-        path = self.checkpoint_path
+    def kept_checkpoint_path(self, frame: int) -> Path:
+        """checkpoint/state_####.npz: the state after `frame`, kept for a re-bake from later."""
+        return self.root / CHECKPOINT / f"state_{frame_key(frame)}.npz"
+
+    def kept_checkpoints(self) -> dict[int, Path]:
+        """frame -> the kept checkpoint of the state after it, in frame order."""
+        folder = self.root / CHECKPOINT
+        if not folder.is_dir():
+            return {}
+        found = {}
+        for p in folder.iterdir():
+            m = _KEPT_CHECKPOINT.match(p.name)
+            if m and p.is_file():
+                found[int(m.group(1))] = p
+        return dict(sorted(found.items()))
+
+    def keep_checkpoint(self, frame: int) -> None:
+        """Keep the checkpoint just written (the state after `frame`) as state_####.npz: a hard
+        link, so it costs no second write (a copy where the file system has no links)."""
+        dest = self.kept_checkpoint_path(frame)
+        with atomic_path(dest) as tmp:
+            try:
+                os.link(self.checkpoint_path, tmp)
+            except OSError:
+                tmp.write_bytes(read_regular(self.checkpoint_path, ARRAYS_BYTES))
+
+    def read_checkpoint(
+        self, names: tuple[str, ...], optional: tuple[str, ...] = (), path: Path | None = None
+    ) -> tuple[dict[str, np.ndarray], dict]:
+        """(arrays `names` and those of `optional` it holds, meta) of the checkpoint (`path`:
+        a kept one, default the latest); CacheError if there is none or it is damaged."""
+        path = self.checkpoint_path if path is None else path
         try:
-            data = _load_npz(path, "checkpoint", ("meta", *names))
+            data = _load_npz(path, "checkpoint", ("meta", *names), optional)
         except FileNotFoundError:
             raise CacheError(f"{self.root}: no checkpoint to resume from") from None
         return data, self._meta(path, data.pop("meta"))
@@ -1052,7 +1155,7 @@ class Cache:
             if folder in FRAME_FOLDERS:
                 return frame_of(name, FRAME_FOLDERS[folder]) is not None
             if folder == CHECKPOINT:
-                return name == CHECKPOINT_FILE
+                return name == CHECKPOINT_FILE or _KEPT_CHECKPOINT.match(name) is not None
             if folder == INPUT:
                 return rel in inputs
         if p.parent in export_folders:

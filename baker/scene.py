@@ -213,7 +213,42 @@ class SurfaceTension(_Model):
         return coefficients(self.sigma, rest_density, h, self.normal_scale or h)
 
 
-class _Source(_Model):
+# The colour of a source or emitter that sets none: a light water blue (linear RGB).
+WATER_COLOR = (0.25, 0.55, 0.9)
+
+
+class _Coloured(_Model):
+    """A source or emitter: its liquid's colour, which particles and mesh vertices carry."""
+
+    color: Vec3 = _param(
+        WATER_COLOR,
+        "colour of this liquid (linear RGB, each in [0, 1]), carried by its particles and mixed "
+        "on the surface mesh",
+        "RGB",
+        note="Particles keep their source's colour. A mesh vertex gets the kernel-weighted mean "
+        "of the colours of the particles within the meshing kernel's radius (4 r; the same "
+        "weights as its velocity), so colours blend where liquids meet, over a few particle "
+        "spacings; the liquids themselves do not mix.",
+    )
+
+    @field_validator("color")
+    @classmethod
+    def _unit_range(cls, color: tuple) -> tuple:
+        if not all(0.0 <= c <= 1.0 for c in color):
+            raise ValueError(f"color {list(color)}: each of red, green, blue must be in [0, 1]")
+        return color
+
+    @model_serializer(mode="wrap")
+    def _color_when_set(self, handler: Any) -> dict:
+        """The default colour stays out of the resolved scene, so caches baked before the key
+        existed keep their scene hash (and --resume)."""
+        data = handler(self)
+        if tuple(float(c) for c in self.color) == WATER_COLOR:
+            data.pop("color", None)
+        return data
+
+
+class _Source(_Coloured):
     velocity: Vec3 = _param((0.0, 0.0, 0.0), "initial velocity of this fluid", "m/s")
 
 
@@ -340,7 +375,34 @@ class _Boundary(_Model):
         return keys
 
 
-class BoxBoundary(_Boundary):
+DRYING_TIME = 1.0  # s, boundary[].drying_time's default
+
+
+class _Drying(_Model):
+    """A boundary's wetness map (baker/wetness.py): how fast it dries."""
+
+    drying_time: Float = _param(
+        DRYING_TIME,
+        "time the wetness map of this obstacle takes to fade from 1 (touched) to 0 (dry)",
+        "s",
+        note="Each boundary particle is wet (1) while fluid lies within the support radius h of "
+        "it, checked at every frame, and dries linearly to 0 over drying_time after the fluid "
+        "leaves. The USD export maps it to the collider's mesh vertices as the time-sampled "
+        "vertex primvar `wetness`.",
+        gt=0,
+    )
+
+    @model_serializer(mode="wrap")
+    def _drying_time_when_set(self, handler: Any) -> dict:
+        """The default stays out of the resolved scene, so caches baked before the key existed
+        keep their scene hash (and --resume)."""
+        data = handler(self)
+        if float(self.drying_time) == DRYING_TIME:
+            data.pop("drying_time", None)
+        return data
+
+
+class BoxBoundary(_Boundary, _Drying):
     shape: Literal["box"]
     min: Vec3 = _param(..., "lower corner of the box", "m")
     max: Vec3 = _param(..., "upper corner of the box", "m")
@@ -352,7 +414,7 @@ class BoxBoundary(_Boundary):
         return self
 
 
-class MeshBoundary(_Boundary):
+class MeshBoundary(_Boundary, _Drying):
     shape: Literal["mesh"]
     path: PathStr = _param(
         ..., "mesh file (any format trimesh reads), sampled into boundary particles"
@@ -362,7 +424,7 @@ class MeshBoundary(_Boundary):
 Boundary = Annotated[BoxBoundary | MeshBoundary, Field(discriminator="shape")]
 
 
-class DiskEmitter(_Model):
+class DiskEmitter(_Coloured):
     shape: Literal["disk"]
     center: Vec3 = _param(..., "centre of the nozzle", "m")
     normal: Vec3 = _param(..., "flow direction (normalised; must not be zero)")
@@ -516,7 +578,18 @@ class Output(_Model):
     cache: PathStr = _param(
         "cache", "cache folder, relative to the scene file unless --cache is given"
     )
-    checkpoint_every: StrictInt = _param(1, "frames between resumable checkpoints", "frames", ge=1)
+    checkpoint_every: StrictInt = _param(
+        10,
+        "frames between kept checkpoints, which `capilla bake --from-frame` re-bakes from",
+        "frames",
+        note="A resume continues from the last frame baked whatever this is (that checkpoint is "
+        "overwritten every frame); every this many frames the state is also kept, at full "
+        "precision: about 100 bytes a particle each (position, velocity, pressure acceleration "
+        "and pressure in float64, id, age, source), so 10 kept checkpoints of 100,000 particles "
+        "take 100 MB. `capilla info` shows the checkpoints' size. This key does not change the "
+        "simulation: a resume may change it.",
+        ge=1,
+    )
 
 
 class Scene(_Model):

@@ -448,3 +448,47 @@ def mesh_volume(vertices, faces):
         cx, cy, cz = float(vertices[c, 0]), float(vertices[c, 1]), float(vertices[c, 2])
         vol += ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
     return vol / 6.0
+
+
+@nb.njit(cache=True, parallel=True, fastmath=True)
+def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
+    """The kernel-weighted mean of the per-particle values `val` (N, C) at each of `points`
+    (P, 3), both in voxel units, with Zhu-Bridson's kernel k(s) = max(0, 1 - s^2)^3 of radius
+    `radius_v`: the mean zb_bricks takes at voxel centres, taken at the points themselves (the
+    mesh's vertices). 0 where no particle reaches. (P, C) float32; a gather over the particles'
+    bricks, in their fixed order."""
+    n = points.shape[0]
+    nc = val.shape[1]
+    out = np.zeros((n, nc), dtype=np.float32)
+    inv_r2 = 1.0 / (radius_v * radius_v)
+    reach = int(np.ceil(radius_v / BRICK))
+    for q in nb.prange(n):
+        x = points[q, 0]
+        y = points[q, 1]
+        z = points[q, 2]
+        bi = int(np.floor(x / BRICK))
+        bj = int(np.floor(y / BRICK))
+        bk = int(np.floor(z / BRICK))
+        acc = np.zeros(nc)
+        wsum = 0.0
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0:
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        ex = pos[p, 0] - x
+                        ey = pos[p, 1] - y
+                        ez = pos[p, 2] - z
+                        t = 1.0 - (ex * ex + ey * ey + ez * ez) * inv_r2
+                        if t <= 0.0:
+                            continue
+                        w = t * t * t
+                        wsum += w
+                        for d in range(nc):
+                            acc[d] += w * val[p, d]
+        if wsum > 0.0:
+            for d in range(nc):
+                out[q, d] = acc[d] / wsum
+    return out

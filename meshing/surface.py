@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from meshing import band, sdf, vdb
+from meshing.ply import vertex_normals
 from meshing.smooth import taubin
 
 METHOD = "zhu-bridson-2005"
@@ -59,6 +60,9 @@ class Settings:
             "band_voxels": band.EDGE_VOXELS,
             "velocity_grid": vdb.VELOCITY,
             "smooth_iterations": self.smooth,
+            # Meshes of earlier versions lack normals and attributes: a new record re-meshes them.
+            "vertex_normals": "area-weighted",
+            "vertex_attributes": ["velocity", "speed", *(n for n, _ in POINT_ATTRIBUTES), "source"],
         }
 
 
@@ -70,6 +74,17 @@ class FrameSurface:
     faces: np.ndarray  # (F, 3) int32, outward
     vertex_velocity: np.ndarray  # (V, 3) float32 m/s
     stats: dict = field(default_factory=dict)
+    # (V, 3) float32: area-weighted vertex normals (meshing/ply.py's vertex_normals), outward
+    normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    # per vertex, those the particles had: speed (m/s, |vertex velocity|), age (s), source, color
+    attributes: dict = field(default_factory=dict)
+
+
+# Particle attributes a vertex takes as the kernel-weighted mean of the particles within the
+# kernel radius (sdf.point_means, the weights of the velocity's mean): name, values a particle.
+# source is an index, and a mean of two sources' numbers is neither: a vertex takes its nearest
+# particle's (vertex_attributes).
+POINT_ATTRIBUTES = (("age", 1), ("color", 3))
 
 
 def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
@@ -167,11 +182,56 @@ def _empty(settings: Settings) -> FrameSurface:
     return FrameSurface(surface, vel_grid, none, np.zeros((0, 3), np.int32), none.copy(), stats)
 
 
+def vertex_attributes(
+    vertices: np.ndarray,
+    vertex_velocity: np.ndarray,
+    position: np.ndarray,
+    attributes: dict[str, np.ndarray],
+    settings: Settings,
+) -> dict[str, np.ndarray]:
+    """Per vertex: speed = |vertex velocity|, the POINT_ATTRIBUTES the particles have as their
+    kernel-weighted means at the vertex (sdf.point_means), and source from the nearest particle."""
+    speed = np.sqrt((np.asarray(vertex_velocity, np.float64) ** 2).sum(axis=1))
+    out = {"speed": speed.astype(np.float32)}
+    names = [(n, w) for n, w in POINT_ATTRIBUTES if n in attributes]
+    if names and len(vertices):
+        dx = settings.voxel_size
+        bins = sdf.ParticleBins(position, dx)
+        val = np.concatenate(
+            [np.asarray(attributes[n], np.float64).reshape(-1, w) for n, w in names], axis=1
+        )
+        means = sdf.point_means(
+            np.ascontiguousarray(vertices, np.float64) / dx,
+            bins.occ_keys,
+            bins.occ_start,
+            bins.occ_count,
+            bins.pos,
+            np.ascontiguousarray(val[bins.order]),
+            settings.kernel_radius * settings.particle_radius / dx,
+        )
+        col = 0
+        for name, width in names:
+            block = means[:, col : col + width]
+            out[name] = np.ascontiguousarray(block[:, 0] if width == 1 else block)
+            col += width
+    if "source" in attributes and len(position) and len(vertices):
+        from scipy.spatial import cKDTree
+
+        _, nearest = cKDTree(position).query(np.asarray(vertices, np.float64))
+        out["source"] = np.asarray(attributes["source"], np.int32)[nearest]
+    return out
+
+
 def surface_from_particles(
-    position: np.ndarray, velocity: np.ndarray, settings: Settings
+    position: np.ndarray,
+    velocity: np.ndarray,
+    settings: Settings,
+    attributes: dict[str, np.ndarray] | None = None,
 ) -> FrameSurface:
     """Mesh one frame. Stage times (s) go into `stats` as distance_field, grid (band_s of it:
-    the band's distances) and mesh."""
+    the band's distances) and mesh (vertex normals and attributes included). `attributes`: the
+    frame's per-particle age, source, color (any of them), carried to the vertices
+    (vertex_attributes)."""
     position = np.asarray(position, dtype=np.float32).reshape(-1, 3)
     velocity = np.asarray(velocity, dtype=np.float32).reshape(-1, 3)
     if len(position) == 0:
@@ -187,6 +247,10 @@ def surface_from_particles(
     verts = taubin(verts, faces, settings.smooth)
     vverts = sdf.trilinear_bricks(
         np.ascontiguousarray(verts, dtype=np.float64) / dx, field.keys, field.velocity
+    )
+    normals = vertex_normals(verts, faces)
+    per_vertex = (
+        vertex_attributes(verts, vverts, position, attributes, settings) if attributes else {}
     )
     t3 = time.perf_counter()
     # The velocity grid has the level set's band, masked after the vertex velocities are read
@@ -204,4 +268,4 @@ def surface_from_particles(
         triangles=int(len(faces)),
         volume=mesh_volume(verts, faces),
     )
-    return FrameSurface(surface, vel_grid, verts, faces, vverts, stats)
+    return FrameSurface(surface, vel_grid, verts, faces, vverts, stats, normals, per_vertex)

@@ -27,6 +27,7 @@ from baker.cache import (
     STATS,
     SURFACE,
     TMP_MARK,
+    WETNESS,
     WRITERS_LOCK,
     Cache,
     FrameSelection,
@@ -37,6 +38,7 @@ from baker.cache import (
     frames_in,
 )
 from baker.errors import CacheError
+from meshing.ply import vertex_attributes as ply_vertex_attributes
 from plugin.tools.guards import PICTURES, holding_lock, live_writer, recorded_pictures
 
 # ---------------------------------------------------------------------------------------------
@@ -111,7 +113,8 @@ def format_spans(spans: list[list[int]]) -> str:
 
 def read_surface_mesh(cache: Cache, frame: int) -> dict[str, np.ndarray]:
     """mesh/fluid_####.ply: vertices (V,3) float32 m, faces (F,3) int32, velocity (V,3) float32
-    m/s (zeros when the file has no vx vy vz)."""
+    m/s (zeros when the file has no vx vy vz), and those of normal (V,3), speed, age, source and
+    color (V,3) in [0, 1] that the file holds."""
     import trimesh
 
     path = cache.mesh(frame)
@@ -133,7 +136,11 @@ def read_surface_mesh(cache: Cache, frame: int) -> dict[str, np.ndarray]:
         velocity = np.ascontiguousarray(velocity.reshape(-1, 3))
     if len(velocity) != len(vertices):
         raise CacheError(f"{path}: {len(velocity)} vertex velocities for {len(vertices)} vertices")
-    return {"vertices": vertices, "faces": faces, "velocity": velocity}
+    out = {"vertices": vertices, "faces": faces, "velocity": velocity}
+    # normal, speed, age, source, color: those the file has (meshes of earlier versions: none).
+    if raw is not None and raw.dtype.names and len(raw) == len(vertices):
+        out.update(ply_vertex_attributes(raw))
+    return out
 
 
 def box_mesh(lo, hi) -> tuple[np.ndarray, np.ndarray]:
@@ -288,8 +295,42 @@ def info(cache: Cache | str | Path) -> dict:
             "unmeshed": c.unmeshed(baked, manifest=m),
             "export_current": c.export_current(m),
         },
+        "attributes": _attributes(c, baked, meshed),
+        "checkpoints": _checkpoints(c, m, counts),
+        "blend_file": m.blend_file,
+        "scene_ranges": m.scene_ranges,
         "disk_bytes": _disk_bytes(c),
         "problems": problems,
+    }
+
+
+def _checkpoints(c: Cache, m: Manifest, counts: dict[str, int]) -> dict:
+    """The kept checkpoints (frames whose state a re-bake can start after), how often the scene
+    keeps one, and their disk cost: bytes in all and per particle of one checkpoint."""
+    kept = c.kept_checkpoints()
+    every = (m.scene.get("output") or {}).get("checkpoint_every")
+    sizes = {f: p.stat().st_size for f, p in kept.items()}
+    per_particle = None
+    for f, size in sizes.items():
+        n = counts.get(frame_key(f))
+        if n:
+            per_particle = round(size / n, 1)
+    return {
+        "kept": list(kept),
+        "every": every,
+        "kept_bytes": sum(sizes.values()),
+        "bytes_per_particle": per_particle,
+    }
+
+
+def _attributes(c: Cache, baked: list[int], meshed: list[int]) -> dict[str, list[str]]:
+    """The per-particle arrays of the last baked frame and the per-vertex ones of the last
+    meshed frame's mesh (caches of earlier versions have fewer)."""
+    from meshing.ply import vertex_attribute_names
+
+    return {
+        "particles": c.attributes(baked[-1]) if baked else [],
+        "mesh": vertex_attribute_names(c.mesh(meshed[-1])) if meshed else [],
     }
 
 
@@ -323,7 +364,7 @@ def _counts_and_problems(
 
 def _disk_bytes(c: Cache) -> dict[str, int]:
     disk: dict[str, int] = {}
-    for name in (PARTICLES, CHECKPOINT, MESH, SURFACE, PREVIEW, INPUT):
+    for name in (PARTICLES, CHECKPOINT, WETNESS, MESH, SURFACE, PREVIEW, INPUT):
         if (c.root / name).exists():
             disk[name] = _folder_bytes(c.root / name)
     counted = set(disk)
@@ -375,6 +416,14 @@ def format_info(d: dict) -> str:
         f"walls      the safety net moved {num(d['kept_out'], 'd')} particles back out "
         "(summed over steps; the pressure solve should leave it nothing)",
         f"bake time  {num(d['bake_wall_s'], '.1f')} s",
+        f"checkpoints kept after frames {format_ranges(d['checkpoints']['kept']) or '-'}"
+        f" (every {d['checkpoints']['every'] or '-'} frames, "
+        f"{_human_bytes(d['checkpoints']['kept_bytes'])}, "
+        f"{num(d['checkpoints']['bytes_per_particle'], 'g')} bytes a particle each)",
+        "attributes particles: "
+        + (", ".join(d["attributes"]["particles"]) or "-")
+        + "; mesh vertices: "
+        + (", ".join(d["attributes"]["mesh"]) or "-"),
         "disk       "
         + ", ".join(f"{k} {_human_bytes(v)}" for k, v in d["disk_bytes"].items() if k != "total")
         + f"; total {_human_bytes(d['disk_bytes']['total'])}",
@@ -391,7 +440,7 @@ def format_info(d: dict) -> str:
 # the meshing stage's, and what is derived from frames (previews, the plot, USD exports, and
 # writers' temporaries), which goes whenever frames go.
 _KEPT = (MANIFEST, SCENE, INPUT, LOCK, MANIFEST_LOCK, WRITERS_LOCK)
-_BAKED = (PARTICLES, CHECKPOINT, BOUNDARY, STATS)
+_BAKED = (PARTICLES, CHECKPOINT, BOUNDARY, STATS, WETNESS)
 _MESHED = (MESH, SURFACE)
 
 
@@ -509,7 +558,7 @@ def _free_locked(
 def _linked(c: Cache) -> list[str]:
     """The format's folders in the cache that are links (to a folder of the user's, or a
     decoy): free neither enters nor removes them."""
-    names = (PARTICLES, MESH, SURFACE, PREVIEW, CHECKPOINT, INPUT)
+    names = (PARTICLES, MESH, SURFACE, PREVIEW, CHECKPOINT, INPUT, WETNESS)
     return [n for n in names if (c.root / n).is_symlink()]
 
 
@@ -562,7 +611,7 @@ def _past_frame(c: Cache, owned: set[Path], first_removed: int, skipped: list[st
     """Frame files of frames >= first_removed and the checkpoint if it resumes past them (or
     cannot be read): only files `owned` lists, so a frame folder that is a link is left alone."""
     out = []
-    for folder in (PARTICLES, MESH, SURFACE):
+    for folder in (PARTICLES, MESH, SURFACE, WETNESS):
         if folder in _linked(c):
             continue  # named in `skipped` already
         frames = [c.frame_path(folder, f) for f in c.frames(folder) if f >= first_removed]
@@ -570,6 +619,8 @@ def _past_frame(c: Cache, owned: set[Path], first_removed: int, skipped: list[st
         skipped += [
             f"{p.relative_to(c.root)} (not a file capilla wrote)" for p in frames if p not in owned
         ]
+    # Kept checkpoints of states after the frames removed: a re-bake can no longer reach them.
+    out += [p for f, p in c.kept_checkpoints().items() if f >= first_removed and p in owned]
     if c.checkpoint_path not in owned:
         return out
     try:
@@ -600,6 +651,14 @@ def _forget_from(m: Manifest, first_removed: int) -> None:
         m.meshing["frames"] = {k: v for k, v in m.meshed().items() if int(k) < first_removed}
     if first_removed <= m.frames[1]:
         m.complete = False
+    # Which scene made which frames: only of the frames left.
+    m.scene_ranges = [
+        {**r, "frames": [r["frames"][0], min(r["frames"][1], first_removed - 1)]}
+        for r in m.scene_ranges
+        if isinstance(r, dict)
+        and isinstance(r.get("frames"), list)
+        and r["frames"][0] < first_removed
+    ]
     # The bake's wall time now counts only the frames that are left.
     m.wall_s = sum(float(v.get("wall_s", 0.0)) for v in m.frame_stats.values())
 
