@@ -286,6 +286,9 @@ class Keyframe(_Model):
     )
 
 
+DRYING_TIME = 1.0  # s, boundary[].drying_time's default
+
+
 class _Boundary(_Model):
     name: StrictStr = _param("", "name shown in messages and kept in boundary.npz")
     adhesion: Float = _param(
@@ -324,6 +327,16 @@ class _Boundary(_Model):
         ge=0,
         le=180,
     )
+    drying_time: Float = _param(
+        DRYING_TIME,
+        "time the wetness map of this obstacle takes to fade from 1 (touched) to 0 (dry)",
+        "s",
+        note="Each boundary particle is wet (1) while fluid lies within the support radius h of "
+        "it, checked at every frame, and dries linearly to 0 over drying_time after the fluid "
+        "leaves. The USD export maps it to the collider's mesh vertices as the time-sampled "
+        "vertex primvar `wetness`.",
+        gt=0,
+    )
     inside: StrictBool = _param(False, "true: a container whose inside holds the fluid (a tank)")
     keyframe: list[Keyframe] = _param(
         [],
@@ -354,13 +367,15 @@ class _Boundary(_Model):
 
     @model_serializer(mode="wrap")
     def _dump_wetting_when_set(self, handler: Any) -> dict:
-        """The wetting keys stay out of the resolved scene while unset, so caches baked before
-        they existed keep their scene hash (and --resume)."""
+        """The wetting and wetness keys stay out of the resolved scene while unset (at their
+        defaults), so caches baked before they existed keep their scene hash (and --resume)."""
         data = handler(self)
         if self.contact_angle is None:
             data.pop("contact_angle", None)
             if self.contact_angle_hysteresis == 0:
                 data.pop("contact_angle_hysteresis", None)
+        if float(self.drying_time) == DRYING_TIME:
+            data.pop("drying_time", None)
         return data
 
     @field_validator("keyframe")
@@ -375,34 +390,7 @@ class _Boundary(_Model):
         return keys
 
 
-DRYING_TIME = 1.0  # s, boundary[].drying_time's default
-
-
-class _Drying(_Model):
-    """A boundary's wetness map (baker/wetness.py): how fast it dries."""
-
-    drying_time: Float = _param(
-        DRYING_TIME,
-        "time the wetness map of this obstacle takes to fade from 1 (touched) to 0 (dry)",
-        "s",
-        note="Each boundary particle is wet (1) while fluid lies within the support radius h of "
-        "it, checked at every frame, and dries linearly to 0 over drying_time after the fluid "
-        "leaves. The USD export maps it to the collider's mesh vertices as the time-sampled "
-        "vertex primvar `wetness`.",
-        gt=0,
-    )
-
-    @model_serializer(mode="wrap")
-    def _drying_time_when_set(self, handler: Any) -> dict:
-        """The default stays out of the resolved scene, so caches baked before the key existed
-        keep their scene hash (and --resume)."""
-        data = handler(self)
-        if float(self.drying_time) == DRYING_TIME:
-            data.pop("drying_time", None)
-        return data
-
-
-class BoxBoundary(_Boundary, _Drying):
+class BoxBoundary(_Boundary):
     shape: Literal["box"]
     min: Vec3 = _param(..., "lower corner of the box", "m")
     max: Vec3 = _param(..., "upper corner of the box", "m")
@@ -414,7 +402,7 @@ class BoxBoundary(_Boundary, _Drying):
         return self
 
 
-class MeshBoundary(_Boundary, _Drying):
+class MeshBoundary(_Boundary):
     shape: Literal["mesh"]
     path: PathStr = _param(
         ..., "mesh file (any format trimesh reads), sampled into boundary particles"
