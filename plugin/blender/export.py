@@ -26,6 +26,8 @@ class Exported:
     doc: dict
     meshes: dict[str, tuple[np.ndarray, np.ndarray]]  # input/NAME.ply -> (vertices, triangles)
     warnings: list[str] = field(default_factory=list)
+    names: dict[str, str] = field(default_factory=dict)  # "fluid.source[0]" -> object name
+    particles: int = 0  # the fluid sources' particles at the start, estimated from their volume
 
 
 def unit_scale(scene: bpy.types.Scene) -> float:
@@ -70,6 +72,32 @@ def is_animated(obj: bpy.types.Object) -> bool:
 
 def role_objects(scene: bpy.types.Scene, role: str) -> list[bpy.types.Object]:
     return sorted((o for o in scene.objects if o.capilla.role == role), key=lambda o: o.name)
+
+
+STANDARD_GRAVITY = 9.80665  # m/s^2
+_ITEM = re.compile(r"\b(fluid\.source|fluid\.emitter|boundary)\[(\d+)\]")
+
+
+def item_names(scene: bpy.types.Scene, table: dict) -> dict[str, str]:
+    """Which object each scene list item came from, in the order `build` writes them, so that
+    capilla's messages (which name `fluid.source[0]`) can name the object instead."""
+    names = {f"fluid.source[{i}]": o.name for i, o in enumerate(role_objects(scene, "FLUID"))}
+    for i, obj in enumerate(role_objects(scene, "OBSTACLE")):
+        names[f"boundary[{i}]"] = obj.name
+    if schema.supports(table, "fluid.emitter", "disk"):
+        for i, obj in enumerate(role_objects(scene, "EMITTER")):
+            names[f"fluid.emitter[{i}]"] = obj.name
+    return names
+
+
+def name_objects(message: str, names: dict[str, str]) -> str:
+    """`fluid.source[0].velocity: ...` -> `"Drop" (fluid.source[0]).velocity: ...`."""
+
+    def sub(m: re.Match) -> str:
+        name = names.get(m.group(0))
+        return f'"{name}" ({m.group(0)})' if name else m.group(0)
+
+    return _ITEM.sub(sub, message)
 
 
 def _matrix(m) -> np.ndarray:
@@ -165,7 +193,7 @@ def _item_settings(obj: bpy.types.Object, params: list[schema.Param]) -> dict:
     return out
 
 
-def _domain(scene, depsgraph, scale: float) -> dict:
+def _domain(scene, depsgraph, scale: float, warn) -> dict:
     domains = role_objects(scene, "DOMAIN")
     if not domains:
         raise ExportError("No domain: mark one object (a box around the action) as Domain")
@@ -175,6 +203,11 @@ def _domain(scene, depsgraph, scale: float) -> dict:
     obj = domains[0].evaluated_get(depsgraph)
     corners = _transform(_matrix(obj.matrix_world), np.array([list(c) for c in obj.bound_box]))
     corners *= scale
+    if is_animated(domains[0]):
+        warn(
+            f"{obj.name} (the Domain) is animated, but capilla's domain does not move: its box "
+            f"at frame {scene.frame_start} is used for the whole bake"
+        )
     return {
         "min": [scenefile.f32_value(x) for x in corners.min(axis=0)],
         "max": [scenefile.f32_value(x) for x in corners.max(axis=0)],
@@ -221,7 +254,8 @@ def build(scene: bpy.types.Scene, table: dict) -> Exported:
 def _build(scene, table: dict, first: int, last: int) -> Exported:
     depsgraph = bpy.context.evaluated_depsgraph_get()
     scale = unit_scale(scene)
-    out = Exported(_scene_settings(scene, table, depsgraph, first, last), {})
+    out = Exported({}, {}, names=item_names(scene, table))
+    out.doc = _scene_settings(scene, table, depsgraph, first, last, out.warnings.append)
     roles = schema.role_params(table)
     taken: set[str] = set()
     emitting = role_objects(scene, "EMITTER") and schema.supports(table, "fluid.emitter", "disk")
@@ -234,6 +268,8 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
     for obj in fluids:
         path = _file_name(obj, taken)
         out.meshes[path] = _world_mesh(obj, depsgraph, scale)
+        _warn_clipped(obj, out.meshes[path][0], out.doc["scene"]["domain"], out.warnings)
+        out.particles += _lattice_count(*out.meshes[path], out.doc)
         sources.append({"shape": "mesh", "path": path, **_item_settings(obj, roles["FLUID"])})
     _set(out.doc, "fluid.source", sources)
     moving = schema.supports(table, "boundary", "mesh", "keyframe")
@@ -250,15 +286,74 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
         )
     elif emitters:
         items = [_emitter(obj, depsgraph, scale, roles["EMITTER"]) for obj in emitters]
+        for obj, item in zip(emitters, items, strict=True):
+            _warn_emitter(obj, item, out.doc["scene"]["domain"], first, out.warnings)
         _set(out.doc, "fluid.emitter", items)
     return out
 
 
-def _scene_settings(scene, table: dict, depsgraph, first: int, last: int) -> dict:
+def _lattice_count(verts: np.ndarray, tris: np.ndarray, doc: dict) -> int:
+    """About how many particles capilla fills a closed mesh with: its volume (the divergence
+    theorem over its triangles) over the lattice cell, (2r)^3."""
+    radius = doc.get("fluid", {}).get("particle_radius")
+    if not radius:
+        return 0
+    a, b, c = (verts[tris[:, k]].astype(np.float64) for k in range(3))
+    volume = abs(float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum())) / 6.0
+    return round(volume / (2.0 * radius) ** 3)
+
+
+def _outside(lo: np.ndarray, hi: np.ndarray, domain: dict) -> float:
+    """The fraction of the box lo..hi outside the domain box (0 inside, 1 wholly outside)."""
+    size = np.maximum(hi - lo, 1e-12)
+    inside = np.clip(np.minimum(hi, domain["max"]) - np.maximum(lo, domain["min"]), 0.0, None)
+    return float(1.0 - np.prod(inside / size))
+
+
+def _warn_clipped(obj, verts: np.ndarray, domain: dict, warnings: list[str]) -> None:
+    """capilla fills only the part of a fluid inside the domain, silently: say so here."""
+    share = _outside(verts.min(axis=0), verts.max(axis=0), domain)
+    if share > 1e-3:
+        warnings.append(
+            f"{obj.name}: about {share:.0%} of its bounding box lies outside the Domain; "
+            "only the fluid inside the Domain is baked (enlarge the Domain to keep it all)"
+        )
+
+
+def _warn_emitter(obj, item: dict, domain: dict, first: int, warnings: list[str]) -> None:
+    if is_animated(obj):
+        warnings.append(
+            f"{obj.name} is animated, but capilla's emitters do not move: it emits where it is "
+            f"at frame {first} for the whole bake"
+        )
+    centre = np.array(item["center"])
+    if _outside(centre, centre, domain) > 0:
+        warnings.append(f"{obj.name}: the emitter lies outside the Domain; its fluid is removed")
+
+
+def _gravity(scene, warn) -> list[float]:
+    """Blender's gravity is in scene units per s^2: with a unit scale it is scaled like every
+    length, which turns Earth's -9.81 in a centimetre scene into -0.0981 m/s^2. Say so."""
+    scale = unit_scale(scene)
+    if not scene.use_gravity:
+        return [0.0, 0.0, 0.0]
+    gravity = [float(g) * scale for g in scene.gravity]
+    g = math.sqrt(sum(x * x for x in gravity))
+    if scale != 1.0 and abs(g - STANDARD_GRAVITY) > 0.05 * STANDARD_GRAVITY:
+        blender_g = g / scale
+        warn(
+            f"gravity is {g:.4g} m/s^2: Scene > Gravity ({blender_g:.4g} units/s^2) times the "
+            f"unit scale {scale:g}; for Earth's gravity set it to "
+            f"{STANDARD_GRAVITY / scale:.4g} units/s^2"
+        )
+    return gravity
+
+
+def _scene_settings(scene, table: dict, depsgraph, first: int, last: int, warn) -> dict:
     """The scene document's own keys: Blender's fps, frames, gravity and domain, then every
     scene key the artist set in the panel."""
     scale = unit_scale(scene)
-    gravity = [float(g) * scale for g in scene.gravity] if scene.use_gravity else [0.0, 0.0, 0.0]
+    gravity = _gravity(scene, warn)
     name = bpy.path.display_name_from_filepath(bpy.data.filepath) or scene.name
     doc: dict = {
         "scene": {
@@ -266,7 +361,7 @@ def _scene_settings(scene, table: dict, depsgraph, first: int, last: int) -> dic
             "fps": fps(scene),
             "frames": [first, last],
             "gravity": [scenefile.f32_value(g) for g in gravity],
-            "domain": _domain(scene, depsgraph, scale),
+            "domain": _domain(scene, depsgraph, scale, warn),
         }
     }
     params = schema.scene_params(table)

@@ -5,6 +5,8 @@ Blender quits or loads another file."""
 from __future__ import annotations
 
 import atexit
+import json
+import time
 from pathlib import Path
 
 import bpy
@@ -12,6 +14,7 @@ import bpy
 from . import export, layout, load, runner, schema
 
 POLL_INTERVAL = 0.25  # s between timer polls while a bake runs
+WAIT_INTERVAL = 0.1  # s between polls of a bake the operator waits for
 
 
 class Session:
@@ -26,6 +29,8 @@ class Session:
         self.scene_params = schema.scene_params(table)
         self.role_params = schema.role_params(table)
         self._supports: dict[tuple, bool] = {}
+        self._flags: dict[tuple[str, str], bool] = {}
+        self.names: dict[str, dict[str, str]] = {}  # cache -> {"fluid.source[0]": object name}
         self.jobs = runner.Jobs()
         self._checked: dict[str, tuple[str, str, str]] = {}  # name -> (path, version, problem)
 
@@ -35,6 +40,14 @@ class Session:
         if key not in self._supports:
             self._supports[key] = schema.supports(self.table, list_key, shape, field)
         return self._supports[key]
+
+    def accepts(self, exe: str, flag: str) -> bool:
+        """Does this capilla's `bake` take `flag`? Asked once per executable, from its --help."""
+        key = (exe, flag)
+        if key not in self._flags:
+            result = runner.run(exe, "bake", "--help", timeout=60)
+            self._flags[key] = result.returncode == 0 and flag in result.stdout
+        return self._flags[key]
 
     def executable_name(self, context) -> str:
         addon = context.preferences.addons.get(self.package)
@@ -75,9 +88,9 @@ def _report_end(op, job: runner.BakeJob) -> set[str]:
     if job.state == "DONE":
         op.report({"INFO"}, f"capilla: {job.message}")
         return {"FINISHED"}
-    if job.state == "CANCELLED":
+    if job.state == "CANCELLED":  # a script that goes on after Ctrl-C can tell by the result
         op.report({"WARNING"}, f"capilla: {job.message}")
-        return {"FINISHED"}
+        return {"CANCELLED"}
     op.report({"ERROR"}, f"capilla: {job.message}")
     return {"CANCELLED"}
 
@@ -111,14 +124,48 @@ def _redraw(text: str | None) -> None:
                 area.tag_redraw()
 
 
+def _manifest(cache: Path) -> dict:
+    try:
+        doc = json.loads((cache / layout.name("manifest")).read_text())
+    except (OSError, ValueError):
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
+def fluid_lost(cache: Path) -> str:
+    """How much fluid left the domain (and was removed), from the manifest: '' when none."""
+    doc = _manifest(cache)
+    removed = doc.get("removed_particles", 0)
+    stats = doc.get("frame_stats") or {}
+    if not isinstance(removed, int) or removed <= 0 or not stats:
+        return ""
+    last = stats[max(stats, key=int)].get("particles", 0)
+    share = removed / (removed + last) if removed + last else 0.0
+    return f"; {removed} particles ({share:.0%} of the fluid) left the Domain and were removed"
+
+
 def _follow(job: runner.BakeJob) -> None:
-    """A bake that ended (or stopped) whose cache the artist has loaded: load its new frames."""
+    """A bake that ended (or stopped) whose cache the artist has loaded: load its new frames
+    into the same objects."""
     if job.state == "FAILED" or not load.loaded_objects(job.cache):
         return
     try:
         load.load(bpy.context.scene, job.proc.args[0], job.cache)
     except load.LoadError as e:
         job.message += f" (loading the new frames failed: {e})"
+
+
+def _ended(job: runner.BakeJob) -> None:
+    """What every ended bake gets, on the blocking path and from the timer alike: messages in
+    Blender's terms, the lost fluid in the report, the role objects out of the render once there
+    are frames, and the loaded objects updated."""
+    if job.state == "FAILED":
+        job.message = export.name_objects(job.message, session.names.get(str(job.cache), {}))
+    elif job.state == "DONE":
+        job.message += fluid_lost(job.cache)
+    if job.state != "FAILED" and layout.frame_files(job.cache, "particles"):
+        load.hide_roles(bpy.context.scene)
+    _follow(job)
 
 
 def poll_jobs() -> float | None:
@@ -128,7 +175,7 @@ def poll_jobs() -> float | None:
     running = session.jobs.running()
     _redraw(" | ".join(j.status_text for j in running) if running else None)
     for job in ended:
-        _follow(job)
+        _ended(job)
         _notify(job)
     return POLL_INTERVAL if running else None
 
@@ -149,9 +196,93 @@ def on_load_pre(*_args) -> None:
     stop_all()
 
 
+def current_job(cache: Path) -> runner.BakeJob | None:
+    """The cache's bake, polled now: where no timer runs (blender -b, the bpy module) nothing
+    else would notice that a cancelled bake has ended."""
+    job = session.jobs.get(cache)
+    if job is not None and job.running:
+        job.poll()
+        if not job.running:
+            _ended(job)
+    return job
+
+
+def progress_line(job: runner.BakeJob) -> str:
+    text = job.status_text
+    if job.particles is not None:
+        text += f", {job.particles} particles"
+    return text
+
+
+def wait(job: runner.BakeJob) -> None:
+    """The blocking path: poll until the bake ends, printing each new frame (a headless run shows
+    its progress on the console). Ctrl-C interrupts the bake, which writes a checkpoint, and
+    this waits for that: the cache stays resumable and no traceback ends the script."""
+    shown = None
+    while True:
+        try:
+            while job.poll():
+                if job.frame is not None and job.frame != shown:
+                    shown = job.frame
+                    print(progress_line(job), flush=True)
+                time.sleep(WAIT_INTERVAL)
+            return
+        except KeyboardInterrupt:
+            job.cancel()  # the terminal's SIGINT reached the bake too; a signal to us alone not
+
+
+_OTHER_BLEND = bpy.props.BoolProperty(
+    name="From another .blend",
+    description="Go on although the cache was made by another .blend file",
+    default=False,
+    options={"SKIP_SAVE", "HIDDEN"},
+)
+
+
+def other_blend(cache: Path) -> str:
+    """The .blend the manifest says made the cache when it is not this file, else ''."""
+    made = _manifest(cache).get("blend_file")
+    if not isinstance(made, str) or not made:
+        return ""
+    here = bpy.data.filepath
+    if here and Path(made).expanduser().resolve() == Path(here).resolve():
+        return ""
+    return made
+
+
 class _CacheOperator:
+    confirm_other = False  # Free asks in the UI even when this .blend made the cache
+
     def cache(self, context) -> Path:
         return export.cache_folder(context.scene)
+
+    def check_owner(self, cache: Path) -> None:
+        """RuntimeError when another .blend made the cache and nobody confirmed: in the UI the
+        operator asked (invoke), a script passes other_blend=True."""
+        made = other_blend(cache)
+        if made and not self.other_blend:
+            how = "pass other_blend=True to go on" if bpy.app.background else "confirm to go on"
+            raise RuntimeError(
+                f"{cache} was made by {made}, not by this file "
+                f"({bpy.data.filepath or 'unsaved'}); {how}"
+            )
+
+    def invoke(self, context, event):
+        try:
+            made = other_blend(self.cache(context))
+        except export.ExportError:
+            made = ""
+        if made and not bpy.app.background:
+            self.other_blend = True  # confirming the dialog below is the artist's yes
+            return context.window_manager.invoke_confirm(
+                self,
+                event,
+                title=f"Cache of {Path(made).name}",
+                message=f"Another .blend made this cache ({made}). {self.bl_label} it anyway?",
+            )
+        if self.confirm_other and not bpy.app.background:
+            return context.window_manager.invoke_confirm(self, event)
+        return self.execute(context)
 
 
 class _BakeOperator(_CacheOperator):
@@ -160,25 +291,36 @@ class _BakeOperator(_CacheOperator):
 
     resume = False
 
+    def _argv(self, exe: str, scene_file: Path, cache: Path) -> list[str]:
+        argv = [exe, "bake", str(scene_file), "--cache", str(cache), "--progress", "json"]
+        if self.resume:
+            argv.append("--resume")
+        elif bpy.data.filepath and session.accepts(exe, "--blend-file"):
+            argv += ["--blend-file", bpy.data.filepath]  # the cache remembers its .blend
+        return argv
+
     def execute(self, context):
         scene = context.scene
         try:
             cache = self.cache(context)
-            current = session.jobs.get(cache)
+            current = current_job(cache)
             if current is not None and current.running:
                 raise RuntimeError(f"{cache} is being baked; cancel it first")
             exe = session.executable(context)
             scene_file = self.prepare(context, scene, cache)
-            argv = [exe, "bake", str(scene_file), "--cache", str(cache), "--progress", "json"]
-            if self.resume:
-                argv.append("--resume")
-            job = session.jobs.start(argv, cache)
+            job = session.jobs.start(self._argv(exe, scene_file, cache), cache)
         except (export.ExportError, runner.CapillaNotFound, RuntimeError, OSError) as e:
             self.report({"ERROR"}, f"capilla: {e}")
             return {"CANCELLED"}
-        if self.blocking:
-            job.wait()
-            _follow(job)
+        # Headless, nothing keeps Blender alive for a bake in the background: wait for it unless
+        # the caller says otherwise.
+        blocking = self.blocking if self.properties.is_property_set("blocking") else None
+        if blocking is None:
+            blocking = bpy.app.background
+        if blocking:
+            print(f"capilla: baking into {cache}", flush=True)
+            wait(job)
+            _ended(job)
             return _report_end(self, job)
         _ensure_timer()
         self.report({"INFO"}, f"capilla: baking into {cache}")
@@ -187,7 +329,8 @@ class _BakeOperator(_CacheOperator):
 
 _BLOCKING = bpy.props.BoolProperty(
     name="Blocking",
-    description="Wait for the bake to end (for blender -b, where timers do not run)",
+    description="Wait for the bake to end; the default in background mode (blender -b, the bpy "
+    "module), where nothing would keep it running",
     default=False,
     options={"SKIP_SAVE"},
 )
@@ -199,6 +342,7 @@ class CAPILLA_OT_bake(bpy.types.Operator, _BakeOperator):
     bl_idname = "capilla.bake"
     bl_label = "Bake"
     blocking: _BLOCKING
+    other_blend: _OTHER_BLEND
 
     def invoke(self, context, _event):
         if not bpy.data.filepath and not context.scene.capilla.cache_dir.strip():
@@ -214,6 +358,9 @@ class CAPILLA_OT_bake(bpy.types.Operator, _BakeOperator):
         for warning in exported.warnings:
             self.report({"WARNING"}, f"capilla: {warning}")
         scene_file = export.write(cache, exported)
+        session.names[str(cache)] = exported.names
+        if exported.particles:
+            print(f"capilla: about {exported.particles} fluid particles at the start", flush=True)
         if not scene.capilla.cache_dir.strip():
             scene.capilla.cache_dir = export.default_cache_dir()
         return scene_file
@@ -225,12 +372,15 @@ class CAPILLA_OT_resume(bpy.types.Operator, _BakeOperator):
     bl_idname = "capilla.resume"
     bl_label = "Resume"
     blocking: _BLOCKING
+    other_blend: _OTHER_BLEND
     resume = True
 
     def prepare(self, context, scene, cache: Path) -> Path:
         scene_file = cache / layout.name("scene")
         if not (cache / layout.name("manifest")).exists() or not scene_file.exists():
             raise RuntimeError(f"{cache} holds no bake to resume: Bake first")
+        self.check_owner(cache)
+        session.names[str(cache)] = export.item_names(scene, session.table)
         return scene_file
 
 
@@ -240,9 +390,12 @@ class CAPILLA_OT_cancel(bpy.types.Operator, _CacheOperator):
     bl_idname = "capilla.cancel"
     bl_label = "Cancel"
 
+    def invoke(self, context, _event):
+        return self.execute(context)
+
     def execute(self, context):
         try:
-            job = session.jobs.get(self.cache(context))
+            job = current_job(self.cache(context))
         except export.ExportError as e:
             self.report({"ERROR"}, f"capilla: {e}")
             return {"CANCELLED"}
@@ -250,51 +403,64 @@ class CAPILLA_OT_cancel(bpy.types.Operator, _CacheOperator):
             self.report({"WARNING"}, "capilla: no bake is running")
             return {"CANCELLED"}
         job.cancel()
+        if bpy.app.background:  # no timer will see it end: wait for the checkpoint here
+            wait(job)
+            _ended(job)
+            self.report({"INFO"}, f"capilla: {job.message}")
+            return {"FINISHED"}
         self.report({"INFO"}, "capilla: interrupting the bake (it writes a checkpoint)")
         return {"FINISHED"}
 
 
 class CAPILLA_OT_free(bpy.types.Operator, _CacheOperator):
-    """Delete the cache folder (every baked frame, mesh and checkpoint)"""
+    """Delete the cache folder (every baked frame, mesh and checkpoint); the loaded objects stay,
+    with their materials and modifiers, and show the next bake"""
 
     bl_idname = "capilla.free"
     bl_label = "Free"
-
-    def invoke(self, context, event):
-        return context.window_manager.invoke_confirm(self, event)
+    other_blend: _OTHER_BLEND
+    confirm_other = True
 
     def execute(self, context):
         try:
             cache = self.cache(context)
-            job = session.jobs.get(cache)
+            job = current_job(cache)
             if job is not None and job.running:
                 raise RuntimeError("the cache is being baked; cancel the bake first")
             if not cache.exists():
                 raise RuntimeError(f"{cache} does not exist: nothing to free")
+            self.check_owner(cache)
             result = runner.run(session.executable(context), "free", str(cache), "--all")
             if result.returncode != 0:
                 raise RuntimeError(result.message)
         except (export.ExportError, runner.CapillaNotFound, RuntimeError, OSError) as e:
             self.report({"ERROR"}, f"capilla: {e}")
             return {"CANCELLED"}
-        for obj in load.loaded_objects(cache):
-            bpy.data.objects.remove(obj)
+        load.show_roles(context.scene)
         self.report({"INFO"}, f"capilla: freed {cache}")
         return {"FINISHED"}
 
 
 class CAPILLA_OT_load(bpy.types.Operator, _CacheOperator):
-    """Bring the baked surface (VDB volume), mesh and particles into the scene, meshing and
-    exporting first what is missing or stale"""
+    """Bring the baked surface (VDB volume), mesh and particles into the scene, ready to render,
+    meshing and exporting first what is missing or stale; loading again updates them in place"""
 
     bl_idname = "capilla.load"
     bl_label = "Load"
+    other_blend: _OTHER_BLEND
 
     def execute(self, context):
         try:
             cache = self.cache(context)
+            self.check_owner(cache)
             objects = load.load(context.scene, session.executable(context), cache)
-        except (export.ExportError, runner.CapillaNotFound, load.LoadError, OSError) as e:
+        except (
+            export.ExportError,
+            runner.CapillaNotFound,
+            load.LoadError,
+            RuntimeError,
+            OSError,
+        ) as e:
             self.report({"ERROR"}, f"capilla: {e}")
             return {"CANCELLED"}
         self.report({"INFO"}, f"capilla: loaded {len(objects)} objects from {cache}")
@@ -307,6 +473,9 @@ class CAPILLA_OT_export_scene(bpy.types.Operator, _CacheOperator):
 
     bl_idname = "capilla.export_scene"
     bl_label = "Export Only"
+
+    def invoke(self, context, _event):
+        return self.execute(context)
 
     def execute(self, context):
         scene = context.scene
