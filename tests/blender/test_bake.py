@@ -42,7 +42,7 @@ def _alive(pid: int) -> bool:
 
 def _start(ext, scene) -> object:
     """A bake through the operator's non-blocking path; returns its job."""
-    assert bpy.ops.capilla.bake() == {"FINISHED"}
+    assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}
     job = ext.ops.session.jobs.get(ext.export.cache_folder(scene))
     assert job is not None and job.running
     return job
@@ -157,7 +157,7 @@ def test_blender_going_away_interrupts_the_bake(tmp_path, installed, how):
         from pathlib import Path
         from scenes import drop_on_plane
         scene = drop_on_plane(Path({str(tmp_path)!r}), frames=200)
-        bpy.ops.capilla.bake()
+        bpy.ops.capilla.bake(blocking=False)
         job = sys.modules[{MODULE!r}].ops.session.jobs.running()[0]
         while job.poll() and job.frames_done < 1:
             time.sleep(0.01)
@@ -214,10 +214,10 @@ def test_load_brings_the_volume_the_mesh_and_the_particles(ext, tmp_path):
     assert bpy.ops.capilla.load() == {"FINISHED"}
     again = [o for o in bpy.data.objects if o.get("capilla_cache") == str(cache)]
     assert len(again) == len(loaded)
-    # Free asks first in the UI; here it runs `capilla free --all` and removes what was loaded.
+    # Free asks first in the UI; here it runs `capilla free --all`. The loaded objects stay for
+    # the next bake (tests/blender/test_render_ready.py).
     assert bpy.ops.capilla.free() == {"FINISHED"}
     assert not cache.exists()
-    assert not [o for o in bpy.data.objects if o.get("capilla_cache") == str(cache)]
 
 
 def test_loaded_results_follow_the_bake_as_it_goes_on(ext, tmp_path):

@@ -368,7 +368,7 @@ def test_the_panels_draw_every_setting_and_the_bake_state(ext, tmp_path):
     assert settings == {p.prop for p in ext.schema.scene_params(ext.ops.session.table)}
     assert "fluid_particle_radius" in settings
 
-    assert bpy.ops.capilla.bake() == {"FINISHED"}  # while it runs, the panel shows it
+    assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}  # the panel shows it running
     job = ext.ops.session.jobs.get(tmp_path / "capilla_drop")
     poll_until(lambda: not job.poll() or job.frames_done >= 2, interval=0.005)
     assert job.running
