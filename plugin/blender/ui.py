@@ -44,9 +44,14 @@ def _draw_bake(layout, context) -> None:
         for i, line in enumerate(_wrap(problem, 48)):
             layout.label(text=line, icon=icon if i == 0 else "BLANK1")
     try:
-        job = session.jobs.get(export.cache_folder(scene))
+        cache = export.cache_folder(scene)
     except export.ExportError:
-        job = None
+        cache = None
+    job = session.jobs.get(cache) if cache is not None else None
+    made = ops.other_blend(cache) if cache is not None else ""
+    if made:
+        for i, line in enumerate(_wrap(f"This cache was made by {made}", 48)):
+            layout.label(text=line, icon="ERROR" if i == 0 else "BLANK1")
     running = job is not None and job.running
     row = layout.row(align=True)
     row.enabled = not running  # without a usable capilla, Bake looks again and says why not
