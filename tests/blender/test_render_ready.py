@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -103,15 +104,20 @@ def test_load_renders_the_liquid_and_only_the_liquid(ext, tmp_path):
     assert objects["volume"].hide_render and not objects["volume"].hide_viewport
     for name in ("Domain", "Drop"):
         assert bpy.data.objects[name].hide_render, name
-    # Smooth normals: every face smooth, and every corner of a vertex has the vertex's normal.
+    # Smooth normals: every face smooth, and the corners around a vertex share one normal (the
+    # file's, when it has normals: then Blender holds them as custom normals).
     scene.frame_set(1)
     evaluated = mesh.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
     assert len(evaluated.polygons) > 0
     assert all(p.use_smooth for p in evaluated.polygons)
     corner = np.array([tuple(n.vector) for n in evaluated.corner_normals])
-    vertex = np.array([tuple(v.normal) for v in evaluated.vertices])
-    at_corner = vertex[[c.vertex_index for c in evaluated.loops]]
-    assert np.abs(corner - at_corner).max() < 1e-4
+    at = np.array([c.vertex_index for c in evaluated.loops])
+    first = np.zeros((len(evaluated.vertices), 3))
+    first[at[::-1]] = corner[::-1]  # each vertex's first corner (the last write wins)
+    assert np.abs(corner - first[at]).max() < 1e-4
+    ply = ext.export.cache_folder(scene) / "mesh" / "fluid_0001.ply"
+    if re.search(rb"property \w+ nx\b", ply.read_bytes().split(b"end_header", 1)[0]):
+        assert evaluated.has_custom_normals
     # The velocity Cycles' motion blur reads: a point attribute in m/s on the evaluated mesh.
     assert evaluated.attributes["velocity"].domain == "POINT"
     assert mesh.cycles.use_motion_blur
@@ -206,7 +212,7 @@ def test_ctrl_c_in_a_headless_bake_stops_with_a_message_and_resumes(ext, tmp_pat
         prefs.capilla_executable = {capilla_executable()!r}
         from pathlib import Path
         from scenes import drop_on_plane
-        drop_on_plane(Path({str(tmp_path)!r}), frames=120)
+        drop_on_plane(Path({str(tmp_path)!r}), frames=30)
         result = bpy.ops.capilla.bake()
         print("RESULT", sorted(result), flush=True)
         if result != {{"FINISHED"}}:
@@ -231,14 +237,13 @@ def test_ctrl_c_in_a_headless_bake_stops_with_a_message_and_resumes(ext, tmp_pat
     assert proc.returncode == 130, err[-3000:]
     assert "Traceback" not in err and "Traceback" not in out, err[-3000:]
     assert "fluid particles at the start" in out  # estimated from the Water cube's volume
-    assert "capilla: frame 1 (1/120)" in out and ", 64 particles" in out
+    assert "capilla: frame 1 (1/30)" in out and ", 64 particles" in out
     assert "interrupted after frame" in out and "Resume continues" in out
     assert "RESULT ['CANCELLED']" in out
     cache = tmp_path / "capilla_drop"
     assert json.loads((cache / "manifest.json").read_text())["complete"] is False
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "drop.blend"))
-    bpy.context.scene.frame_end = 4
-    assert bpy.ops.capilla.resume() == {"FINISHED"}  # blocks headless; the scene's file is used
+    assert bpy.ops.capilla.resume() == {"FINISHED"}  # blocks headless
     assert json.loads((cache / "manifest.json").read_text())["complete"] is True
 
 
