@@ -85,7 +85,7 @@ def _loaded(ext, scene) -> dict[str, bpy.types.Object]:
 
 
 def test_load_renders_the_liquid_and_only_the_liquid(ext, tmp_path):
-    scene = _drop_scene(tmp_path)
+    scene = _drop_scene(tmp_path, frames=3)
     drop = bpy.data.objects["Drop"]
     scene.frame_set(1)
     was = _alone(scene, drop)
@@ -141,6 +141,20 @@ def test_load_renders_the_liquid_and_only_the_liquid(ext, tmp_path):
     assert core.sum() > 20
     assert liquid[core].mean() > 0.95, liquid[core].mean()
     assert _eroded(~inside, int(np.ceil(RADIUS * per_metre)))[liquid].mean() < 0.05
+
+    # Motion blur: the mesh object stands still and each frame has its own topology, so only
+    # the `velocity` attribute can blur it. At frame 3 the drop falls at g t = 0.8 m/s, 3 cm in
+    # a shutter of one frame, about 5 pixels here: its edges turn partly transparent.
+    scene.frame_set(3)
+    sharp = _render(scene, tmp_path / "sharp.exr")[..., 3]
+    scene.render.use_motion_blur = True
+    scene.render.motion_blur_shutter = 1.0
+    blurred = _render(scene, tmp_path / "blurred.exr")[..., 3]
+
+    def partial(alpha):
+        return int(((alpha > 0.05) & (alpha < 0.95)).sum())
+
+    assert partial(blurred) > 1.5 * partial(sharp), (partial(sharp), partial(blurred))
 
 
 def _eroded(mask: np.ndarray, pixels: int) -> np.ndarray:
@@ -278,11 +292,18 @@ def test_warnings_in_blender_terms(ext, tmp_path):
     domain.keyframe_insert("location", frame=1)
     domain.location.x = 0.05
     domain.keyframe_insert("location", frame=2)
+    bpy.ops.mesh.primitive_plane_add(size=0.02, location=(0.0, 0.0, 0.25))
+    nozzle = bpy.context.object
+    nozzle.name, nozzle.capilla.role, nozzle.capilla.speed = "Nozzle", "EMITTER", 0.5
+    nozzle.keyframe_insert("location", frame=1)
+    nozzle.location.y = 0.05
+    nozzle.keyframe_insert("location", frame=2)
     scene.unit_settings.system = "METRIC"
     scene.unit_settings.scale_length = 0.01
     warnings = "\n".join(ext.export.build(scene, table).warnings)
     assert "Drop: about 50% of its bounding box lies outside the Domain" in warnings
     assert "Domain (the Domain) is animated" in warnings
+    assert "Nozzle is animated, but capilla's emitters do not move" in warnings
     assert "gravity is 0.0981 m/s^2" in warnings and "set it to 980.7" in warnings
 
 
