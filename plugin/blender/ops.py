@@ -5,7 +5,10 @@ Blender quits or loads another file."""
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -218,17 +221,36 @@ def wait(job: runner.BakeJob) -> None:
     """The blocking path: poll until the bake ends, printing each new frame (a headless run shows
     its progress on the console). Ctrl-C interrupts the bake, which writes a checkpoint, and
     this waits for that: the cache stays resumable and no traceback ends the script."""
-    shown = None
-    while True:
-        try:
-            while job.poll():
-                if job.frame is not None and job.frame != shown:
-                    shown = job.frame
-                    print(progress_line(job), flush=True)
-                time.sleep(WAIT_INTERVAL)
-            return
-        except KeyboardInterrupt:
-            job.cancel()  # the terminal's SIGINT reached the bake too; a signal to us alone not
+    stop: dict = {}
+    with _sigint_to(stop):
+        shown = None
+        while job.poll():
+            if stop.pop("sigint", False):
+                job.cancel()  # a terminal's SIGINT reached the bake too; a signal to us alone not
+            if job.frame is not None and job.frame != shown:
+                shown = job.frame
+                print(progress_line(job), flush=True)
+            time.sleep(WAIT_INTERVAL)
+
+
+@contextlib.contextmanager
+def _sigint_to(stop: dict):
+    """While waiting, Ctrl-C sets stop["sigint"] instead of raising KeyboardInterrupt in the
+    middle of reading the bake's pipe. Only Python's own handler is replaced (the bpy module);
+    `blender -b` keeps its handler, which only flags a break, and the bake gets the terminal's
+    SIGINT itself."""
+    previous = signal.getsignal(signal.SIGINT)
+    ours = (
+        previous is signal.default_int_handler
+        and threading.current_thread() is threading.main_thread()
+    )
+    if ours:
+        signal.signal(signal.SIGINT, lambda *_: stop.update(sigint=True))
+    try:
+        yield
+    finally:
+        if ours:
+            signal.signal(signal.SIGINT, previous)
 
 
 _OTHER_BLEND = bpy.props.BoolProperty(
