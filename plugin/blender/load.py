@@ -259,9 +259,10 @@ def _adopt_usd(new: list[bpy.types.Object], have: dict, coll) -> list[bpy.types.
             kept.append(obj)
         elif obj not in kept:
             _remove(obj)
-    for cache_file in fresh:
-        if cache_file is not None and cache_file.users == 0:
-            bpy.data.cache_files.remove(cache_file)
+    # bpy.data.cache_files has no remove(); batch_remove takes any data-block.
+    unused = [c for c in fresh if c is not None and c.users == 0]
+    if unused:
+        bpy.data.batch_remove(unused)
     return kept
 
 

@@ -210,6 +210,15 @@ def test_load_free_and_rebake_keep_the_artists_changes(ext, tmp_path):
     assert len(cloud.data.points) == n
     # The artist's modifier runs after the cache's: the mesh it reads is frame 3's.
     assert objects["mesh"].modifiers[0].type == "MESH_SEQUENCE_CACHE"
+    # A kind the artist deleted comes back alone, under the same root, reading the same file.
+    bpy.data.objects.remove(objects["pointcloud"])
+    assert bpy.ops.capilla.load() == {"FINISHED"}
+    objects = _loaded(ext, scene)
+    assert set(objects) == {"volume", "mesh", "pointcloud", "empty"}
+    assert objects["mesh"].name == names["mesh"] and objects["mesh"].active_material
+    assert objects["pointcloud"].parent == objects["empty"]
+    assert objects["pointcloud"].hide_render  # new, so dressed as new
+    assert len(bpy.data.cache_files) == 1
 
 
 def test_ctrl_c_in_a_headless_bake_stops_with_a_message_and_resumes(ext, tmp_path):
