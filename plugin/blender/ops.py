@@ -92,7 +92,10 @@ def _report_end(op, job: runner.BakeJob) -> set[str]:
         op.report({"INFO"}, f"capilla: {job.message}")
         return {"FINISHED"}
     if job.state == "CANCELLED":  # a script that goes on after Ctrl-C can tell by the result
-        op.report({"WARNING"}, f"capilla: {job.message}")
+        if bpy.app.background:  # the console line a Ctrl-C ends with, through Python's stdout
+            print(f"capilla: {job.message}", flush=True)
+        else:
+            op.report({"WARNING"}, f"capilla: {job.message}")
         return {"CANCELLED"}
     op.report({"ERROR"}, f"capilla: {job.message}")
     return {"CANCELLED"}
@@ -142,7 +145,10 @@ def fluid_lost(cache: Path) -> str:
     stats = doc.get("frame_stats") or {}
     if not isinstance(removed, int) or removed <= 0 or not stats:
         return ""
-    last = stats[max(stats, key=int)].get("particles", 0)
+    try:
+        last = int(stats[max(stats, key=int)].get("particles", 0))
+    except (ValueError, TypeError, AttributeError):  # not a manifest this extension knows
+        return ""
     share = removed / (removed + last) if removed + last else 0.0
     return f"; {removed} particles ({share:.0%} of the fluid) left the Domain and were removed"
 
@@ -224,12 +230,16 @@ def wait(job: runner.BakeJob) -> None:
     stop: dict = {}
     with _sigint_to(stop):
         shown = None
-        while job.poll():
+        while True:
+            running = job.poll()
             if stop.pop("sigint", False):
-                job.cancel()  # a terminal's SIGINT reached the bake too; a signal to us alone not
+                # A terminal's Ctrl-C reached the bake already; `kill -INT` of Blender did not.
+                job.cancel()
             if job.frame is not None and job.frame != shown:
                 shown = job.frame
                 print(progress_line(job), flush=True)
+            if not running:
+                return
             time.sleep(WAIT_INTERVAL)
 
 

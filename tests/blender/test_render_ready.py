@@ -261,7 +261,7 @@ def test_ctrl_c_in_a_headless_bake_stops_with_a_message_and_resumes(ext, tmp_pat
     assert "Traceback" not in err and "Traceback" not in out, err[-3000:]
     assert "fluid particles at the start" in out  # estimated from the Water cube's volume
     assert "capilla: frame 1 (1/30)" in out and ", 64 particles" in out
-    assert "interrupted after frame" in out and "Resume continues" in out
+    assert "capilla: bake interrupted after frame" in out and "Resume continues" in out, out
     assert "RESULT ['CANCELLED']" in out
     cache = tmp_path / "capilla_drop"
     assert json.loads((cache / "manifest.json").read_text())["complete"] is False
