@@ -36,6 +36,8 @@ ADHESION_PER_COHESION = 35.0  # the seed's gamma over the cohesion delta on wett
 # tall, and the drop settles to one or the other (23 or 37-41 degrees).
 CALIBRATION: tuple[tuple[float, float, float], ...] = (
     (-1.0, 159.9, 157.4),
+    (-0.875, 151.7, 153.4),
+    (-0.75, 147.4, 147.3),
     (-0.5, 137.5, 139.5),
     (0.0, 120.3, 122.2),
     (1.0, 93.7, 95.6),

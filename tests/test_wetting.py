@@ -1,7 +1,7 @@
 """Wetting (baker/wetting.py): sessile drops settle to the contact angle their board sets, and
 the scene keys refuse what they cannot do.
 
-A drop of 10 or 16 particle radii at Bond number 0.2 (tests/wetting_measures.py) settles for 10
+A drop of 10 or 16 particle radii at Bond number 0.2 (tests/wetting_measures.py) settles for 12
 capillary times; its cap's angle (the mean of the last three) must be within 5 degrees of the
 setting and its base radius within 5 % of the spherical cap's of that volume and angle: both the
 issue's tolerances for Young's angle.
@@ -17,7 +17,7 @@ from tension_measures import make_sim
 from baker import scene_io
 from baker.errors import SceneError
 
-SETTLE = 10  # capillary times
+SETTLE = 12  # capillary times, as baker/wetting.py's calibration
 CASES = [(16, a) for a in (30, 60, 90, 120, 150)] + [(10, a) for a in (60, 90, 120, 150)]
 LAYERS = (
     "at 10 r a 30-degree cap is 2.9 spacings tall: the drop settles to three or four whole "
