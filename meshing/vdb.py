@@ -10,43 +10,25 @@ from __future__ import annotations
 
 import errno
 import hashlib
-import os
 import uuid
 from pathlib import Path
 
 import numpy as np
 
 from baker.cache import atomic_path
+from meshing import openvdb_binding
 
 HALF_WIDTH = 3  # background in voxels (OpenVDB's LEVEL_SET_HALF_WIDTH)
 SURFACE = "surface"
 VELOCITY = "vel"  # Houdini's name; Blender reads it as velocity too
 
 
-class VdbUnavailable(RuntimeError):
-    """No OpenVDB Python binding is installed."""
-
-
-_vdb = None
+VdbUnavailable = openvdb_binding.VdbUnavailable  # no OpenVDB Python binding is installed
 
 
 def openvdb():
-    """The OpenVDB module (`openvdb`, else Debian's `pyopenvdb`), or a clear error."""
-    global _vdb
-    if _vdb is None:
-        try:
-            import openvdb as mod
-        except ImportError:
-            try:
-                import pyopenvdb as mod
-            except ImportError:
-                raise VdbUnavailable(
-                    "OpenVDB's Python binding is not installed: on Debian/Ubuntu run "
-                    "`sudo apt-get install python3-openvdb`, then `make setup` to link it into "
-                    "the virtual environment"
-                ) from None
-        _vdb = mod
-    return _vdb
+    """The OpenVDB module, whichever binding this Python has (meshing/openvdb_binding.py)."""
+    return openvdb_binding.binding()
 
 
 def level_set_grid(keys: np.ndarray, phi: np.ndarray, dx: float, background: float):
@@ -141,20 +123,12 @@ def _has_uuid(data: bytes) -> bool:
 
 def vdb_bytes(grids: list) -> bytes:
     """The .vdb file of `grids` as bytes, with the header UUID derived from the content (so the
-    same grids always give the same bytes). OpenVDB writes into an in-memory file (memfd), never
-    to the disk: its writer does not always report a short write, Python's does. The file is
-    read back (its grid descriptors) before the bytes are returned."""
-    ov = openvdb()
-    fd = os.memfd_create("capilla-vdb", os.MFD_CLOEXEC)
-    try:
-        name = f"/proc/self/fd/{fd}"
-        ov.write(name, grids)
-        names = [g.name for g in ov.readAllGridMetadata(name)]
-        size = os.fstat(fd).st_size
-        data = bytearray(os.pread(fd, size, 0))
-    finally:
-        os.close(fd)
-    if len(data) != size or not data.startswith(_MAGIC) or names != [g.name for g in grids]:
+    same grids always give the same bytes). OpenVDB writes it away from the cache
+    (openvdb_binding.file_bytes); the file is read back (its grid descriptors) before the bytes
+    are returned, and the caller writes them with Python, which reports a short write."""
+    data, names = openvdb_binding.file_bytes(grids)
+    data = bytearray(data)
+    if not data.startswith(_MAGIC) or names != [g.name for g in grids]:
         raise RuntimeError(f"OpenVDB wrote a file that does not read back ({len(data)} bytes)")
     if _has_uuid(data):
         data[_UUID] = _content_uuid(bytes(data))

@@ -773,7 +773,10 @@ def test_missing_openvdb_binding_says_how_to_install(tmp_path, monkeypatch, caps
 
     p = lattice_sphere(0.3)
     cache = make_cache(tmp_path, {1: (p, np.zeros_like(p))})
-    monkeypatch.setattr(vdb, "_vdb", None)
+    from meshing import openvdb_binding
+
+    monkeypatch.setattr(openvdb_binding, "_module", None)
+    monkeypatch.delenv(openvdb_binding.ENV, raising=False)
     monkeypatch.setitem(sys.modules, "openvdb", None)
     monkeypatch.setitem(sys.modules, "pyopenvdb", None)
     with pytest.raises(vdb.VdbUnavailable, match="apt-get install python3-openvdb"):

@@ -40,7 +40,7 @@ import numpy as np
 from baker.cache import USD, USD_SUFFIXES, Cache, Manifest, atomic_path, damaged, frame_key
 from baker.errors import CacheError, DiskFull
 from baker.motion import collider_transforms
-from meshing import vdb
+from meshing import openvdb_binding, vdb
 from plugin.tools.cachetools import (
     colliders,
     meshed_frames,
@@ -70,12 +70,12 @@ def _vdb_grid_names(path: Path) -> list[str]:
     """Grid names in a VDB file, from its metadata only; the level set's alone when no OpenVDB
     binding is there to look."""
     try:
-        ov = vdb.openvdb()
-    except vdb.VdbUnavailable:
+        openvdb_binding.binding()
+    except openvdb_binding.VdbUnavailable:
         return [vdb.SURFACE]
     try:
         vdb.check_vdb_layout(path)
-        return [g.name for g in ov.readAllGridMetadata(str(path))]
+        return openvdb_binding.grid_names(path)
     except Exception as e:  # noqa: BLE001 - the binding raises plain RuntimeError/KeyError
         raise damaged(path, "VDB file", e) from None
 
