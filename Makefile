@@ -48,7 +48,7 @@ BPY_BUILD := .venv-bpy50
 BPY_BUILD_VERSION := 5.0.1
 BPY_VENVS := .venv-bpy45:4.5.17 $(BPY_BUILD):$(BPY_BUILD_VERSION)
 EXT_VERSION := $(shell sed -n 's/^version = "\(.*\)"/\1/p' plugin/blender/blender_manifest.toml)
-EXT_ZIP := dist/capilla-$(EXT_VERSION).zip
+EXT_ZIP := dist/capilla-$(EXT_VERSION)-linux_x64.zip
 EXT_STAGE := build/blender-extension
 BLENDER_EXT = $(BPY_BUILD)/bin/python $(wildcard $(BPY_BUILD)/lib/python3.11/site-packages/bpy/*/scripts/addons_core/bl_pkg/cli/blender_ext.py)
 
@@ -56,7 +56,9 @@ blender-venvs:
 	@for pair in $(BPY_VENVS); do tests/blender/setup-env $${pair%%:*} $${pair##*:} || exit 1; done
 
 # The scene schema and the cache layout go into the extension at build time: Blender never
-# imports capilla.
+# imports capilla. .ci/blender_extension.py then carries capilla's packages and each platform's
+# wheels (downloaded once into build/wheels/) and builds dist/capilla-VERSION-PLATFORM.zip for
+# linux_x64, windows_x64, macos_arm64 and macos_x64.
 blender-extension: setup
 	@tests/blender/setup-env $(BPY_BUILD) $(BPY_BUILD_VERSION)
 	@rm -rf $(EXT_STAGE) && mkdir -p $(EXT_STAGE) dist
@@ -66,8 +68,7 @@ blender-extension: setup
 	$(MAKE) --no-print-directory -s _blender-ext-build
 
 _blender-ext-build:
-	$(BLENDER_EXT) build --source-dir $(EXT_STAGE) --output-filepath $(EXT_ZIP)
-	$(BLENDER_EXT) validate $(EXT_ZIP)
+	$(PY) .ci/blender_extension.py $(EXT_STAGE) dist $(BLENDER_EXT)
 
 test-blender: blender-venvs blender-extension
 	@for pair in $(BPY_VENVS); do \

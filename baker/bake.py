@@ -37,6 +37,7 @@ from baker.errors import BakeError, DiskFull, Interrupted, SceneError
 from baker.limits import MESH_BYTES, read_regular
 from baker.scene import Scene
 from baker.solver import PARTICLE_FIELDS, FluidState, Simulation, StepStats
+from baker.stop import requested as stop_requested
 from baker.threads import StepThreads
 
 STUCK_SOLVER_STEPS = 50  # consecutive steps at max_iterations that count as a failed bake
@@ -598,7 +599,7 @@ def _simulate_frame(run: _Run, frame: int, acc: FrameAccumulator, stop: dict) ->
     target = scene.frame_time(frame)
     run.threads.for_particles(len(sim.state.x))  # emitters change the count between frames
     while sim.state.t < target:
-        if stop:
+        if stop or stop_requested(run.cache.root):  # a signal, or baker/stop.py's requests
             write_checkpoint(run.cache, sim.state, frame, acc, run.sha)
             raise Interrupted(
                 f"interrupted at frame {frame} (t = {sim.state.t:.6g} s); "

@@ -74,6 +74,7 @@ MANIFEST_LOCK = ".manifest.lock"  # flocked around every read-modify-write of th
 # they may run side by side) and exclusively by free, which must never delete under a writer.
 WRITERS_LOCK = ".writers.lock"
 EXPORT_LOCK = ".export.lock"  # flocked exclusively by an export
+STOP_REQUEST = ".stop-request"  # asks a running bake to checkpoint and stop (baker/stop.py)
 WRITING_MARK = ".writing-"  # + pid: a writer's name tag, holding what it does
 PREVIEW = "preview"
 PLOT = "stats.png"
@@ -123,6 +124,7 @@ def layout() -> dict:
         "input": INPUT,
         "boundary": BOUNDARY,
         "usd": USD,
+        "stop_request": STOP_REQUEST,
         "frame_folders": dict(FRAME_FOLDERS),
         "frame_file_pattern": _FRAME_FILE.pattern,  # group 1: the frame, group 2: the extension
         "frame_stem": frame_name(0, "x").split(frame_key(0))[0],
@@ -1045,6 +1047,7 @@ class Cache:
                 MANIFEST_LOCK,
                 WRITERS_LOCK,
                 EXPORT_LOCK,
+                STOP_REQUEST,
                 PLOT,
             ) or (p in export_files or rel.startswith(WRITING_MARK))
         if len(parts) == 2:

@@ -53,6 +53,30 @@ class Progress:
         eta = self.eta_s()
         self.emit(event, of=self.total, eta_s=None if eta is None else round(eta, 2), **fields)
 
+    def watch_compiles(self) -> None:
+        """JSON mode: a `compile` event each time Numba starts compiling a kernel (never for one
+        loaded from its cache), so the Blender panel can say "compiling, once" instead of
+        looking stuck through the first bake's minute of compiling."""
+        if self.mode != "json":
+            return
+        from numba.core import event as numba_event
+
+        progress = self
+
+        class Compiles(numba_event.Listener):
+            count = 0
+
+            def on_start(self, event) -> None:
+                Compiles.count += 1
+                func = getattr(event.data.get("dispatcher"), "py_func", None)
+                name = getattr(func, "__qualname__", "")
+                progress.emit("compile", compiled=Compiles.count, kernel=str(name))
+
+            def on_end(self, event) -> None:
+                pass
+
+        numba_event.register("numba:compile", Compiles())
+
     def status(self, text: str) -> None:
         """Refresh the bar's text between items (e.g. simulated time and dt within a frame)."""
         if self._bar is not None:

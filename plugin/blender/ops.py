@@ -116,7 +116,7 @@ def _follow(job: runner.BakeJob) -> None:
     if job.state == "FAILED" or not load.loaded_objects(job.cache):
         return
     try:
-        load.load(bpy.context.scene, job.proc.args[0], job.cache)
+        load.load(bpy.context.scene, job.argv[0], job.cache)
     except load.LoadError as e:
         job.message += f" (loading the new frames failed: {e})"
 

@@ -107,9 +107,11 @@ def preferences_class(package: str) -> type:
             "__annotations__": {
                 "capilla_executable": bpy.props.StringProperty(
                     name="Capilla executable",
-                    description="The `capilla` command: a name on PATH or a full path",
+                    description="The `capilla` command (a name on PATH or a full path) for farms "
+                    "and custom installs; empty: bake on Blender's own Python with the packages "
+                    "this extension carries",
                     subtype="FILE_PATH",
-                    default="capilla",
+                    default="",
                 )
             },
         },

@@ -1,9 +1,21 @@
 """`capilla` subprocesses: the bake, watched without blocking, and the short commands (free, mesh,
-export, scene-schema). No bpy here: the operators and the timer call into this module.
+export, scene-schema). No bpy here (portable.py has what needs it): the operators and the timer
+call into this module.
 
-A bake prints one JSON object per line (`--progress json`, plugin/progress.py): `frame` events
-with frame / of / sim_time / eta_s, then `done` or `error` (message, status). `BakeJob.poll()`
-reads whatever the pipe holds right now and returns at once, so a Blender timer can call it.
+Which capilla: the `capilla_executable` preference when set (farms, custom installs), else
+BLENDER_PYTHON: `python -m plugin.cli` on Blender's own Python with the packages and wheels this
+extension carries (portable.py). Either way the same code below runs it, on every platform:
+
+- A bake prints one JSON object per line (`--progress json`, plugin/progress.py): `compile` events
+  while Numba compiles, `frame` events with frame / of / sim_time / eta_s, then `done` or `error`
+  (message, status). A reader thread moves the lines into a queue; `BakeJob.poll()` takes what
+  arrived and returns at once, so a Blender timer can call it.
+- Cancel creates the cache's stop-request file, which the bake polls between steps
+  (baker/stop.py): it checkpoints and exits with 130, resumable. No signal is needed; on POSIX a
+  bake that has not stopped after CANCEL_GRACE_S (a capilla too old to know the file) is sent
+  SIGINT as before.
+- The bake watches Blender's pid (CAPILLA_PARENT_PID) and stops when Blender is gone; on Linux
+  the kernel's parent-death signal does it at once as well.
 """
 
 from __future__ import annotations
@@ -11,20 +23,29 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import queue
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from . import layout
 
 EXIT_DONE = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 3
 EXIT_INTERRUPTED = 130
 _PR_SET_PDEATHSIG = 1
+BLENDER_PYTHON = "<Blender's Python>"  # the executable when no capilla_executable is set
+PARENT_ENV = "CAPILLA_PARENT_PID"  # baker/stop.py: the bake stops when this process is gone
+CANCEL_GRACE_S = 10.0  # after this long a bake that ignored the stop request gets SIGINT (POSIX)
+# Windows: no console window for the bake, and Ctrl+C in Blender's console is not the bake's.
+_WINDOWS_FLAGS = 0x08000000 | 0x00000200  # CREATE_NO_WINDOW | CREATE_NEW_PROCESS_GROUP
 
 
 class CapillaNotFound(RuntimeError):
@@ -48,9 +69,13 @@ def _die_with_parent():
 
 
 def resolve_executable(name: str) -> str:
-    """The `capilla` executable: a path, or a name looked up on PATH."""
-    name = name.strip() or "capilla"
-    if os.sep in name:
+    """The `capilla` executable: a path, or a name looked up on PATH; BLENDER_PYTHON when `name`
+    is empty (or BLENDER_PYTHON itself)."""
+    name = name.strip()
+    if not name or name == BLENDER_PYTHON:
+        _portable()  # NotPortable when this build carries no capilla packages
+        return BLENDER_PYTHON
+    if os.sep in name or (os.altsep and os.altsep in name):
         path = Path(name).expanduser()
         if path.is_file() and os.access(path, os.X_OK):
             return str(path)
@@ -59,9 +84,41 @@ def resolve_executable(name: str) -> str:
     if found is None:
         raise CapillaNotFound(
             f"{name!r} is not on PATH; install capilla or set its path in the extension's "
-            "preferences (Capilla executable)"
+            "preferences (Capilla executable), or leave that empty to bake on Blender's Python"
         )
     return found
+
+
+def _portable():
+    from . import portable
+
+    try:
+        return portable.child(__package__)
+    except portable.NotPortable as e:
+        raise CapillaNotFound(str(e)) from None
+
+
+def command(executable: str) -> tuple[list[str], dict[str, str] | None]:
+    """argv prefix and environment that run `executable` (a path, or BLENDER_PYTHON)."""
+    if executable != BLENDER_PYTHON:
+        return [executable], None
+    child = _portable()
+    return list(child.argv), {**os.environ, **child.env}
+
+
+def _popen_options() -> dict:
+    if sys.platform == "win32":
+        return {"creationflags": _WINDOWS_FLAGS}
+    if sys.platform.startswith("linux"):
+        return {"preexec_fn": _die_with_parent()}
+    return {}
+
+
+def _noise(line: str) -> bool:
+    """nanobind's leak report, which Blender's `openvdb` prints when a Python exits
+    (meshing/openvdb_binding.py's is_noise: this module cannot import capilla)."""
+    s = line.strip()
+    return s.startswith("nanobind:") or s.startswith("- leaked ") or s == "- ... skipped remainder"
 
 
 @dataclass
@@ -73,7 +130,7 @@ class Result:
     @property
     def message(self) -> str:
         """The error line capilla printed (`capilla: error: ...`), else the last stderr line."""
-        lines = [ln.strip() for ln in self.stderr.splitlines() if ln.strip()]
+        lines = [ln.strip() for ln in self.stderr.splitlines() if ln.strip() and not _noise(ln)]
         for ln in reversed(lines):
             if ln.startswith("capilla: error:"):
                 return ln[len("capilla: error:") :].strip()
@@ -82,12 +139,15 @@ class Result:
 
 def run(executable: str, *args: str, timeout: float | None = None) -> Result:
     """A short `capilla` command, waited for."""
+    prefix, env = command(executable)
     proc = subprocess.run(
-        [executable, *args],
+        [*prefix, *args],
         capture_output=True,
         text=True,
         stdin=subprocess.DEVNULL,
         timeout=timeout,
+        env=env,
+        **({"creationflags": _WINDOWS_FLAGS} if sys.platform == "win32" else {}),
     )
     return Result(proc.returncode, proc.stdout, proc.stderr)
 
@@ -96,7 +156,9 @@ def check_executable(name: str) -> tuple[str, str, dict]:
     """(path, version, scene schema) of a usable capilla, or CapillaNotFound saying why not. A
     capilla without `scene-schema` is too old for this extension."""
     path = resolve_executable(name)
-    probe = run(path, "scene-schema", timeout=60)
+    probe = run(path, "scene-schema", timeout=300)  # Blender's Python: pydantic's first import
+    if probe.returncode != 0 and path == BLENDER_PYTHON:
+        raise CapillaNotFound(f"capilla does not start on Blender's Python: {probe.message}")
     if probe.returncode != 0:
         raise CapillaNotFound(
             f"{path} is too old for this extension (it has no `capilla scene-schema`): "
@@ -107,12 +169,16 @@ def check_executable(name: str) -> tuple[str, str, dict]:
     except ValueError:
         raise CapillaNotFound(f"{path}: `capilla scene-schema` did not print JSON") from None
     version = run(path, "--version", timeout=60)
-    return path, (version.stdout.strip() if version.returncode == 0 else ""), table
+    text = version.stdout.strip() if version.returncode == 0 else ""
+    if text and path == BLENDER_PYTHON:
+        text += " (on Blender's Python)"
+    return path, text, table
 
 
 @dataclass
 class BakeJob:
-    """One `capilla bake --progress json` subprocess and what its lines said so far."""
+    """One `capilla bake --progress json` subprocess and what its lines said so far. `argv[0]`
+    is the executable as resolve_executable gave it (a path, or BLENDER_PYTHON)."""
 
     argv: list[str]
     cache: Path
@@ -123,41 +189,71 @@ class BakeJob:
     sim_time: float | None = None
     eta_s: float | None = None
     particles: int | None = None
+    compiled: int = 0  # Numba kernels compiled so far (`compile` events)
+    first_run: bool = False  # Blender's Python with an empty Numba cache: it compiles, once
     message: str = ""
     returncode: int | None = None
     events: list[dict] = field(default_factory=list)
     cancel_requested: bool = False
-    _buffer: bytes = b""
+    signalled: bool = False  # the stop request went unanswered and SIGINT was sent
+    _cancelled_at: float | None = None
 
     def __post_init__(self) -> None:
+        prefix, env = command(self.argv[0])
+        env = dict(os.environ if env is None else env)
+        env[PARENT_ENV] = str(os.getpid())
+        if self.argv[0] == BLENDER_PYTHON:
+            self.first_run = _portable().first_run
+        self._clear_stop_request()
         self._stderr = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(
-            self.argv,
+            [*prefix, *self.argv[1:]],
             stdout=subprocess.PIPE,
             stderr=self._stderr,
             stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent() if sys.platform.startswith("linux") else None,
+            env=env,
+            **_popen_options(),
         )
-        os.set_blocking(self.proc.stdout.fileno(), False)
+        self._lines: queue.SimpleQueue = queue.SimpleQueue()
+        self._reader = threading.Thread(
+            target=self._read, name=f"capilla bake {self.cache.name}", daemon=True
+        )
+        self._reader.start()
 
     @property
     def running(self) -> bool:
         return self.state == "RUNNING"
 
-    def _read_available(self) -> bool:
-        """Read what the pipe holds now; False at end of file."""
-        fd = self.proc.stdout.fileno()
+    @property
+    def stop_request(self) -> Path:
+        return self.cache / layout.name("stop_request")
+
+    def _clear_stop_request(self) -> None:
+        """A request left by an earlier cancel must not stop this bake (the bake removes the
+        ones it honours; one it never saw, because it ended first, stays)."""
+        try:
+            self.stop_request.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+    def _read(self) -> None:
+        """The reader thread: blocking reads of whole lines, into the queue; None at the end."""
+        try:
+            for line in self.proc.stdout:
+                self._lines.put(line)
+        finally:
+            self._lines.put(None)
+
+    def _drain(self) -> bool:
+        """Handle the lines that arrived; False once the reader reached the end of the pipe."""
         while True:
             try:
-                chunk = os.read(fd, 65536)
-            except BlockingIOError:
+                line = self._lines.get_nowait()
+            except queue.Empty:
                 return True
-            if not chunk:
+            if line is None:
                 return False
-            self._buffer += chunk
-            *lines, self._buffer = self._buffer.split(b"\n")
-            for line in lines:
-                self._handle(line)
+            self._handle(line)
 
     def _handle(self, line: bytes) -> None:
         try:
@@ -175,22 +271,37 @@ class BakeJob:
             self.sim_time = event.get("sim_time", self.sim_time)
             self.eta_s = event.get("eta_s")
             self.particles = event.get("particles", self.particles)
+        elif kind == "compile":
+            self.compiled = int(event.get("compiled", self.compiled + 1))
         elif kind == "error":
             self.message = str(event.get("message", ""))
 
     def poll(self) -> bool:
-        """One polling step: read the lines that arrived, notice the exit. Never blocks.
+        """One polling step: handle the lines that arrived, notice the exit. Never blocks.
         Returns whether the bake is still running."""
         if not self.running:
             return False
-        open_ = self._read_available()
+        open_ = self._drain()
         if self.proc.poll() is None:
+            self._escalate()
             return True
-        if open_:
-            os.set_blocking(self.proc.stdout.fileno(), True)
-            self._read_available()
+        if open_:  # exited: the reader reaches the end of the pipe at once
+            self._reader.join(timeout=10)
+            self._drain()
         self._finish(self.proc.returncode)
         return False
+
+    def _escalate(self) -> None:
+        """POSIX: SIGINT for a bake that let the stop request go unanswered for CANCEL_GRACE_S
+        (a capilla without baker/stop.py, or one still compiling); it checkpoints the same way."""
+        if (
+            self._cancelled_at is not None
+            and not self.signalled
+            and sys.platform != "win32"
+            and time.monotonic() - self._cancelled_at > CANCEL_GRACE_S
+        ):
+            self.signalled = True
+            self.proc.send_signal(signal.SIGINT)
 
     def _finish(self, code: int) -> None:
         self.returncode = code
@@ -198,6 +309,8 @@ class BakeJob:
         self._stderr.seek(0)
         stderr = self._stderr.read().decode("utf-8", "replace")
         self._stderr.close()
+        if self.cancel_requested:
+            self._clear_stop_request()  # unanswered when the bake ended first
         if code == EXIT_DONE:
             self.state = "DONE"
             self.message = f"baked {self.frames_done} frames into {self.cache}"
@@ -213,10 +326,16 @@ class BakeJob:
                 self.message = f"capilla exited with status {code}: {self.message}"
 
     def cancel(self) -> None:
-        """SIGINT: the bake checkpoints and exits with 130; the cache stays resumable."""
-        if self.running and self.proc.poll() is None:
+        """Ask the bake to stop (its stop-request file): it checkpoints between two steps and
+        exits with 130; the cache stays resumable."""
+        if self.running and self.proc.poll() is None and not self.cancel_requested:
             self.cancel_requested = True
-            self.proc.send_signal(signal.SIGINT)
+            self._cancelled_at = time.monotonic()
+            try:
+                fd = os.open(self.stop_request, os.O_WRONLY | os.O_CREAT, 0o644)
+                os.close(fd)
+            except OSError:  # the cache folder is gone or read-only: the signal must do
+                self._cancelled_at -= CANCEL_GRACE_S
 
     def wait(self, interval: float = 0.1, timeout: float | None = None) -> str:
         """Poll until the bake ends (the operators' blocking path); returns the final state."""
@@ -228,8 +347,8 @@ class BakeJob:
         return self.state
 
     def interrupt(self, timeout: float = 60.0) -> None:
-        """Stop for good (Blender closing, another file loading): SIGINT and wait for the
-        checkpoint; a bake that does not stop in `timeout` s is killed, never left behind."""
+        """Stop for good (Blender closing, another file loading): the stop request, and wait for
+        the checkpoint; a bake that does not stop in `timeout` s is killed, never left behind."""
         self.cancel()
         try:
             self.wait(interval=0.05, timeout=timeout)
@@ -243,6 +362,9 @@ class BakeJob:
         if not self.running:
             return self.message
         if self.frame is None:
+            if self.compiled or self.first_run:
+                done = f": {self.compiled} kernels so far" if self.compiled else ""
+                return f"capilla: compiling, once (the first bake after installing){done}..."
             return "capilla: starting the bake..."
         text = f"capilla: frame {self.frame}"
         if self.of:

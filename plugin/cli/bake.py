@@ -120,6 +120,7 @@ def run_bake(args: argparse.Namespace) -> int:
             )
     first, last = frames or scene.scene.frames
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
+    progress.watch_compiles()
 
     def on_step(frame: int, st) -> None:
         progress.status(
