@@ -37,6 +37,18 @@ class Child:
         return cache is None or not any(cache.rglob("*.nbi"))
 
 
+def version() -> str:
+    """The capilla version this extension carries: the manifest's, which the build takes from
+    the same release (the packages are not installed, so `capilla --version` cannot tell)."""
+    import tomllib
+
+    manifest = Path(__file__).with_name("blender_manifest.toml")
+    try:
+        return str(tomllib.loads(manifest.read_text("utf-8"))["version"])
+    except (OSError, ValueError, KeyError):
+        return "unknown"
+
+
 def _module_folder(name: str) -> Path | None:
     """The sys.path folder holding top-level module `name`, found without importing it."""
     try:

@@ -168,11 +168,12 @@ def check_executable(name: str) -> tuple[str, str, dict]:
         table = json.loads(probe.stdout)
     except ValueError:
         raise CapillaNotFound(f"{path}: `capilla scene-schema` did not print JSON") from None
+    if path == BLENDER_PYTHON:
+        from . import portable
+
+        return path, f"capilla {portable.version()} (on Blender's Python)", table
     version = run(path, "--version", timeout=60)
-    text = version.stdout.strip() if version.returncode == 0 else ""
-    if text and path == BLENDER_PYTHON:
-        text += " (on Blender's Python)"
-    return path, text, table
+    return path, (version.stdout.strip() if version.returncode == 0 else ""), table
 
 
 @dataclass

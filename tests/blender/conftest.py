@@ -31,12 +31,23 @@ sys.path.insert(0, str(Path(__file__).parent))
 MODULE = "bl_ext.user_default.capilla"
 
 
+def this_platform() -> str:
+    """Blender's split-platform name of this machine (the zip suffix): linux_x64, ..."""
+    import platform
+
+    system = {"darwin": "macos", "win32": "windows"}.get(sys.platform, "linux")
+    machine = {"x86_64": "x64", "amd64": "x64", "aarch64": "arm64"}.get(
+        platform.machine().lower(), platform.machine().lower()
+    )
+    return f"{system}_{machine}"
+
+
 def _zip() -> Path:
     path = os.environ.get("CAPILLA_EXTENSION_ZIP")
     if path is None:
-        found = sorted((ROOT / "dist").glob("capilla-*.zip"))
+        found = sorted((ROOT / "dist").glob(f"capilla-*-{this_platform()}.zip"))
         if not found:
-            pytest.exit("no dist/capilla-*.zip: run `make blender-extension` first", 2)
+            pytest.exit(f"no dist/capilla-*-{this_platform()}.zip: run `make blender-extension`", 2)
         path = found[-1]
     return Path(path)
 
