@@ -25,7 +25,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
-import fcntl
 import io
 import json
 import math
@@ -40,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from baker import oscompat
 from baker.errors import CacheError, CacheInUse, DiskFull
 from baker.limits import (
     ARRAYS_BYTES,
@@ -206,11 +206,7 @@ def damaged(path: str | Path, what: str, err: BaseException | str) -> CacheError
 
 
 def _fsync_dir(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+    oscompat.fsync_dir(folder)
 
 
 def _disk_full(e: OSError) -> bool:
@@ -252,7 +248,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         yield tmp
-        fd = os.open(tmp, os.O_RDONLY)
+        fd = os.open(tmp, oscompat.O_FSYNC_FILE)
         try:
             os.fsync(fd)
         finally:
@@ -457,13 +453,7 @@ def _tuple(types) -> tuple:
 
 
 def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+    return oscompat.pid_alive(pid)
 
 
 def _write_tag(fd: int, path: Path, text: str) -> None:
@@ -491,7 +481,9 @@ class BakeLock:
     def __enter__(self) -> BakeLock:
         for _ in range(2):
             try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+                fd = os.open(
+                    self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY | oscompat.O_BINARY, 0o644
+                )
             except FileExistsError:
                 pid = self.cache.lock_pid()
                 if pid and pid != os.getpid() and pid_alive(pid):
@@ -632,7 +624,7 @@ class Cache:
     def _manifest_lock(self) -> Iterator[None]:
         if not self.root.is_dir():
             raise CacheError(f"{self.root}: no such cache folder")
-        with self._flocked(MANIFEST_LOCK, fcntl.LOCK_EX):
+        with self._flocked(MANIFEST_LOCK, oscompat.LOCK_EX):
             yield
 
     @contextlib.contextmanager
@@ -642,11 +634,11 @@ class Cache:
         file, or that free removed while this waited for it, raises CacheError / CacheInUse."""
         path = self.root / name
         try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | oscompat.O_NOFOLLOW, 0o644)
         except OSError as e:
             raise CacheError(f"{path}: cannot open the lock file: {e.strerror}") from None
         try:
-            fcntl.flock(fd, mode)
+            oscompat.flock(fd, mode)
             try:
                 same = os.fstat(fd).st_ino == os.lstat(path).st_ino
             except FileNotFoundError:
@@ -883,7 +875,7 @@ class Cache:
         """_flocked without waiting: CacheInUse(refusal()) when another process holds it."""
         with contextlib.ExitStack() as stack:
             try:
-                stack.enter_context(self._flocked(name, mode | fcntl.LOCK_NB))
+                stack.enter_context(self._flocked(name, mode | oscompat.LOCK_NB))
             except BlockingIOError:
                 raise CacheInUse(f"{self.root}: {refusal()}") from None
             yield
@@ -897,12 +889,16 @@ class Cache:
         def refusal() -> str:
             return "the cache is being freed; wait for it to finish first"
 
-        with self._flocked_now(WRITERS_LOCK, fcntl.LOCK_SH, refusal):
+        with self._flocked_now(WRITERS_LOCK, oscompat.LOCK_SH, refusal):
             mark = self.root / f"{WRITING_MARK}{os.getpid()}"
             if mark.exists():  # nested (an export called inside a bake's callback): the outer's
                 yield
                 return
-            fd = os.open(mark, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+            fd = os.open(
+                mark,
+                os.O_WRONLY | os.O_CREAT | os.O_EXCL | oscompat.O_NOFOLLOW | oscompat.O_BINARY,
+                0o644,
+            )
             _write_tag(fd, mark, doing)
             try:
                 yield
@@ -934,7 +930,7 @@ class Cache:
                 "wait for it to finish or stop it before freeing"
             )
 
-        return self._flocked_now(WRITERS_LOCK, fcntl.LOCK_EX, refusal)
+        return self._flocked_now(WRITERS_LOCK, oscompat.LOCK_EX, refusal)
 
     def exporting(self) -> contextlib.AbstractContextManager[None]:
         """One export of a cache at a time (two would remove each other's clip layers):
@@ -947,7 +943,7 @@ class Cache:
                 "wait for it to finish first"
             )
 
-        return self._flocked_now(EXPORT_LOCK, fcntl.LOCK_EX, refusal)
+        return self._flocked_now(EXPORT_LOCK, oscompat.LOCK_EX, refusal)
 
     def bake_lock(self, warn: Callable[[str], None]) -> BakeLock:
         return BakeLock(self, warn)

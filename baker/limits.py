@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
+from baker import oscompat
+
 # Blender's last frame: keeps a typo like 1-100000000 from listing or allocating a frame each.
 MAX_FRAME = 1048574
 
@@ -49,7 +51,7 @@ def open_regular(path: str | Path, limit: int) -> Iterator[BinaryIO]:
     the file is opened non-blocking, so a FIFO without a writer does not hang the open, and its
     type is that of the open file, not of the name. FileNotFoundError and other OSErrors pass
     through."""
-    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    fd = os.open(path, os.O_RDONLY | oscompat.O_NONBLOCK | oscompat.O_CLOEXEC | oscompat.O_BINARY)
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):

@@ -12,12 +12,12 @@ Numba, trimesh and the compiled kernels.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from baker import oscompat
 from baker.boundary import load_mesh
 from baker.emitters import emitted_particles
 from baker.errors import SceneError
@@ -139,7 +139,7 @@ def estimate(scene: Scene, scene_dir: Path) -> MemoryEstimate:
 def memory_limit_bytes() -> float:
     """The machine's physical memory, or the memory limit of this process's cgroup (v2, or v1)
     when lower: a farm job or container may get less than the machine has."""
-    limit = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    limit = oscompat.physical_memory()
     for text in _cgroup_limits():
         if text.isdigit():
             limit = min(limit, float(text))

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from baker import oscompat
 from baker.cache import STOP_REQUEST
 
 PARENT_ENV = "CAPILLA_PARENT_PID"
@@ -68,17 +69,7 @@ def _parent_probe(value: str):
         return None
     if sys.platform == "win32":
         return _windows_probe(pid)
-
-    def alive() -> bool:
-        try:
-            os.kill(pid, 0)  # signal 0: existence only (on Windows os.kill would terminate it)
-        except ProcessLookupError:
-            return False
-        except PermissionError:
-            return True
-        return True
-
-    return alive
+    return lambda: oscompat.pid_alive(pid)
 
 
 def _windows_probe(pid: int):
