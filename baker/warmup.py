@@ -5,6 +5,10 @@ cohesion, curvature, adhesion and friction takes a few steps (every pass of the 
 argument types a bake uses), and its particles are meshed once. The kernels are cached on disk
 (cache=True): in the package's __pycache__ folders, or where NUMBA_CACHE_DIR points when the
 package is installed read-only (README). With a warm cache this takes a few seconds.
+
+`python -m baker.warmup --meshing` compiles only the meshing kernels, on a ball of particles: the
+Blender extension runs it beside the first bake of an install, so that the first Load does not
+wait for the compiler after the bake already did.
 """
 
 from __future__ import annotations
@@ -40,7 +44,24 @@ friction = 0.01
 """
 
 
+def meshing_only() -> int:
+    import numpy as np
+
+    from meshing import surface
+
+    t0 = time.perf_counter()
+    r = 0.025
+    axis = np.arange(-6, 7) * 2 * r
+    p = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    p = p[np.linalg.norm(p, axis=1) < 0.12]
+    surface.surface_from_particles(p, np.zeros_like(p), surface.Settings.default(r))
+    print(f"warmup: meshing kernels ready in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def main() -> int:
+    if sys.argv[1:] == ["--meshing"]:
+        return meshing_only()
     t0 = time.perf_counter()
     from baker import scene_io
     from baker.solver import Simulation

@@ -140,6 +140,8 @@ class Result:
 def run(executable: str, *args: str, timeout: float | None = None) -> Result:
     """A short `capilla` command, waited for."""
     prefix, env = command(executable)
+    if executable == BLENDER_PYTHON and args[:1] == ("mesh",):
+        _wait_for_warmups()
     proc = subprocess.run(
         [*prefix, *args],
         capture_output=True,
@@ -176,6 +178,36 @@ def check_executable(name: str) -> tuple[str, str, dict]:
     return path, (version.stdout.strip() if version.returncode == 0 else ""), table
 
 
+def _start_meshing_warmup(prefix: list[str], env: dict) -> subprocess.Popen | None:
+    """The first bake of an install compiles the solver's kernels; beside it, the meshing
+    kernels compile in a second process (`python -m baker.warmup --meshing`, one core), so the
+    first Load does not freeze Blender for the compiler after the bake already did."""
+    argv = [prefix[0], "-m", "baker.warmup", "--meshing"]
+    try:
+        proc = subprocess.Popen(
+            argv,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+            env={**env, "NUMBA_NUM_THREADS": "1"},
+            **_popen_options(),
+        )
+    except OSError:
+        return None  # the Load compiles them instead
+    _warmups.append(proc)
+    return proc
+
+
+_warmups: list[subprocess.Popen] = []
+
+
+def _wait_for_warmups() -> None:
+    """A `capilla mesh` waits for a meshing warm-up still compiling, instead of compiling the
+    same kernels beside it on the same cores."""
+    while _warmups:
+        _warmups.pop().wait()
+
+
 @dataclass
 class BakeJob:
     """One `capilla bake --progress json` subprocess and what its lines said so far. `argv[0]`
@@ -203,8 +235,11 @@ class BakeJob:
         prefix, env = command(self.argv[0])
         env = dict(os.environ if env is None else env)
         env[PARENT_ENV] = str(os.getpid())
+        self._warmup = None
         if self.argv[0] == BLENDER_PYTHON:
             self.first_run = _portable().first_run
+            if self.first_run:
+                self._warmup = _start_meshing_warmup(prefix, env)
         self._clear_stop_request()
         self._stderr = tempfile.TemporaryFile()
         self.proc = subprocess.Popen(
@@ -350,6 +385,9 @@ class BakeJob:
     def interrupt(self, timeout: float = 60.0) -> None:
         """Stop for good (Blender closing, another file loading): the stop request, and wait for
         the checkpoint; a bake that does not stop in `timeout` s is killed, never left behind."""
+        if self._warmup is not None and self._warmup.poll() is None:
+            self._warmup.kill()  # it only compiles: nothing to save
+            self._warmup.wait()
         self.cancel()
         try:
             self.wait(interval=0.05, timeout=timeout)
