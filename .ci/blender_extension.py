@@ -86,7 +86,11 @@ def wheels_for(platform: str, python: str) -> list[Path]:
         argv = [python, "-m", "pip", "download", "-q", "--no-deps", "--only-binary=:all:"]
         argv += ["--python-version", PYTHON_VERSION, "--implementation", "cp", *tags]
         print(f"blender-extension: downloading the {platform} wheels into {folder}")
-        subprocess.run([*argv, "-d", str(folder), *wanted], check=True)
+        if subprocess.run([*argv, "-d", str(folder), *wanted]).returncode != 0:
+            sys.exit(
+                f"blender-extension: pip could not download the {platform} wheels (no network, "
+                "or the index lacks a pin?); once downloaded they stay in build/wheels/"
+            )
         stamp.write_text(want)
     found = sorted(folder.glob("*.whl"))
     if len(found) != len(REQUIREMENTS):
@@ -124,13 +128,13 @@ def build(stage: Path, dist: Path, blender_python: str, blender_ext: str) -> lis
     ext = [blender_python, blender_ext]
     for old in dist.glob("capilla-*.zip"):
         old.unlink()
-    subprocess.run(
-        [*ext, "build", "--source-dir", str(stage), "--output-dir", str(dist), "--split-platforms"],
-        check=True,
-    )
+    argv = [*ext, "build", "--source-dir", str(stage), "--output-dir", str(dist)]
+    if subprocess.run([*argv, "--split-platforms"]).returncode != 0:
+        sys.exit("blender-extension: blender_ext.py build failed (its message is above)")
     zips = sorted(dist.glob("capilla-*-*.zip"))
     for z in zips:
-        subprocess.run([*ext, "validate", str(z)], check=True)
+        if subprocess.run([*ext, "validate", str(z)]).returncode != 0:
+            sys.exit(f"blender-extension: {z} does not validate (the message is above)")
     if len(zips) != len(PLATFORMS):
         sys.exit(f"blender-extension: {len(zips)} zips built, not {len(PLATFORMS)}")
     return zips

@@ -23,7 +23,7 @@ from baker import oscompat
 from baker.cache import STOP_REQUEST
 
 PARENT_ENV = "CAPILLA_PARENT_PID"
-POLL_S = 0.2
+POLL_S = 0.05
 
 
 class _Watch:

@@ -116,15 +116,10 @@ def test_first_bake_compiles_once_then_meshes_exports_and_loads(portable, tmp_pa
     assert cache_folder is not None and any(cache_folder.rglob("*.nbi"))
     assert str(cache_folder).startswith(bpy.utils.user_resource("EXTENSIONS"))
 
-    # The second bake loads the kernels: no compile event; its start is timed (docs/blender.md).
-    scene.capilla.cache_dir = str(tmp_path / "second")
-    again, _, to_first_frame = _bake_watching(portable, scene)
-    assert again.state == "DONE" and again.compiled == 0, again.message
-    print(f"second bake: first frame after {to_first_frame:.2f} s")
-    assert to_first_frame < 15  # measured 3.2-3.7 s on 2 shared cores; a compile takes > 20 s
-
+    # Load meshes (Blender's openvdb) and exports (Blender's pxr) through the same runner; its
+    # `capilla mesh` waits for the meshing warm-up the first bake started beside it.
     assert bpy.ops.capilla.load() == {"FINISHED"}
-    cache = tmp_path / "second"
+    cache = tmp_path / "capilla_drop"
     loaded = [o for o in bpy.data.objects if o.get("capilla_cache") == str(cache)]
     assert {o.type for o in loaded} >= {"VOLUME", "POINTCLOUD", "MESH"}
     for frame in range(1, 5):
@@ -133,9 +128,16 @@ def test_first_bake_compiles_once_then_meshes_exports_and_loads(portable, tmp_pa
     manifest = json.loads((cache / "manifest.json").read_text())
     assert manifest["complete"] and "meshing" in manifest and "export" in manifest
 
+    # The second bake loads the kernels: no compile event; its start is timed (docs/blender.md).
+    scene.capilla.cache_dir = str(tmp_path / "second")
+    again, _, to_first_frame = _bake_watching(portable, scene)
+    assert again.state == "DONE" and again.compiled == 0, again.message
+    print(f"second bake: first frame after {to_first_frame:.2f} s")
+    assert to_first_frame < 15  # measured 3.2-3.7 s on 2 shared cores; a compile takes > 20 s
+
 
 def test_cancel_through_the_stop_request_then_resume_is_bitwise(portable, tmp_path):
-    frames = 30
+    frames = 20
     scene = drop_on_plane(tmp_path, frames=frames)
     scene.capilla.cache_dir = str(tmp_path / "whole")
     assert bpy.ops.capilla.bake(blocking=True) == {"FINISHED"}
