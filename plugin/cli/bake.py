@@ -147,6 +147,7 @@ def run_bake(args: argparse.Namespace) -> int:
     if args.from_frame is not None:
         first = args.from_frame
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
+    progress.watch_compiles()
 
     def on_step(frame: int, st) -> None:
         progress.status(
