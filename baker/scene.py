@@ -312,18 +312,21 @@ class _Boundary(_Model):
         excludes=("adhesion",),
         note="contact_angle sets the solid's weight in the surface normals and an adhesion from a "
         "calibration on sessile drops (baker/wetting.py, docs/method.md): a drop of 10 or 16 "
-        "particle radii settles within 5 degrees of it. It needs surface tension (sigma or the "
+        "particle radii settles within 5 degrees of it (below 45 degrees, of 16 or more: smaller "
+        "ones settle to whole particle layers). It needs surface tension (sigma or the "
         "coefficients), and is calibrated with sigma.",
         ge=30,
         le=155,
     )
     contact_angle_hysteresis: Float = _param(
         0.0,
-        "advancing minus receding contact angle, which pins the contact line; needs contact_angle",
+        "advancing minus receding contact angle: friction on the contact line; needs contact_angle",
         "degrees",
-        note="The contact line holds up to sigma (cos theta_R - cos theta_A) per unit length "
-        "(Furmidge's relation for a drop on an incline; docs/method.md) with theta_A and "
-        "theta_R half the hysteresis either side of contact_angle.",
+        note="The contact line's first layer of liquid is held by a static friction of up to "
+        "sigma (cos theta_R - cos theta_A) / pi per unit length of line, theta_A and theta_R half "
+        "the hysteresis either side of contact_angle, which a round line sums to Furmidge's hold "
+        "on an incline. Measured, it slows a drop on an incline (4 times at 3/4 of Furmidge's "
+        "angle) but does not hold it yet: the drop creeps (docs/method.md).",
         ge=0,
         le=180,
     )
