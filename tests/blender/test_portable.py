@@ -79,7 +79,7 @@ def _vdb_library_version(path: Path) -> tuple[int, int]:
 def _bake_watching(ext, scene) -> tuple[object, list[str], float | None]:
     """A non-blocking bake polled to its end; (job, every status text, s to the first frame)."""
     started = time.monotonic()
-    assert bpy.ops.capilla.bake() == {"FINISHED"}
+    assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}
     job = ext.ops.session.jobs.get(ext.export.cache_folder(scene))
     texts, first = [], None
     while job.poll():
@@ -143,7 +143,7 @@ def test_cancel_through_the_stop_request_then_resume_is_bitwise(portable, tmp_pa
     assert bpy.ops.capilla.bake(blocking=True) == {"FINISHED"}
 
     scene.capilla.cache_dir = str(tmp_path / "interrupted")
-    assert bpy.ops.capilla.bake() == {"FINISHED"}
+    assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}
     job = portable.ops.session.jobs.get(Path(scene.capilla.cache_dir))
     poll_until(lambda: not job.poll() or job.frames_done >= 2, interval=0.005)
     assert bpy.ops.capilla.cancel() == {"FINISHED"}
