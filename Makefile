@@ -38,7 +38,7 @@ docs: setup
 check: setup lint
 	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q -m "not slow"
 
-test: setup lint
+test: setup lint blender-venvs
 	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q
 	@$(MAKE) --no-print-directory test-blender
 

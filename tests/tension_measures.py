@@ -34,14 +34,7 @@ def make_sim(doc: dict, x: np.ndarray | None = None):
     scene = scene_io.validate(doc)
     state = None
     if x is not None:
-        n = len(x)
-        state = FluidState(
-            x=x.astype(float),
-            v=np.zeros((n, 3)),
-            p=np.zeros(n),
-            a_p=np.zeros((n, 3)),
-            ids=np.arange(n, dtype=np.uint32),
-        )
+        state = FluidState.start(x.astype(float), np.zeros((len(x), 3)), emitters=0)
     return Simulation(scene, ROOT, state=state)
 
 

@@ -12,6 +12,7 @@ import sys
 import pytest
 from test_cache_synthetic import build_cache
 
+from baker import oscompat
 from baker.cache import EXPORT_LOCK, WRITERS_LOCK, Cache
 from baker.errors import CacheError, CacheInUse
 from plugin.cli import main
@@ -54,13 +55,13 @@ def test_a_lock_file_that_is_a_link_is_an_error_not_a_way_out(tmp_path, name, ca
 
 def test_a_lock_removed_while_waiting_for_it_is_not_taken(tmp_path, monkeypatch):
     c = Cache(build_cache(tmp_path / "c", n_frames=2))
-    real_flock = __import__("fcntl").flock
+    real_flock = oscompat.flock
 
     def flock_after_a_free(fd, mode):  # a free removes the file between open and flock
         (c.root / WRITERS_LOCK).unlink(missing_ok=True)
         real_flock(fd, mode)
 
-    monkeypatch.setattr("baker.cache.fcntl.flock", flock_after_a_free)
+    monkeypatch.setattr(oscompat, "flock", flock_after_a_free)
     with pytest.raises(CacheInUse, match="freed meanwhile"):
         with c.writing("exported"):
             pass
