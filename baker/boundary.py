@@ -200,12 +200,9 @@ def sample_triangles(
 
 def lattice_sum_w(spacing: float, h: float) -> float:
     """sum_j W(x_i - x_j) over an infinite cubic lattice (i included): sets the fluid mass."""
-    from baker.reference import cubic_w_np
+    from baker.reference import lattice_weights
 
-    n = int(np.ceil(h / spacing)) + 1
-    k = np.arange(-n, n + 1) * spacing
-    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
-    return float(cubic_w_np(np.linalg.norm(g, axis=1), h).sum())
+    return float(lattice_weights(spacing, h)[1].sum())
 
 
 def wall_volume_scale(spacing: float, h: float) -> float:

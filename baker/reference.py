@@ -97,3 +97,11 @@ def adhesion_g_np(r: np.ndarray, h: float) -> np.ndarray:
     r = np.asarray(r, float)
     val = 0.01 / h**5 * (-((r - 0.75 * h) ** 2) + h * h / 16)
     return np.where((r > 0.5 * h) & (r <= h), val, 0.0)
+
+
+def lattice_weights(spacing: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """The cubic lattice nodes within reach of a node at the origin (it included) and W of each."""
+    n = int(np.ceil(h / spacing)) + 1
+    k = np.arange(-n, n + 1) * spacing
+    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
+    return g, cubic_w_np(np.linalg.norm(g, axis=1), h)

@@ -57,7 +57,12 @@ def dials(theta_deg: float) -> tuple[float, float]:
     (interpolated), the adhesion along the path of the module doc."""
     share = np.array([row[0] for row in CALIBRATION])
     angle = np.array([row[2] for row in CALIBRATION])
-    w = float(np.interp(theta_deg, angle[::-1], share[::-1]))
+    return along_path(float(np.interp(theta_deg, angle[::-1], share[::-1])))
+
+
+def along_path(w: float) -> tuple[float, float]:
+    """(w, gamma / delta) at weight w on the calibrated path: the adhesion full for w >= 0,
+    fading to 0 at w = -1 (module doc)."""
     return w, ADHESION_PER_COHESION * min(max(1.0 + w, 0.0), 1.0)
 
 
@@ -80,11 +85,8 @@ def line_area(spacing: float, h: float) -> float:
     """m^2: s^2 / c_mono times LINE_CALIBRATION, c_mono = sum_j W_ij / sum_lattice W of a
     particle in a full lone lattice layer: the colour the wall's first layer of liquid reads
     inside a wetted patch when only that layer counts (passes.contact_line)."""
-    from baker.reference import cubic_w_np
+    from baker.reference import lattice_weights
 
-    n = int(math.ceil(h / spacing)) + 1
-    k = np.arange(-n, n + 1) * spacing
-    g = np.stack(np.meshgrid(k, k, k, indexing="ij"), -1).reshape(-1, 3)
-    w = cubic_w_np(np.linalg.norm(g, axis=1), h)
+    g, w = lattice_weights(spacing, h)
     mono = w[np.abs(g[:, 2]) < 1e-9 * spacing].sum() / w.sum()
     return float(spacing * spacing / mono * LINE_CALIBRATION)

@@ -34,18 +34,12 @@ def run(theta: float | None, radius: float, units: int, weight: float | None = N
     from tests.tension_measures import make_sim
 
     if weight is not None:
-        adhesion = wetting.ADHESION_PER_COHESION * min(max(1.0 + weight, 0.0), 1.0)
-        wetting.dials = lambda _theta: (weight, adhesion)
+        wetting.dials = lambda _theta: wetting.along_path(weight)
         theta = 90.0
     sim = make_sim(wm.sessile_scene(theta, radius))
-    tc = wm.capillary_time(radius)
     volume = len(sim.state.x) * sim.scene.spacing**3
-    angles, bases, start = [], [], time.perf_counter()
-    for _ in range(units):
-        wm.settle(sim, tc)
-        c = wm.cap(sim.state.x, sim.scene.spacing, sim.h)
-        angles.append(c["angle"])
-        bases.append(c["base"])
+    start = time.perf_counter()
+    angles, bases = wm.settle_measuring(sim, radius, units)
     seconds = time.perf_counter() - start
     reached = sum(angles[-3:]) / 3
     return {

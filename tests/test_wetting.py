@@ -27,13 +27,7 @@ LAYERS = (
 
 def settled_cap(radius: float, theta: float) -> tuple[float, float, float]:
     sim = make_sim(wm.sessile_scene(theta, radius))
-    tc = wm.capillary_time(radius)
-    angles, bases = [], []
-    for _ in range(SETTLE):
-        wm.settle(sim, tc)
-        c = wm.cap(sim.state.x, sim.scene.spacing, sim.h)
-        angles.append(c["angle"])
-        bases.append(c["base"])
+    angles, bases = wm.settle_measuring(sim, radius, SETTLE)
     volume = len(sim.state.x) * sim.scene.spacing**3
     return (
         float(np.mean(angles[-3:])),

@@ -112,6 +112,19 @@ def cap_base_radius(volume: float, theta: float) -> float:
     return big_r * math.sin(math.radians(theta))
 
 
+def settle_measuring(sim, radius: float, units: int) -> tuple[list[float], list[float]]:
+    """Settle a drop of `radius` particle radii for `units` capillary times, measuring its cap
+    after each: (angles in degrees, base radii in m)."""
+    tc = capillary_time(radius)
+    angles, bases = [], []
+    for _ in range(units):
+        settle(sim, tc)
+        c = cap(sim.state.x, sim.scene.spacing, sim.h)
+        angles.append(c["angle"])
+        bases.append(c["base"])
+    return angles, bases
+
+
 def settle(sim, seconds: float) -> None:
     t_end = sim.state.t + seconds
     while sim.state.t < t_end * (1 - 1e-12):

@@ -70,26 +70,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.set_defaults(run=run_scene_schema)
 
 
-def _thread_count(text: str) -> int:
-    """argparse's type for --threads: a whole number of at least 1 (its message: exit 2)."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{n}: a bake needs at least 1 thread")
-    return n
+def _integer_of_at_least(least: int, noun: str, too_small: str):
+    """An argparse type: an integer `noun` of at least `least` (its messages: exit 2)."""
+
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {noun}") from None
+        if n < least:
+            raise argparse.ArgumentTypeError(f"{n}: {too_small}")
+        return n
+
+    return parse
 
 
-def _frame_number(text: str) -> int:
-    """argparse's type for --from-frame: a frame number, 0 or more."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a frame number") from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{n}: frame numbers are 0 or more")
-    return n
+_thread_count = _integer_of_at_least(1, "whole number", "a bake needs at least 1 thread")
+_frame_number = _integer_of_at_least(0, "frame number", "frame numbers are 0 or more")
 
 
 def _cache_folder(text: str) -> Path:
