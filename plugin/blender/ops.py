@@ -216,28 +216,22 @@ def current_job(cache: Path) -> runner.BakeJob | None:
     return job
 
 
-def progress_line(job: runner.BakeJob) -> str:
-    text = job.status_text
-    if job.particles is not None:
-        text += f", {job.particles} particles"
-    return text
-
-
 def wait(job: runner.BakeJob) -> None:
-    """The blocking path: poll until the bake ends, printing each new frame (a headless run shows
-    its progress on the console). Ctrl-C interrupts the bake, which writes a checkpoint, and
-    this waits for that: the cache stays resumable and no traceback ends the script."""
+    """The blocking path: poll until the bake ends, printing a line for every frame (a headless
+    run shows its progress on the console; frames that end between two polls get one each).
+    Ctrl-C interrupts the bake, which writes a checkpoint, and this waits for that: the cache
+    stays resumable and no traceback ends the script."""
     stop: dict = {}
     with _sigint_to(stop):
-        shown = None
+        shown = 0
         while True:
             running = job.poll()
             if stop.pop("sigint", False):
                 # A terminal's Ctrl-C reached the bake already; `kill -INT` of Blender did not.
                 job.cancel()
-            if job.frame is not None and job.frame != shown:
-                shown = job.frame
-                print(progress_line(job), flush=True)
+            for line in job.frame_lines[shown:]:
+                print(line, flush=True)
+            shown = len(job.frame_lines)
             if not running:
                 return
             time.sleep(WAIT_INTERVAL)

@@ -227,6 +227,7 @@ class BakeJob:
     message: str = ""
     returncode: int | None = None
     events: list[dict] = field(default_factory=list)
+    frame_lines: list[str] = field(default_factory=list)  # a console line per frame, in order
     cancel_requested: bool = False
     signalled: bool = False  # the stop request went unanswered and SIGINT was sent
     _cancelled_at: float | None = None
@@ -307,6 +308,10 @@ class BakeJob:
             self.sim_time = event.get("sim_time", self.sim_time)
             self.eta_s = event.get("eta_s")
             self.particles = event.get("particles", self.particles)
+            line = self.status_text
+            if self.particles is not None:
+                line += f", {self.particles} particles"
+            self.frame_lines.append(line)
         elif kind == "compile":
             self.compiled = int(event.get("compiled", self.compiled + 1))
         elif kind == "error":
