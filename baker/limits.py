@@ -29,6 +29,8 @@ MESH_BYTES = 2 * 2**30
 STATS_BYTES = 4 * 2**30  # about ten million steps of stats.jsonl
 LOCK_BYTES = 64  # a pid
 ARRAYS_BYTES = 256 * 2**30  # a frame or checkpoint (.npz) of a billion particles
+# A deforming obstacle's vertex animation: 1,000 poses of a million vertices as float32 is 12 GB.
+DEFORM_BYTES = 16 * 2**30
 
 # The mesh formats, by extension, that trimesh reads into triangles: its
 # trimesh.exchange.load.mesh_formats() less xyz (points without faces) and stl_ascii (its name
