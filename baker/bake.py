@@ -31,6 +31,7 @@ from baker.cache import (
     atomic_write,
     damaged,
     frame_key,
+    scene_files,
 )
 from baker.errors import BakeError, DiskFull, Interrupted, SceneError
 from baker.limits import MESH_BYTES, read_regular
@@ -306,24 +307,19 @@ class _Input:
 
 
 def _inputs(scene: Scene, scene_path: Path) -> list[_Input]:
-    """The mesh files a scene (read from `scene_path`) uses, each with a unique copy name (the
-    file's own name, numbered when two differ only in their folder), in scene order so a resume
-    finds the same names."""
-    doc = scene.model_dump(mode="json")
-    items = [(f"fluid.source[{i}]", s) for i, s in enumerate(doc["fluid"]["source"])]
-    items += [(f"boundary[{i}]", b) for i, b in enumerate(doc["boundary"])]
+    """The files a scene (read from `scene_path`) uses (cache.scene_files), each with a unique
+    copy name (the file's own name, numbered when two differ only in their folder), in the order
+    of cache.scene_files so a resume finds the same names."""
     out: list[_Input] = []
     names: dict[str, Path] = {}
-    for key, item in items:
-        if not item.get("path"):
-            continue
+    for key, item, field_name in scene_files(scene.model_dump(mode="json")):
         try:
-            src = (scene_path.parent / item["path"]).resolve()
+            src = (scene_path.parent / item[field_name]).resolve()
         except (RuntimeError, OSError):  # a loop of links (RuntimeError before Python 3.13)
             raise SceneError(
                 scene_path,
-                f"{key}.path",
-                f"{item['path']}: a loop of symbolic links, not a mesh file",
+                f"{key}.{field_name}",
+                f"{item[field_name]}: a loop of symbolic links, not an input file",
             ) from None
         name = src.name
         n = 1
@@ -331,17 +327,16 @@ def _inputs(scene: Scene, scene_path: Path) -> list[_Input]:
             name = f"{src.stem}_{n}{src.suffix}"
             n += 1
         names[name] = src
-        out.append(_Input(f"{key}.path", src, name))
+        out.append(_Input(f"{key}.{field_name}", src, name))
     return out
 
 
 def _with_paths(scene: Scene, paths: list[str], **changes: str) -> Scene:
-    """The scene with its mesh paths replaced in scene order, and output keys changed."""
+    """The scene with its input files' paths replaced in cache.scene_files order, and output
+    keys changed."""
     doc = scene.model_dump(mode="json")
-    it = iter(paths)
-    for item in doc["fluid"]["source"] + doc["boundary"]:
-        if item.get("path"):
-            item["path"] = next(it)
+    for (_, item, field_name), path in zip(scene_files(doc), paths, strict=True):
+        item[field_name] = path
     doc["output"].update(changes)
     return scene_io.validate(doc)
 

@@ -103,6 +103,28 @@ _NPZ_ERRORS = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib
 # Frame keys
 
 
+# The scene keys that name an input file, which a bake copies into input/: (list, field).
+INPUT_FILE_KEYS = (
+    ("fluid.source", "path"),
+    ("fluid.emitter", "path"),
+    ("boundary", "path"),
+    ("boundary", "deform"),
+)
+
+
+def scene_files(scene: dict) -> Iterator[tuple[str, dict, str]]:
+    """(key of the item, the item, its field) for every input file a scene document names
+    (`scene.model_dump(mode="json")` or a manifest's scene), in INPUT_FILE_KEYS order, then item
+    order: one order for the copies' names and for putting them back."""
+    for section, name in INPUT_FILE_KEYS:
+        items = scene
+        for part in section.split("."):
+            items = items.get(part) if isinstance(items, dict) else None
+        for i, item in enumerate(items if isinstance(items, list) else []):
+            if isinstance(item, dict) and item.get(name):
+                yield f"{section}[{i}]", item, name
+
+
 def frame_key(frame: int) -> str:
     """The manifest's key of a frame, zero-padded to 4 digits: 12 -> "0012"."""
     return f"{int(frame):04d}"
@@ -1080,14 +1102,10 @@ class Cache:
         """input/ files the resolved scene refers to."""
         if manifest is None:
             return set()
-        scene = manifest.scene
-        items = list((scene.get("fluid") or {}).get("source") or []) + list(
-            scene.get("boundary") or []
-        )
         return {
-            item["path"]
-            for item in items
-            if isinstance(item, dict) and str(item.get("path", "")).startswith(INPUT + "/")
+            item[name]
+            for _, item, name in scene_files(manifest.scene)
+            if str(item[name]).startswith(INPUT + "/")
         }
 
     def _export_files(self, manifest: Manifest | None) -> tuple[set[Path], set[Path]]:
