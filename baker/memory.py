@@ -21,7 +21,7 @@ from baker import oscompat
 from baker.boundary import load_mesh
 from baker.emitters import emitted_particles
 from baker.errors import SceneError
-from baker.scene import BoxBoundary, BoxSource, Scene, SphereSource
+from baker.scene import BoxBoundary, BoxSource, MeshEmitter, Scene, SphereSource
 from baker.sources import lattice_axis
 
 BASE_BYTES = 250e6
@@ -95,6 +95,10 @@ def _emitted_counts(scene: Scene) -> dict[str, float]:
     layers: list[float] = []
     for i, e in enumerate(scene.fluid.emitter):
         last = t_end if e.end is None else min(e.end, t_end)
+        if isinstance(e, MeshEmitter):  # its rate's volume in particles, if it never fills
+            layers.append(0.0)
+            rough[f"fluid.emitter[{i}]"] = _whole(max(0.0, last - e.start) * e.rate / s / s / s)
+            continue
         layers.append(math.pi * (e.radius / s) * (e.radius / s))
         rough[f"fluid.emitter[{i}]"] = _whole(layers[-1] * max(0.0, (last - e.start) * e.speed / s))
     if not rough:

@@ -286,6 +286,17 @@ class Keyframe(_Model):
     )
 
 
+def _keys_in_order(cls, keys: list[Keyframe]) -> list[Keyframe]:
+    """A `keyframe` list's check (boundaries and emitters): keys in increasing time."""
+    for i in range(1, len(keys)):
+        if keys[i].time <= keys[i - 1].time:
+            raise ValueError(
+                f"keyframe[{i}].time ({keys[i].time}) must be later than keyframe[{i - 1}]"
+                f".time ({keys[i - 1].time}): keys go in increasing time"
+            )
+    return keys
+
+
 DRYING_TIME = 1.0  # s, boundary[].drying_time's default
 
 
@@ -381,16 +392,7 @@ class _Boundary(_Model):
             data.pop("drying_time", None)
         return data
 
-    @field_validator("keyframe")
-    @classmethod
-    def _keys_in_order(cls, keys: list[Keyframe]) -> list[Keyframe]:
-        for i in range(1, len(keys)):
-            if keys[i].time <= keys[i - 1].time:
-                raise ValueError(
-                    f"keyframe[{i}].time ({keys[i].time}) must be later than keyframe[{i - 1}]"
-                    f".time ({keys[i - 1].time}): keys go in increasing time"
-                )
-        return keys
+    _keys_in_order = field_validator("keyframe")(classmethod(_keys_in_order))
 
 
 class BoxBoundary(_Boundary):
@@ -415,6 +417,32 @@ class MeshBoundary(_Boundary):
 Boundary = Annotated[BoxBoundary | MeshBoundary, Field(discriminator="shape")]
 
 
+def _ends_after_start(cls, end: float | None, info: ValidationInfo) -> float | None:
+    """An emitter's `end` check: after its start."""
+    start = info.data.get("start", 0.0)
+    if end is not None and end <= start:
+        raise ValueError(f"end ({end}) must be after start ({start})")
+    return end
+
+
+EMITTER_KEYFRAME_NOTE = (
+    "An emitter with keys is a rigid body like a keyframed boundary: its geometry (a disk's "
+    "center and normal, a mesh's vertices) is in its own space, world = R x + translation. A "
+    "disk's layer k is laid at the pose of its own time t_k and moves on with the nozzle's "
+    "velocity (speed along the posed normal plus the nozzle's rigid velocity at each node); a "
+    "particle is left out where fluid lies nearer than 3/4 of a spacing, and while it emits a "
+    "moving nozzle moves at most time_step.cfl h a step (docs/moving.md)."
+)
+
+
+def _pop_unset_keys(model: _Coloured, data: dict) -> dict:
+    """An emitter's dump without its keyframe list while it is empty, so that scenes written
+    before emitters moved keep their resolved scene and hash (and --resume)."""
+    if not model.keyframe:
+        data.pop("keyframe", None)
+    return data
+
+
 class DiskEmitter(_Coloured):
     shape: Literal["disk"]
     center: Vec3 = _param(..., "centre of the nozzle", "m")
@@ -425,6 +453,12 @@ class DiskEmitter(_Coloured):
     )
     start: Float = _param(0.0, "time the flow starts", "s", ge=0)
     end: Float | None = _param(None, "time the flow stops; default: it runs to the end", "s")
+    keyframe: list[Keyframe] = _param(
+        [],
+        "rigid motion of the nozzle (baker/motion.py): center and normal in its own space, world "
+        "= R x + translation, keyed like a boundary's",
+        note=EMITTER_KEYFRAME_NOTE,
+    )
 
     @field_validator("normal")
     @classmethod
@@ -433,13 +467,53 @@ class DiskEmitter(_Coloured):
             raise ValueError("the normal has zero length: give the flow direction")
         return n
 
-    @field_validator("end")
-    @classmethod
-    def _end_after_start(cls, end: float | None, info: ValidationInfo) -> float | None:
-        start = info.data.get("start", 0.0)
-        if end is not None and end <= start:
-            raise ValueError(f"end ({end}) must be after start ({start})")
-        return end
+    _end_after_start = field_validator("end")(classmethod(_ends_after_start))
+    _keys_in_order = field_validator("keyframe")(classmethod(_keys_in_order))
+
+    @model_serializer(mode="wrap")
+    def _color_when_set(self, handler: Any) -> dict:
+        return _pop_unset_keys(self, _Coloured._color_when_set(self, handler))
+
+
+class MeshEmitter(_Coloured):
+    shape: Literal["mesh"]
+    path: PathStr = _param(
+        ..., "watertight mesh (any format trimesh reads) whose volume fills with fluid"
+    )
+    rate: Float = _param(
+        ...,
+        "volume of fluid this emitter adds a second (particle count times (2r)^3)",
+        "m^3/s",
+        note="A mesh emitter puts new particles on the particle lattice inside its (posed) mesh, "
+        "where no fluid lies nearer than 0.9 spacings and no boundary particle nearer than a "
+        "spacing, nearest the mesh's middle first, so that its particle count times (2r)^3 "
+        "follows rate times the time since start; while the mesh is full the count falls "
+        "behind and catches up when fluid leaves it (docs/moving.md).",
+        gt=0,
+    )
+    velocity: Vec3 = _param(
+        (0.0, 0.0, 0.0),
+        "initial velocity of the fluid it adds (world axes); a moving emitter adds its own",
+        "m/s",
+    )
+    start: Float = _param(0.0, "time the flow starts", "s", ge=0)
+    end: Float | None = _param(None, "time the flow stops; default: it runs to the end", "s")
+    keyframe: list[Keyframe] = _param(
+        [],
+        "rigid motion of the mesh (baker/motion.py): world = R x + translation, keyed like a "
+        "boundary's",
+        note=EMITTER_KEYFRAME_NOTE,
+    )
+
+    _end_after_start = field_validator("end")(classmethod(_ends_after_start))
+    _keys_in_order = field_validator("keyframe")(classmethod(_keys_in_order))
+
+    @model_serializer(mode="wrap")
+    def _color_when_set(self, handler: Any) -> dict:
+        return _pop_unset_keys(self, _Coloured._color_when_set(self, handler))
+
+
+Emitter = Annotated[DiskEmitter | MeshEmitter, Field(discriminator="shape")]
 
 
 def default_viscosity(particle_radius: float) -> float:
@@ -465,8 +539,10 @@ class Fluid(_Model):
     )
     surface_tension: SurfaceTension = _param(SurfaceTension(), "Akinci 2013 surface tension")
     # Before `source`, whose validator sees the emitters: a scene may start empty and fill.
-    emitter: list[DiskEmitter] = _param(
-        [], "inflow during the bake (baker/emitters.py): disk (center, normal, radius, speed)"
+    emitter: list[Emitter] = _param(
+        [],
+        "inflow during the bake (baker/emitters.py): disk (center, normal, radius, speed), mesh "
+        "(path, rate)",
     )
     source: list[Source] = _param(
         [],

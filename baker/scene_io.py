@@ -37,7 +37,7 @@ from baker.scene import Scene
 
 def _key_path(loc: tuple) -> str:
     """('boundary', 1, 'mesh', 'adhesion') -> 'boundary[1].adhesion' (drops union tags)."""
-    tags = {"box", "sphere", "mesh"}
+    tags = {"box", "sphere", "mesh", "disk"}
     scalar_branches = {"float", "int", "bool", "str", "none"}
     out = ""
     for i, part in enumerate(loc):

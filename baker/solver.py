@@ -188,7 +188,7 @@ class Simulation:
         self.domain_min = np.array(s.scene.domain.min, float)
         self.domain_max = np.array(s.scene.domain.max, float)
         self.boundary = build_boundary(s, self.scene_dir)
-        self.nozzles = emitters.build_nozzles(s)
+        self.nozzles = emitters.build_emitters(s, self.scene_dir)
         if self.state is None:
             x, v, source = initial_fluid_sources(s, self.scene_dir, self.boundary)
             self.state = FluidState.start(x, v, len(self.nozzles), source)
@@ -285,7 +285,7 @@ class Simulation:
             self._pin_contact_lines(x_start, rho, walls, dt, nb)
         if self.nozzles:
             # The fluid still in a spout moves at the flow speed (emitters.in_spout).
-            held, v_flow = emitters.in_spout(self.nozzles, x_start)
+            held, v_flow = emitters.in_spout(self.nozzles, x_start, st.t)
             st.x[held] = x_start[held] + dt * v_flow[held]
             st.v[held] = v_flow[held]
         # Before removal: a blown-up state flings particles out of the domain in one step.
@@ -323,8 +323,14 @@ class Simulation:
         """v_max and a_max of the step's start (moving boundaries included in v_max) and the
         time step they allow."""
         st, ts = self.state, self.scene.time_step
-        # A moving boundary particle, too, moves less than the CFL fraction of h in a step.
-        v_max = max(_fastest(st.v), self.walls.max_speed(st.t, st.t + min(remaining, ts.dt_max)))
+        # A moving boundary particle, too, moves less than the CFL fraction of h in a step, and
+        # so does a moving nozzle while it emits (emitters.max_speed).
+        t1 = st.t + min(remaining, ts.dt_max)
+        v_max = max(
+            _fastest(st.v),
+            self.walls.max_speed(st.t, t1),
+            emitters.max_speed(self.nozzles, st.t, t1),
+        )
         a_max = _fastest(a_np + st.a_p)
         size = timestep.choose(
             ts, self.h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
@@ -378,18 +384,14 @@ class Simulation:
         return v_adv, p, iterations, error
 
     def _emit(self, t_end: float) -> None:
-        """Append the layers the emitters release by t_end, with ids after every id given."""
+        """Append what the emitters release by t_end, with ids after every id given; its source
+        is len(fluid.source) + the emitter's index."""
         st = self.state
-        before = st.emitted
-        x, v, st.emitted = emitters.emit(self.nozzles, st.emitted, t_end)
-        if len(x):
-            # emit() goes nozzle by nozzle: each one's new layers of its points, in that order.
-            first = len(self.scene.fluid.source)
-            counts = [
-                (k1 - k0) * len(nz.points)
-                for nz, k0, k1 in zip(self.nozzles, before, st.emitted, strict=True)
-            ]
-            st.append(x, v, np.repeat(np.arange(first, first + len(counts)), counts))
+        domain = (self.domain_min, self.domain_max)
+        new = emitters.emit(self.nozzles, st.emitted, t_end, st.x, self.walls.x, domain)
+        st.emitted = new.done
+        if len(new.x):
+            st.append(new.x, new.v, len(self.scene.fluid.source) + new.emitter)
 
     def _remove_outside_domain(self) -> int:
         st = self.state

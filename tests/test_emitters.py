@@ -73,8 +73,8 @@ def test_layers_leave_one_spacing_apart_whatever_the_steps():
         for dt in steps:
             t += dt
             x = x + dt * v
-            xn, vn, layers = emit(nozzles, layers, t)
-            x, v = np.concatenate([x, xn]), np.concatenate([v, vn])
+            new = emit(nozzles, layers, t)
+            x, v, layers = np.concatenate([x, new.x]), np.concatenate([v, new.v]), new.done
         return x, v, layers
 
     even = run(np.full(100, 0.005))
