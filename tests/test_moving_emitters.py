@@ -67,12 +67,12 @@ def test_a_sweeping_nozzle_lays_a_trail_as_long_as_its_path():
     0.5 s. Its fluid leaves with the nozzle's velocity, so in flight every layer stays under the
     nozzle, one spacing from the next (the lattice stays clean: no two particles of the column
     under the nozzle nearer than 0.9 s), and lands U t_fall ahead of where it left (t_fall the
-    same for every layer, 84 ms for this fall). Where a layer lands (the median x of its
-    particles when each first comes within 1.5 s of the floor) therefore follows the path: the
-    trail between the first and the last five layers is as long as the path between their
+    same for every layer: 74 ms down to 1.5 s above the floor). Where a layer lands (the median
+    x of its particles when each first comes within 1.5 s of the floor) therefore follows the
+    path: the trail between the first and the last five layers is as long as the path between their
     emission times, within one spacing (the lattice's resolution of where a particle lands: the
     layers' landing spots scatter by 1-2 mm, one by 13 mm, measured 2026-12-22), and each of
-    those layers lands U t_fall = 5 cm ahead, within one spacing."""
+    those layers lands U t_fall = 4.4 cm ahead, within one spacing."""
     path = moving(0.0, (-0.15, 0.0, 0.1), 0.6, (-0.15 + 0.6 * SWEEP_U, 0.0, 0.1))
     floor = {"name": "floor", "shape": "box", "min": [-0.4, -0.2, -0.3], "max": [0.5, 0.2, 0.0]}
     floor["friction"] = 0.01  # sticky: what lands stays, so later layers land on the bare floor
@@ -112,7 +112,8 @@ def test_a_sweeping_nozzle_lays_a_trail_as_long_as_its_path():
     travelled = np.median(left[last]) - np.median(left[first])
     assert travelled == pytest.approx(0.27, abs=1e-9)
     assert abs(trail - travelled) < S, (trail, travelled)
-    fall = (-1.0 + math.sqrt(1.0 + 2 * 9.81 * 0.1)) / 9.81  # 0.1 m from 1 m/s down: 84 ms
+    drop = 0.1 - 1.5 * S  # to where a landing is seen
+    fall = (-1.0 + math.sqrt(1.0 + 2 * 9.81 * drop)) / 9.81  # from 1 m/s down: 74 ms
     ends = np.r_[spot[first] - left[first], spot[last] - left[last]]
     np.testing.assert_allclose(ends, SWEEP_U * fall, atol=S)
 
