@@ -435,15 +435,24 @@ EMITTER_KEYFRAME_NOTE = (
 )
 
 
-def _pop_unset_keys(model: _Coloured, data: dict) -> dict:
-    """An emitter's dump without its keyframe list while it is empty, so that scenes written
-    before emitters moved keep their resolved scene and hash (and --resume)."""
-    if not model.keyframe:
-        data.pop("keyframe", None)
-    return data
+class _Emitter(_Coloured):
+    """What every emitter shape checks (its fields are its shape's own, declared in the order
+    its resolved scene keeps): end after start, keys in order."""
+
+    _end_after_start = field_validator("end", check_fields=False)(classmethod(_ends_after_start))
+    _keys_in_order = field_validator("keyframe", check_fields=False)(classmethod(_keys_in_order))
+
+    @model_serializer(mode="wrap")
+    def _color_when_set(self, handler: Any) -> dict:
+        """Without the keyframe list while it is empty, so that scenes written before emitters
+        moved keep their resolved scene and hash (and --resume)."""
+        data = _Coloured._color_when_set(self, handler)
+        if not self.keyframe:
+            data.pop("keyframe", None)
+        return data
 
 
-class DiskEmitter(_Coloured):
+class DiskEmitter(_Emitter):
     shape: Literal["disk"]
     center: Vec3 = _param(..., "centre of the nozzle", "m")
     normal: Vec3 = _param(..., "flow direction (normalised; must not be zero)")
@@ -467,15 +476,8 @@ class DiskEmitter(_Coloured):
             raise ValueError("the normal has zero length: give the flow direction")
         return n
 
-    _end_after_start = field_validator("end")(classmethod(_ends_after_start))
-    _keys_in_order = field_validator("keyframe")(classmethod(_keys_in_order))
 
-    @model_serializer(mode="wrap")
-    def _color_when_set(self, handler: Any) -> dict:
-        return _pop_unset_keys(self, _Coloured._color_when_set(self, handler))
-
-
-class MeshEmitter(_Coloured):
+class MeshEmitter(_Emitter):
     shape: Literal["mesh"]
     path: PathStr = _param(
         ..., "watertight mesh (any format trimesh reads) whose volume fills with fluid"
@@ -504,13 +506,6 @@ class MeshEmitter(_Coloured):
         "boundary's",
         note=EMITTER_KEYFRAME_NOTE,
     )
-
-    _end_after_start = field_validator("end")(classmethod(_ends_after_start))
-    _keys_in_order = field_validator("keyframe")(classmethod(_keys_in_order))
-
-    @model_serializer(mode="wrap")
-    def _color_when_set(self, handler: Any) -> dict:
-        return _pop_unset_keys(self, _Coloured._color_when_set(self, handler))
 
 
 Emitter = Annotated[DiskEmitter | MeshEmitter, Field(discriminator="shape")]
