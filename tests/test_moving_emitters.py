@@ -142,6 +142,29 @@ def test_the_fluid_leaves_with_the_nozzle_velocity_at_the_pose_of_its_time():
     np.testing.assert_array_equal(new.emitter, 0)
 
 
+def test_a_moving_nozzle_lays_the_same_fluid_whatever_the_steps():
+    """Carried ballistically, the layers of a nozzle that moves and turns end at the same places
+    after an even and a ragged sequence of steps (each layer from the pose of its own time), to
+    rounding."""
+    keys = moving(0.0, (-0.1, 0.0, 0.1), 0.5, (0.1, 0.05, 0.1), (20.0, 0.0, 45.0))
+    nozzles = emitters.build_nozzles(scene_of([disk(radius=0.02, speed=1.3, keyframe=keys)]))
+
+    def run(steps):
+        x, v, done, t = np.zeros((0, 3)), np.zeros((0, 3)), (0,), 0.0
+        for dt in steps:
+            t += dt
+            x = x + dt * v
+            new = emitters.emit(nozzles, done, t, x)
+            x, v, done = np.concatenate([x, new.x]), np.concatenate([v, new.v]), new.done
+        return x, done
+
+    even = run(np.full(100, 0.005))
+    ragged = run(np.random.default_rng(3).permutation(np.r_[np.full(50, 0.002), np.full(40, 0.01)]))
+    assert even[1] == ragged[1] == (nozzles[0].layers_by(0.5),)
+    assert len(even[0]) == even[1][0] * len(nozzles[0].points)  # nothing left out
+    np.testing.assert_allclose(even[0], ragged[0], atol=1e-12)
+
+
 def test_a_nozzle_that_plunges_into_its_own_stream_keeps_its_lattice_clean():
     """A nozzle pouring down at 0.5 m/s stands still for 0.1 s, then plunges down at 2 m/s for
     0.1 s: faster than the fluid it laid, so it catches up with it and new layers would fall on
