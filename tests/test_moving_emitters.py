@@ -19,7 +19,7 @@ from baker.mesh_emitters import CLEAR
 from baker.solver import Simulation
 
 R = 0.005  # particle radius of the bakes here: s = 1 cm, h = 2 cm
-S, H = 2 * R, 8 * R
+S, H = 2 * R, 4 * R
 
 
 def disk(**keys) -> dict:
@@ -65,13 +65,14 @@ SWEEP_U, SWEEP_END = 0.6, 0.5  # m/s along +x, s (the flow stops; the nozzle goe
 def test_a_sweeping_nozzle_lays_a_trail_as_long_as_its_path():
     """A nozzle 10 cm above a floor, pointing down at 1 m/s, sweeps along +x at 0.6 m/s for
     0.5 s. Its fluid leaves with the nozzle's velocity, so in flight every layer stays under the
-    nozzle, one spacing from the next (the lattice stays clean: no two particles of the column
-    under the nozzle nearer than 0.9 s), and lands U t_fall ahead of where it left (t_fall the
-    same for every layer: 74 ms down to 1.5 s above the floor). Where a layer lands (the median
-    x of its particles when each first comes within 1.5 s of the floor) therefore follows the
-    path: the trail between the first and the last five layers is as long as the path between their
-    emission times, within one spacing (the lattice's resolution of where a particle lands: the
-    layers' landing spots scatter by 1-2 mm, one by 13 mm, measured 2026-12-22), and each of
+    nozzle one spacing from the next (the lattice stays clean: no two particles of the upper half
+    of the column under the nozzle nearer than 0.9 s; the lower half meets what has landed), and
+    lands U t_fall ahead of where it left (t_fall the same for every layer: 74 ms down to 1.5 s
+    above the floor). Where a layer lands (the median x of its particles when each first comes
+    within 1.5 s of the floor) therefore follows the path: the trail between the first and the
+    last five layers is as long as the path between their emission times, within one spacing
+    (the lattice's resolution of where a particle lands: the layers' landing spots scatter by
+    1-2 mm, one by 13 mm; measured 2026-12-22, a 27.06 cm trail for 27.0 cm of path), and each of
     those layers lands U t_fall = 4.4 cm ahead, within one spacing."""
     path = moving(0.0, (-0.15, 0.0, 0.1), 0.6, (-0.15 + 0.6 * SWEEP_U, 0.0, 0.1))
     floor = {"name": "floor", "shape": "box", "min": [-0.4, -0.2, -0.3], "max": [0.5, 0.2, 0.0]}
@@ -90,9 +91,10 @@ def test_a_sweeping_nozzle_lays_a_trail_as_long_as_its_path():
         st = sim.state
         for i in np.flatnonzero(st.x[:, 2] < 1.5 * S):
             landed.setdefault(int(st.ids[i]), float(st.x[i, 0]))
-        # The falling column, under the nozzle (what splashes off the floor flies ahead of it).
+        # The falling column: under the nozzle (what splashes off the floor flies ahead of it),
+        # the upper half of the fall (the lower half meets the fluid that has landed).
         under = np.abs(st.x[:, 0] - (-0.15 + SWEEP_U * st.t)) <= nz.reach
-        flying = st.x[under & (st.x[:, 2] > H)]
+        flying = st.x[under & (st.x[:, 2] > 0.05)]
         if len(flying) > 1:
             d, _ = cKDTree(flying).query(flying, k=2)
             closest[0] = min(closest[0], float(d[:, 1].min()))
@@ -140,6 +142,27 @@ def test_the_fluid_leaves_with_the_nozzle_velocity_at_the_pose_of_its_time():
     np.testing.assert_allclose(rigid[:, 2], 0.0, atol=1e-12)
     assert np.abs(rigid[:, :2] - [0.2, 0.1]).max() > 0.01
     np.testing.assert_array_equal(new.emitter, 0)
+
+
+def test_the_spout_moves_with_the_nozzle():
+    """in_spout at time t: the spout is the posed nozzle's (h ahead of its posed plane, within its
+    reach of its posed axis), and holds its fluid at the flow speed along the posed normal plus
+    the nozzle's rigid velocity where the fluid lies; after the last key the nozzle stands and
+    only the flow is left."""
+    keys = moving(0.0, (0.0, 0.0, 0.1), 0.5, (0.1, 0.0, 0.1), (0.0, 0.0, 90.0))
+    nz = emitters.build_nozzles(scene_of([disk(normal=[1.0, 0.0, 0.0], keyframe=keys)]))[0]
+    t = 0.25
+    _, n, c, pose = nz.posed(t)
+    np.testing.assert_allclose(n, [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0], atol=1e-12)
+    np.testing.assert_allclose(c, [0.05, 0.0, 0.1], atol=1e-12)
+    x = c + np.array([0.5 * H * n, 1.5 * H * n, -0.5 * H * n, [0.0, 0.0, 0.5 * H]])
+    held, v = emitters.in_spout((nz,), x, t)
+    np.testing.assert_array_equal(held, [True, False, False, True])
+    rigid = nz.motion.point_velocity(t, x[held], pose)
+    np.testing.assert_allclose(v[held], 1.0 * n + rigid, atol=1e-12)
+    assert np.linalg.norm(rigid[0] - [0.2, 0.0, 0.0]) > 0.01  # it turns: not the origin's alone
+    _, v_after = emitters.in_spout((nz,), nz.posed(0.6)[2][None], 0.6)
+    np.testing.assert_allclose(v_after[0], 1.0 * nz.posed(0.6)[1], atol=1e-12)
 
 
 def test_a_moving_nozzle_lays_the_same_fluid_whatever_the_steps():
