@@ -38,9 +38,16 @@ docs: setup
 check: setup lint
 	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q -m "not slow"
 
+# The library's tests and the headless-Blender tests run side by side on one Numba thread each
+# (CI has two cores and neither half keeps two busy); the Blender half's log is printed after.
 test: setup lint blender-venvs
-	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q
-	@$(MAKE) --no-print-directory test-blender
+	@mkdir -p build; \
+	( $(MAKE) --no-print-directory test-blender THREADS=1 > build/test-blender.log 2>&1; \
+	  echo $$? > build/test-blender.rc ) & \
+	NUMBA_NUM_THREADS=1 $(PY) -m pytest -q; pytest_rc=$$?; \
+	wait; cat build/test-blender.log; blender_rc=$$(cat build/test-blender.rc); \
+	echo "make test: pytest exit $$pytest_rc, tests/blender exit $$blender_rc"; \
+	[ $$pytest_rc -eq 0 ] && [ $$blender_rc -eq 0 ]
 
 # The Blender extension (plugin/blender/), built with Blender's own extension tool from the bpy
 # wheel, and its tests in a real headless Blender: one venv per release (bpy 4.5 LTS and 5.0).
