@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from baker.deforming import DeformingBody
 from baker.errors import SceneError
 from baker.limits import MESH_BYTES, MESH_FORMATS, NotReadable, open_regular
 from baker.motion import Motion, Pose
@@ -49,6 +50,9 @@ class BoundarySet:
     rest_position: np.ndarray | None = None  # (M,3): own space for moving ones, else = position
     rest_normal: np.ndarray | None = None  # (M,3), likewise
     moving: tuple[tuple[int, int, int], ...] = ()  # (boundary index, first, end) per moving body
+    # (body, first, end) per deforming boundary, after the moving ones: its rest lattice's
+    # particles, `position` at t = 0, `rest_position` on the rest mesh (baker/deforming.py).
+    deforming: tuple[tuple[DeformingBody, int, int], ...] = ()
 
     @property
     def count(self) -> int:
@@ -56,7 +60,8 @@ class BoundarySet:
 
     @property
     def n_static(self) -> int:
-        return self.moving[0][1] if self.moving else self.count
+        firsts = [lo for _, lo, _ in self.moving] + [lo for _, lo, _ in self.deforming]
+        return min(firsts, default=self.count)
 
     def pose0(self, i: int) -> Pose | None:
         """The pose of boundary i at t = 0 (None: no keyframes, its mesh is in the world)."""
@@ -80,10 +85,11 @@ def load_boundary_mesh(
 MAX_COORDINATE = 2.0**63 * trimesh.tol.merge
 
 
-def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
+def load_mesh(path: Path, key: str, merge: bool = True) -> trimesh.Trimesh:
     """A mesh file as one Trimesh; errors name the file and the key. Only a regular file of at
     most MESH_BYTES is read, and every vertex must be finite (trimesh would drop the faces of a
-    NaN vertex without a word) and within MAX_COORDINATE."""
+    NaN vertex without a word) and within MAX_COORDINATE. merge=False: the file's own vertices
+    in its order, none merged or dropped (what a vertex animation indexes)."""
     kind = path.suffix.lower().lstrip(".")
     try:
         with open_regular(path, MESH_BYTES) as f:
@@ -91,9 +97,11 @@ def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
                 accepted = ", ".join(f".{f}" for f in MESH_FORMATS)
                 named = f"the extension {path.suffix!r}" if path.suffix else "no extension"
                 raise SceneError(None, key, f"{path} has {named}: a mesh file is one of {accepted}")
-            _check_vertices(_read_mesh(f, kind, path, key, process=False), path, key)
-            f.seek(0)
-            mesh = _read_mesh(f, kind, path, key, process=True)
+            mesh = _read_mesh(f, kind, path, key, process=False)
+            _check_vertices(mesh, path, key)
+            if merge:
+                f.seek(0)
+                mesh = _read_mesh(f, kind, path, key, process=True)
     except FileNotFoundError:
         raise SceneError(None, key, f"mesh file not found: {path}") from None
     except NotReadable as e:
@@ -145,6 +153,64 @@ def _check_vertices(mesh: trimesh.Trimesh, path: Path, key: str) -> None:
         )
 
 
+def lattice_corner(tri: np.ndarray) -> np.ndarray:
+    """Per triangle (T,3,3), the corner (0-2) opposite its longest edge: the lattice spans the
+    two edges from it."""
+    edge = np.stack(
+        [
+            np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
+            np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1),
+            np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1),
+        ],
+        axis=1,
+    )  # edge[:, k] is opposite corner k
+    return np.argmax(edge, axis=1)
+
+
+def lattice_steps(abc: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The divisions of AB and AC (triangles (T,3,3) with the lattice corner A first) into pieces
+    of at most `spacing`."""
+    a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
+    return tuple(
+        np.maximum(1, np.ceil(np.linalg.norm(e - a, axis=1) / spacing - 1e-9)).astype(np.int64)
+        for e in (b, c)
+    )
+
+
+def lattice_points(abc: np.ndarray, steps: np.ndarray):
+    """The barycentric lattice of every triangle (T,3,3), A first, AB and AC divided into
+    steps[:, 0] and steps[:, 1] pieces: (triangle (P,), (u, w) (P,2), points (P,3)) with
+    x = A + u (B - A) + w (C - A), grouped by divisions (before any merge)."""
+    steps_b, steps_c = steps[:, 0], steps[:, 1]
+    a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
+    rows = np.arange(len(abc))
+    tris, uws, points = [], [], []
+    for n_b, n_c in np.unique(steps, axis=0):
+        sel = (steps_b == n_b) & (steps_c == n_c)
+        i, j = np.meshgrid(np.arange(n_b + 1), np.arange(n_c + 1), indexing="ij")
+        keep = i * n_c + j * n_b <= n_b * n_c  # i / n_b + j / n_c <= 1, exactly
+        u = (i[keep] / n_b)[None, :, None]
+        w = (j[keep] / n_c)[None, :, None]
+        pa, pb, pc = a[sel][:, None, :], b[sel][:, None, :], c[sel][:, None, :]
+        points.append((pa + u * (pb - pa) + w * (pc - pa)).reshape(-1, 3))
+        tris.append(np.repeat(rows[sel], u.shape[1]))
+        uw = np.stack([u[0, :, 0], w[0, :, 0]], axis=1)
+        uws.append(np.tile(uw, (int(sel.sum()), 1)))
+    return np.concatenate(tris), np.concatenate(uws), np.concatenate(points)
+
+
+def merge_points(pts: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points that neighbouring triangles share (edges, vertices), found on a grid of a
+    thousandth of the spacing: (the first sample of each merged point, in the order of first
+    appearance; each sample's merged index in that order)."""
+    key = np.round(pts / (spacing * 1e-3)).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[inverse.ravel()]
+
+
 def sample_triangles(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -156,46 +222,18 @@ def sample_triangles(
     # The corner opposite the longest edge spans the lattice, each of its two edges divided into
     # pieces of at most `spacing`: half a box face (a right triangle) then gets the face's square
     # lattice of the spacing along both of its sides, and the two halves fill the face exactly.
-    edge = np.stack(
-        [
-            np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
-            np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1),
-            np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1),
-        ],
-        axis=1,
-    )  # edge[:, k] is opposite corner k
-    corner = np.argmax(edge, axis=1)
+    corner = lattice_corner(tri)
     rows = np.arange(len(tri))
-    a = tri[rows, corner]
-    b = tri[rows, (corner + 1) % 3]
-    c = tri[rows, (corner + 2) % 3]
-    steps_b, steps_c = (
-        np.maximum(1, np.ceil(np.linalg.norm(e - a, axis=1) / spacing - 1e-9)).astype(np.int64)
-        for e in (b, c)
-    )
+    abc = np.stack([tri[rows, (corner + k) % 3] for k in range(3)], axis=1)
+    steps = np.stack(lattice_steps(abc, spacing), axis=1)
     face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True) + 1e-300
-    points, normals = [], []
-    pairs = np.stack([steps_b, steps_c], axis=1)
-    for n_b, n_c in np.unique(pairs, axis=0):
-        sel = (steps_b == n_b) & (steps_c == n_c)
-        i, j = np.meshgrid(np.arange(n_b + 1), np.arange(n_c + 1), indexing="ij")
-        keep = i * n_c + j * n_b <= n_b * n_c  # i / n_b + j / n_c <= 1, exactly
-        u = (i[keep] / n_b)[None, :, None]
-        w = (j[keep] / n_c)[None, :, None]
-        pa, pb, pc = a[sel][:, None, :], b[sel][:, None, :], c[sel][:, None, :]
-        points.append((pa + u * (pb - pa) + w * (pc - pa)).reshape(-1, 3))
-        normals.append(np.repeat(face_normal[sel], u.shape[1], axis=0))
-    pts = np.concatenate(points)
-    nrm = np.concatenate(normals)
-    # Merge points that neighbouring triangles share (edges, vertices) on a fine grid.
-    key = np.round(pts / (spacing * 1e-3)).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    owner, _, pts = lattice_points(abc, steps)
+    first, inverse = merge_points(pts, spacing)
     summed = np.zeros((len(first), 3))
-    np.add.at(summed, inverse.ravel(), nrm)
+    np.add.at(summed, inverse, face_normal[owner])
     summed /= np.linalg.norm(summed, axis=1, keepdims=True) + 1e-300
-    order = np.argsort(first)
-    return pts[first[order]], summed[order]
+    return pts[first], summed
 
 
 def lattice_sum_w(spacing: float, h: float) -> float:
@@ -228,19 +266,26 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
     """Sample every boundary of the scene. Static boundaries: volumes from the union of their
     particles, calibrated (below). A moving boundary: volumes from its own particles alone, with the
     flat-wall scale and no calibration, computed once in its own space (rigid motion keeps them;
-    the calibration's virtual fluid lattice would not stay aligned with a moving body)."""
+    the calibration's virtual fluid lattice would not stay aligned with a moving body). A deforming
+    boundary: its rest lattice posed at t = 0, volumes likewise from its own particles there
+    (baker/deforming.py re-poses and resamples it)."""
     from baker.grid import NeighbourGrid
 
     spacing = scene.spacing
     h = scene.support_radius
     meshes, motions = [], []
-    static, moving = [], []  # (boundary index, points, normals)
+    static, moving, deforming = [], [], []  # (boundary index, points, normals); bodies
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     for i, b in enumerate(scene.boundary):
-        mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
-        meshes.append(mesh)
         motion = Motion.from_keyframes(b.keyframe) if b.keyframe else None
         motions.append(motion)
+        if getattr(b, "deform", None) is not None:
+            body, posed = load_deforming(b, i, scene_dir, spacing)
+            meshes.append(posed)
+            deforming.append(body)
+            continue
+        mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
+        meshes.append(mesh)
         pts, nrm = sample_triangles(
             np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing
         )
@@ -285,6 +330,23 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         owners.append(np.full(len(pts), i, np.int32))
         ranges.append((i, first, first + len(pts)))
         first += len(pts)
+    bodies = []
+    for body in deforming:
+        sampling = body.sampling(body.rest_steps)
+        x, _, n = body.pose(0.0, sampling)
+        xs.append(x)
+        ns.append(n)
+        vols.append(deforming_volumes(x, spacing, h))
+        # boundary.npz's rest pose: the lattice on the rest mesh (world), with its normals.
+        rest_x = body.rest[body.corners[sampling.tri]]
+        u, w = sampling.uw[:, :1], sampling.uw[:, 1:]
+        rest.append(
+            rest_x[:, 0] + u * (rest_x[:, 1] - rest_x[:, 0]) + w * (rest_x[:, 2] - rest_x[:, 0])
+        )
+        rest_n.append(n)
+        owners.append(np.full(len(x), body.index, np.int32))
+        bodies.append((body, first, first + len(x)))
+        first += len(x)
     if not xs:
         xs, ns, rest, rest_n = ([np.zeros((0, 3))] for _ in range(4))
         vols, owners = [np.zeros(0)], [np.zeros(0, np.int32)]
@@ -302,7 +364,49 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         rest_position=np.ascontiguousarray(np.concatenate(rest)),
         rest_normal=np.ascontiguousarray(np.concatenate(rest_n)),
         moving=tuple(ranges),
+        deforming=tuple(bodies),
     )
+
+
+def deforming_volumes(x: np.ndarray, spacing: float, h: float) -> np.ndarray:
+    """Volumes (m^3) of a deforming body's particles at x, from its own particles alone with the
+    flat-wall scale (as a moving body's): Akinci 2012's V_b = 1 / sum_k W_bk, scaled."""
+    from baker.grid import NeighbourGrid
+
+    grid = NeighbourGrid(x, h)
+    out = np.empty(len(x))
+    out[grid.order] = wall_volume_scale(spacing, h) / _volume_sums(grid, h)
+    return out
+
+
+def load_deforming(b: MeshBoundary, i: int, scene_dir: Path, spacing: float):
+    """The deforming body of boundary i and its mesh at t = 0 (for placing the fluid). The mesh
+    at `path` is read without merging vertices (the animation indexes the file's own vertices);
+    the triangles are the animation file's, and the mesh must have as many vertices and
+    triangles. Errors name boundary[i].deform."""
+    from baker import deform_file
+
+    key = f"boundary[{i}].deform"
+    try:
+        anim = deform_file.load(scene_dir / b.deform)
+    except deform_file.DeformFileError as e:
+        raise SceneError(None, key, str(e)) from None
+    mesh = load_mesh(scene_dir / b.path, f"boundary[{i}].path", merge=False)
+    n_v, n_t = anim.points.shape[1], len(anim.faces)
+    if len(mesh.vertices) != n_v or len(mesh.faces) != n_t:
+        raise SceneError(
+            None,
+            key,
+            f"{b.deform} animates {n_v} vertices and {n_t} triangles, but the mesh {b.path} "
+            f"(its rest pose) has {len(mesh.vertices)} vertices and {len(mesh.faces)} triangles "
+            "as read without merging vertices: export both from the same mesh",
+        )
+    rest = np.asarray(mesh.vertices, np.float64)
+    # Watertightness on the merged topology: seams of split vertices still close the surface.
+    closed = trimesh.Trimesh(rest, anim.faces, process=True).is_watertight
+    side = (-1.0 if b.inside else 1.0) if closed else 0.0
+    body = DeformingBody.build(i, rest, anim.faces, anim, side, spacing)
+    return body, trimesh.Trimesh(anim.pose(0.0), anim.faces, process=True)
 
 
 def wetting_arrays(scene: Scene, owner: np.ndarray) -> dict[str, np.ndarray]:
@@ -422,7 +526,7 @@ def lattice_targets(scene: Scene, meshes, motions, tree, normal, object_index, o
     side = np.einsum("ij,ij->i", nodes - position[nearest], normal[nearest])
     keep = (side > 0) | ~normal[nearest].any(axis=1)
     for i, (b, mesh, motion) in enumerate(zip(scene.boundary, meshes, motions, strict=True)):
-        if motion is not None and motion.moves:
+        if (motion is not None and motion.moves) or getattr(b, "deform", None) is not None:
             continue  # moving bodies are not where they are at t = 0 for long
         test = keep & (object_index[nearest] != i)
         local = motion.pose(0.0).to_local(nodes) if motion is not None else nodes

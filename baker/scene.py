@@ -398,6 +398,16 @@ class BoxBoundary(_Boundary):
     min: Vec3 = _param(..., "lower corner of the box", "m")
     max: Vec3 = _param(..., "upper corner of the box", "m")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _no_deform(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "deform" in data:
+            raise ValueError(
+                'deform is for mesh boundaries only (shape = "mesh"): a box has no vertices '
+                "to animate; give the deforming solid as a mesh"
+            )
+        return data
+
     @model_validator(mode="after")
     def _ordered(self) -> BoxBoundary:
         if any(lo >= hi for lo, hi in zip(self.min, self.max, strict=True)):
@@ -410,6 +420,34 @@ class MeshBoundary(_Boundary):
     path: PathStr = _param(
         ..., "mesh file (any format trimesh reads), sampled into boundary particles"
     )
+    deform: PathStr | None = _param(
+        None,
+        "vertex-animation file (.npz of times, points, faces) the mesh follows from its rest pose",
+        excludes=("keyframe",),
+        note="The file (baker/deform_file.py) gives every vertex's world position at each of its "
+        "times, linear between them; it must have the vertex count of the mesh at `path` as read "
+        "without merging vertices, in the file's order, and as many triangles, whose indices it "
+        "gives. The boundary particles ride on the triangles, resampled where a triangle "
+        'stretches (docs/method.md, "Deforming obstacles"). Excludes keyframe.',
+    )
+
+    @model_validator(mode="after")
+    def _deform_or_keyframes(self) -> MeshBoundary:
+        if self.deform is not None and self.keyframe:
+            raise ValueError(
+                "deform and keyframe exclude each other: a deforming mesh's file gives its "
+                "vertices in the world at every time, rigid motion included"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump_deform_when_set(self, handler: Any) -> dict:
+        """deform stays out of the resolved scene while unset, so caches baked before it existed
+        keep their scene hash (and --resume); the wetting keys as _Boundary leaves them out."""
+        data = self._dump_wetting_when_set(handler)
+        if self.deform is None:
+            data.pop("deform", None)
+        return data
 
 
 Boundary = Annotated[BoxBoundary | MeshBoundary, Field(discriminator="shape")]

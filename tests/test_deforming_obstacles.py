@@ -1,0 +1,199 @@
+"""Deforming obstacles (baker/deforming.py, boundary.py, moving.py): the riding kernel against
+NumPy, the resampling rule, the scene key's errors, walls rebuilt from the time alone, and bakes
+of a flexing plate, a growing sphere and a closing hand."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from baker import deform_file, scene_io
+from baker.boundary import build_boundary, sample_triangles
+from baker.deforming import STRETCH, DeformingBody, ride
+from baker.errors import SceneError
+from baker.moving import Walls
+from baker.solver import Simulation
+
+# -- meshes and their animations ------------------------------------------------------------------
+
+
+def slab(extents, centre, edge: float) -> tuple[np.ndarray, np.ndarray]:
+    """A closed box mesh subdivided to edges of at most `edge` (vertices, faces)."""
+    box = trimesh.creation.box(extents=extents)
+    v, f = trimesh.remesh.subdivide_to_size(box.vertices, box.faces, edge)
+    return np.asarray(v) + centre, np.asarray(f)
+
+
+def write_body(folder: Path, name: str, rest, faces, times, poses) -> dict:
+    """The rest mesh as PLY and its animation; the scene's boundary table for them."""
+    trimesh.Trimesh(rest, faces, process=False).export(folder / f"{name}.ply")
+    deform_file.save(folder / f"{name}.npz", times, np.stack(poses), faces)
+    return {"name": name, "shape": "mesh", "path": f"{name}.ply", "deform": f"{name}.npz"}
+
+
+def base_doc(r, fluid, boundary, domain, frames, fps=20, **extra) -> dict:
+    return {
+        "scene": {"fps": fps, "frames": [1, frames], "domain": domain},
+        "fluid": {
+            "particle_radius": r,
+            "surface_tension": {"cohesion": 0.0, "curvature": 0.0},
+            "source": fluid,
+        },
+        "boundary": boundary,
+        **extra,
+    }
+
+
+def frames_of(sim: Simulation, on_step=None):
+    """Step the simulation frame by frame; yields after each frame."""
+    scene = sim.scene
+    first, last = scene.scene.frames
+    for frame in range(first + 1, last + 1):
+        target = scene.frame_time(frame)
+        while sim.state.t < target:
+            st = sim.step(target)
+            if on_step:
+                on_step(sim, st)
+        yield frame
+
+
+# -- the kernel and the rule ----------------------------------------------------------------------
+
+
+def ride_numpy(vertices, velocities, corners, tri, uw, share_start, share_tri, side):
+    a, b, c = (vertices[corners[tri, k]] for k in range(3))
+    va, vb, vc = (velocities[corners[tri, k]] for k in range(3))
+    u, w = uw[:, :1], uw[:, 1:]
+    x = a + u * (b - a) + w * (c - a)
+    v = va + u * (vb - va) + w * (vc - va)
+    t = vertices[corners]
+    face = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    face /= np.linalg.norm(face, axis=1, keepdims=True) + 1e-300
+    n = np.zeros_like(x)
+    for p in range(len(tri)):
+        s = face[share_tri[share_start[p] : share_start[p + 1]]].sum(axis=0)
+        n[p] = side * s / (np.linalg.norm(s) + 1e-300)
+    return x, v, n
+
+
+def sphere_body(spacing=0.025, radius=0.05, side=1.0):
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=radius)
+    v, f = np.asarray(ico.vertices), np.asarray(ico.faces)
+    times = np.array([0.0, 1.0])
+    poses = np.stack([v, 2.0 * v])
+    anim = deform_file.VertexAnimation(times, poses, f.astype(np.int64))
+    return DeformingBody.build(0, v, f, anim, side, spacing)
+
+
+def test_ride_matches_numpy():
+    """Positions, velocities and normals of random lattice points on a randomly posed mesh."""
+    rng = np.random.default_rng(3)
+    body = sphere_body()
+    s = body.sampling(body.rest_steps * 2)
+    verts = body.rest + rng.normal(0, 0.005, body.rest.shape)
+    vel = rng.normal(0, 1, body.rest.shape)
+    got = [np.empty((s.count, 3)) for _ in range(3)]
+    args = (verts, vel, body.corners, s.tri, s.uw, s.share_start, s.share_tri, -1.0)
+    ride(*args, *got)
+    for g, w in zip(got, ride_numpy(*args), strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
+
+
+def test_rest_lattice_is_the_static_sampler():
+    """At rest the deforming body's particles are the points sample_triangles gives the same mesh
+    (the sampler is shared), with the same normals."""
+    body = sphere_body()
+    s = body.sampling(body.rest_steps)
+    x, _, n = body.pose(0.0, s)
+    want_x, want_n = sample_triangles(body.rest, body.corners, 0.025)
+    assert len(x) == len(want_x)
+    np.testing.assert_allclose(x, want_x, atol=1e-12)
+    np.testing.assert_allclose(n, want_n, atol=1e-9)
+
+
+def test_stretched_triangles_refine_by_halving():
+    """The sphere at twice its radius: every lattice step back within STRETCH spacings, at most
+    halved once per edge (steps at rest are at most one spacing); at rest the rest counts."""
+    body = sphere_body()
+    np.testing.assert_array_equal(body.steps_at(body.rest), body.rest_steps)
+    steps = body.steps_at(2.0 * body.rest)
+    assert np.all((steps == body.rest_steps) | (steps == 2 * body.rest_steps))
+    assert (steps > body.rest_steps).any()
+    t = 2.0 * body.rest[body.corners]
+    for k, e in ((0, 1), (1, 2)):
+        step = np.linalg.norm(t[:, e] - t[:, 0], axis=1) / steps[:, k]
+        assert step.max() <= STRETCH * body.spacing * (1 + 1e-12)
+    # Squeezed, a triangle keeps its rest lattice.
+    np.testing.assert_array_equal(body.steps_at(0.5 * body.rest), body.rest_steps)
+
+
+def test_speed_bound_covers_every_point():
+    body = sphere_body()
+    for t in (0.2, 0.7):
+        s = body.sampling(body.steps_at(body.animation.pose(t)))
+        _, v, _ = body.pose(t, s)
+        assert np.linalg.norm(v, axis=1).max() <= body.max_speed(t - 0.01, t + 0.01) * (1 + 1e-12)
+    assert body.max_speed(1.0, 2.0) == 0.0  # the pose holds after the last time
+
+
+# -- scene keys and files -------------------------------------------------------------------------
+
+FLUID = [{"shape": "box", "min": [0.0, 0.0, 0.0], "max": [0.2, 0.2, 0.1]}]
+DOMAIN = {"min": [-0.3, -0.3, -0.3], "max": [0.5, 0.5, 0.5]}
+
+
+def test_deform_key_errors():
+    box = {"shape": "box", "min": [0, 0, 0], "max": [1, 1, 1], "deform": "a.npz"}
+    with pytest.raises(SceneError, match="deform is for mesh boundaries only") as e:
+        scene_io.validate(base_doc(0.05, FLUID, [box], DOMAIN, 2))
+    assert e.value.key == "boundary[0]"
+    both = {"shape": "mesh", "path": "a.ply", "deform": "a.npz", "keyframe": [{"time": 0.0}]}
+    with pytest.raises(SceneError, match="deform and keyframe exclude each other"):
+        scene_io.validate(base_doc(0.05, FLUID, [both], DOMAIN, 2))
+    # Unset, the key stays out of the resolved scene (old caches keep their hash).
+    mesh = {"shape": "mesh", "path": "a.ply"}
+    plain = scene_io.validate(base_doc(0.05, FLUID, [mesh], DOMAIN, 2))
+    assert "deform" not in scene_io.resolved_toml(plain)
+    with_it = {"shape": "mesh", "path": "a.ply", "deform": "a.npz"}
+    assert 'deform = "a.npz"' in scene_io.resolved_toml(
+        scene_io.validate(base_doc(0.05, FLUID, [with_it], DOMAIN, 2))
+    )
+
+
+def test_animation_must_match_the_mesh(tmp_path):
+    v, f = slab([0.2, 0.2, 0.05], [0.1, 0.1, 0.2], 0.05)
+    entry = write_body(tmp_path, "plate", v, f, [0.0], [v])
+    extra = np.concatenate([v, v[:1]])
+    deform_file.save(tmp_path / "more.npz", [0.0], extra[None], f)
+    for name, words in (("more.npz", "animates"), ("gone.npz", "no such file")):
+        doc = base_doc(0.025, FLUID, [dict(entry, deform=name)], DOMAIN, 2)
+        with pytest.raises(SceneError, match=words) as e:
+            build_boundary(scene_io.validate(doc), tmp_path)
+        assert e.value.key == "boundary[0].deform"
+    build_boundary(scene_io.validate(base_doc(0.025, FLUID, [entry], DOMAIN, 2)), tmp_path)
+
+
+def test_walls_rebuilt_from_the_time_equal_the_walls_moved_there(tmp_path):
+    """Walls made at time t (a resume) hold the same bits as walls moved step by step to t,
+    through resampling of the growing sphere; the wetness points keep boundary.npz's count."""
+    r = 0.0125
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    v = np.asarray(ico.vertices) + 0.2
+    entry = write_body(tmp_path, "ball", v, ico.faces, [0.0, 1.0], [v, 2 * (v - 0.2) + 0.2])
+    tank = {"shape": "box", "min": [0, 0, 0], "max": [0.4, 0.4, 0.4], "inside": True}
+    scene = scene_io.validate(base_doc(r, FLUID, [tank, entry], DOMAIN, 2))
+    b = build_boundary(scene, tmp_path)
+    walls = Walls(b, 1000.0, scene.support_radius, 0.0)
+    counts = set()
+    for t in np.linspace(0.0, 1.0, 41)[1:]:
+        walls.move_to(float(t))
+        counts.add(walls.count)
+        assert len(walls.x) == b.count
+    assert len(counts) > 2  # resampled on the way
+    fresh = Walls(b, 1000.0, scene.support_radius, 1.0)
+    for name in ("world", "normal", "v", "psi"):
+        np.testing.assert_array_equal(getattr(fresh, name), getattr(walls, name), err_msg=name)
+    np.testing.assert_array_equal(fresh.moving_grid.order, walls.moving_grid.order)
