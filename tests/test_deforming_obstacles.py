@@ -197,3 +197,113 @@ def test_walls_rebuilt_from_the_time_equal_the_walls_moved_there(tmp_path):
     for name in ("world", "normal", "v", "psi"):
         np.testing.assert_array_equal(getattr(fresh, name), getattr(walls, name), err_msg=name)
     np.testing.assert_array_equal(fresh.moving_grid.order, walls.moving_grid.order)
+
+
+# -- a flexing plate ------------------------------------------------------------------------------
+
+R_PLATE = 0.02  # coarse: 2 particle layers of the plate's thickness
+WAVE = {"amplitude": 0.025, "wavelength": 0.4, "frequency": 2.0, "ramp": 0.1}
+PLATE_Z = 0.08  # the plate's mid-plane at rest
+
+
+def plate_heave(x: np.ndarray, t: float) -> np.ndarray:
+    """The plate's travelling wave (+x) at x and t, ramped in over its first 0.1 s."""
+    k, om = 2 * np.pi / WAVE["wavelength"], 2 * np.pi * WAVE["frequency"]
+    return WAVE["amplitude"] * np.sin(k * x - om * t) * min(t / WAVE["ramp"], 1.0)
+
+
+def plate_scene(folder: Path, frames: int) -> dict:
+    """A plate 0.7 x 0.32 x 0.05 m across a tank 0.8 x 0.32 m wide (whole spacings: the fluid does
+    not slosh across), under fluid to 0.3 m, its vertices heaving with a travelling wave (20 poses
+    a second, linear between)."""
+    v, f = slab([0.7, 0.32, 0.05], [0.4, 0.16, PLATE_Z], 0.03)
+    times = np.linspace(0.0, 0.6, 61)
+    poses = [v + np.stack([0 * v[:, 0], 0 * v[:, 0], plate_heave(v[:, 0], t)], 1) for t in times]
+    plate = write_body(folder, "plate", v, f, times, poses)
+    tank = {"name": "tank", "shape": "box", "min": [0, 0, 0], "max": [0.8, 0.32, 0.4]}
+    fluid = [{"shape": "box", "min": [0.0, 0.0, 0.0], "max": [0.8, 0.32, 0.3]}]
+    domain = {"min": [-0.05, -0.05, -0.05], "max": [0.85, 0.37, 0.45]}
+    return base_doc(R_PLATE, fluid, [dict(tank, inside=True), plate], domain, frames)
+
+
+@pytest.mark.slow
+def test_flexing_plate_keeps_the_fluid_out_and_pushes_it_along(tmp_path, one_thread):
+    """A travelling wave along a plate under a layer of fluid (r = 2 cm, 0.6 s): no fluid particle
+    is ever inside the posed plate or crosses its mid-surface within its extent, and the fluid
+    gains momentum in the wave's direction (+x; the streaming of a waving sheet, Taylor 1951),
+    more than across it."""
+    sim = Simulation(scene_io.validate(plate_scene(tmp_path, 13)), tmp_path)
+    body = sim.walls.deforming[0][0]
+    assert len(sim.state.x) > 250
+    seen = {"inside": 0, "through": set()}
+    side_of: dict[int, float] = {}
+
+    def check(sim, st):
+        x, t = sim.state.x, sim.state.t
+        posed = trimesh.Trimesh(body.animation.pose(t), body.corners, process=False)
+        seen["inside"] = max(seen["inside"], int(posed.contains(x).sum()))
+        over = (x[:, 0] > 0.05) & (x[:, 0] < 0.75)  # the plate's extent along the tank
+        side = np.sign(x[:, 2] - PLATE_Z - plate_heave(x[:, 0], t))
+        for i, s, o in zip(sim.state.ids.tolist(), side.tolist(), over.tolist(), strict=True):
+            if o and side_of.get(i, s) != s:
+                seen["through"].add(i)
+            if o:
+                side_of[i] = s
+            else:
+                side_of.pop(i, None)
+
+    along, across = [], []
+    for _ in frames_of(sim, check):
+        if sim.state.t > 2 * WAVE["ramp"] + 1e-9:  # the start's settling has passed
+            along.append(sim.state.v[:, 0].mean())
+            across.append(abs(sim.state.v[:, 1].mean()))
+    assert seen["inside"] == 0
+    assert not seen["through"]
+    assert min(along) > 0
+    assert np.mean(along) > 5 * np.mean(across)
+
+
+@pytest.mark.slow
+def test_flexing_plate_resumes_bitwise_after_sigkill(tmp_path):
+    """Killed (SIGKILL) after its checkpoint of frame 3, the plate's bake resumes to the same
+    bytes in every frame as an uninterrupted bake: the plate's particles are a function of the
+    time (their lattice too), the fluid's state comes from the checkpoint."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT, run_capilla
+
+    from baker.cache import Cache
+
+    doc = plate_scene(tmp_path, 6)
+    doc["output"] = {"checkpoint_every": 1}
+    scene = tmp_path / "scene.json"
+    scene.write_text(json.dumps(doc))
+    ref = Cache(tmp_path / "ref")
+    res = run_capilla("bake", str(scene), "--cache", str(ref.root), "--threads", "1")
+    assert res.returncode == 0, res.stderr
+    c = Cache(tmp_path / "killed")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(c.root)]
+        + ["--threads", "1", "--progress", "none"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + 120
+    while c.checkpoint_next_frame() is None or c.checkpoint_next_frame() < 4:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert c.frames() != ref.frames()  # killed before the end
+    res = run_capilla("bake", str(scene), "--cache", str(c.root), "--resume", "--threads", "1")
+    assert res.returncode == 0, res.stderr
+    assert c.frames() == ref.frames() == list(range(1, 7))
+    for f in ref.frames():
+        assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
+    assert (c.root / "input" / "plate.npz").is_file()  # the animation travels with the cache
