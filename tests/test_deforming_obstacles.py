@@ -27,6 +27,26 @@ def slab(extents, centre, edge: float) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(v) + centre, np.asarray(f)
 
 
+def strip_slab(length: float, width: float, thickness: float, step: float):
+    """A closed slab centred at the origin, long in x: vertices only on its long edges (y = +-width
+    / 2) every `step` along x, so that its top and bottom are strips of right triangles the
+    sampler covers with its square lattice (vertices, faces wound outwards)."""
+    xs = np.linspace(-length / 2, length / 2, int(np.ceil(length / step - 1e-9)) + 1)
+    n = len(xs)
+    corner = [(y, z) for y in (-width / 2, width / 2) for z in (-thickness / 2, thickness / 2)]
+    v = np.array([[x, y, z] for y, z in corner for x in xs])  # block k = corner k, n each
+    quads = []
+    for i in range(n - 1):
+        for k0, k1 in ((1, 3), (2, 0), (0, 1), (3, 2)):  # top, bottom, y-, y+ faces
+            quads.append((k0 * n + i, k0 * n + i + 1, k1 * n + i + 1, k1 * n + i))
+    quads.append((0, n, 3 * n, 2 * n))  # the two ends
+    quads.append((n - 1, 3 * n - 1, 4 * n - 1, 2 * n - 1))
+    f = np.array([[q[0], q[1], q[2]] for q in quads] + [[q[0], q[2], q[3]] for q in quads])
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    return v, f
+
+
 def write_body(folder: Path, name: str, rest, faces, times, poses) -> dict:
     """The rest mesh as PLY and its animation; the scene's boundary table for them."""
     trimesh.Trimesh(rest, faces, process=False).export(folder / f"{name}.ply")
@@ -307,3 +327,92 @@ def test_flexing_plate_resumes_bitwise_after_sigkill(tmp_path):
     for f in ref.frames():
         assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
     assert (c.root / "input" / "plate.npz").is_file()  # the animation travels with the cache
+
+
+# -- a growing sphere -----------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_growing_sphere_raises_the_level_by_its_volume(tmp_path, one_thread):
+    """A sphere of radius R = 5 cm under 30 cm of fluid in a tank 36 cm square (r = 1.25 cm)
+    grows to 2R over 0.5 s once the fluid has settled: the fluid above a plane over the grown
+    sphere gains the volume the sphere gained, which is the level's rise times the tank's area.
+
+    The volume is the sphere's as the fluid sees it: fluid rests one spacing s from a wall's
+    particles (boundary.py, WALL_GAP) and each particle stands for s^3 of fluid, so every solid
+    reaches s / 2 beyond its mesh, here 4/3 pi ((2R + s/2)^3 - (R + s/2)^3); within 5 % (the
+    tolerance the feature was asked for). The mesh's own gain, 28/3 pi R^3, is 26 % below
+    it at this size."""
+    r, radius, side = 0.0125, 0.05, 0.36
+    centre = np.array([side / 2, side / 2, 0.12])
+    ico = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    v = np.asarray(ico.vertices)
+    times = np.linspace(0.25, 0.75, 11)  # held until the fluid has settled from its lattice
+    poses = [v * (1 + (t - 0.25) / 0.5) + centre for t in times]
+    ball = write_body(tmp_path, "ball", v + centre, ico.faces, times, poses)
+    tank = {"shape": "box", "min": [0, 0, 0], "max": [side, side, 0.5], "inside": True}
+    fluid = [{"shape": "box", "min": [0, 0, 0], "max": [side, side, 0.3]}]
+    domain = {"min": [-0.05] * 3, "max": [side + 0.05, side + 0.05, 0.55]}
+    sim = Simulation(scene_io.validate(base_doc(r, fluid, [tank, ball], domain, 21)), tmp_path)
+    plane = 0.25  # over the grown sphere (top at 0.22 m), under the surface's troughs
+    above = {}
+    for frame in frames_of(sim):
+        above[frame] = int((sim.state.x[:, 2] > plane).sum())
+    assert not sim.state.removed
+    gained = (above[21] - above[6]) * sim.mass / sim.rho0  # frame 6: t = 0.25 s, settled
+    s = sim.scene.spacing
+    want = 4 / 3 * np.pi * ((2 * radius + s / 2) ** 3 - (radius + s / 2) ** 3)
+    assert gained == pytest.approx(want, rel=0.05)
+
+
+# -- a closing hand -------------------------------------------------------------------------------
+
+
+def hinge(rest: np.ndarray, theta: float, half_width: float) -> np.ndarray:
+    """The flat slab (long in x) folded up at x = 0: each board turned by theta about the y axis,
+    tips up, and the hinge between x = -half_width and half_width bent through the angles in
+    between (its outer face stretches, its inner face squeezes)."""
+    phi = theta * np.clip(rest[:, 0] / half_width, -1.0, 1.0)
+    x, z = rest[:, 0], rest[:, 2]
+    return np.stack(
+        [x * np.cos(phi) - z * np.sin(phi), rest[:, 1], x * np.sin(phi) + z * np.cos(phi)], 1
+    )
+
+
+@pytest.mark.slow
+def test_closing_hand_squeezes_a_drop_out_sideways(tmp_path, one_thread):
+    """Two boards 0.25 m long and 0.16 m wide joined by a bending hinge (one mesh, flat at rest)
+    close from 30 to 70 degrees each over 0.4 s on a ball of fluid (R = 6 cm, r = 7.5 mm, no
+    gravity): no particle is ever inside the solid, none is lost or made (the mass is kept), the
+    hinge's stretched face is resampled, and the fluid leaves between the boards sideways (along
+    the hinge), past their edges."""
+    r, width, radius, half_width = 0.0075, 0.16, 0.06, 0.05
+    rest, faces = strip_slab(0.5, width, 4 * r, 2 * r)
+    times = np.linspace(0.0, 0.6, 31)
+    angle = np.radians(30.0 + 40.0 * np.clip((times - 0.1) / 0.4, 0.0, 1.0))
+    hand = write_body(
+        tmp_path, "hand", rest, faces, times, [hinge(rest, a, half_width) for a in angle]
+    )
+    ball = {
+        "shape": "sphere",
+        "center": [0.0, 0.0, 2 * r + 1.05 * radius / np.cos(angle[0])],
+        "radius": radius,
+    }
+    domain = {"min": [-0.4, -0.4, -0.3], "max": [0.4, 0.4, 0.5]}
+    doc = base_doc(r, [ball], [hand], domain, 13)
+    doc["scene"]["gravity"] = [0.0, 0.0, 0.0]
+    sim = Simulation(scene_io.validate(doc), tmp_path)
+    body = sim.walls.deforming[0][0]
+    n, counts, inside = len(sim.state.x), {sim.walls.count}, []
+
+    def check(sim, st):
+        posed = trimesh.Trimesh(body.animation.pose(sim.state.t), body.corners, process=False)
+        inside.append(int(posed.contains(sim.state.x).sum()))
+        counts.add(sim.walls.count)
+
+    for _ in frames_of(sim, check):
+        assert len(sim.state.x) == n and sim.state.removed == 0
+    assert n > 200 and max(inside) == 0
+    assert len(counts) > 1  # resampled while it closed
+    out = np.abs(sim.state.x[:, 1]) > width / 2
+    assert out.mean() > 0.25
