@@ -12,6 +12,7 @@ alternatives tried.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -243,9 +244,11 @@ def lattice_sum_w(spacing: float, h: float) -> float:
     return float(lattice_weights(spacing, h)[1].sum())
 
 
+@functools.lru_cache(maxsize=8)
 def wall_volume_scale(spacing: float, h: float) -> float:
     """The volume factor giving rho0 to a fluid lattice one spacing from a flat wall sampled at
-    the same spacing (the wall's own lattice layer removed)."""
+    the same spacing (the wall's own lattice layer removed). Cached: a deforming body's volumes
+    need it every step."""
     from baker.reference import cubic_w_np
 
     n = int(np.ceil(h / spacing)) + 2

@@ -219,6 +219,25 @@ def test_walls_rebuilt_from_the_time_equal_the_walls_moved_there(tmp_path):
     np.testing.assert_array_equal(fresh.moving_grid.order, walls.moving_grid.order)
 
 
+def test_a_fast_deforming_body_bounds_the_step(tmp_path):
+    """The CFL rule holds for a deforming body: a sphere whose vertices move at 5 m/s with dt_max
+    far above the bound takes steps in which none of its points moves more than cfl h."""
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    v = np.asarray(ico.vertices) + 0.2
+    grown = 2 * (v - 0.2) + 0.2  # 5 cm further out in 10 ms: 5 m/s at every vertex
+    ball = write_body(tmp_path, "ball", v, ico.faces, [0.0, 0.01], [v, grown])
+    doc = base_doc(0.0125, FLUID, [ball], DOMAIN, 2, time_step={"dt_max": 0.05})
+    sim = Simulation(scene_io.validate(doc), tmp_path)
+    speed = sim.walls.max_speed(0.0, 0.01)
+    assert speed == pytest.approx(5.0, rel=1e-9)
+    cfl_step = sim.scene.time_step.cfl * sim.scene.support_radius
+    before = sim.walls.world.copy()
+    st = sim.step(0.05)
+    assert st.v_max >= speed and st.dt * speed <= cfl_step * (1 + 1e-9)
+    moved = np.linalg.norm(sim.walls.world - before, axis=1).max()  # no resampling yet
+    assert len(sim.walls.world) == len(before) and moved <= cfl_step * (1 + 1e-9)
+
+
 # -- a flexing plate ------------------------------------------------------------------------------
 
 R_PLATE = 0.02  # coarse: 2 particle layers of the plate's thickness
