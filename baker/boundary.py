@@ -22,6 +22,7 @@ import trimesh
 
 from baker.deforming import DeformingBody
 from baker.errors import SceneError
+from baker.lattice import lattice_corner, lattice_points, lattice_steps, merge_points
 from baker.limits import MESH_BYTES, MESH_FORMATS, NotReadable, open_regular
 from baker.motion import Motion, Pose
 from baker.scene import BoxBoundary, MeshBoundary, Scene
@@ -154,64 +155,6 @@ def _check_vertices(mesh: trimesh.Trimesh, path: Path, key: str) -> None:
         )
 
 
-def lattice_corner(tri: np.ndarray) -> np.ndarray:
-    """Per triangle (T,3,3), the corner (0-2) opposite its longest edge: the lattice spans the
-    two edges from it."""
-    edge = np.stack(
-        [
-            np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
-            np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1),
-            np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1),
-        ],
-        axis=1,
-    )  # edge[:, k] is opposite corner k
-    return np.argmax(edge, axis=1)
-
-
-def lattice_steps(abc: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """The divisions of AB and AC (triangles (T,3,3) with the lattice corner A first) into pieces
-    of at most `spacing`."""
-    a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
-    return tuple(
-        np.maximum(1, np.ceil(np.linalg.norm(e - a, axis=1) / spacing - 1e-9)).astype(np.int64)
-        for e in (b, c)
-    )
-
-
-def lattice_points(abc: np.ndarray, steps: np.ndarray):
-    """The barycentric lattice of every triangle (T,3,3), A first, AB and AC divided into
-    steps[:, 0] and steps[:, 1] pieces: (triangle (P,), (u, w) (P,2), points (P,3)) with
-    x = A + u (B - A) + w (C - A), grouped by divisions (before any merge)."""
-    steps_b, steps_c = steps[:, 0], steps[:, 1]
-    a, b, c = abc[:, 0], abc[:, 1], abc[:, 2]
-    rows = np.arange(len(abc))
-    tris, uws, points = [], [], []
-    for n_b, n_c in np.unique(steps, axis=0):
-        sel = (steps_b == n_b) & (steps_c == n_c)
-        i, j = np.meshgrid(np.arange(n_b + 1), np.arange(n_c + 1), indexing="ij")
-        keep = i * n_c + j * n_b <= n_b * n_c  # i / n_b + j / n_c <= 1, exactly
-        u = (i[keep] / n_b)[None, :, None]
-        w = (j[keep] / n_c)[None, :, None]
-        pa, pb, pc = a[sel][:, None, :], b[sel][:, None, :], c[sel][:, None, :]
-        points.append((pa + u * (pb - pa) + w * (pc - pa)).reshape(-1, 3))
-        tris.append(np.repeat(rows[sel], u.shape[1]))
-        uw = np.stack([u[0, :, 0], w[0, :, 0]], axis=1)
-        uws.append(np.tile(uw, (int(sel.sum()), 1)))
-    return np.concatenate(tris), np.concatenate(uws), np.concatenate(points)
-
-
-def merge_points(pts: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    """Points that neighbouring triangles share (edges, vertices), found on a grid of a
-    thousandth of the spacing: (the first sample of each merged point, in the order of first
-    appearance; each sample's merged index in that order)."""
-    key = np.round(pts / (spacing * 1e-3)).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return first[order], rank[inverse.ravel()]
-
-
 def sample_triangles(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -265,17 +208,11 @@ def wall_volume_scale(spacing: float, h: float) -> float:
     return float((1.0 - fluid_part) / wall_part)
 
 
-def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
-    """Sample every boundary of the scene. Static boundaries: volumes from the union of their
-    particles, calibrated (below). A moving boundary: volumes from its own particles alone, with the
-    flat-wall scale and no calibration, computed once in its own space (rigid motion keeps them;
-    the calibration's virtual fluid lattice would not stay aligned with a moving body). A deforming
-    boundary: its rest lattice posed at t = 0, volumes likewise from its own particles there
-    (baker/deforming.py re-poses and resamples it)."""
-    from baker.grid import NeighbourGrid
-
-    spacing = scene.spacing
-    h = scene.support_radius
+def _sample_boundaries(scene: Scene, scene_dir: Path):
+    """Each boundary's mesh (a deforming one's at t = 0) and motion, and its particles: static ones
+    in the world (those fluid in the domain can reach), moving ones in their own space, as
+    (boundary index, points, normals); deforming ones as bodies (baker/deforming.py)."""
+    spacing, h = scene.spacing, scene.support_radius
     meshes, motions = [], []
     static, moving, deforming = [], [], []  # (boundary index, points, normals); bodies
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
@@ -305,6 +242,21 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         # Only static boundary particles that fluid in the domain can reach matter.
         near = np.all((pts >= lo - h) & (pts <= hi + h), axis=1)
         static.append((i, pts[near], nrm[near]))
+    return meshes, motions, static, moving, deforming
+
+
+def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
+    """Sample every boundary of the scene. Static boundaries: volumes from the union of their
+    particles, calibrated (below). A moving boundary: volumes from its own particles alone, with the
+    flat-wall scale and no calibration, computed once in its own space (rigid motion keeps them;
+    the calibration's virtual fluid lattice would not stay aligned with a moving body). A deforming
+    boundary: its rest lattice posed at t = 0, volumes likewise from its own particles there
+    (baker/deforming.py re-poses and resamples it)."""
+    from baker.grid import NeighbourGrid
+
+    spacing = scene.spacing
+    h = scene.support_radius
+    meshes, motions, static, moving, deforming = _sample_boundaries(scene, scene_dir)
     # Arrays of every part, in order: world at t = 0, normals, volumes, own space, owner.
     xs, ns, vols, rest, rest_n, owners = [], [], [], [], [], []
     if static:
@@ -335,17 +287,11 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         first += len(pts)
     bodies = []
     for body in deforming:
-        sampling = body.sampling(body.rest_steps)
-        x, _, n = body.pose(0.0, sampling)
+        x, n, volume, rest_x = _rest_lattice(body, spacing, h)
         xs.append(x)
         ns.append(n)
-        vols.append(deforming_volumes(x, spacing, h))
-        # boundary.npz's rest pose: the lattice on the rest mesh (world), with its normals.
-        rest_x = body.rest[body.corners[sampling.tri]]
-        u, w = sampling.uw[:, :1], sampling.uw[:, 1:]
-        rest.append(
-            rest_x[:, 0] + u * (rest_x[:, 1] - rest_x[:, 0]) + w * (rest_x[:, 2] - rest_x[:, 0])
-        )
+        vols.append(volume)
+        rest.append(rest_x)
         rest_n.append(n)
         owners.append(np.full(len(x), body.index, np.int32))
         bodies.append((body, first, first + len(x)))
@@ -369,6 +315,17 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         moving=tuple(ranges),
         deforming=tuple(bodies),
     )
+
+
+def _rest_lattice(body: DeformingBody, spacing: float, h: float):
+    """A deforming body's rest lattice: positions and normals at t = 0, volumes there, and the
+    points on the rest mesh (world; boundary.npz's rest pose)."""
+    sampling = body.sampling(body.rest_steps)
+    x, _, n = body.pose(0.0, sampling)
+    abc = body.rest[body.corners[sampling.tri]]
+    u, w = sampling.uw[:, :1], sampling.uw[:, 1:]
+    rest_x = abc[:, 0] + u * (abc[:, 1] - abc[:, 0]) + w * (abc[:, 2] - abc[:, 0])
+    return x, n, deforming_volumes(x, spacing, h), rest_x
 
 
 def deforming_volumes(x: np.ndarray, spacing: float, h: float) -> np.ndarray:

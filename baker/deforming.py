@@ -1,12 +1,13 @@
 """Deforming obstacles: boundary particles that ride on the triangles of a vertex animation.
 
 A deforming boundary (`boundary[].deform`, the file of baker/deform_file.py) is sampled on its
-rest mesh (`path`) by boundary.py's barycentric lattice, each particle recording its triangle and
-its lattice coordinates (u, w) there: x = A + u (B - A) + w (C - A), A the corner opposite the
-triangle's longest edge at rest. At any time t the particles sit at those coordinates on the posed
-triangles, move with the vertex velocities interpolated the same way, and take the mean of the
-unit normals of the posed triangles that share them (a point on an edge or a vertex belongs to
-each triangle around it); their volumes are recomputed from the posed particles (Akinci 2012).
+rest mesh (`path`) by every boundary's barycentric lattice (baker/lattice.py), each particle
+recording its triangle and its lattice coordinates (u, w) there: x = A + u (B - A) + w (C - A),
+A the corner opposite the triangle's longest edge at rest. At any time t the particles sit at
+those coordinates on the posed triangles, move with the vertex velocities interpolated the same
+way, and take the mean of the unit normals of the posed triangles that share them (a point on an
+edge or a vertex belongs to each triangle around it); their volumes are recomputed from the posed
+particles (Akinci 2012; boundary.deforming_volumes).
 
 Resampling rule: a triangle's lattice divides its two spanning edges AB and AC into the rest
 pose's counts times 2^k (one k >= 0 per edge), k the smallest for which the lattice step along
@@ -26,6 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 from baker.deform_file import VertexAnimation
+from baker.lattice import lattice_corner, lattice_points, lattice_steps, merge_points
 
 # The longest lattice step along an edge (in spacings) before the triangle refines: a quarter
 # above the rest sampling's at most one spacing, so a plate that flexes by a few per cent keeps
@@ -50,11 +52,15 @@ class Sampling:
 
 
 @njit(cache=True, parallel=True)
-def ride(vertices, velocities, corners, tri, uw, share_start, share_tri, side, x, v, n):
-    """Place each particle on its posed triangle (corners: (T, 3) vertex indices, A first): its
-    position and velocity at (u, w), its normal the normalised sum of the unit normals of the
-    triangles sharing it, times `side` (0 for an open mesh). A gather: particle p writes only
-    row p of x, v and n."""
+def ride(posed, lattice, side, out):
+    """Place each particle on its posed triangle: posed = (vertices, velocities) (V, 3) each;
+    lattice = (corners (T, 3) vertex indices with A first, tri, uw, share_start, share_tri) of a
+    `Sampling`; out = (x, v, n). Its position and velocity at (u, w), its normal the normalised sum
+    of the unit normals of the triangles sharing it, times `side` (0 for an open mesh). A gather:
+    particle p writes only row p of x, v and n."""
+    vertices, velocities = posed
+    corners, tri, uw, share_start, share_tri = lattice
+    x, v, n = out
     for p in prange(tri.shape[0]):
         t = tri[p]
         a, b, c = corners[t, 0], corners[t, 1], corners[t, 2]
@@ -99,8 +105,6 @@ class DeformingBody:
 
     @classmethod
     def build(cls, index, rest, faces, animation, side, spacing) -> DeformingBody:
-        from baker.boundary import lattice_corner, lattice_steps
-
         rest = np.asarray(rest, np.float64)
         faces = np.asarray(faces, np.int64)
         corner = lattice_corner(rest[faces])
@@ -128,8 +132,6 @@ class DeformingBody:
     def sampling(self, steps: np.ndarray) -> Sampling:
         """The lattice of these divisions on the rest mesh, shared points merged (at rest, where
         they coincide whatever the pose)."""
-        from baker.boundary import lattice_points, merge_points
-
         tri, uw, pts = lattice_points(self.rest[self.corners], steps)
         first, inverse = merge_points(pts, self.spacing)
         # Each merged point's triangles: the pre-merge samples grouped by merged index.
@@ -143,19 +145,18 @@ class DeformingBody:
         """(x, v, n) of the sampling's particles at time t."""
         p = sampling.count
         x, v, n = np.empty((p, 3)), np.empty((p, 3)), np.empty((p, 3))
-        ride(
+        posed = (
             np.ascontiguousarray(self.animation.pose(t)),
             np.ascontiguousarray(self.animation.velocity(t)),
+        )
+        lattice = (
             self.corners,
             sampling.tri,
             sampling.uw,
             sampling.share_start,
             sampling.share_tri,
-            self.side,
-            x,
-            v,
-            n,
         )
+        ride(posed, lattice, self.side, (x, v, n))
         return x, v, n
 
     def max_speed(self, t0: float, t1: float) -> float:

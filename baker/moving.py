@@ -1,15 +1,20 @@
-"""Boundary particles during a bake: static ones fixed, moving ones re-posed every step.
+"""Boundary particles during a bake: static ones fixed, moving and deforming ones re-posed.
 
 `Walls` holds the world state the passes read (`passes.BoundaryParticles`): positions, normals,
-volumes and the rigid velocity of every boundary particle. Static particles never move and keep
-the one grid built at the start; the particles of moving boundaries (keyframed, baker/motion.py)
-are placed at each step's pose and sorted into their own grid, rebuilt each step. A fluid
-particle's boundary neighbours are its static ones, then its moving ones (`merge_pairs`), indexed
-into the one array of all boundary particles (static first, then body by body).
+volumes, velocities and the solid's properties of every boundary particle. Static particles never
+move and keep the one grid built at the start; the particles of moving boundaries (keyframed,
+baker/motion.py) are placed at each step's pose, and those of deforming boundaries (a vertex
+animation, baker/deforming.py) on their posed triangles; both are sorted into one more grid,
+rebuilt each step. A fluid particle's boundary neighbours are its static ones, then its moving
+ones (`merge_pairs`), indexed into the one array of all boundary particles (static first, then
+moving body by body, then deforming body by body).
 
-Within a step the boundary velocity is the rigid velocity at the step's start (keys exported one
-per frame change velocity only on frame times, where steps land); the particles end the step at the
-pose of its end time. Volumes were computed once per body in its own space (boundary.py).
+Within a step the boundary velocity is the one at the step's start (keys exported one per frame
+change velocity only on frame times, where steps land); the particles end the step at the pose of
+its end time. Volumes of rigid bodies were computed once per body in its own space (boundary.py);
+a deforming body's are recomputed from its posed particles each step, and where its lattice is
+resampled the arrays are replaced (their length changes). Everything here is a function of the
+time, so walls made at a checkpoint's time are those a bake had there.
 """
 
 from __future__ import annotations

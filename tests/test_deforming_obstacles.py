@@ -115,10 +115,10 @@ def test_ride_matches_numpy():
     s = body.sampling(body.rest_steps * 2)
     verts = body.rest + rng.normal(0, 0.005, body.rest.shape)
     vel = rng.normal(0, 1, body.rest.shape)
-    got = [np.empty((s.count, 3)) for _ in range(3)]
-    args = (verts, vel, body.corners, s.tri, s.uw, s.share_start, s.share_tri, -1.0)
-    ride(*args, *got)
-    for g, w in zip(got, ride_numpy(*args), strict=True):
+    got = tuple(np.empty((s.count, 3)) for _ in range(3))
+    lattice = (body.corners, s.tri, s.uw, s.share_start, s.share_tri)
+    ride((verts, vel), lattice, -1.0, got)
+    for g, w in zip(got, ride_numpy(verts, vel, *lattice, -1.0), strict=True):
         np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
 
 
