@@ -12,6 +12,7 @@ alternatives tried.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from baker.deforming import DeformingBody
 from baker.errors import SceneError
+from baker.lattice import lattice_corner, lattice_points, lattice_steps, merge_points
 from baker.limits import MESH_BYTES, MESH_FORMATS, NotReadable, open_regular
 from baker.motion import Motion, Pose
 from baker.scene import BoxBoundary, MeshBoundary, Scene
@@ -49,6 +52,9 @@ class BoundarySet:
     rest_position: np.ndarray | None = None  # (M,3): own space for moving ones, else = position
     rest_normal: np.ndarray | None = None  # (M,3), likewise
     moving: tuple[tuple[int, int, int], ...] = ()  # (boundary index, first, end) per moving body
+    # (body, first, end) per deforming boundary, after the moving ones: its rest lattice's
+    # particles, `position` at t = 0, `rest_position` on the rest mesh (baker/deforming.py).
+    deforming: tuple[tuple[DeformingBody, int, int], ...] = ()
 
     @property
     def count(self) -> int:
@@ -56,7 +62,8 @@ class BoundarySet:
 
     @property
     def n_static(self) -> int:
-        return self.moving[0][1] if self.moving else self.count
+        firsts = [lo for _, lo, _ in self.moving] + [lo for _, lo, _ in self.deforming]
+        return min(firsts, default=self.count)
 
     def pose0(self, i: int) -> Pose | None:
         """The pose of boundary i at t = 0 (None: no keyframes, its mesh is in the world)."""
@@ -80,10 +87,11 @@ def load_boundary_mesh(
 MAX_COORDINATE = 2.0**63 * trimesh.tol.merge
 
 
-def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
+def load_mesh(path: Path, key: str, merge: bool = True) -> trimesh.Trimesh:
     """A mesh file as one Trimesh; errors name the file and the key. Only a regular file of at
     most MESH_BYTES is read, and every vertex must be finite (trimesh would drop the faces of a
-    NaN vertex without a word) and within MAX_COORDINATE."""
+    NaN vertex without a word) and within MAX_COORDINATE. merge=False: the file's own vertices
+    in its order, none merged or dropped (what a vertex animation indexes)."""
     kind = path.suffix.lower().lstrip(".")
     try:
         with open_regular(path, MESH_BYTES) as f:
@@ -91,9 +99,11 @@ def load_mesh(path: Path, key: str) -> trimesh.Trimesh:
                 accepted = ", ".join(f".{f}" for f in MESH_FORMATS)
                 named = f"the extension {path.suffix!r}" if path.suffix else "no extension"
                 raise SceneError(None, key, f"{path} has {named}: a mesh file is one of {accepted}")
-            _check_vertices(_read_mesh(f, kind, path, key, process=False), path, key)
-            f.seek(0)
-            mesh = _read_mesh(f, kind, path, key, process=True)
+            mesh = _read_mesh(f, kind, path, key, process=False)
+            _check_vertices(mesh, path, key)
+            if merge:
+                f.seek(0)
+                mesh = _read_mesh(f, kind, path, key, process=True)
     except FileNotFoundError:
         raise SceneError(None, key, f"mesh file not found: {path}") from None
     except NotReadable as e:
@@ -156,46 +166,18 @@ def sample_triangles(
     # The corner opposite the longest edge spans the lattice, each of its two edges divided into
     # pieces of at most `spacing`: half a box face (a right triangle) then gets the face's square
     # lattice of the spacing along both of its sides, and the two halves fill the face exactly.
-    edge = np.stack(
-        [
-            np.linalg.norm(tri[:, 2] - tri[:, 1], axis=1),
-            np.linalg.norm(tri[:, 0] - tri[:, 2], axis=1),
-            np.linalg.norm(tri[:, 1] - tri[:, 0], axis=1),
-        ],
-        axis=1,
-    )  # edge[:, k] is opposite corner k
-    corner = np.argmax(edge, axis=1)
+    corner = lattice_corner(tri)
     rows = np.arange(len(tri))
-    a = tri[rows, corner]
-    b = tri[rows, (corner + 1) % 3]
-    c = tri[rows, (corner + 2) % 3]
-    steps_b, steps_c = (
-        np.maximum(1, np.ceil(np.linalg.norm(e - a, axis=1) / spacing - 1e-9)).astype(np.int64)
-        for e in (b, c)
-    )
+    abc = np.stack([tri[rows, (corner + k) % 3] for k in range(3)], axis=1)
+    steps = np.stack(lattice_steps(abc, spacing), axis=1)
     face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     face_normal /= np.linalg.norm(face_normal, axis=1, keepdims=True) + 1e-300
-    points, normals = [], []
-    pairs = np.stack([steps_b, steps_c], axis=1)
-    for n_b, n_c in np.unique(pairs, axis=0):
-        sel = (steps_b == n_b) & (steps_c == n_c)
-        i, j = np.meshgrid(np.arange(n_b + 1), np.arange(n_c + 1), indexing="ij")
-        keep = i * n_c + j * n_b <= n_b * n_c  # i / n_b + j / n_c <= 1, exactly
-        u = (i[keep] / n_b)[None, :, None]
-        w = (j[keep] / n_c)[None, :, None]
-        pa, pb, pc = a[sel][:, None, :], b[sel][:, None, :], c[sel][:, None, :]
-        points.append((pa + u * (pb - pa) + w * (pc - pa)).reshape(-1, 3))
-        normals.append(np.repeat(face_normal[sel], u.shape[1], axis=0))
-    pts = np.concatenate(points)
-    nrm = np.concatenate(normals)
-    # Merge points that neighbouring triangles share (edges, vertices) on a fine grid.
-    key = np.round(pts / (spacing * 1e-3)).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    owner, _, pts = lattice_points(abc, steps)
+    first, inverse = merge_points(pts, spacing)
     summed = np.zeros((len(first), 3))
-    np.add.at(summed, inverse.ravel(), nrm)
+    np.add.at(summed, inverse, face_normal[owner])
     summed /= np.linalg.norm(summed, axis=1, keepdims=True) + 1e-300
-    order = np.argsort(first)
-    return pts[first[order]], summed[order]
+    return pts[first], summed
 
 
 def lattice_sum_w(spacing: float, h: float) -> float:
@@ -205,9 +187,11 @@ def lattice_sum_w(spacing: float, h: float) -> float:
     return float(lattice_weights(spacing, h)[1].sum())
 
 
+@functools.lru_cache(maxsize=8)
 def wall_volume_scale(spacing: float, h: float) -> float:
     """The volume factor giving rho0 to a fluid lattice one spacing from a flat wall sampled at
-    the same spacing (the wall's own lattice layer removed)."""
+    the same spacing (the wall's own lattice layer removed). Cached: a deforming body's volumes
+    need it every step."""
     from baker.reference import cubic_w_np
 
     n = int(np.ceil(h / spacing)) + 2
@@ -224,23 +208,24 @@ def wall_volume_scale(spacing: float, h: float) -> float:
     return float((1.0 - fluid_part) / wall_part)
 
 
-def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
-    """Sample every boundary of the scene. Static boundaries: volumes from the union of their
-    particles, calibrated (below). A moving boundary: volumes from its own particles alone, with the
-    flat-wall scale and no calibration, computed once in its own space (rigid motion keeps them;
-    the calibration's virtual fluid lattice would not stay aligned with a moving body)."""
-    from baker.grid import NeighbourGrid
-
-    spacing = scene.spacing
-    h = scene.support_radius
+def _sample_boundaries(scene: Scene, scene_dir: Path):
+    """Each boundary's mesh (a deforming one's at t = 0) and motion, and its particles: static ones
+    in the world (those fluid in the domain can reach), moving ones in their own space, as
+    (boundary index, points, normals); deforming ones as bodies (baker/deforming.py)."""
+    spacing, h = scene.spacing, scene.support_radius
     meshes, motions = [], []
-    static, moving = [], []  # (boundary index, points, normals)
+    static, moving, deforming = [], [], []  # (boundary index, points, normals); bodies
     lo, hi = np.array(scene.scene.domain.min), np.array(scene.scene.domain.max)
     for i, b in enumerate(scene.boundary):
-        mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
-        meshes.append(mesh)
         motion = Motion.from_keyframes(b.keyframe) if b.keyframe else None
         motions.append(motion)
+        if getattr(b, "deform", None) is not None:
+            body, posed = load_deforming(b, i, scene_dir, spacing)
+            meshes.append(posed)
+            deforming.append(body)
+            continue
+        mesh = load_boundary_mesh(b, scene_dir, f"boundary[{i}]")
+        meshes.append(mesh)
         pts, nrm = sample_triangles(
             np.asarray(mesh.vertices, float), np.asarray(mesh.faces), spacing
         )
@@ -257,6 +242,21 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         # Only static boundary particles that fluid in the domain can reach matter.
         near = np.all((pts >= lo - h) & (pts <= hi + h), axis=1)
         static.append((i, pts[near], nrm[near]))
+    return meshes, motions, static, moving, deforming
+
+
+def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
+    """Sample every boundary of the scene. Static boundaries: volumes from the union of their
+    particles, calibrated (below). A moving boundary: volumes from its own particles alone, with the
+    flat-wall scale and no calibration, computed once in its own space (rigid motion keeps them;
+    the calibration's virtual fluid lattice would not stay aligned with a moving body). A deforming
+    boundary: its rest lattice posed at t = 0, volumes likewise from its own particles there
+    (baker/deforming.py re-poses and resamples it)."""
+    from baker.grid import NeighbourGrid
+
+    spacing = scene.spacing
+    h = scene.support_radius
+    meshes, motions, static, moving, deforming = _sample_boundaries(scene, scene_dir)
     # Arrays of every part, in order: world at t = 0, normals, volumes, own space, owner.
     xs, ns, vols, rest, rest_n, owners = [], [], [], [], [], []
     if static:
@@ -285,6 +285,17 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         owners.append(np.full(len(pts), i, np.int32))
         ranges.append((i, first, first + len(pts)))
         first += len(pts)
+    bodies = []
+    for body in deforming:
+        x, n, volume, rest_x = _rest_lattice(body, spacing, h)
+        xs.append(x)
+        ns.append(n)
+        vols.append(volume)
+        rest.append(rest_x)
+        rest_n.append(n)
+        owners.append(np.full(len(x), body.index, np.int32))
+        bodies.append((body, first, first + len(x)))
+        first += len(x)
     if not xs:
         xs, ns, rest, rest_n = ([np.zeros((0, 3))] for _ in range(4))
         vols, owners = [np.zeros(0)], [np.zeros(0, np.int32)]
@@ -302,7 +313,60 @@ def build_boundary(scene: Scene, scene_dir: Path) -> BoundarySet:
         rest_position=np.ascontiguousarray(np.concatenate(rest)),
         rest_normal=np.ascontiguousarray(np.concatenate(rest_n)),
         moving=tuple(ranges),
+        deforming=tuple(bodies),
     )
+
+
+def _rest_lattice(body: DeformingBody, spacing: float, h: float):
+    """A deforming body's rest lattice: positions and normals at t = 0, volumes there, and the
+    points on the rest mesh (world; boundary.npz's rest pose)."""
+    sampling = body.sampling(body.rest_steps)
+    x, _, n = body.pose(0.0, sampling)
+    abc = body.rest[body.corners[sampling.tri]]
+    u, w = sampling.uw[:, :1], sampling.uw[:, 1:]
+    rest_x = abc[:, 0] + u * (abc[:, 1] - abc[:, 0]) + w * (abc[:, 2] - abc[:, 0])
+    return x, n, deforming_volumes(x, spacing, h), rest_x
+
+
+def deforming_volumes(x: np.ndarray, spacing: float, h: float) -> np.ndarray:
+    """Volumes (m^3) of a deforming body's particles at x, from its own particles alone with the
+    flat-wall scale (as a moving body's): Akinci 2012's V_b = 1 / sum_k W_bk, scaled."""
+    from baker.grid import NeighbourGrid
+
+    grid = NeighbourGrid(x, h)
+    out = np.empty(len(x))
+    out[grid.order] = wall_volume_scale(spacing, h) / _volume_sums(grid, h)
+    return out
+
+
+def load_deforming(b: MeshBoundary, i: int, scene_dir: Path, spacing: float):
+    """The deforming body of boundary i and its mesh at t = 0 (for placing the fluid). The mesh
+    at `path` is read without merging vertices (the animation indexes the file's own vertices);
+    the triangles are the animation file's, and the mesh must have as many vertices and
+    triangles. Errors name boundary[i].deform."""
+    from baker import deform_file
+
+    key = f"boundary[{i}].deform"
+    try:
+        anim = deform_file.load(scene_dir / b.deform)
+    except deform_file.DeformFileError as e:
+        raise SceneError(None, key, str(e)) from None
+    mesh = load_mesh(scene_dir / b.path, f"boundary[{i}].path", merge=False)
+    n_v, n_t = anim.points.shape[1], len(anim.faces)
+    if len(mesh.vertices) != n_v or len(mesh.faces) != n_t:
+        raise SceneError(
+            None,
+            key,
+            f"{b.deform} animates {n_v} vertices and {n_t} triangles, but the mesh {b.path} "
+            f"(its rest pose) has {len(mesh.vertices)} vertices and {len(mesh.faces)} triangles "
+            "as read without merging vertices: export both from the same mesh",
+        )
+    rest = np.asarray(mesh.vertices, np.float64)
+    # Watertightness on the merged topology: seams of split vertices still close the surface.
+    closed = trimesh.Trimesh(rest, anim.faces, process=True).is_watertight
+    side = (-1.0 if b.inside else 1.0) if closed else 0.0
+    body = DeformingBody.build(i, rest, anim.faces, anim, side, spacing)
+    return body, trimesh.Trimesh(anim.pose(0.0), anim.faces, process=True)
 
 
 def wetting_arrays(scene: Scene, owner: np.ndarray) -> dict[str, np.ndarray]:
@@ -422,7 +486,7 @@ def lattice_targets(scene: Scene, meshes, motions, tree, normal, object_index, o
     side = np.einsum("ij,ij->i", nodes - position[nearest], normal[nearest])
     keep = (side > 0) | ~normal[nearest].any(axis=1)
     for i, (b, mesh, motion) in enumerate(zip(scene.boundary, meshes, motions, strict=True)):
-        if motion is not None and motion.moves:
+        if (motion is not None and motion.moves) or getattr(b, "deform", None) is not None:
             continue  # moving bodies are not where they are at t = 0 for long
         test = keep & (object_index[nearest] != i)
         local = motion.pose(0.0).to_local(nodes) if motion is not None else nodes
