@@ -5,6 +5,7 @@ CACHE/input/. The folder is self-contained: `capilla bake CACHE/scene.toml` bake
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -26,6 +27,8 @@ class Exported:
     doc: dict
     meshes: dict[str, tuple[np.ndarray, np.ndarray]]  # input/NAME.ply -> (vertices, triangles)
     warnings: list[str] = field(default_factory=list)
+    # input/NAME.deform.npz -> (times (F,), points (F, V, 3) float32, triangles (T, 3))
+    deforms: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=dict)
     names: dict[str, str] = field(default_factory=dict)  # "fluid.source[0]" -> object name
     particles: int = 0  # the fluid sources' particles at the start, estimated from their volume
 
@@ -75,6 +78,7 @@ def role_objects(scene: bpy.types.Scene, role: str) -> list[bpy.types.Object]:
 
 
 STANDARD_GRAVITY = 9.80665  # m/s^2
+DEFORM_SUFFIX = ".deform.npz"  # input/NAME.deform.npz beside a deforming obstacle's NAME.ply
 _ITEM = re.compile(r"\b(fluid\.source|fluid\.emitter|boundary)\[(\d+)\]")
 
 
@@ -106,6 +110,15 @@ def _matrix(m) -> np.ndarray:
 
 def _mesh_arrays(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarray]:
     """The evaluated mesh (modifiers applied) in object space: vertices (N,3), triangles (M,3)."""
+    verts, tris, _ = _evaluated(obj, depsgraph, triangles=True)
+    return verts, tris
+
+
+def _evaluated(obj, depsgraph, triangles: bool) -> tuple[np.ndarray, np.ndarray | None, tuple]:
+    """The evaluated mesh in object space: vertices (N,3), triangles (M,3) when asked for, and
+    its topology (each face's corner count and the corners' vertex indices), which a deforming
+    obstacle keeps. The topology, not the triangles, is compared between frames: Blender may
+    split a moving n-gon along another diagonal without any change the artist made."""
     evaluated = obj.evaluated_get(depsgraph)
     try:
         mesh = evaluated.to_mesh()
@@ -114,16 +127,23 @@ def _mesh_arrays(obj: bpy.types.Object, depsgraph) -> tuple[np.ndarray, np.ndarr
     if mesh is None:
         raise ExportError(f"{obj.name}: a {obj.capilla.role.lower()} must be a mesh object")
     try:
-        mesh.calc_loop_triangles()
         verts = np.empty(len(mesh.vertices) * 3, dtype=np.float64)
         mesh.vertices.foreach_get("co", verts)
-        tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
-        mesh.loop_triangles.foreach_get("vertices", tris)
+        sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+        mesh.polygons.foreach_get("loop_total", sizes)
+        corners = np.empty(len(mesh.loops), dtype=np.int32)
+        mesh.loops.foreach_get("vertex_index", corners)
+        tris = None
+        if triangles:
+            mesh.calc_loop_triangles()
+            tris = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
+            mesh.loop_triangles.foreach_get("vertices", tris)
+            tris = tris.reshape(-1, 3)
     finally:
         evaluated.to_mesh_clear()
-    if len(tris) == 0:
+    if tris is not None and len(tris) == 0:
         raise ExportError(f"{obj.name}: the mesh has no faces")
-    return verts.reshape(-1, 3), tris.reshape(-1, 3)
+    return verts.reshape(-1, 3), tris, (sizes, corners)
 
 
 def _transform(m: np.ndarray, verts: np.ndarray) -> np.ndarray:
@@ -214,28 +234,117 @@ def _domain(scene, depsgraph, scale: float, warn) -> dict:
     }
 
 
-def _keyframes(obj, scene, depsgraph, scale: float, first: int, last: int, rate: float, warn):
+# Relative tolerances of "does not change" over the frame range. Blender evaluates in float32:
+# an unchanged mesh comes back with the same bits, and a rotating matrix keeps M^T M to a few
+# float32 epsilons (1.2e-7); a change below these is not one an obstacle made of particles of
+# any size could show.
+SHAPE_TOLERANCE = 1e-6  # of the mesh's extent, on any vertex coordinate (object space)
+SCALE_TOLERANCE = 1e-5  # of the largest entry of M^T M (the matrix's squared scale and shear)
+
+
+def may_deform(obj: bpy.types.Object) -> bool:
+    """Can anything but the object's transform change its evaluated mesh: a modifier (armature,
+    lattice, hooks, geometry nodes, Decimate...), shape keys, animated mesh data, or a parent
+    that deforms its children without a modifier (Blender's legacy armature, lattice and curve
+    parenting)? Only such objects are evaluated at every frame to look."""
+    data = obj.data
+    return bool(
+        len(obj.modifiers)
+        or getattr(data, "shape_keys", None) is not None
+        or getattr(data, "animation_data", None) is not None
+        or (obj.parent is not None and obj.parent_type in {"ARMATURE", "LATTICE", "CURVE"})
+    )
+
+
+@dataclass
+class _Track:
+    """One object followed over the frame range: its evaluated world matrix at every frame and,
+    for an object that may deform, its object-space mesh (the same array for as long as it does
+    not change, so a static one costs one copy of its vertices)."""
+
+    obj: bpy.types.Object
+    geometry: bool
+    matrices: list = field(default_factory=list)  # mathutils.Matrix per frame
+    verts: list[np.ndarray] = field(default_factory=list)
+    tris: np.ndarray | None = None
+    topology: tuple | None = None
+    deforms_at: int | None = None  # the first frame whose mesh differs from the one before
+
+    def sample(self, frame: int, depsgraph) -> None:
+        self.matrices.append(self.obj.evaluated_get(depsgraph).matrix_world.copy())
+        if not self.geometry:
+            return
+        verts, tris, topology = _evaluated(self.obj, depsgraph, triangles=not self.verts)
+        verts = verts.astype(np.float32)  # Blender's own precision: half the memory, no loss
+        if not self.verts:
+            self.verts, self.tris, self.topology = [verts], tris, topology
+            return
+        if len(verts) != len(self.verts[0]) or not all(
+            np.array_equal(a, b) for a, b in zip(topology, self.topology, strict=True)
+        ):
+            raise ExportError(
+                f"{self.obj.name}: its mesh changes topology at frame {frame} "
+                f"({len(self.verts[0])} vertices at the first frame, {len(verts)} now, or other "
+                "faces): a deforming obstacle keeps its vertices and faces; apply or remove what "
+                "adds or removes them (Decimate, Remesh, geometry nodes, ...)"
+            )
+        last = self.verts[-1]
+        extent = float(np.ptp(self.verts[0], axis=0).max()) if len(last) else 0.0
+        same = np.array_equal(verts, last) or (
+            float(np.abs(verts - last).max()) <= SHAPE_TOLERANCE * max(extent, 1e-12)
+        )
+        if not same and self.deforms_at is None:
+            self.deforms_at = frame
+        self.verts.append(last if same else verts)
+
+    @property
+    def rescales(self) -> bool:
+        """Does the world matrix stretch the mesh differently over time (scale or shear)? M^T M
+        does not see the rotation, so it stays put exactly when the motion is rigid."""
+        grams = [np.array(m.to_3x3().transposed() @ m.to_3x3()) for m in self.matrices]
+        ref = np.abs(grams[0]).max()
+        return any(np.abs(g - grams[0]).max() > SCALE_TOLERANCE * max(ref, 1e-12) for g in grams)
+
+    @property
+    def deforming(self) -> bool:
+        return self.deforms_at is not None or self.rescales
+
+
+def _sweep(scene, depsgraph, tracks: list[_Track], first: int, last: int) -> None:
+    """Every frame of the range once, sampling every tracked object (one scene evaluation a
+    frame for all of them), then back to the first frame."""
+    if tracks:
+        for frame in range(first, last + 1):
+            scene.frame_set(frame)
+            for t in tracks:
+                t.sample(frame, depsgraph)
+        scene.frame_set(first)
+
+
+def _keyframes(track: _Track, scale: float, rate: float) -> list[dict]:
     """One keyframe per frame from the evaluated world matrix: the rigid part (translation,
-    XYZ Euler rotation); the object's scale at the first frame goes into its mesh, so a scale
-    that changes cannot be followed (a rigid body keeps its size): say so."""
-    keys, sizes = [], []
-    for frame in range(first, last + 1):
-        scene.frame_set(frame)
-        loc, rot, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
-        sizes.append(np.array(size))
+    XYZ Euler rotation); the object's scale at the first frame goes into its shape."""
+    keys = []
+    for i, m in enumerate(track.matrices):
+        loc, rot, _ = m.decompose()
         keys.append(
             {
-                "time": (frame - first) / rate,
+                "time": i / rate,
                 "translation": [scenefile.f32_value(x) * scale for x in loc],
                 "rotation_euler": [math.degrees(a) for a in rot.to_euler("XYZ")],
             }
         )
-    if np.ptp(np.array(sizes), axis=0).max() > 1e-6 * max(1.0, np.abs(sizes[0]).max()):
-        warn(
-            f"{obj.name}'s scale changes during the frame range; capilla moves obstacles as "
-            f"rigid bodies, at their frame {first} size"
-        )
     return keys
+
+
+def _deform_animation(track: _Track, scale: float, rate: float):
+    """(times, points, triangles) of a deforming obstacle: its evaluated world mesh at every
+    frame, in metres, times from the first frame."""
+    points = np.empty((len(track.matrices), len(track.verts[0]), 3), dtype=np.float32)
+    for i, (m, verts) in enumerate(zip(track.matrices, track.verts, strict=True)):
+        points[i] = _transform(_matrix(m), verts) * scale
+    times = np.arange(len(track.matrices), dtype=np.float64) / rate
+    return times, points, track.tris
 
 
 def build(scene: bpy.types.Scene, table: dict) -> Exported:
@@ -249,6 +358,36 @@ def build(scene: bpy.types.Scene, table: dict) -> Exported:
         return _build(scene, table, first, last)
     finally:
         scene.frame_set(current)
+
+
+@dataclass
+class _Context:
+    """What the object exporters share: the evaluated scene, the unit scale, fps, the objects
+    followed over the frame range, and what this capilla's scene model can take."""
+
+    scene: bpy.types.Scene
+    depsgraph: object
+    scale: float
+    rate: float  # frames per second
+    first: int
+    moving: bool  # keyframed obstacles
+    deforming: bool  # boundary[].deform
+    emitter_keys: bool  # fluid.emitter[].keyframe
+    tracks: dict[str, _Track] = field(default_factory=dict)
+
+
+def _tracks(ctx: _Context, obstacles: list, emitters: list, last: int) -> None:
+    """Follow, over the frame range, every animated obstacle and emitter and, where this capilla
+    takes deforming obstacles, every obstacle that may deform (may_deform: the only ones whose
+    mesh is evaluated at every frame)."""
+    for obj in obstacles:
+        geometry = ctx.deforming and may_deform(obj)
+        if geometry or is_animated(obj):
+            ctx.tracks[obj.name] = _Track(obj, geometry)
+    for obj in emitters:
+        if is_animated(obj):
+            ctx.tracks[obj.name] = _Track(obj, False)
+    _sweep(ctx.scene, ctx.depsgraph, list(ctx.tracks.values()), ctx.first, last)
 
 
 def _build(scene, table: dict, first: int, last: int) -> Exported:
@@ -272,22 +411,30 @@ def _build(scene, table: dict, first: int, last: int) -> Exported:
         out.particles += _lattice_count(*out.meshes[path], out.doc)
         sources.append({"shape": "mesh", "path": path, **_item_settings(obj, roles["FLUID"])})
     _set(out.doc, "fluid.source", sources)
-    moving = schema.supports(table, "boundary", "mesh", "keyframe")
+    ctx = _Context(
+        scene,
+        depsgraph,
+        scale,
+        fps(scene),
+        first,
+        moving=schema.supports(table, "boundary", "mesh", "keyframe"),
+        deforming=schema.supports(table, "boundary", "mesh", "deform"),
+        emitter_keys=bool(emitting) and schema.supports(table, "fluid.emitter", "disk", "keyframe"),
+    )
+    obstacles, emitters = role_objects(scene, "OBSTACLE"), role_objects(scene, "EMITTER")
+    _tracks(ctx, obstacles, emitters if emitting else [], last)
     boundaries = [
-        _boundary(obj, scene, depsgraph, out, _file_name(obj, taken), roles["OBSTACLE"], moving)
-        for obj in role_objects(scene, "OBSTACLE")
+        _boundary(obj, ctx, out, _file_name(obj, taken), roles["OBSTACLE"]) for obj in obstacles
     ]
     if boundaries:
         out.doc["boundary"] = boundaries
-    emitters = role_objects(scene, "EMITTER")
     if emitters and not emitting:
         out.warnings.append(
             f"{', '.join(o.name for o in emitters)}: this capilla has no emitters; ignored"
         )
     elif emitters:
-        items = [_emitter(obj, depsgraph, scale, roles["EMITTER"]) for obj in emitters]
-        for obj, item in zip(emitters, items, strict=True):
-            _warn_emitter(obj, item, out.doc["scene"]["domain"], first, out.warnings)
+        domain = out.doc["scene"]["domain"]
+        items = [_emitter(obj, ctx, roles["EMITTER"], domain, out.warnings) for obj in emitters]
         _set(out.doc, "fluid.emitter", items)
     return out
 
@@ -318,17 +465,6 @@ def _warn_clipped(obj, verts: np.ndarray, domain: dict, warnings: list[str]) -> 
             f"{obj.name}: about {share:.0%} of its bounding box lies outside the Domain; "
             "only the fluid inside the Domain is baked (enlarge the Domain to keep it all)"
         )
-
-
-def _warn_emitter(obj, item: dict, domain: dict, first: int, warnings: list[str]) -> None:
-    if is_animated(obj):
-        warnings.append(
-            f"{obj.name} is animated, but capilla's emitters do not move: it emits where it is "
-            f"at frame {first} for the whole bake"
-        )
-    centre = np.array(item["center"])
-    if _outside(centre, centre, domain) > 0:
-        warnings.append(f"{obj.name}: the emitter lies outside the Domain; its fluid is removed")
 
 
 def _gravity(scene, warn) -> list[float]:
@@ -375,63 +511,107 @@ def _scene_settings(scene, table: dict, depsgraph, first: int, last: int, warn) 
     return doc
 
 
-def _boundary(obj, scene, depsgraph, out: Exported, path: str, params, moving: bool) -> dict:
-    """One obstacle: its mesh into `out.meshes[path]` (object space with keyframes when it is
-    animated and this capilla moves obstacles, world space otherwise) and its scene item."""
-    scale = unit_scale(scene)
-    first, last = scene.frame_start, scene.frame_end
+def _boundary(obj, ctx: _Context, out: Exported, path: str, params) -> dict:
+    """One obstacle: its mesh into `out.meshes[path]` and its scene item. A deforming one (its
+    evaluated mesh, or its scale, changes over the frame range) gets its first-frame world mesh
+    and a vertex-animation file (`deform`); a rigidly animated one its mesh in its own space and
+    one keyframe a frame; any other its world mesh."""
     item = {"name": obj.name, "shape": "mesh", "path": path}
     item.update(_item_settings(obj, params))
-    if is_animated(obj) and moving:
-        verts, tris = _mesh_arrays(obj, depsgraph)
-        _, _, size = obj.evaluated_get(depsgraph).matrix_world.decompose()
-        out.meshes[path] = ((verts * np.array(size) * scale).astype(np.float32), tris)
-        item["keyframe"] = _keyframes(
-            obj, scene, depsgraph, scale, first, last, fps(scene), out.warnings.append
-        )
-        scene.frame_set(first)
+    track = ctx.tracks.get(obj.name)
+    if track is not None and track.deforming and ctx.deforming:
+        if not track.geometry:  # its shape holds, but its scale changes
+            verts, track.tris = _mesh_arrays(obj, ctx.depsgraph)
+            track.verts = [verts] * len(track.matrices)
+        times, points, tris = _deform_animation(track, ctx.scale, ctx.rate)
+        deform = path.removesuffix(".ply") + DEFORM_SUFFIX
+        out.meshes[path] = (points[0], tris)
+        out.deforms[deform] = (times, points, tris)
+        item["deform"] = deform
+        return item
+    if is_animated(obj) and ctx.moving:
+        verts, tris = _mesh_arrays(obj, ctx.depsgraph)
+        _, _, size = track.matrices[0].decompose()
+        out.meshes[path] = ((verts * np.array(size) * ctx.scale).astype(np.float32), tris)
+        item["keyframe"] = _keyframes(track, ctx.scale, ctx.rate)
+        if track.rescales:
+            out.warnings.append(
+                f"{obj.name}'s scale changes during the frame range; capilla moves obstacles as "
+                f"rigid bodies, at their frame {ctx.first} size"
+            )
         return item
     if is_animated(obj):
         out.warnings.append(
             f"{obj.name} is animated, but this capilla bakes static obstacles only: "
-            f"it stays where it is at frame {first}"
+            f"it stays where it is at frame {ctx.first}"
         )
-    out.meshes[path] = _world_mesh(obj, depsgraph, scale)
+    out.meshes[path] = _world_mesh(obj, ctx.depsgraph, ctx.scale)
     return item
 
 
-def _emitter(obj, depsgraph, scale: float, params) -> dict:
+def _emitter(obj, ctx: _Context, params, domain: dict, warnings: list[str]) -> dict:
     """A disk emitter from an object: centred at its origin, facing its local +Z, with half its
-    larger x/y dimension as the radius."""
-    ev = obj.evaluated_get(depsgraph)
+    larger x/y dimension (at the first frame) as the radius. An animated one, where this capilla
+    moves emitters, is that disk in its own space (centre 0, normal +Z) with one keyframe a
+    frame, as a keyframed obstacle's mesh is."""
+    ev = obj.evaluated_get(ctx.depsgraph)
     m = ev.matrix_world
     axis = (m.to_3x3() @ Vector((0.0, 0.0, 1.0))).normalized()
-    radius = 0.5 * max(ev.dimensions.x, ev.dimensions.y) * scale
+    radius = 0.5 * max(ev.dimensions.x, ev.dimensions.y) * ctx.scale
     if radius <= 0:
         raise ExportError(f"{obj.name}: an emitter needs a size (its radius is half of it)")
-    item = {
-        "shape": "disk",
-        "center": [float(x) * scale for x in m.translation],
-        "normal": [float(x) for x in axis],
-        "radius": radius,
-    }
+    centre = [float(x) * ctx.scale for x in m.translation]
+    item = {"shape": "disk", "center": centre, "normal": [float(x) for x in axis]}
+    item["radius"] = radius
     item.update(_item_settings(obj, params))
+    track = ctx.tracks.get(obj.name)
+    if track is not None and ctx.emitter_keys:
+        item["center"], item["normal"] = [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]
+        item["keyframe"] = _keyframes(track, ctx.scale, ctx.rate)
+        if track.rescales:
+            warnings.append(
+                f"{obj.name}'s scale changes during the frame range; the emitter keeps its "
+                f"frame {ctx.first} radius"
+            )
+    elif track is not None:
+        warnings.append(
+            f"{obj.name} is animated, but this capilla's emitters do not move: it emits where "
+            f"it is at frame {ctx.first} for the whole bake"
+        )
+    if _outside(np.array(centre), np.array(centre), domain) > 0:
+        warnings.append(
+            f"{obj.name}: the emitter lies outside the Domain at frame {ctx.first}; its fluid "
+            "is removed"
+        )
     return item
+
+
+def _npz_bytes(**arrays: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
 
 
 def write(cache: Path, exported: Exported) -> Path:
-    """CACHE/input/*.ply and CACHE/scene.toml; returns the scene file. Called only for a folder
-    that holds no bake yet: meshes an earlier export wrote for objects that are gone or renamed
-    are removed (capilla refuses to bake into a folder with files its scene does not use)."""
+    """CACHE/input/*.ply, the deforming obstacles' CACHE/input/*.deform.npz and
+    CACHE/scene.toml; returns the scene file. Called only for a folder that holds no bake yet:
+    files an earlier export wrote for objects that are gone or renamed are removed (capilla
+    refuses to bake into a folder with files its scene does not use)."""
     if (cache / layout.name("manifest")).exists():
         raise ExportError(f"{cache} already holds a bake: Free it before exporting again")
     cache.mkdir(parents=True, exist_ok=True)
     folder = layout.name("input")
-    for old in (cache / folder).glob("*.ply"):
-        if f"{folder}/{old.name}" not in exported.meshes:
-            old.unlink()
+    for pattern, ours in (("*.ply", exported.meshes), (f"*{DEFORM_SUFFIX}", exported.deforms)):
+        for old in (cache / folder).glob(pattern):
+            if f"{folder}/{old.name}" not in ours:
+                old.unlink()
     for rel, (verts, tris) in exported.meshes.items():
         scenefile.write_atomic(cache / rel, scenefile.ply_bytes(verts, tris))
+    for rel, (times, points, tris) in exported.deforms.items():
+        # The arrays of baker/deform_file.py's format (which checks them when the bake loads
+        # them): Blender's process never imports capilla, so they are written here.
+        data = _npz_bytes(times=times, points=points, faces=tris.astype(np.int32))
+        scenefile.write_atomic(cache / rel, data)
     scene_file = cache / layout.name("scene")
     header = "# Written by the capilla Blender extension; bake it with `capilla bake scene.toml`.\n"
     scenefile.write_atomic(scene_file, (header + scenefile.to_toml(exported.doc)).encode("utf-8"))

@@ -47,6 +47,7 @@ FROM_OBJECT = {
     "normal",
     "radius",
     "keyframe",
+    "deform",  # a deforming obstacle's vertex animation, sampled from the evaluated mesh
 }
 
 # An optional number (default null, "use the model's own choice") is a float property where
