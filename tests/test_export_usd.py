@@ -13,16 +13,17 @@ import pytest
 from harness import tmpfs
 from pxr import Sdf, Usd, UsdGeom, UsdVol
 
-from baker.cache import Cache, read_frame, read_manifest
+from baker import deform_file
+from baker.cache import Cache, read_frame, read_manifest, write_manifest
 from plugin.cli import main
 from plugin.export.usd import export_usd
 from plugin.tools.cachetools import read_surface_mesh
 
 try:
-    from tests.test_cache_synthetic import RADIUS_M, build_cache
+    from tests.test_cache_synthetic import FPS, RADIUS_M, build_cache
     from tests.test_meshing import folder_bytes, grow
 except ImportError:  # pytest's rootdir-relative import when tests/ is not a package
-    from test_cache_synthetic import RADIUS_M, build_cache
+    from test_cache_synthetic import FPS, RADIUS_M, build_cache
     from test_meshing import folder_bytes, grow
 
 N_FRAMES = 4
@@ -301,3 +302,86 @@ def test_full_disk_while_exporting(exported, tmp_path):
         res = run_capilla("export", str(cache), "--up-axis", "Y", "--progress", "none")
         assert res.returncode == 0, res.stderr
         assert UsdGeom.GetStageUpAxis(Usd.Stage.Open(str(cache / "fluid.usdc"))) == "Y"
+
+
+def _with_deforming_paddle(cache: Path) -> deform_file.VertexAnimation:
+    """Add to a synthetic cache a boundary with a vertex animation, as the Blender extension
+    exports a deforming obstacle: its first pose as input/paddle.ply, every pose in
+    input/paddle.deform.npz. The paddle slides in x and stretches in z, so no rigid motion
+    could give its poses; its times are the frames' (frame 1 at t = 0)."""
+    import trimesh
+
+    box = trimesh.creation.box(extents=[0.2, 0.05, 0.3])
+    times = np.arange(N_FRAMES + 1) / FPS  # one pose past the last frame: it is not shown
+    stretch = 1.0 + 0.5 * times[:, None, None] * np.array([0.0, 0.0, 1.0])
+    points = box.vertices[None] * stretch + times[:, None, None] * np.array([0.6, 0.0, 0.0])
+    deform_file.save(cache / "input" / "paddle.deform.npz", times, points, box.faces)
+    trimesh.Trimesh(points[0], box.faces, process=False).export(cache / "input" / "paddle.ply")
+    doc = read_manifest(cache)
+    doc["scene"]["boundary"].append(
+        {
+            "shape": "mesh",
+            "name": "paddle",
+            "path": "input/paddle.ply",
+            "deform": "input/paddle.deform.npz",
+        }
+    )
+    write_manifest(cache, doc)
+    return deform_file.load(cache / "input" / "paddle.deform.npz")
+
+
+@pytest.mark.parametrize("per_frame", [False, True], ids=["single", "clips"])
+def test_deforming_collider_has_time_sampled_points(tmp_path, per_frame):
+    cache = build_cache(tmp_path / "cache", n_frames=N_FRAMES, meshed=())
+    anim = _with_deforming_paddle(cache)
+    stage_path = cache / ("clips.usda" if per_frame else "fluid.usda")
+    summary = export_usd(cache, stage_path, per_frame=per_frame)
+    assert summary["colliders"] == 3 and summary["skipped"] == []
+    stage = Usd.Stage.Open(str(stage_path))
+    paddle = UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/paddle"))
+    frames = [float(f) for f in range(1, N_FRAMES + 1)]
+    for name in ("points", "velocities", "extent"):
+        assert _samples(paddle.GetPrim(), name) == frames, name
+    np.testing.assert_array_equal(
+        np.array(paddle.GetFaceVertexIndicesAttr().Get()), anim.faces.reshape(-1)
+    )
+    manifest = Cache(cache).manifest()
+    for f in range(1, N_FRAMES + 1):
+        t = manifest.frame_time(f)
+        points = np.array(paddle.GetPointsAttr().Get(f))
+        # float32 in the stage, float64 in the file: equal to float32 rounding.
+        np.testing.assert_allclose(points, anim.pose(t), rtol=0, atol=1e-6)
+        np.testing.assert_allclose(
+            np.array(paddle.GetVelocitiesAttr().Get(f)), anim.velocity(t), atol=1e-6
+        )
+        lo, hi = np.array(paddle.GetExtentAttr().Get(f))
+        np.testing.assert_allclose(lo, points.min(axis=0))
+        np.testing.assert_allclose(hi, points.max(axis=0))
+    # It deforms in place: no transform op on it (a keyframed collider has one).
+    assert not UsdGeom.Xformable(paddle).GetOrderedXformOps()
+    # A deform file that cannot be read leaves the collider out, saying why.
+    (cache / "input" / "paddle.deform.npz").write_bytes(b"not a zip")
+    summary = export_usd(cache, stage_path, per_frame=per_frame)
+    assert summary["colliders"] == 2
+    (reason,) = summary["skipped"]
+    assert "boundary[2].deform" in reason and "paddle.deform.npz" in reason
+
+
+def test_wetness_subdivision_carries_a_pose(tmp_path):
+    """The wetness map's subdivided collider follows a deforming one: each new vertex is the
+    midpoint of its edge in every pose (subdivision is linear in the positions)."""
+    import trimesh
+
+    from plugin.export.wetness import ColliderWetness
+
+    box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    rest = np.asarray(box.vertices)
+    wet = ColliderWetness(rest, box.faces, rest[:2], particle_radius=0.05)
+    assert len(wet.vertices) > 8 * len(rest)  # it was subdivided
+    np.testing.assert_allclose(wet.posed(rest), wet.vertices, atol=1e-6)
+    twisted = rest @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 2.0]]).T
+    np.testing.assert_allclose(
+        wet.posed(twisted),
+        wet.vertices @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 2.0]]).T,
+        atol=1e-6,
+    )

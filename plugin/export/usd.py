@@ -9,7 +9,9 @@ One stage, default CACHE/fluid.usdc (.usda is accepted):
                     "vel" (when the VDB holds it) whose filePath is time-sampled to
                     surface/fluid_####.vdb
   /Colliders/*      the scene's boundaries as meshes, for context (define_colliders); keyframed
-                    ones in their own space under a transform, time-sampled when they move
+                    ones in their own space under a transform, time-sampled when they move;
+                    deforming ones (boundary[].deform) with time-sampled points, velocities and
+                    extent from their vertex animation
 all sampled at timeCode = frame number, timeCodesPerSecond = fps, metersPerUnit 1, upAxis Z; with
 up_axis="Y" the stage says Y and /Fluid and /Colliders carry a -90 degree rotation about X (the
 VDB files cannot be rotated, so the data stays Z-up and the transform turns it), which is how
@@ -43,6 +45,7 @@ from baker.motion import collider_transforms
 from meshing import openvdb_binding, vdb
 from plugin.export.wetness import collider_wetness, object_wetness, wetness_frames
 from plugin.tools.cachetools import (
+    collider_animations,
     colliders,
     meshed_frames,
     read_surface_mesh,
@@ -290,17 +293,21 @@ def define_colliders(
     """/Colliders/<name>: each boundary of the scene as a mesh, under one /Colliders Xform that
     carries the up-axis rotation. A static boundary's mesh is in world space; a keyframed one's
     is in its own space with a transform op, time-sampled at each of `frames` for a moving one
-    (the poses the bake stored). Returns (how many, the skipped ones' reasons)."""
+    (the poses the bake stored); a deforming one's points are time-sampled at each of `frames`
+    from its vertex-animation file. Returns (how many, the skipped ones' reasons)."""
     Gf, _, Tf, _, UsdGeom, _, _, Vt = _pxr()
     _orient(UsdGeom.Xform.Define(stage, "/Colliders"), up_axis)
     placed = collider_transforms(manifest.scene, manifest.frame_stats, frames)
     wet_frames = wetness_frames(cache, list(frames))
+    deforming, unreadable = collider_animations(cache, manifest)
+    skipped = list(unreadable.values())
     used: set[str] = set()
     n = 0
-    skipped = []
     for c in colliders(cache, manifest):
         if "skipped" in c:
             skipped.append(c["skipped"])
+            continue
+        if c["index"] in unreadable:
             continue
         name = Tf.MakeValidIdentifier(c["name"]) or "collider"
         base, k = name, 1
@@ -308,6 +315,9 @@ def define_colliders(
             k += 1
             name = f"{base}_{k}"
         used.add(name)
+        anim = deforming.get(c["index"])
+        if anim is not None:  # its own triangles, the first pose as the mesh at rest
+            c = {**c, "vertices": anim.points[0].astype(np.float32), "faces": anim.faces}
         mesh = UsdGeom.Mesh.Define(stage, f"/Colliders/{name}")
         v, f = c["vertices"], c["faces"]
         wet = (
@@ -328,6 +338,8 @@ def define_colliders(
         mesh.GetPrim().SetCustomDataByKey("capilla:inside", bool(c["inside"]))
         if wet is not None:
             _wetness_primvar(mesh, cache, wet, c["index"], wet_frames)
+        if anim is not None:
+            _deforming_points(mesh, anim, wet, manifest, frames)
         if c["index"] in placed:
             # USD multiplies row vectors: its matrix is the transpose of world = M @ [x, 1].
             op = mesh.AddTransformOp()
@@ -338,6 +350,23 @@ def define_colliders(
                 op.Set(Gf.Matrix4d(m.T.tolist()), frame)
         n += 1
     return n, skipped
+
+
+def _deforming_points(mesh, anim, wet, manifest: Manifest, frames) -> None:
+    """A deforming collider's points, velocities and extent sampled at each frame, from its
+    vertex animation at the frame's time (the bake's own clock, manifest.frame_time), so a DCC
+    plays it with the liquid; through the wetness map's subdivision where it has one."""
+    _, _, _, _, _, _, _, Vt = _pxr()
+    for frame in frames:
+        t = manifest.frame_time(frame)
+        points, velocity = anim.pose(t), anim.velocity(t)
+        if wet is not None:
+            points, velocity = wet.posed(points), wet.posed(velocity)
+        points = np.ascontiguousarray(points, dtype=np.float32)
+        mesh.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(points), float(frame))
+        velocity = np.ascontiguousarray(velocity, dtype=np.float32)
+        mesh.CreateVelocitiesAttr().Set(Vt.Vec3fArray.FromNumpy(velocity), float(frame))
+        mesh.GetExtentAttr().Set(_extent(Vt, points), float(frame))
 
 
 def _wetness_primvar(mesh, cache: Cache, wet, index: int, frames: list[int]) -> None:

@@ -34,7 +34,8 @@ class ColliderWetness:
         v = np.asarray(vertices, np.float64)
         diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0))) if len(v) else 0.0
         edge = max(4.0 * particle_radius, FINEST_FRACTION * diag)
-        if len(v) and edge > 0:
+        self._source = (v, np.asarray(faces), edge if len(v) and edge > 0 else None)
+        if self._source[2] is not None:
             v, faces = trimesh.remesh.subdivide_to_size(v, faces, edge, max_iter=12)
         self.vertices = np.ascontiguousarray(v, np.float32)
         self.faces = np.ascontiguousarray(faces, np.int32)
@@ -44,6 +45,21 @@ class ColliderWetness:
         self.index = self.index.reshape(len(self.vertices), k)
         w = 1.0 / np.maximum(dist, 1e-3 * particle_radius)
         self.weights = w / w.sum(axis=1, keepdims=True)
+
+    def posed(self, values: np.ndarray) -> np.ndarray:
+        """Per-vertex values of the mesh before subdivision (a deforming collider's points or
+        velocities at some time, (V, 3)) carried onto the subdivided vertices. Subdivision puts
+        each new vertex at the midpoint of an edge, so a value linear in the positions follows
+        it; trimesh splits edges by the first three columns alone, so with the rest positions
+        there the subdivision is the one made here, and the extra columns come along."""
+        import trimesh.remesh
+
+        rest, faces, edge = self._source
+        if edge is None:
+            return np.asarray(values, np.float64)
+        both = np.hstack([rest, np.asarray(values, np.float64).reshape(len(rest), -1)])
+        v, _ = trimesh.remesh.subdivide_to_size(both, faces, edge, max_iter=12)
+        return v[:, 3:]
 
     def at(self, wetness_of_object: np.ndarray) -> np.ndarray:
         """Per vertex, float32, from the object's particles' wetness."""

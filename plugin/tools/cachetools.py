@@ -201,6 +201,27 @@ def colliders(c: Cache, manifest: Manifest | None = None) -> list[dict]:
     return out
 
 
+def collider_animations(c: Cache, manifest: Manifest | None = None) -> tuple[dict, dict]:
+    """The vertex animations of the scene's deforming boundaries (boundary[].deform, a path
+    relative to the cache folder like a mesh's): ({boundary index: deform_file.VertexAnimation},
+    {boundary index: why its file cannot be used}), for the tools that draw colliders at a
+    frame's pose. A file that cannot be read leaves its collider out with the reason, as an
+    unreadable mesh does (colliders are context)."""
+    from baker import deform_file
+
+    scene = (c.manifest() if manifest is None else manifest).scene
+    found, unreadable = {}, {}
+    for i, b in enumerate(scene.get("boundary") or []):
+        if not isinstance(b, dict) or not b.get("deform"):
+            continue
+        path = Path(b["deform"])
+        try:
+            found[i] = deform_file.load(path if path.is_absolute() else c.root / path)
+        except deform_file.DeformFileError as e:
+            unreadable[i] = f"boundary[{i}].deform {e}"
+    return found, unreadable
+
+
 # ---------------------------------------------------------------------------------------------
 # info
 
