@@ -1,7 +1,9 @@
 """`capilla preview`: a shaded software render of a cache frame, no GPU needed.
 
 The surface mesh (mesh/fluid_####.ply) is drawn where the frame is meshed, otherwise the particles
-coloured by speed, with the scene's colliders, from a three-quarter camera that frames the fluid.
+coloured by speed, with the scene's colliders at the frame's pose (keyframed ones where their keys
+put them, deforming ones as their vertex animation has them), from a three-quarter camera that
+frames the fluid.
 Rendering is matplotlib's Agg with the painter's algorithm: every triangle (and every particle,
 as a small disc) is projected, shaded here (two lights, sky ambient, specular and rim for the
 liquid, a shadow of the fluid cast on the colliders), sorted far to near and drawn as one
@@ -14,14 +16,23 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from baker.cache import MESH, Cache, atomic_write, frame_name
 from baker.errors import CacheError
+from baker.motion import Motion, collider_transforms
+from baker.motion import matrix as motion_matrix
 from plugin.errors import UsageError
 from plugin.frames import frame_path, has_frame_pattern
-from plugin.tools.cachetools import box_mesh, colliders, read_surface_mesh, select_frames
+from plugin.tools.cachetools import (
+    box_mesh,
+    collider_animations,
+    colliders,
+    read_surface_mesh,
+    select_frames,
+)
 from plugin.tools.guards import record_pictures
 from plugin.tools.plot import DPI
 
@@ -542,10 +553,69 @@ def _outputs(cache: Cache, output, frames: list[int], sequence: bool) -> list[Pa
     return [out]
 
 
+class _Colliders:
+    """The scene's colliders as a frame shows them: static ones as read, keyframed ones at the
+    frame's pose (the one the bake stored with the frame, else their keys at the frame's time),
+    deforming ones (boundary[].deform) at their vertex animation's pose at the frame's time.
+    The static ones are cut into tiles once for a sequence, the others at every frame."""
+
+    def __init__(self, cache: Cache, manifest, frames: list[int]):
+        self.manifest = manifest
+        raw = colliders(cache, manifest)
+        animations, unreadable = collider_animations(cache, manifest)
+        placed = collider_transforms(manifest.scene, manifest.frame_stats, frames)
+        for reason in [c["skipped"] for c in raw if "skipped" in c] + list(unreadable.values()):
+            # drawn without it, but never silently
+            print(f"capilla: warning: collider left out of the preview: {reason}", file=sys.stderr)
+        self.static: list[dict] = []
+        self.moving: list[tuple[dict, object]] = []  # (collider, its animation or transforms)
+        for c in raw:
+            if "skipped" in c or c["index"] in unreadable:
+                continue
+            i = c["index"]
+            if i in animations:
+                self.moving.append(({**c, "faces": animations[i].faces}, animations[i]))
+            elif i in placed:
+                self.moving.append((c, placed[i]))
+            else:
+                self.static.append(c)
+        self._static_tiles: list[dict] | None = None
+
+    def _matrix(self, c: dict, where: dict, frame: int) -> np.ndarray:
+        if "static" in where:
+            return where["static"]
+        if frame in where["frames"]:
+            return where["frames"][frame]
+        keys = self.manifest.scene["boundary"][c["index"]]["keyframe"]
+        pose = Motion.from_keyframes([SimpleNamespace(**k) for k in keys]).pose(
+            self.manifest.frame_time(frame)
+        )
+        return motion_matrix(pose.rotation, pose.translation)
+
+    def posed(self, frame: int) -> list[dict]:
+        """The moving colliders with their world vertices at `frame`; a moved box is a mesh
+        (its corners are no longer axis-aligned)."""
+        out = []
+        for c, how in self.moving:
+            if isinstance(how, dict):
+                m = self._matrix(c, how, frame)
+                v = np.asarray(c["vertices"], np.float64) @ m[:3, :3].T + m[:3, 3]
+            else:
+                v = how.pose(self.manifest.frame_time(frame))
+            out.append({**c, "vertices": v, "shape": "mesh"})
+        return out
+
+    def tiles(self, frame: int, lo, hi) -> list[dict]:
+        if self._static_tiles is None:
+            self._static_tiles = _clip_colliders(self.static, lo, hi)
+        return self._static_tiles + _clip_colliders(self.posed(frame), lo, hi)
+
+
 def _sequence_view(cache: Cache, manifest, fluids: dict, aspect: float):
-    """(camera, collider tiles, speed scale) for the frames of `fluids` (frame -> its fluid, or
-    None for one read here): one camera and one speed scale for the whole sequence, since a
-    preview that jumps is useless."""
+    """(camera, colliders, framed box, speed scale) for the frames of `fluids` (frame -> its
+    fluid, or None for one read here): one camera and one speed scale for the whole sequence,
+    since a preview that jumps is useless. The camera frames the moving colliders at up to 8 of
+    the frames."""
     chosen = list(fluids)
     radius_m = manifest.particle_radius
     pts = []
@@ -563,18 +633,12 @@ def _sequence_view(cache: Cache, manifest, fluids: dict, aspect: float):
     all_speed = np.concatenate(speeds) if speeds else np.zeros(0)
     speed_max = float(np.percentile(all_speed, 99)) if len(all_speed) else 1.0
     speed_max = speed_max if speed_max > 1e-6 else 1.0
-    raw_colliders = colliders(cache, manifest)
-    solid = [c for c in raw_colliders if "skipped" not in c]
-    for c in raw_colliders:
-        if "skipped" in c:  # drawn without it, but never silently
-            print(
-                f"capilla: warning: collider left out of the preview: {c['skipped']}",
-                file=sys.stderr,
-            )
-    lo, hi = _frame_box(_fluid_bounds(pts), solid, radius_m)
-    cam = Camera(lo, hi, aspect)
-    tiles = _clip_colliders(solid, lo, hi)
-    return cam, tiles, speed_max
+    scene_colliders = _Colliders(cache, manifest, chosen)
+    framed = list(scene_colliders.static)
+    for f in chosen[:: max(1, len(chosen) // 8)]:
+        framed += scene_colliders.posed(f)
+    lo, hi = _frame_box(_fluid_bounds(pts), framed, radius_m)
+    return Camera(lo, hi, aspect), scene_colliders, (lo, hi), speed_max
 
 
 def preview(
@@ -615,7 +679,7 @@ def preview(
     aspect = size[0] / size[1]
 
     fluids = {f: _fluid_for(cache, f, show, meshed) if len(chosen) <= 8 else None for f in chosen}
-    cam, tiles, speed_max = _sequence_view(cache, manifest, fluids, aspect)
+    cam, scene_colliders, framed, speed_max = _sequence_view(cache, manifest, fluids, aspect)
 
     name = manifest.scene_name or cache.root.name
     bar = Progress(progress, len(chosen), "preview")
@@ -631,6 +695,7 @@ def preview(
                 "time": f"frame {f}   t = {manifest.frame_time(f):.3f} s",
                 "counts": counts,
             }
+            tiles = scene_colliders.tiles(f, *framed)
             fig = _render(cam, size, fl, tiles, radius_m, labels, speed_max)
             _save_supersampled(fig, path, size)
             bar.advance(frame=f, path=str(path))
