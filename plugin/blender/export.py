@@ -575,14 +575,11 @@ def _emitter(obj, ctx: _Context, params, domain: dict, warnings: list[str]) -> d
             )
     elif track is not None:
         warnings.append(
-            f"{obj.name} is animated, but this capilla's emitters do not move: it emits where "
+            f"{obj.name} is animated, but capilla's emitters do not move: it emits where "
             f"it is at frame {ctx.first} for the whole bake"
         )
     if _outside(np.array(centre), np.array(centre), domain) > 0:
-        warnings.append(
-            f"{obj.name}: the emitter lies outside the Domain at frame {ctx.first}; its fluid "
-            "is removed"
-        )
+        warnings.append(f"{obj.name}: the emitter lies outside the Domain; its fluid is removed")
     return item
 
 
