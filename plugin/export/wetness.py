@@ -6,7 +6,9 @@ A collider's mesh is subdivided until its edges are no longer than two particle 
 hundred thousand vertices at most): a box's 8 corners could not show a wet patch. Each vertex
 then takes the inverse-distance-weighted mean of the wetness of its 4 nearest boundary particles
 of the same obstacle, in the obstacle's own space (where boundary.npz keeps a moving one's
-particles), so the map moves with it.
+particles), so the map moves with it. A deforming collider (boundary[].deform) is mapped at its
+first pose, its mesh file, where its particles sit at rest; `ColliderWetness.posed` carries its
+later poses onto the subdivided vertices.
 """
 
 from __future__ import annotations
