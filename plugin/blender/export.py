@@ -268,6 +268,7 @@ class _Track:
     verts: list[np.ndarray] = field(default_factory=list)
     tris: np.ndarray | None = None
     topology: tuple | None = None
+    first: tuple[int, float] = (0, 0.0)  # the first frame sampled, the mesh's extent there
     deforms_at: int | None = None  # the first frame whose mesh differs from the one before
 
     def sample(self, frame: int, depsgraph) -> None:
@@ -278,20 +279,22 @@ class _Track:
         verts = verts.astype(np.float32)  # Blender's own precision: half the memory, no loss
         if not self.verts:
             self.verts, self.tris, self.topology = [verts], tris, topology
+            self.first = (frame, float(np.ptp(verts, axis=0).max()) if len(verts) else 0.0)
             return
         if len(verts) != len(self.verts[0]) or not all(
             np.array_equal(a, b) for a, b in zip(topology, self.topology, strict=True)
         ):
+            was = f"{len(self.verts[0])} vertices, {len(self.topology[0])} faces"
+            now = f"{len(verts)} vertices, {len(topology[0])} faces"
             raise ExportError(
-                f"{self.obj.name}: its mesh changes topology at frame {frame} "
-                f"({len(self.verts[0])} vertices at the first frame, {len(verts)} now, or other "
-                "faces): a deforming obstacle keeps its vertices and faces; apply or remove what "
-                "adds or removes them (Decimate, Remesh, geometry nodes, ...)"
+                f"{self.obj.name}: its mesh changes topology at frame {frame} ({now}; frame "
+                f"{self.first[0]}: {was}): a deforming obstacle keeps its vertices and faces, "
+                "so apply or remove what adds or removes them (Decimate, Remesh, geometry "
+                "nodes, ...)"
             )
         last = self.verts[-1]
-        extent = float(np.ptp(self.verts[0], axis=0).max()) if len(last) else 0.0
         same = np.array_equal(verts, last) or (
-            float(np.abs(verts - last).max()) <= SHAPE_TOLERANCE * max(extent, 1e-12)
+            float(np.abs(verts - last).max()) <= SHAPE_TOLERANCE * max(self.first[1], 1e-12)
         )
         if not same and self.deforms_at is None:
             self.deforms_at = frame

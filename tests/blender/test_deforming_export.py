@@ -195,7 +195,8 @@ def test_a_topology_change_names_the_object_and_the_frame(ext, tmp_path):
         decimate.ratio = ratio
         decimate.keyframe_insert("ratio", frame=frame)
     scene.frame_set(2)
-    with pytest.raises(ext.export.ExportError, match="^Ball: its mesh changes topology at frame 3"):
+    message = r"^Ball: its mesh changes topology at frame 3 \(\d+ vertices, \d+ faces; frame 1: "
+    with pytest.raises(ext.export.ExportError, match=message):
         _export(ext, scene)
     assert scene.frame_current == 2  # the export leaves the frame where it was
 
