@@ -268,7 +268,12 @@ def test_an_animated_obstacle_is_exported_one_keyframe_a_frame(ext, tmp_path, mo
     board.scale.x = 3.0
     board.keyframe_insert("scale", frame=3)
     assert bpy.ops.capilla.export_scene() == {"FINISHED"}
-    assert "Board's scale changes during the frame range" in capfd.readouterr().out
+    if "deform" in model_schema["$defs"]["MeshBoundary"]["properties"]:
+        # A changing scale is a deformation (tests/blender/test_deforming_export.py).
+        doc = tomllib.loads((cache / "scene.toml").read_text())
+        assert doc["boundary"][0]["deform"] == "input/Board.deform.npz"
+    else:  # a capilla without deforming obstacles moves it rigidly and says so
+        assert "Board's scale changes during the frame range" in capfd.readouterr().out
     result = run_capilla("bake", str(cache / "scene.toml"), "--progress", "none")
     assert result.returncode == 0, result.stderr
 

@@ -312,7 +312,9 @@ def test_warnings_in_blender_terms(ext, tmp_path):
     warnings = "\n".join(ext.export.build(scene, table).warnings)
     assert "Drop: about 50% of its bounding box lies outside the Domain" in warnings
     assert "Domain (the Domain) is animated" in warnings
-    assert "Nozzle is animated, but capilla's emitters do not move" in warnings
+    if not ext.schema.supports(table, "fluid.emitter", "disk", "keyframe"):
+        # A capilla whose emitters move takes its keys instead (test_deforming_export.py).
+        assert "Nozzle is animated, but capilla's emitters do not move" in warnings
     assert "gravity is 0.0981 m/s^2" in warnings and "set it to 980.7" in warnings
 
 
