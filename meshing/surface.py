@@ -7,11 +7,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from meshing import band, sdf, vdb
+from meshing import anisotropic, band, sdf, vdb
 from meshing.ply import vertex_normals
 from meshing.smooth import taubin
 
 METHOD = "zhu-bridson-2005"
+KERNELS = ("isotropic", "anisotropic")  # Zhu & Bridson 2005; Yu & Turk 2013 (anisotropic.py)
 # Lengths in multiples of the particle radius r. The kernel radius is the SPH support h = 4r;
 # the surface radius is set so that a lattice of spacing 2r meshes to its particle volume
 # (count x (2r)^3): the weighted mean position lies inside the outermost layer, so rbar > r.
@@ -30,14 +31,24 @@ class Settings:
     kernel_radius: float = KERNEL_RADIUS
     surface_radius: float = SURFACE_RADIUS
     smooth: int = 0  # Taubin lambda/mu iterations on the mesh (0: none)
+    kernel: str = "isotropic"  # one of KERNELS
+    centre_smoothing: float = anisotropic.SMOOTHING  # the anisotropic kernels' lambda
 
     @classmethod
     def default(
-        cls, particle_radius: float, voxel_size: float | None = None, smooth: int = 0
+        cls,
+        particle_radius: float,
+        voxel_size: float | None = None,
+        smooth: int = 0,
+        kernel: str = "isotropic",
     ) -> Settings:
         if voxel_size is None:
             voxel_size = 0.5 * particle_radius
-        return cls(float(particle_radius), float(voxel_size), smooth=int(smooth))
+        return cls(float(particle_radius), float(voxel_size), smooth=int(smooth), kernel=kernel)
+
+    @property
+    def method(self) -> str:
+        return anisotropic.METHOD if self.kernel == "anisotropic" else METHOD
 
     @property
     def background(self) -> float:
@@ -50,7 +61,7 @@ class Settings:
 
     def record(self) -> dict:
         """What the manifest keeps (and what decides whether a frame must be re-meshed)."""
-        return {
+        record = {
             "method": METHOD,
             "voxel_size": self.voxel_size,
             "particle_radius": self.particle_radius,
@@ -64,6 +75,24 @@ class Settings:
             "vertex_normals": "area-weighted",
             "vertex_attributes": ["velocity", "speed", *(n for n, _ in POINT_ATTRIBUTES), "source"],
         }
+        if self.kernel != "isotropic":
+            # Only a non-default kernel adds its keys: the isotropic record (and so the
+            # settings id of every cache meshed before kernels were a setting) stays as it was.
+            record.update(
+                method=self.method,
+                kernel=self.kernel,
+                anisotropy={
+                    "neighbourhood_radius": anisotropic.NEIGHBOURHOOD
+                    * self.kernel_radius
+                    * self.particle_radius,
+                    "k_r": anisotropic.K_R,
+                    "k_n": anisotropic.K_N,
+                    "n_eps": anisotropic.N_EPS,
+                    "s_max": anisotropic.S_MAX,
+                    "centre_smoothing": self.centre_smoothing,
+                },
+            )
+        return record
 
 
 @dataclass
@@ -120,16 +149,27 @@ def _zhu_bridson(position: np.ndarray, velocity: np.ndarray, settings: Settings)
     bins = sdf.ParticleBins(position, dx)
     occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
     vel_sorted = np.ascontiguousarray(velocity[bins.order], dtype=np.float64)
-    cand = bins.candidate_bricks(k.reach)
-    # Surface particles: a weight sum short of a full lattice's, or a lopsided neighbourhood.
-    pw = sdf.particle_weights(*occ, radius_v)
-    spacing_v = 2.0 * r / dx
+    surf = _surface_particles(bins, radius_v, 2.0 * r / dx)
+    return _on_bricks(bins, surf, k.reach, lambda keys: sdf.zb_bricks(keys, occ, vel_sorted, k))
+
+
+def _surface_particles(bins: sdf.ParticleBins, radius_v: float, spacing_v: float) -> np.ndarray:
+    """Surface particles (bins' sorted order): a kernel weight sum short of a full lattice's,
+    or a lopsided neighbourhood."""
+    pw = sdf.particle_weights(bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos, radius_v)
     full = sdf.lattice_weight_sum(spacing_v, radius_v)
-    surf = (pw[:, 0] < SURFACE_WEIGHT * full) | (pw[:, 1] > SURFACE_OFFSET * spacing_v)
+    return (pw[:, 0] < SURFACE_WEIGHT * full) | (pw[:, 1] > SURFACE_OFFSET * spacing_v)
+
+
+def _on_bricks(bins: sdf.ParticleBins, surf: np.ndarray, reach: int, evaluate) -> _Field:
+    """A field on the bricks within `reach` of the particles, but the deep ones (all inside),
+    and of those the ones with a sign change in their 27-neighbourhood (sdf.band_bricks).
+    evaluate(keys) -> (phi, mean velocity, sign flags) on those bricks (sdf.zb_bricks' outputs)."""
+    cand = bins.candidate_bricks(reach)
     occ_surface = np.add.reduceat(surf, bins.occ_start) > 0
-    deep = sdf.deep_bricks(cand, bins.occ_keys, occ_surface, k.reach)
+    deep = sdf.deep_bricks(cand, bins.occ_keys, occ_surface, reach)
     todo = np.flatnonzero(~deep)
-    phi, vel_bricks, flags_todo = sdf.zb_bricks(cand[todo], occ, vel_sorted, k)
+    phi, vel_bricks, flags_todo = evaluate(cand[todo])
     flags = np.empty((len(cand), 2), dtype=np.bool_)
     flags[deep] = (True, False)
     flags[todo] = flags_todo
@@ -140,7 +180,7 @@ def _zhu_bridson(position: np.ndarray, velocity: np.ndarray, settings: Settings)
     phi = phi[kept_todo]
     vel_bricks = vel_bricks[kept_todo]
     if len(late):
-        phi_l, vel_l, _ = sdf.zb_bricks(cand[late], occ, vel_sorted, k)
+        phi_l, vel_l, _ = evaluate(cand[late])
         keys = np.concatenate([keys, cand[late]])
         order = np.argsort(keys, kind="stable")
         keys = keys[order]
@@ -153,6 +193,30 @@ def _zhu_bridson(position: np.ndarray, velocity: np.ndarray, settings: Settings)
         "candidate_bricks": int(len(cand)),
     }
     return _Field(keys, np.ascontiguousarray(phi), np.ascontiguousarray(vel_bricks), stats)
+
+
+def _yu_turk(position: np.ndarray, velocity: np.ndarray, settings: Settings) -> _Field:
+    """The anisotropic kernels' density on the bricks near the surface (meshing/anisotropic.py),
+    with the brick selection of _zhu_bridson around the smoothed centres."""
+    dx, r = settings.voxel_size, settings.particle_radius
+    h_v = settings.kernel_radius * r / dx
+    spacing_v = 2.0 * r / dx
+    kn = anisotropic.kernels_for(spacing_v, h_v)
+    iso, rho0, length_v = anisotropic.calibration(spacing_v, h_v)
+    lam = settings.centre_smoothing
+    a = anisotropic.particle_kernels(position.astype(np.float64) / dx, kn, lam)
+    k = anisotropic.AnisoConstants(
+        iso=iso, rho0=rho0, length=length_v * dx, clamp=0.999 * settings.background, reach=a.reach
+    )
+    b = a.bins
+    occ = (b.occ_keys, b.occ_start, b.occ_count, b.pos)
+    vel_sorted = np.ascontiguousarray(velocity[b.order], dtype=np.float64)
+    surf = _surface_particles(b, h_v, spacing_v)
+    field = _on_bricks(
+        b, surf, a.reach, lambda keys: anisotropic.density_bricks(keys, occ, a.ell, vel_sorted, k)
+    )
+    field.stats.update(a.stats)
+    return field
 
 
 def _band(field: _Field, settings: Settings) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -238,7 +302,8 @@ def surface_from_particles(
         return _empty(settings)
     dx = settings.voxel_size
     t0 = time.perf_counter()
-    field = _zhu_bridson(position, velocity, settings)
+    make_field = _yu_turk if settings.kernel == "anisotropic" else _zhu_bridson
+    field = make_field(position, velocity, settings)
     t1 = time.perf_counter()
     phi, on, band_stats = _band(field, settings)
     surface = vdb.level_set_grid(field.keys, phi, dx, settings.background)
