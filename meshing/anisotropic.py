@@ -8,6 +8,7 @@ Per particle i, with the neighbourhood radius r_i = 2h (h: the kernel radius, 4 
     C_i = sum_j w_ij (x_j - x_i^w)(x_j - x_i^w)^T / sum_j w_ij        (weighted covariance)
     C_i = R diag(s1, s2, s3) R^T, s1 >= s2 >= s3                      (eigh = SVD: C symmetric)
     S~ = k_s diag(s1, max(s2, s1/k_r), max(s3, s1/k_r))  if N_i > N_eps, else k_n I
+         (here each eigenvalue of the first then clipped to [S_MIN, S_MAX])
     G_i = (1/h) R S~^-1 R^T
     xbar_i = (1 - lambda) x_i + lambda x_i^w                          (Laplacian smoothing)
 and the field is the density
@@ -20,8 +21,10 @@ there; meshing/surface.py's band then rebuilds exact distances from the zero cro
 
 Where this departs from the paper (docs/method.md says why): k_s is not their 1400 but one over
 the rest lattice's covariance eigenvalue, so an interior particle's kernel is exactly the
-isotropic one (their 1400 is that number in their units); the scaled eigenvalues are capped at
-S_MAX, which bounds a kernel's reach; the smoothing's lambda is SMOOTHING (below their 0.9-1.0).
+isotropic one (their 1400 is that number in their units); the scaled eigenvalues of a particle
+with enough neighbours are clipped to [S_MIN, S_MAX] = [1, 2]: stretched along a surface, never
+squeezed across it, and with a bounded reach; the smoothing's lambda is SMOOTHING, 0 (their
+0.9-1.0 shrinks the liquid, which a mesh for rendering should not).
 
 Every kernel is a gather, as in meshing/sdf.py: a prange iteration (an occupied brick, a brick
 of voxels, a point) writes only its own outputs and sums particles in their fixed sorted order.
@@ -46,11 +49,16 @@ N_EPS = 25  # neighbours (the particle itself not counted) a particle needs to b
 # covariance along it up to 5/3 of a full ball's (a uniform line against a uniform ball), and a
 # cap keeps the reach of the brick gather (and its cost) bounded where neighbourhoods are odd.
 S_MAX = 2.0
-S_MIN = 0.5
-# lambda of the centres' smoothing. The paper's 0.9-1.0 pulls every surface particle about
-# half a spacing inwards, which the calibrated iso level undoes on flat and gently curved
-# surfaces but not on liquid two layers thick, whose layers then merge (measured in
-# bench/RESULTS.md, "Anisotropic kernels"); a light smoothing keeps sheets their thickness.
+# ... and floored at 1, the isotropic kernel's: a kernel is stretched along the surface, never
+# squeezed across it. The paper's squeezed kernels (down to S~ = 1/k_r of the largest) put a flat
+# surface in their tails, where the field ripples with the particles' positions, and split liquid
+# two layers thick into two (measured in bench/RESULTS.md, "Anisotropic kernels").
+S_MIN = 1.0
+# lambda of the centres' smoothing (Settings.centre_smoothing, `capilla mesh --centre-smoothing`).
+# The paper's 0.9-1.0 pulls every surface particle inwards by most of its neighbourhood's offset
+# (about a spacing on a flat surface): the surface shrinks by that much (the calibration keeps
+# the unsmoothed iso level), a 12 r drop loses a quarter of its volume at 0.5 and two layers
+# thick merge (measured in bench/RESULTS.md, "Anisotropic kernels"). Off by default.
 SMOOTHING = 0.0
 
 # The constants of density_bricks, one bundle: the iso level (a fraction of rho0), rho0 (the
@@ -248,9 +256,9 @@ def kernel_matrices(moments: np.ndarray, kn: Kernels) -> np.ndarray:
     s, rot = np.linalg.eigh(cov)  # ascending
     s1 = s[:, 2:3]
     sigma = kn.k_s * np.maximum(s, s1 / kn.k_r)
+    sigma = np.clip(sigma, kn.s_min, kn.s_max)
     isotropic = (moments[:, 9] <= kn.n_eps) | (s1[:, 0] <= 0.0)
     sigma[isotropic] = kn.k_n
-    sigma = np.clip(sigma, kn.s_min, kn.s_max)
     return np.einsum("nij,nj,nkj->nik", rot, 1.0 / (kn.h * sigma), rot)
 
 

@@ -14,6 +14,7 @@ that is not the recorded one makes the frame stale, and the next run re-meshes i
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import multiprocessing
@@ -44,9 +45,20 @@ MAX_VOXELS_PER_RADIUS = 16.0  # finer voxels cost (r / dx)^3 and show nothing ne
 
 
 def settings_for(
-    cache: str | Path, voxel_size: float | None = None, smooth: int = 0
+    cache: str | Path,
+    voxel_size: float | None = None,
+    smooth: int = 0,
+    kernel: str = "isotropic",
+    centre_smoothing: float | None = None,
 ) -> surface.Settings:
-    """Meshing settings for a cache: the voxel size defaults to half the particle radius."""
+    """Meshing settings for a cache: the voxel size defaults to half the particle radius; kernel
+    is one of surface.KERNELS, centre_smoothing the anisotropic kernels' lambda in [0, 1]."""
+    if kernel not in surface.KERNELS:
+        raise ValueError(f"kernel must be one of {', '.join(surface.KERNELS)}, not {kernel!r}")
+    if centre_smoothing is not None and not 0.0 <= centre_smoothing <= 1.0:
+        raise ValueError(f"centre smoothing must be within [0, 1], not {centre_smoothing}")
+    if centre_smoothing is not None and kernel != "anisotropic":
+        raise ValueError("centre smoothing needs the anisotropic kernel")
     if voxel_size is not None and not (voxel_size > 0 and voxel_size < float("inf")):
         raise ValueError(f"voxel size must be a positive length in metres, not {voxel_size}")
     if smooth < 0:
@@ -57,7 +69,10 @@ def settings_for(
             f"voxel size {voxel_size:g} m is outside [{r / MAX_VOXELS_PER_RADIUS:g}, {2 * r:g}] m "
             f"(1/{MAX_VOXELS_PER_RADIUS:g} to 2 particle radii; the particle radius is {r:g} m)"
         )
-    return surface.Settings.default(r, voxel_size, smooth)
+    settings = surface.Settings.default(r, voxel_size, smooth, kernel)
+    if centre_smoothing is not None:
+        settings = dataclasses.replace(settings, centre_smoothing=float(centre_smoothing))
+    return settings
 
 
 def settings_id(settings: surface.Settings) -> str:
@@ -84,7 +99,7 @@ def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dic
     for grid in (fs.surface, fs.velocity):
         grid["voxel_size"] = settings.voxel_size
         grid["particle_radius"] = settings.particle_radius
-        grid["capilla_method"] = surface.METHOD
+        grid["capilla_method"] = settings.method
     level_set = vdb.write_vdb(c.surface(frame), [fs.surface, fs.velocity])
     ply = ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity, level_set, fs.normals, fs.attributes)
     atomic_write(c.mesh(frame), ply)
@@ -192,24 +207,29 @@ def mesh_cache(
     on_frame: Callable[[int, dict], None] | None = None,
     smooth: int = 0,
     client=None,
+    kernel: str = "isotropic",
+    centre_smoothing: float | None = None,
 ) -> dict:
     """Mesh the baked frames of `cache` (all, the inclusive range `frames` or a set of frames).
 
     voxel_size: metres (default: half the particle radius). workers: local processes, one frame
     each at a time (1: in this process). smooth: Taubin smoothing iterations on the mesh.
     client: a dask.distributed Client (plugin/farm/cluster.py makes them); frames then run on
-    its workers, which must see the cache at the same path (workers is ignored). Frames meshed
+    its workers, which must see the cache at the same path (workers is ignored). kernel:
+    "isotropic" (Zhu & Bridson 2005) or "anisotropic" (Yu & Turk 2013, meshing/anisotropic.py),
+    centre_smoothing its lambda (default anisotropic.SMOOTHING). Frames meshed
     before with the same settings are skipped unless `force`. `on_frame(frame, stats)` is
     called as each frame finishes; only this process writes the manifest. Raises CacheError
     (not a cache, no such frames, a damaged particle file), CacheInUse (a free or another
-    mesher runs), ValueError (bad voxel size, workers or smooth), VdbUnavailable (no OpenVDB
+    mesher runs), ValueError (bad voxel size, workers, smooth, kernel or centre smoothing),
+    VdbUnavailable (no OpenVDB
     binding). Returns {"meshed": [...], "skipped": [...], "settings": {...}, "frames":
     {frame: stats}}.
     """
     if workers < 1:
         raise ValueError(f"workers must be at least 1, not {workers}")
     cache = Path(cache)
-    settings = settings_for(cache, voxel_size, smooth)
+    settings = settings_for(cache, voxel_size, smooth, kernel, centre_smoothing)
     vdb.openvdb()  # fail before any work when the binding is missing
     done: dict[int, dict] = {}
     with _writing(cache):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import reference_meshing as ref
 
-from meshing import band, sdf
+from meshing import anisotropic, band, sdf
 
 DX = 0.025
 R_KERNEL = 8.0  # voxels (4 r at r = 0.05, dx = r / 2)
@@ -363,3 +363,150 @@ def test_point_means_matches_reference(blob):
     # float32 output of a mean of values in [0, 1]; fastmath reorders the sums.
     np.testing.assert_allclose(got, want, atol=1e-5)
     assert (want == 0).all(axis=1).any() and (want > 0).all(axis=1).any()
+
+
+# ---------------------------------------------------------------- anisotropic kernels (Yu & Turk)
+
+
+def moments_reference(pos, radius):
+    """neighbour_moments by brute force: (N, 10) weighted mean offset, covariance, count."""
+    d = pos[None, :, :] - pos[:, None, :]  # d[i, j] = x_j - x_i
+    s = np.linalg.norm(d, axis=2) / radius
+    w = np.where(s < 1.0, 1.0 - s**3, 0.0)  # the paper's W(r) = 1 - (r / r_i)^3
+    sw = w.sum(1)
+    mean = (w[:, :, None] * d).sum(1) / sw[:, None]
+    e = d - mean[:, None, :]
+    cov = np.einsum("ij,ija,ijb->iab", w, e, e) / sw[:, None, None]
+    out = np.empty((len(pos), 10))
+    out[:, :3] = mean
+    out[:, 3:6] = cov[:, [0, 1, 2], [0, 1, 2]]
+    out[:, 6:9] = np.stack([cov[:, 0, 1], cov[:, 0, 2], cov[:, 1, 2]], 1)
+    out[:, 9] = (w > 0).sum(1) - 1
+    return out
+
+
+def density_reference(points, centres, g):
+    """rho(x) = sum_j det(G_j) P(|G_j (x - xbar_j)|^2), P(q) = max(0, 1 - q)^3, brute force."""
+    d = points[:, None, :] - centres[None, :, :]
+    y = np.einsum("jab,pjb->pja", g, d)
+    q = (y**2).sum(2)
+    return (np.linalg.det(g)[None, :] * np.clip(1.0 - q, 0.0, None) ** 3).sum(1)
+
+
+@pytest.fixture(scope="module")
+def aniso(blob):
+    pos, vel, _ = blob
+    pv = pos.astype(np.float64) / DX
+    kn = anisotropic.kernels_for(2 * RBAR / 1.18, R_KERNEL)
+    a = anisotropic.particle_kernels(pv, kn, 0.5)
+    return pv, vel, kn, a
+
+
+def test_neighbour_moments_matches_reference(blob):
+    pos, _, _ = blob
+    pv = pos.astype(np.float64) / DX
+    bins = sdf.ParticleBins(pv, 1.0)
+    radius = anisotropic.NEIGHBOURHOOD * R_KERNEL
+    got = anisotropic.neighbour_moments(*_occ(bins), radius)
+    want = moments_reference(bins.pos, radius)
+    assert np.abs(got[:, :9] - want[:, :9]).max() < 1e-9
+    assert np.array_equal(got[:, 9], want[:, 9])
+    assert (got[:, 9] > anisotropic.N_EPS).any() and (got[:, 9] <= anisotropic.N_EPS).any()
+
+
+def test_kernel_matrices_clamp_as_the_paper_says(blob):
+    """A full lattice neighbourhood gives the isotropic kernel I / h (k_s is calibrated so),
+    a lone particle k_n's, and a flat neighbourhood's axes stay within [S_MIN, S_MAX] h."""
+    kn = anisotropic.kernels_for(4.0, 8.0)
+    s_lat = 1.0 / kn.k_s
+    rows = np.zeros((3, 10))
+    rows[0, 3:6] = s_lat  # the rest lattice
+    rows[0, 9] = 200
+    rows[1, 3:6] = s_lat  # the same covariance, too few neighbours
+    rows[1, 9] = anisotropic.N_EPS
+    rows[2, 3:6] = (1.5 * s_lat, 1.5 * s_lat, 0.05 * s_lat)  # a sheet in the xy plane
+    rows[2, 9] = 100
+    g = anisotropic.kernel_matrices(rows, kn)
+    assert np.allclose(g[0], np.eye(3) / kn.h)
+    assert np.allclose(g[1], np.eye(3) / (kn.k_n * kn.h))
+    axes = 1.0 / np.linalg.eigvalsh(g[2]) / kn.h
+    assert np.allclose(sorted(axes), [anisotropic.S_MIN, 1.5, 1.5])
+
+
+def test_density_bricks_match_reference(aniso):
+    pv, vel, kn, a = aniso
+    b = a.bins
+    rho0 = 0.01
+    k = anisotropic.AnisoConstants(iso=0.2, rho0=rho0, length=DX, clamp=CLAMP, reach=a.reach)
+    cand = b.candidate_bricks(a.reach)
+    pick = np.sort(np.random.default_rng(2).choice(len(cand), size=24, replace=False))
+    keys = cand[pick]
+    vs = np.ascontiguousarray(vel[b.order], dtype=np.float64)
+    phi, mean, flags = anisotropic.density_bricks(keys, _occ(b), a.ell, vs, k)
+    x = _voxels(keys)
+    g = _g_from_ell(a.ell)
+    rho = density_reference(x, b.pos, g)
+    expect = np.clip((0.2 - rho / rho0) * DX, -CLAMP, CLAMP)
+    assert np.abs(phi.reshape(-1) - expect).max() < 1e-5
+    assert (expect < 0).any() and (expect > 0).any()
+    reached = rho > 0
+    w = _weights(x, b.pos, g)
+    mref = (w @ vs)[reached] / rho[reached, None]
+    assert np.abs(mean.reshape(-1, 3)[reached] - mref).max() < 1e-4
+    assert np.all(mean.reshape(-1, 3)[~reached] == 0)
+    assert np.array_equal(flags[:, 0], (phi.reshape(len(keys), -1) < 0).any(1))
+    at = anisotropic.density_at(x, *_occ(b), a.ell, a.reach)
+    assert np.abs(at - rho).max() < 1e-9 * max(rho.max(), 1.0)
+
+
+def _g_from_ell(ell):
+    """G from an ellipsoid row's M = G^T G (G symmetric positive: the square root of M)."""
+    m = np.empty((len(ell), 3, 3))
+    m[:, 0, 0], m[:, 1, 1], m[:, 2, 2] = ell[:, 0], ell[:, 1], ell[:, 2]
+    m[:, 0, 1] = m[:, 1, 0] = ell[:, 3]
+    m[:, 0, 2] = m[:, 2, 0] = ell[:, 4]
+    m[:, 1, 2] = m[:, 2, 1] = ell[:, 5]
+    s, v = np.linalg.eigh(m)
+    g = np.einsum("nij,nj,nkj->nik", v, np.sqrt(s), v)
+    assert np.allclose(np.linalg.det(g), ell[:, 6])
+    return g
+
+
+def _weights(points, centres, g):
+    d = points[:, None, :] - centres[None, :, :]
+    q = (np.einsum("jab,pjb->pja", g, d) ** 2).sum(2)
+    return np.linalg.det(g)[None, :] * np.clip(1.0 - q, 0.0, None) ** 3
+
+
+def test_ellipsoid_extents_bound_the_support(aniso):
+    """Every point with a weight lies inside its kernel's bounding box (the gather's loop)."""
+    _, _, _, a = aniso
+    g = _g_from_ell(a.ell)
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=(len(g), 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    edge = np.linalg.solve(g, u[..., None])[..., 0]  # |G d| = 1: on the support's boundary
+    assert np.all(np.abs(edge) <= a.ell[:, 7:10] * (1 + 1e-9))
+
+
+def test_density_bricks_thread_count_independent(aniso):
+    _, vel, _, a = aniso
+    b = a.bins
+    k = anisotropic.AnisoConstants(iso=0.2, rho0=0.01, length=DX, clamp=CLAMP, reach=a.reach)
+    args = (
+        b.candidate_bricks(a.reach),
+        _occ(b),
+        a.ell,
+        np.ascontiguousarray(vel[b.order], float),
+        k,
+    )
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = anisotropic.density_bricks(*args)
+        numba.set_num_threads(before)
+        many = anisotropic.density_bricks(*args)
+    finally:
+        numba.set_num_threads(before)
+    for u, v in zip(one, many, strict=True):
+        assert np.array_equal(u, v)

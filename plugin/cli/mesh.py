@@ -45,6 +45,20 @@ def register(subparsers) -> None:
         metavar="N",
         help="light Taubin smoothing of the mesh, N iterations (default 0: none)",
     )
+    p.add_argument(
+        "--kernel",
+        choices=("isotropic", "anisotropic"),
+        default="isotropic",
+        help="the particles' kernel: isotropic (Zhu & Bridson 2005, the default) or anisotropic "
+        "(Yu & Turk 2013: stretched along the surface, flatter sheets, about twice the time)",
+    )
+    p.add_argument(
+        "--centre-smoothing",
+        type=float,
+        metavar="LAMBDA",
+        help="anisotropic kernel only: Laplacian smoothing of the kernels' centres, 0 to 1 "
+        "(default 0; the paper's 0.9-1.0 smooths and shrinks the surface by about a spacing)",
+    )
     p.add_argument("--force", action="store_true", help="re-mesh frames already meshed")
     add_progress_flag(p)
     p.set_defaults(run=run)
@@ -67,8 +81,13 @@ def _mesh(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers {args.workers}: must be at least 1")
     if args.smooth < 0:
         raise UsageError(f"--smooth {args.smooth}: must be 0 or more")
+    lam = args.centre_smoothing
+    if lam is not None and not (0.0 <= lam <= 1.0):
+        raise UsageError(f"--centre-smoothing {lam}: must be within [0, 1]")
+    if lam is not None and args.kernel != "anisotropic":
+        raise UsageError("--centre-smoothing: needs --kernel anisotropic")
     try:
-        settings = settings_for(args.cache, args.voxel_size, args.smooth)
+        settings = settings_for(args.cache, args.voxel_size, args.smooth, args.kernel, lam)
     except ValueError as err:
         raise UsageError(f"--voxel-size: {err}") from None
     todo, _ = frames_to_mesh(args.cache, settings, frames, args.force)
@@ -106,6 +125,8 @@ def _mesh_frames(args: argparse.Namespace, frames, todo: int, client) -> int:
             on_frame=on_frame,
             smooth=args.smooth,
             client=client,
+            kernel=args.kernel,
+            centre_smoothing=args.centre_smoothing,
         )
     except VdbUnavailable as err:
         progress.close(ok=False)
