@@ -23,8 +23,9 @@ Where this departs from the paper (docs/method.md says why): k_s is not their 14
 the rest lattice's covariance eigenvalue, so an interior particle's kernel is exactly the
 isotropic one (their 1400 is that number in their units); the scaled eigenvalues of a particle
 with enough neighbours are clipped to [S_MIN, S_MAX] = [1, 2]: stretched along a surface, never
-squeezed across it, and with a bounded reach; the smoothing's lambda is SMOOTHING, 0 (their
-0.9-1.0 shrinks the liquid, which a mesh for rendering should not).
+squeezed across it, and with a bounded reach; the iso level is calibrated for each lambda so
+that smoothing does not shrink bulk liquid; lambda is SMOOTHING, 0, by default (their 0.9-1.0
+thins sheets two layers thick by a particle radius a side).
 
 Every kernel is a gather, as in meshing/sdf.py: a prange iteration (an occupied brick, a brick
 of voxels, a point) writes only its own outputs and sums particles in their fixed sorted order.
@@ -56,9 +57,10 @@ S_MAX = 2.0
 S_MIN = 1.0
 # lambda of the centres' smoothing (Settings.centre_smoothing, `capilla mesh --centre-smoothing`).
 # The paper's 0.9-1.0 pulls every surface particle inwards by most of its neighbourhood's offset
-# (about a spacing on a flat surface): the surface shrinks by that much (the calibration keeps
-# the unsmoothed iso level), a 12 r drop loses a quarter of its volume at 0.5 and two layers
-# thick merge (measured in bench/RESULTS.md, "Anisotropic kernels"). Off by default.
+# (about a spacing on a flat surface). The calibration moves the iso level so that bulk liquid
+# keeps its volume, and smoothing then gives smoother drops, but liquid two layers thick has
+# both layers pulled to its middle and thins by about lambda x 1.2 r a side (measured in
+# bench/RESULTS.md, "Anisotropic kernels"). Off by default.
 SMOOTHING = 0.0
 
 # The constants of density_bricks, one bundle: the iso level (a fraction of rho0), rho0 (the
@@ -315,19 +317,19 @@ def particle_kernels(position_v: np.ndarray, kn: Kernels, smoothing: float) -> A
 
 
 @functools.lru_cache(maxsize=8)
-def calibration(spacing_v: float, h_v: float) -> tuple[float, float, float]:
-    """(iso, rho0, L) from a flat lattice surface with unsmoothed centres: rho / rho0 half a
-    spacing above the outer layer's sites (the particle volume's surface), averaged over the
-    lattice cell's footprint, is the iso level, and L (voxels) makes phi's slope across it one.
-    rho0 is the density on the sites deep inside the same block. Smoothed centres keep this
-    level, so that smoothing shrinks the surface as in the paper: their surface layer's kernels,
-    pulled inwards and flattened, no longer reach the particle volume's surface at all."""
+def calibration(spacing_v: float, h_v: float, smoothing: float) -> tuple[float, float, float]:
+    """(iso, rho0, L) from a flat lattice surface with the centres smoothed by `smoothing`:
+    rho / rho0 half a spacing above the outer layer's sites (the particle volume's surface),
+    averaged over the lattice cell's footprint, is the iso level, and L (voxels) makes phi's
+    slope across it one. rho0 is the density on the sites deep inside the same block. So bulk
+    liquid keeps its volume at any lambda, where the paper's surface shrinks by the smoothing's
+    pull (the floor S_MIN keeps the pulled-in surface layer's kernels reaching that far)."""
     kn = kernels_for(spacing_v, h_v)
     half = int(np.ceil(3 * h_v / spacing_v))  # in-plane and depth: the full reach of 2h + h
     g = np.arange(-half, half + 1) * spacing_v
     z = np.arange(-2 * half, 1) * spacing_v
     p = np.stack(np.meshgrid(g, g, z, indexing="ij"), -1).reshape(-1, 3)
-    a = particle_kernels(p, kn, 0.0)
+    a = particle_kernels(p, kn, smoothing)
     b = a.bins
 
     def rho(points):

@@ -198,6 +198,7 @@ def frames_to_mesh(
     return todo, skip
 
 
+# wide: one keyword for each option of `capilla mesh`, which plugin/commands.py passes through
 def mesh_cache(
     cache: str | Path,
     frames: FrameSelection = None,

@@ -202,8 +202,8 @@ def _yu_turk(position: np.ndarray, velocity: np.ndarray, settings: Settings) -> 
     h_v = settings.kernel_radius * r / dx
     spacing_v = 2.0 * r / dx
     kn = anisotropic.kernels_for(spacing_v, h_v)
-    iso, rho0, length_v = anisotropic.calibration(spacing_v, h_v)
     lam = settings.centre_smoothing
+    iso, rho0, length_v = anisotropic.calibration(spacing_v, h_v, lam)
     a = anisotropic.particle_kernels(position.astype(np.float64) / dx, kn, lam)
     k = anisotropic.AnisoConstants(
         iso=iso, rho0=rho0, length=length_v * dx, clamp=0.999 * settings.background, reach=a.reach

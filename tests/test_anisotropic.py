@@ -15,7 +15,6 @@ from meshing.run import settings_for, settings_id
 from meshing.surface import surface_from_particles
 from plugin.cli import main
 
-
 SEEDS = range(4)  # jitters: one sheet's errors swing by 10-20 % from seed to seed
 
 
