@@ -146,7 +146,7 @@ def neighbour_moments(occ_keys, occ_start, occ_count, pos, radius_v):
 
 @nb.njit(cache=True, inline="always")
 def kernel_weight(e, dx, dy, dz):
-    """det(G) P(|G d|^2) for an ellipsoid row e (ellipsoids(): M = G^T G as xx yy zz xy xz yz,
+    """det(G) P(|G d|^2) for an ellipsoid row e (kernel_ellipsoids: M = G^T G as xx yy zz xy xz yz,
     det G, half-extents) and the offset d from its centre."""
     q = (
         e[0] * dx * dx
@@ -163,33 +163,57 @@ def kernel_weight(e, dx, dy, dz):
 @nb.njit(cache=True, inline="always")
 def _add_ellipsoid(sums, cx, cy, cz, e, vx, vy, vz):
     """Add one kernel (centre brick-relative, voxel units) to a brick's sums (4, 8, 8, 8):
-    density and the density-weighted vector, over the voxels of its bounding box only."""
+    density and the density-weighted vector. Along each row of voxels (i, j) the support is the
+    chord where q(dz) = a + b dz + m_zz dz^2 < 1, so the innermost loop runs over that chord
+    only, branch-free (kernel_weight's value, the same q in another order)."""
     i0 = max(0, int(np.ceil(cx - e[7])))
     i1 = min(BRICK - 1, int(np.floor(cx + e[7])))
     j0 = max(0, int(np.ceil(cy - e[8])))
     j1 = min(BRICK - 1, int(np.floor(cy + e[8])))
-    k0 = max(0, int(np.ceil(cz - e[9])))
-    k1 = min(BRICK - 1, int(np.floor(cz + e[9])))
+    czz = e[2]
     for i in range(i0, i1 + 1):
+        dx = i - cx
         for j in range(j0, j1 + 1):
+            dy = j - cy
+            a = e[0] * dx * dx + e[1] * dy * dy + 2.0 * e[3] * dx * dy
+            b = 2.0 * (e[4] * dx + e[5] * dy)
+            disc = b * b - 4.0 * czz * (a - 1.0)
+            if disc <= 0.0:
+                continue
+            root = np.sqrt(disc)
+            k0 = max(0, int(np.ceil(cz + (-b - root) / (2.0 * czz))))
+            k1 = min(BRICK - 1, int(np.floor(cz + (-b + root) / (2.0 * czz))))
             for k in range(k0, k1 + 1):
-                w = kernel_weight(e, i - cx, j - cy, k - cz)
-                if w > 0.0:
-                    sums[0, i, j, k] += w
-                    sums[1, i, j, k] += w * vx
-                    sums[2, i, j, k] += w * vy
-                    sums[3, i, j, k] += w * vz
+                dz = k - cz
+                t = max(1.0 - (a + dz * (b + czz * dz)), 0.0)
+                w = e[6] * t * t * t
+                sums[0, i, j, k] += w
+                sums[1, i, j, k] += w * vx
+                sums[2, i, j, k] += w * vy
+                sums[3, i, j, k] += w * vz
+
+
+@nb.njit(cache=True, inline="always")
+def _reaches(ext, di, dj, dk):
+    """Whether a brick whose kernels reach `ext` (3,) voxels at most along the axes can touch
+    the brick (di, dj, dk) bricks away: the gap between them is (|d| - 1) bricks an axis."""
+    return (
+        ext[0] > (abs(di) - 1) * BRICK
+        and ext[1] > (abs(dj) - 1) * BRICK
+        and ext[2] > (abs(dk) - 1) * BRICK
+    )
 
 
 @nb.njit(cache=True, parallel=True, fastmath=True)
 def density_bricks(brick_keys, particles, ell, val, k):
     """phi = (iso - rho / rho0) L (m, clamped to [-k.clamp, k.clamp]) on every voxel of every
     brick, and the density-weighted mean of `val` (N, 3) (the velocity) where a kernel reaches
-    (0 elsewhere). particles: (occ_keys, occ_start, occ_count, pos) of the centres' ParticleBins
-    (voxel units); ell (N, 10): ellipsoids() in the same order; k: AnisoConstants. Returns phi
+    (0 elsewhere). particles: (occ_keys, occ_start, occ_count, pos) of the centres'
+    ParticleBins (voxel units) and each occupied brick's largest half-extents (occ_extents);
+    ell (N, 10): kernel_ellipsoids' rows in the same order; k: AnisoConstants. Returns phi
     (M, 8, 8, 8) float32, mean (M, 8, 8, 8, 3) float32 and sign flags (M, 2): a voxel < 0, a
     voxel >= 0 (zb_bricks' outputs)."""
-    occ_keys, occ_start, occ_count, pos = particles
+    occ_keys, occ_start, occ_count, pos, occ_ext = particles
     m = brick_keys.shape[0]
     phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
     mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
@@ -197,12 +221,17 @@ def density_bricks(brick_keys, particles, ell, val, k):
     for q in nb.prange(m):
         bi, bj, bk = _unkey(brick_keys[q])
         s = np.zeros((4, BRICK, BRICK, BRICK))
-        for o in _brick_neighbours(occ_keys, bi, bj, bk, k.reach):
-            for p in range(occ_start[o], occ_start[o] + occ_count[o]):
-                cx = pos[p, 0] - bi * BRICK
-                cy = pos[p, 1] - bj * BRICK
-                cz = pos[p, 2] - bk * BRICK
-                _add_ellipsoid(s, cx, cy, cz, ell[p], val[p, 0], val[p, 1], val[p, 2])
+        for di in range(-k.reach, k.reach + 1):
+            for dj in range(-k.reach, k.reach + 1):
+                for dk in range(-k.reach, k.reach + 1):
+                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    if o < 0 or not _reaches(occ_ext[o], di, dj, dk):
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        cx = pos[p, 0] - bi * BRICK
+                        cy = pos[p, 1] - bj * BRICK
+                        cz = pos[p, 2] - bk * BRICK
+                        _add_ellipsoid(s, cx, cy, cz, ell[p], val[p, 0], val[p, 1], val[p, 2])
         neg = False
         pos_ = False
         for i in range(BRICK):
@@ -240,41 +269,58 @@ def density_at(points, occ_keys, occ_start, occ_count, pos, ell, reach):
     return out
 
 
-# ---------------------------------------------------------------- kernels from moments (NumPy)
+# ---------------------------------------------------------------- kernels from moments
 
 
+# The paper's constants in voxel units (kernels_for): h, k_s, k_r, k_n, N_eps and the clip on the
+# scaled eigenvalues.
 Kernels = namedtuple("Kernels", "h k_s k_r k_n n_eps s_min s_max")
 
 
-def kernel_matrices(moments: np.ndarray, kn: Kernels) -> np.ndarray:
-    """G (N, 3, 3) from neighbour_moments' rows: eigen-decomposition of the covariance (the SVD
-    of a symmetric matrix), the paper's clamping, then G = (1/h) R S~^-1 R^T (voxel units)."""
-    c = moments[:, 3:9]
-    cov = np.empty((len(moments), 3, 3))
-    cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = c[:, 0], c[:, 1], c[:, 2]
-    cov[:, 0, 1] = cov[:, 1, 0] = c[:, 3]
-    cov[:, 0, 2] = cov[:, 2, 0] = c[:, 4]
-    cov[:, 1, 2] = cov[:, 2, 1] = c[:, 5]
-    s, rot = np.linalg.eigh(cov)  # ascending
-    s1 = s[:, 2:3]
-    sigma = kn.k_s * np.maximum(s, s1 / kn.k_r)
-    sigma = np.clip(sigma, kn.s_min, kn.s_max)
-    isotropic = (moments[:, 9] <= kn.n_eps) | (s1[:, 0] <= 0.0)
-    sigma[isotropic] = kn.k_n
-    return np.einsum("nij,nj,nkj->nik", rot, 1.0 / (kn.h * sigma), rot)
+@nb.njit(cache=True, inline="always")
+def clamped_axes(s, count, kn):
+    """S~'s diagonal from the covariance's eigenvalues s (ascending) and the neighbour count:
+    k_s max(s, s1 / k_r) clipped to [s_min, s_max], or k_n for a particle with N_eps neighbours
+    or fewer (or a degenerate covariance)."""
+    out = np.empty(3)
+    s1 = s[2]
+    for a in range(3):
+        if count <= kn.n_eps or s1 <= 0.0:
+            out[a] = kn.k_n
+        else:
+            out[a] = min(kn.s_max, max(kn.s_min, kn.k_s * max(s[a], s1 / kn.k_r)))
+    return out
 
 
-def ellipsoids(g: np.ndarray) -> np.ndarray:
-    """(N, 10) rows for the Numba kernels: M = G^T G (xx yy zz xy xz yz), det G and the support's
-    half-extents along the axes (|row a of G^-1|: the ellipsoid |G d| < 1's bounding box)."""
-    m = np.einsum("nki,nkj->nij", g, g)
-    inv = np.linalg.inv(g)
-    out = np.empty((len(g), 10))
-    out[:, 0], out[:, 1], out[:, 2] = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
-    out[:, 3], out[:, 4], out[:, 5] = m[:, 0, 1], m[:, 0, 2], m[:, 1, 2]
-    out[:, 6] = np.linalg.det(g)
-    out[:, 7:10] = np.sqrt((inv**2).sum(axis=2))
-    return np.ascontiguousarray(out)
+@nb.njit(cache=True, parallel=True)
+def kernel_ellipsoids(moments, kn):
+    """Per particle, from neighbour_moments' rows: C = R diag(s) R^T (eigh: the SVD of a
+    symmetric matrix), S~ = clamped_axes, G = (1/h) R S~^-1 R^T, written as the rows the brick
+    kernels read (N, 10): M = G^T G (xx yy zz xy xz yz), det G and the half-extents of the
+    support |G d| < 1 along the axes (|row a of G^-1|, G^-1 = h R S~ R^T). Voxel units."""
+    n = moments.shape[0]
+    out = np.empty((n, 10))
+    for p in nb.prange(n):
+        c = np.empty((3, 3))
+        c[0, 0], c[1, 1], c[2, 2] = moments[p, 3], moments[p, 4], moments[p, 5]
+        c[0, 1] = c[1, 0] = moments[p, 6]
+        c[0, 2] = c[2, 0] = moments[p, 7]
+        c[1, 2] = c[2, 1] = moments[p, 8]
+        s, rot = np.linalg.eigh(c)
+        axes = clamped_axes(s, moments[p, 9], kn) * kn.h  # G's inverse eigenvalues
+        m = np.zeros((3, 3))
+        ginv = np.zeros((3, 3))
+        for a in range(3):
+            for b in range(3):
+                for k in range(3):
+                    m[a, b] += rot[a, k] * rot[b, k] / (axes[k] * axes[k])
+                    ginv[a, b] += rot[a, k] * rot[b, k] * axes[k]
+        out[p, 0], out[p, 1], out[p, 2] = m[0, 0], m[1, 1], m[2, 2]
+        out[p, 3], out[p, 4], out[p, 5] = m[0, 1], m[0, 2], m[1, 2]
+        out[p, 6] = 1.0 / (axes[0] * axes[1] * axes[2])
+        for a in range(3):
+            out[p, 7 + a] = np.sqrt(ginv[a, 0] ** 2 + ginv[a, 1] ** 2 + ginv[a, 2] ** 2)
+    return out
 
 
 def lattice_covariance(spacing: float, radius: float) -> float:
@@ -299,6 +345,11 @@ def kernels_for(spacing_v: float, h_v: float) -> Kernels:
 Anisotropic = namedtuple("Anisotropic", "bins ell reach stats")
 
 
+def occ_extents(bins: ParticleBins, ell: np.ndarray) -> np.ndarray:
+    """Each occupied brick's largest kernel half-extents along the axes (n_occ, 3)."""
+    return np.ascontiguousarray(np.maximum.reduceat(ell[:, 7:10], bins.occ_start, axis=0))
+
+
 def particle_kernels(position_v: np.ndarray, kn: Kernels, smoothing: float) -> Anisotropic:
     """Smoothed centres (binned: ParticleBins in voxel units, dx 1) and their ellipsoids, in the
     centres' sorted order; `order` of the bins maps back to `position_v`'s rows."""
@@ -306,10 +357,10 @@ def particle_kernels(position_v: np.ndarray, kn: Kernels, smoothing: float) -> A
     mom = neighbour_moments(
         raw.occ_keys, raw.occ_start, raw.occ_count, raw.pos, NEIGHBOURHOOD * kn.h
     )
-    g = kernel_matrices(mom, kn)
+    ell = kernel_ellipsoids(mom, kn)
     centres = raw.pos + smoothing * mom[:, :3]
     bins = ParticleBins(centres, 1.0)
-    ell = ellipsoids(g)[bins.order]  # rows of raw's order, now in the centres' order
+    ell = ell[bins.order]  # rows of raw's order, now in the centres' order
     bins.order = raw.order[bins.order]  # the centres' rows of `position_v`
     reach = int(np.ceil(ell[:, 7:10].max() / BRICK)) if len(ell) else 1
     stats = {"isotropic_particles": int((mom[:, 9] <= kn.n_eps).sum())}

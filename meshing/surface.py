@@ -209,7 +209,7 @@ def _yu_turk(position: np.ndarray, velocity: np.ndarray, settings: Settings) -> 
         iso=iso, rho0=rho0, length=length_v * dx, clamp=0.999 * settings.background, reach=a.reach
     )
     b = a.bins
-    occ = (b.occ_keys, b.occ_start, b.occ_count, b.pos)
+    occ = (b.occ_keys, b.occ_start, b.occ_count, b.pos, anisotropic.occ_extents(b, a.ell))
     vel_sorted = np.ascontiguousarray(velocity[b.order], dtype=np.float64)
     surf = _surface_particles(b, h_v, spacing_v)
     field = _on_bricks(

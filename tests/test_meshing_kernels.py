@@ -414,7 +414,40 @@ def test_neighbour_moments_matches_reference(blob):
     assert (got[:, 9] > anisotropic.N_EPS).any() and (got[:, 9] <= anisotropic.N_EPS).any()
 
 
-def test_kernel_matrices_clamp_as_the_paper_says(blob):
+def kernel_matrices_reference(moments, kn):
+    """G (N, 3, 3) from the moments as the paper writes it: C = R diag(s) R^T, S~ = k_s diag(s1,
+    max(s2, s1/k_r), max(s3, s1/k_r)) (here clipped to [S_MIN, S_MAX]), or k_n I with N_eps
+    neighbours or fewer; G = (1/h) R S~^-1 R^T."""
+    c = moments[:, 3:9]
+    cov = np.empty((len(moments), 3, 3))
+    cov[:, 0, 0], cov[:, 1, 1], cov[:, 2, 2] = c[:, 0], c[:, 1], c[:, 2]
+    cov[:, 0, 1] = cov[:, 1, 0] = c[:, 3]
+    cov[:, 0, 2] = cov[:, 2, 0] = c[:, 4]
+    cov[:, 1, 2] = cov[:, 2, 1] = c[:, 5]
+    s, rot = np.linalg.eigh(cov)
+    s1 = s[:, 2:3]
+    sigma = np.clip(kn.k_s * np.maximum(s, s1 / kn.k_r), kn.s_min, kn.s_max)
+    sigma[(moments[:, 9] <= kn.n_eps) | (s1[:, 0] <= 0)] = kn.k_n
+    return np.einsum("nij,nj,nkj->nik", rot, 1.0 / (kn.h * sigma), rot)
+
+
+def test_kernel_ellipsoids_match_reference(blob):
+    pos, _, _ = blob
+    pv = pos.astype(np.float64) / DX
+    bins = sdf.ParticleBins(pv, 1.0)
+    kn = anisotropic.kernels_for(2 * RBAR / 1.18, R_KERNEL)
+    mom = anisotropic.neighbour_moments(*_occ(bins), anisotropic.NEIGHBOURHOOD * R_KERNEL)
+    got = anisotropic.kernel_ellipsoids(mom, kn)
+    g = kernel_matrices_reference(mom, kn)
+    m = np.einsum("nki,nkj->nij", g, g)
+    want = np.column_stack(
+        [m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], m[:, 0, 1], m[:, 0, 2], m[:, 1, 2]]
+        + [np.linalg.det(g), *np.sqrt((np.linalg.inv(g) ** 2).sum(2)).T]
+    )
+    assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_kernel_ellipsoids_clamp_as_the_paper_says():
     """A full lattice neighbourhood gives the isotropic kernel I / h (k_s is calibrated so),
     a lone particle k_n's, and a flat neighbourhood's axes stay within [S_MIN, S_MAX] h."""
     kn = anisotropic.kernels_for(4.0, 8.0)
@@ -426,7 +459,7 @@ def test_kernel_matrices_clamp_as_the_paper_says(blob):
     rows[1, 9] = anisotropic.N_EPS
     rows[2, 3:6] = (1.5 * s_lat, 1.5 * s_lat, 0.05 * s_lat)  # a sheet in the xy plane
     rows[2, 9] = 100
-    g = anisotropic.kernel_matrices(rows, kn)
+    g = _g_from_ell(anisotropic.kernel_ellipsoids(rows, kn))
     assert np.allclose(g[0], np.eye(3) / kn.h)
     assert np.allclose(g[1], np.eye(3) / (kn.k_n * kn.h))
     axes = 1.0 / np.linalg.eigvalsh(g[2]) / kn.h
@@ -442,7 +475,7 @@ def test_density_bricks_match_reference(aniso):
     pick = np.sort(np.random.default_rng(2).choice(len(cand), size=24, replace=False))
     keys = cand[pick]
     vs = np.ascontiguousarray(vel[b.order], dtype=np.float64)
-    phi, mean, flags = anisotropic.density_bricks(keys, _occ(b), a.ell, vs, k)
+    phi, mean, flags = anisotropic.density_bricks(keys, _aocc(a), a.ell, vs, k)
     x = _voxels(keys)
     g = _g_from_ell(a.ell)
     rho = density_reference(x, b.pos, g)
@@ -457,6 +490,10 @@ def test_density_bricks_match_reference(aniso):
     assert np.array_equal(flags[:, 0], (phi.reshape(len(keys), -1) < 0).any(1))
     at = anisotropic.density_at(x, *_occ(b), a.ell, a.reach)
     assert np.abs(at - rho).max() < 1e-9 * max(rho.max(), 1.0)
+
+
+def _aocc(a):
+    return (*_occ(a.bins), anisotropic.occ_extents(a.bins, a.ell))
 
 
 def _g_from_ell(ell):
@@ -495,7 +532,7 @@ def test_density_bricks_thread_count_independent(aniso):
     k = anisotropic.AnisoConstants(iso=0.2, rho0=0.01, length=DX, clamp=CLAMP, reach=a.reach)
     args = (
         b.candidate_bricks(a.reach),
-        _occ(b),
+        _aocc(a),
         a.ell,
         np.ascontiguousarray(vel[b.order], float),
         k,
