@@ -37,18 +37,22 @@ def dam_break(scale: float, seed: int = 0) -> np.ndarray:
     return p.astype(np.float32)
 
 
-def timed(p: np.ndarray, settings, repeat: int) -> tuple[float, dict]:
+def timed(p: np.ndarray, settings, repeat: int) -> tuple[float, float, dict]:
+    """Best of `repeat`: wall seconds, this process's CPU seconds (less sensitive to a loaded
+    machine: time waiting for a core is not counted) and the frame's stats."""
     from meshing.surface import surface_from_particles
 
     v = np.zeros_like(p)
     surface_from_particles(p[:64], v[:64], settings)  # compile
-    best, stats = float("inf"), {}
+    best, cpu, stats = float("inf"), float("inf"), {}
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fs = surface_from_particles(p, v, settings)
-        if time.perf_counter() - t0 < best:
-            best, stats = time.perf_counter() - t0, fs.stats
-    return best, stats
+        wall, used = time.perf_counter() - t0, time.process_time() - c0
+        if wall < best:
+            best, stats = wall, fs.stats
+        cpu = min(cpu, used)
+    return best, cpu, stats
 
 
 def main() -> int:
@@ -95,10 +99,13 @@ def main() -> int:
     print(f"\nframe: {len(frame)} particles; load after {os.getloadavg()[0]:.2f}\n")
     print("| kernel | sheet distance mean / max (r) | sheet normal mean / max (deg) "
           "| drop distance mean / max (r) | drop normal mean / max (deg) | drop volume "
-          "| frame s (distance field) |")  # fmt: skip
+          "| frame s wall / CPU (distance field) |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
     for k, (s, w, d, timing) in rows.items():
-        sec = f"{timing[0]:.2f} ({timing[1]['distance_field_s']:.2f})" if timing else "-"
+        sec = "-"
+        if timing:
+            wall, cpu, st = timing
+            sec = f"{wall:.2f} / {cpu:.2f} ({st['distance_field_s']:.2f})"
         print(
             f"| {k} | {s['distance_mean']:.3f} / {w['distance_max']:.3f} "
             f"| {s['normal_mean']:.2f} / {w['normal_max']:.2f} "
