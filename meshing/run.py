@@ -139,7 +139,11 @@ def _record(cache: str | Path, settings: surface.Settings, frame: int, stats: di
     with Cache(cache).update_manifest() as m:
         frames = m.meshed()
         frames[frame_key(frame)] = stats
-        m.meshing.update(settings.record())
+        record = settings.record()
+        for key in surface.KERNEL_RECORD_KEYS:  # an earlier run's kernel, not this one's
+            if key not in record:
+                m.meshing.pop(key, None)
+        m.meshing.update(record)
         m.meshing["frames"] = dict(sorted(frames.items()))
 
 

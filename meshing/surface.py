@@ -13,6 +13,7 @@ from meshing.smooth import taubin
 
 METHOD = "zhu-bridson-2005"
 KERNELS = ("isotropic", "anisotropic")  # Zhu & Bridson 2005; Yu & Turk 2013 (anisotropic.py)
+KERNEL_RECORD_KEYS = ("kernel", "anisotropy")  # what only a non-default kernel's record has
 # Lengths in multiples of the particle radius r. The kernel radius is the SPH support h = 4r;
 # the surface radius is set so that a lattice of spacing 2r meshes to its particle volume
 # (count x (2r)^3): the weighted mean position lies inside the outermost layer, so rbar > r.

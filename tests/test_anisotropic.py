@@ -94,6 +94,11 @@ def test_capilla_mesh_kernel_option(tmp_path, capsys):
     meshing = json.loads((cache / "manifest.json").read_text())["meshing"]
     assert meshing["kernel"] == "anisotropic" and meshing["method"] == "yu-turk-2013"
     assert "meshed 1 frame(s), skipped 0" in capsys.readouterr().out  # a new setting re-meshes
+    assert main(["mesh", str(cache), "--force", "--progress", "none"]) == 0  # back to isotropic
+    meshing = json.loads((cache / "manifest.json").read_text())["meshing"]
+    assert "kernel" not in meshing and "anisotropy" not in meshing
+    assert meshing["method"] == "zhu-bridson-2005"
+    capsys.readouterr()
     assert main(["mesh", str(cache), "--centre-smoothing", "0.5", "--progress", "none"]) == 2
     assert "--kernel anisotropic" in capsys.readouterr().err
     bad = ["mesh", str(cache), "--kernel", "anisotropic", "--centre-smoothing", "2"]
