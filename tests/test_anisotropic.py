@@ -9,10 +9,10 @@ import json
 import numpy as np
 import pytest
 from anisotropic_measures import D, R, measure_drop, measure_sheet, settings
-from test_meshing import lattice_sphere, make_cache
+from test_meshing import eikonal_failures, lattice_sphere, level_set_problems, make_cache, tmesh
 
 from meshing.run import settings_for, settings_id
-from meshing.surface import surface_from_particles
+from meshing.surface import SURFACE_RADIUS, surface_from_particles
 from plugin.cli import main
 
 SEEDS = range(4)  # jitters: one sheet's errors swing by 10-20 % from seed to seed
@@ -63,13 +63,34 @@ def test_drop_no_worse_on_average_and_within_the_staircase(drop):
     assert abs(ani["volume_ratio"] - 1) < 0.05
 
 
+def test_drop_is_a_closed_mesh_and_an_exact_narrow_band():
+    """The anisotropic field goes through the same band and grids: a closed mesh of genus 0,
+    OpenVDB's level-set checks and its eikonal test pass, as tests/test_meshing.py asks of the
+    isotropic field; and the same bits at one thread and at two (gathers only)."""
+    import numba
+
+    p = lattice_sphere(0.4)
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = surface_from_particles(p, np.zeros_like(p), settings("anisotropic"))
+    finally:
+        numba.set_num_threads(before)
+    m = tmesh(one)
+    assert m.is_watertight and m.euler_number == 2
+    assert level_set_problems(one.surface) == [] and eikonal_failures(one.surface) == 0
+    many = surface_from_particles(p, np.zeros_like(p), settings("anisotropic"))
+    assert np.array_equal(one.vertices, many.vertices) and np.array_equal(one.faces, many.faces)
+
+
 def test_lone_particle_is_a_small_ball():
-    """A particle without N_eps neighbours keeps the isotropic kernel scaled by k_n (0.5): a
-    ball well inside the 2 r a lattice cell gives it."""
+    """A particle without N_eps neighbours keeps the isotropic kernel scaled by k_n (0.5,
+    support 2 r): a ball smaller than the isotropic field's (rbar = 1.18 r) and no smaller than
+    the particle (about r; a lattice cell's volume would be a ball of 1.24 r)."""
     p = np.array([[0.013, 0.031, 0.007]], np.float32)
     fs = surface_from_particles(p, np.zeros_like(p), settings("anisotropic"))
-    rad = np.linalg.norm(fs.vertices - p[0], axis=1)
-    assert len(fs.faces) > 0 and rad.max() < 2 * R
+    rad = np.linalg.norm(fs.vertices - p[0], axis=1) / R
+    assert len(fs.faces) > 0 and rad.max() < SURFACE_RADIUS and rad.min() > 0.8
     assert fs.stats["isotropic_particles"] == 1
 
 
