@@ -39,7 +39,7 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-from meshing.sdf import BRICK, ParticleBins, _find, _key, _unkey
+from meshing.sdf import BRICK, ParticleBins, _find, _key, _unkey, pack_keys, unpack_keys
 
 METHOD = "yu-turk-2013"
 NEIGHBOURHOOD = 2.0  # r_i = 2 h, the paper's covariance radius
@@ -343,6 +343,25 @@ def kernels_for(spacing_v: float, h_v: float) -> Kernels:
 
 
 Anisotropic = namedtuple("Anisotropic", "bins ell reach stats")
+
+
+def candidate_bricks(bins: ParticleBins, ell: np.ndarray) -> np.ndarray:
+    """Sorted keys of every brick some kernel's bounding box overlaps: per occupied brick the
+    box of bricks its particles' supports reach, axis by axis (a kernel stretched along a
+    surface reaches further along it than across it)."""
+    pos, ext = bins.pos, ell[:, 7:10]
+    lo = np.minimum.reduceat(np.floor((pos - ext) / BRICK), bins.occ_start, axis=0)
+    hi = np.maximum.reduceat(np.floor((pos + ext) / BRICK), bins.occ_start, axis=0)
+    b = unpack_keys(bins.occ_keys)
+    lo, hi = lo.astype(np.int64) - b, hi.astype(np.int64) - b  # offsets from the brick
+    span = max(int(-lo.min()), int(hi.max())) if len(b) else 0
+    r = np.arange(-span, span + 1)
+    off = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    keys = []
+    for o in off:  # at most (2 x 2 + 1)^3 offsets, each one vectorised over the bricks
+        inside = np.all((o >= lo) & (o <= hi), axis=1)
+        keys.append(pack_keys(b[inside] + o))
+    return np.unique(np.concatenate(keys)) if keys else np.zeros(0, np.int64)
 
 
 def occ_extents(bins: ParticleBins, ell: np.ndarray) -> np.ndarray:

@@ -151,7 +151,10 @@ def _zhu_bridson(position: np.ndarray, velocity: np.ndarray, settings: Settings)
     occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
     vel_sorted = np.ascontiguousarray(velocity[bins.order], dtype=np.float64)
     surf = _surface_particles(bins, radius_v, 2.0 * r / dx)
-    return _on_bricks(bins, surf, k.reach, lambda keys: sdf.zb_bricks(keys, occ, vel_sorted, k))
+    cand = bins.candidate_bricks(k.reach)
+    return _on_bricks(
+        bins, surf, cand, k.reach, lambda keys: sdf.zb_bricks(keys, occ, vel_sorted, k)
+    )
 
 
 def _surface_particles(bins: sdf.ParticleBins, radius_v: float, spacing_v: float) -> np.ndarray:
@@ -162,11 +165,11 @@ def _surface_particles(bins: sdf.ParticleBins, radius_v: float, spacing_v: float
     return (pw[:, 0] < SURFACE_WEIGHT * full) | (pw[:, 1] > SURFACE_OFFSET * spacing_v)
 
 
-def _on_bricks(bins: sdf.ParticleBins, surf: np.ndarray, reach: int, evaluate) -> _Field:
-    """A field on the bricks within `reach` of the particles, but the deep ones (all inside),
-    and of those the ones with a sign change in their 27-neighbourhood (sdf.band_bricks).
-    evaluate(keys) -> (phi, mean velocity, sign flags) on those bricks (sdf.zb_bricks' outputs)."""
-    cand = bins.candidate_bricks(reach)
+def _on_bricks(bins: sdf.ParticleBins, surf: np.ndarray, cand: np.ndarray, reach: int, evaluate):
+    """A field on the candidate bricks (sorted keys: those the particles' kernels reach) but the
+    deep ones (every brick within `reach` occupied, by no surface particle: all inside), and of
+    those the ones with a sign change in their 27-neighbourhood (sdf.band_bricks). evaluate(keys)
+    -> (phi, mean velocity, sign flags) on those bricks (sdf.zb_bricks' outputs). A _Field."""
     occ_surface = np.add.reduceat(surf, bins.occ_start) > 0
     deep = sdf.deep_bricks(cand, bins.occ_keys, occ_surface, reach)
     todo = np.flatnonzero(~deep)
@@ -213,8 +216,16 @@ def _yu_turk(position: np.ndarray, velocity: np.ndarray, settings: Settings) -> 
     occ = (b.occ_keys, b.occ_start, b.occ_count, b.pos, anisotropic.occ_extents(b, a.ell))
     vel_sorted = np.ascontiguousarray(velocity[b.order], dtype=np.float64)
     surf = _surface_particles(b, h_v, spacing_v)
+    # Deep bricks as the isotropic field's: interior particles keep the isotropic kernel (k_s),
+    # and a kernel reaching in from further away only adds density.
+    cand = anisotropic.candidate_bricks(b, a.ell)
+    deep_reach = int(np.ceil(h_v / sdf.BRICK))
     field = _on_bricks(
-        b, surf, a.reach, lambda keys: anisotropic.density_bricks(keys, occ, a.ell, vel_sorted, k)
+        b,
+        surf,
+        cand,
+        deep_reach,
+        lambda k_: anisotropic.density_bricks(k_, occ, a.ell, vel_sorted, k),
     )
     field.stats.update(a.stats)
     return field

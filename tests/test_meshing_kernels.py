@@ -547,3 +547,23 @@ def test_density_bricks_thread_count_independent(aniso):
         numba.set_num_threads(before)
     for u, v in zip(one, many, strict=True):
         assert np.array_equal(u, v)
+
+
+def test_candidate_bricks_hold_every_kernel(aniso):
+    """Random points inside every kernel's support (d = G^-1 u, |u| < 1) all lie in candidate
+    bricks, and every candidate brick is touched by some kernel's bounding box."""
+    _, _, _, a = aniso
+    b = a.bins
+    cand = anisotropic.candidate_bricks(b, a.ell)
+    g = _g_from_ell(a.ell)
+    rng = np.random.default_rng(9)
+    u = rng.normal(size=(len(g), 16, 3))
+    u *= (rng.uniform(size=(len(g), 16, 1)) ** (1 / 3)) / np.linalg.norm(u, axis=2, keepdims=True)
+    pts = b.pos[:, None, :] + np.einsum("nab,nkb->nka", np.linalg.inv(g), u)
+    keys = sdf.pack_keys(np.floor(pts.reshape(-1, 3) / sdf.BRICK).astype(np.int64))
+    assert np.isin(keys, cand).all()
+    lo = np.floor((b.pos - a.ell[:, 7:10]) / sdf.BRICK)
+    hi = np.floor((b.pos + a.ell[:, 7:10]) / sdf.BRICK)
+    c = sdf.unpack_keys(cand)
+    touched = ((c[:, None, :] >= lo[None]) & (c[:, None, :] <= hi[None])).all(2).any(1)
+    assert touched.all()
