@@ -50,7 +50,7 @@ def register(subparsers) -> None:
         choices=("isotropic", "anisotropic"),
         default="isotropic",
         help="the particles' kernel: isotropic (Zhu & Bridson 2005, the default) or anisotropic "
-        "(Yu & Turk 2013: stretched along the surface, flatter sheets, about twice the time)",
+        "(Yu & Turk 2013: stretched along the surface, flatter sheets, about 1.5x the time)",
     )
     p.add_argument(
         "--centre-smoothing",
