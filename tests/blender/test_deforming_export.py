@@ -15,18 +15,16 @@ the baker itself to have the keys and are skipped, saying so, until it has them.
 from __future__ import annotations
 
 import copy
-import sys
+import subprocess
 import tomllib
 from pathlib import Path
+from types import SimpleNamespace
 
 import bpy
 import numpy as np
 import pytest
-from conftest import ROOT, run_capilla
+from conftest import capilla_executable, run_capilla
 from scenes import drop_on_plane
-
-sys.path.insert(0, str(ROOT))  # baker/deform_file.py reads the files back, as the bake does
-from baker import deform_file  # noqa: E402  (plain NumPy: no solver is imported)
 
 FPS = 24 / 1.001  # drop_on_plane's frame rate
 # Blender keeps coordinates in float32: the file's points and an independent evaluation of the
@@ -72,11 +70,21 @@ def _evaluated_world(obj, frame: int) -> np.ndarray:
         ev.to_mesh_clear()
 
 
-def _check_one_pose_a_frame(
-    cache: Path, item: dict, obj, frames: range
-) -> deform_file.VertexAnimation:
+def _read_back(path: Path) -> SimpleNamespace:
+    """The animation's arrays, after capilla's own reader (baker/deform_file.py, the bake's) has
+    checked the file in a child process: importing capilla into this Blender would break
+    test_extension's check that the extension never does."""
+    python = Path(capilla_executable()).with_name("python")
+    check = "import sys; from baker import deform_file; deform_file.load(sys.argv[1])"
+    done = subprocess.run([python, "-c", check, path], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    with np.load(path) as data:
+        return SimpleNamespace(**{k: data[k] for k in ("times", "points", "faces")})
+
+
+def _check_one_pose_a_frame(cache: Path, item: dict, obj, frames: range) -> SimpleNamespace:
     assert item["deform"] == f"input/{obj.name}.deform.npz" and "keyframe" not in item
-    anim = deform_file.load(cache / item["deform"])
+    anim = _read_back(cache / item["deform"])
     assert anim.times == pytest.approx([(f - frames[0]) / FPS for f in frames])
     for i, frame in enumerate(frames):
         np.testing.assert_allclose(anim.points[i], _evaluated_world(obj, frame), atol=ATOL)
