@@ -22,7 +22,7 @@ from baker.boundary import load_mesh
 from baker.emitters import emitted_particles
 from baker.errors import SceneError
 from baker.scene import BoxBoundary, BoxSource, Scene, SphereSource
-from baker.sources import lattice_axis
+from baker.sources import lattice_axis, mesh_lattice
 
 BASE_BYTES = 250e6
 FLUID_BYTES = 3000.0  # per fluid particle
@@ -34,6 +34,10 @@ SAMPLING_OVERHEAD = 1.3  # triangulated faces sample denser than area / spacing^
 # replaced by the area's: a layer holds the ring count nearest pi R^2 / s^2 (emitters.py).
 EXACT_LAYER_BELOW = 1e4  # particles in one nozzle layer
 EXACT_EMITTED_BELOW = 1e9  # particles emitted over the bake
+# A mesh source whose bounding box holds fewer lattice nodes than this is counted node by node, as
+# the bake fills it (a containment test of each node, about a second a million); a larger one by
+# its volume, which overcounts by the node layer on its surface (2x for a 5-node cube).
+EXACT_MESH_NODES_BELOW = 1e6
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,33 @@ class MemoryEstimate:
     boundary_particles: float
     bytes: float
     largest: str = "fluid.particle_radius"  # the key of the part with the most particles
+    emitted_particles: float = 0.0  # the emitters' share of fluid_particles
+
+    def line(self) -> str:
+        """What a bake prints first: both counts and the memory, in words."""
+        start = self.fluid_particles - self.emitted_particles
+        fluid = f"{_counted(start)} fluid particles at the start"
+        if self.emitted_particles:
+            fluid += f" and {_counted(self.emitted_particles)} from the emitters"
+        return (
+            f"capilla: estimate: {fluid}, {_counted(self.boundary_particles)} boundary "
+            f"particles, {_amount(self.bytes)}"
+        )
+
+    def fields(self) -> dict:
+        """The JSON form (`--progress json`'s `estimate` event); a count past what JSON holds
+        exactly (or inf) is null."""
+
+        def number(x: float) -> int | None:
+            return int(x) if math.isfinite(x) and x < 2**53 else None
+
+        return {
+            "fluid_particles": number(self.fluid_particles),
+            "emitted_particles": number(self.emitted_particles),
+            "boundary_particles": number(self.boundary_particles),
+            "bytes": number(self.bytes),
+            "message": self.line(),
+        }
 
 
 def _whole(x: float) -> float:
@@ -83,9 +114,17 @@ def _fluid_counts(scene: Scene, scene_dir: Path) -> dict[str, float]:
             q = src.radius / s
             counts[key] = _whole(4.0 / 3.0 * math.pi * q * q * q)
         else:
-            volume = abs(load_mesh(scene_dir / src.path, f"{key}.path").volume)
-            counts[f"{key}.path"] = _whole(volume / s / s / s)
+            counts[f"{key}.path"] = _mesh_count(load_mesh(scene_dir / src.path, f"{key}.path"), s)
     return counts
+
+
+def _mesh_count(mesh, s: float) -> float:
+    """The nodes of the bake's lattice inside the mesh (sources.mesh_lattice) while its bounding
+    box holds few enough, else its volume in particles."""
+    lo, hi = mesh.bounds
+    if _box_count(lo, hi, s) < EXACT_MESH_NODES_BELOW and mesh.is_watertight:
+        return float(len(mesh_lattice(mesh, s)))
+    return _whole(abs(mesh.volume) / s / s / s)
 
 
 def _emitted_counts(scene: Scene) -> dict[str, float]:
@@ -133,7 +172,9 @@ def estimate(scene: Scene, scene_dir: Path) -> MemoryEstimate:
     weights = {k: FLUID_BYTES * n for k, n in fluid.items()}
     weights.update((k, BOUNDARY_BYTES * n) for k, n in boundary.items())
     largest = max(weights, key=weights.__getitem__) if weights else "fluid.particle_radius"
-    return MemoryEstimate(nf, nb, BASE_BYTES + FLUID_BYTES * nf + BOUNDARY_BYTES * nb, largest)
+    emitted = sum(n for k, n in fluid.items() if k.startswith("fluid.emitter"))
+    memory = BASE_BYTES + FLUID_BYTES * nf + BOUNDARY_BYTES * nb
+    return MemoryEstimate(nf, nb, memory, largest, emitted)
 
 
 def memory_limit_bytes() -> float:
@@ -192,6 +233,14 @@ def check_fits(scene: Scene, scene_path: Path) -> MemoryEstimate:
             "machine",
         )
     return need
+
+
+def _amount(n: float) -> str:
+    if n >= 1e30 or not math.isfinite(n):
+        return "more memory than any machine has"
+    if n < 2**30:
+        return f"about {n / 2**20:,.0f} MiB of memory"
+    return f"about {n / 2**30:,.1f} GiB of memory"
 
 
 def _counted(n: float) -> str:

@@ -1,13 +1,15 @@
-"""Operators: capilla.bake, capilla.resume, capilla.cancel, capilla.free, capilla.load and
-capilla.export_scene, the timer that watches running bakes, and the handlers that stop them when
-Blender quits or loads another file."""
+"""Operators: capilla.bake, capilla.bake_from_frame, capilla.resume, capilla.cancel,
+capilla.estimate, capilla.free, capilla.load and capilla.export_scene, the timer that watches
+running bakes, and the handlers that stop them when Blender quits or loads another file."""
 
 from __future__ import annotations
 
 import atexit
 import contextlib
 import json
+import shutil
 import signal
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -35,6 +37,10 @@ class Session:
         self._flags: dict[tuple[str, str], bool] = {}
         self.names: dict[str, dict[str, str]] = {}  # cache -> {"fluid.source[0]": object name}
         self.jobs = runner.Jobs()
+        # cache -> capilla's estimate (the `estimate` event's fields), from Estimate or a bake
+        self.estimates: dict[str, dict] = {}
+        self.noted: dict[str, runner.BakeJob] = {}  # cache -> the bake whose estimate it has
+        self.staging: dict[str, Path] = {}  # cache -> the folder a re-bake's scene was written to
         self._checked: dict[str, tuple[str, str, str]] = {}  # name -> (path, version, problem)
 
     def supports(self, list_key: str, shape: str, field: str | None = None) -> bool:
@@ -168,6 +174,8 @@ def _ended(job: runner.BakeJob) -> None:
     """What every ended bake gets, on the blocking path and from the timer alike: messages in
     Blender's terms, the lost fluid in the report, the role objects out of the render once there
     are frames, and the loaded objects updated."""
+    _drop_staging(job.cache)  # a re-bake's scene: the bake copied it into the cache at its start
+    note_estimate(job)
     if job.state == "FAILED":
         job.message = export.name_objects(job.message, session.names.get(str(job.cache), {}))
     elif job.state == "DONE":
@@ -182,6 +190,8 @@ def poll_jobs() -> float | None:
     ended, refresh the panels and the status bar. Returns the next interval, None to stop."""
     ended = session.jobs.poll_all()
     running = session.jobs.running()
+    for job in (*running, *ended):
+        note_estimate(job)
     _redraw(" | ".join(j.status_text for j in running) if running else None)
     for job in ended:
         _ended(job)
@@ -216,11 +226,29 @@ def current_job(cache: Path) -> runner.BakeJob | None:
     return job
 
 
-def wait(job: runner.BakeJob) -> None:
+def estimate_of(job: runner.BakeJob) -> dict | None:
+    """The bake's `estimate` event (capilla prints it first), if it printed one."""
+    for event in job.events[:2]:
+        if event.get("event") == "estimate":
+            return event
+    return None
+
+
+def note_estimate(job: runner.BakeJob) -> None:
+    """A bake's estimate becomes its cache's, once: a later Estimate replaces it."""
+    key = runner.Jobs.key(job.cache)
+    est = estimate_of(job)
+    if est is not None and session.noted.get(key) is not job:
+        session.noted[key] = job
+        session.estimates[key] = est
+
+
+def wait(job: runner.BakeJob, header: str | None = None) -> None:
     """The blocking path: poll until the bake ends, printing a line for every frame (a headless
     run shows its progress on the console; frames that end between two polls get one each).
-    Ctrl-C interrupts the bake, which writes a checkpoint, and this waits for that: the cache
-    stays resumable and no traceback ends the script."""
+    With a header, the bake's estimate (its particle counts and memory) comes first, then the
+    header. Ctrl-C interrupts the bake, which writes a checkpoint, and this waits for that: the
+    cache stays resumable and no traceback ends the script."""
     stop: dict = {}
     with _sigint_to(stop):
         shown = 0
@@ -229,9 +257,17 @@ def wait(job: runner.BakeJob) -> None:
             if stop.pop("sigint", False):
                 # A terminal's Ctrl-C reached the bake already; `kill -INT` of Blender did not.
                 job.cancel()
-            for line in job.frame_lines[shown:]:
-                print(line, flush=True)
-            shown = len(job.frame_lines)
+            if header is not None and (job.events or not running):
+                note_estimate(job)
+                est = estimate_of(job)
+                if est is not None:
+                    print(est.get("message", ""), flush=True)
+                print(header, flush=True)
+                header = None
+            if header is None:
+                for line in job.frame_lines[shown:]:
+                    print(line, flush=True)
+                shown = len(job.frame_lines)
             if not running:
                 return
             time.sleep(WAIT_INTERVAL)
@@ -312,18 +348,27 @@ class _CacheOperator:
 
 
 class _BakeOperator(_CacheOperator):
-    """Bake and Resume: the same subprocess, with or without --resume (a registered operator
-    class must not be subclassed, so both derive from this one)."""
+    """Bake, Bake from Current Frame and Resume: the same subprocess, fresh, with --from-frame or
+    with --resume (a registered operator class must not be subclassed, so all derive from this
+    one)."""
 
     resume = False
+    needs_flag = ""  # a `capilla bake` option this operator cannot do without
+    from_frame: int | None = None  # set by prepare: the frame a re-bake starts from
 
     def _argv(self, exe: str, scene_file: Path, cache: Path) -> list[str]:
         argv = [exe, "bake", str(scene_file), "--cache", str(cache), "--progress", "json"]
         if self.resume:
             argv.append("--resume")
-        elif bpy.data.filepath and session.accepts(exe, "--blend-file"):
+            return argv
+        if self.from_frame is not None:
+            argv += ["--from-frame", str(self.from_frame)]
+        if bpy.data.filepath and session.accepts(exe, "--blend-file"):
             argv += ["--blend-file", bpy.data.filepath]  # the cache remembers its .blend
         return argv
+
+    def header(self, cache: Path) -> str:
+        return f"capilla: baking into {cache}"
 
     def execute(self, context):
         scene = context.scene
@@ -333,8 +378,14 @@ class _BakeOperator(_CacheOperator):
             if current is not None and current.running:
                 raise RuntimeError(f"{cache} is being baked; cancel it first")
             exe = session.executable(context)
+            if self.needs_flag and not session.accepts(exe, self.needs_flag):
+                raise RuntimeError(f"this capilla has no `bake {self.needs_flag}`: update it")
             scene_file = self.prepare(context, scene, cache)
-            job = session.jobs.start(self._argv(exe, scene_file, cache), cache)
+            try:
+                job = session.jobs.start(self._argv(exe, scene_file, cache), cache)
+            except BaseException:
+                _drop_staging(cache)
+                raise
         except (export.ExportError, runner.CapillaNotFound, RuntimeError, OSError) as e:
             self.report({"ERROR"}, f"capilla: {e}")
             return {"CANCELLED"}
@@ -344,13 +395,52 @@ class _BakeOperator(_CacheOperator):
         if blocking is None:
             blocking = bpy.app.background
         if blocking:
-            print(f"capilla: baking into {cache}", flush=True)
-            wait(job)
+            wait(job, header=self.header(cache))
             _ended(job)
             return _report_end(self, job)
         _ensure_timer()
-        self.report({"INFO"}, f"capilla: baking into {cache}")
+        self.report({"INFO"}, self.header(cache))
         return {"FINISHED"}
+
+
+def _drop_staging(cache: Path) -> None:
+    staged = session.staging.pop(runner.Jobs.key(cache), None)
+    if staged is not None:
+        shutil.rmtree(staged, ignore_errors=True)
+
+
+def staged_scene(scene) -> tuple[Path, Path, export.Exported]:
+    """(folder, scene file, export) of the scene as it is now, written into a new temporary
+    folder: never into a cache that holds a bake (export.write refuses one)."""
+    exported = export.build(scene, session.table)
+    folder = Path(tempfile.mkdtemp(prefix="capilla-scene-"))
+    try:
+        return folder, export.write(folder, exported), exported
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def estimate(scene, exe: str) -> dict:
+    """capilla's estimate for the scene as it is now (`bake --estimate`, which writes nothing):
+    the `estimate` event's fields (fluid_particles, emitted_particles, boundary_particles,
+    bytes, message)."""
+    folder, scene_file, exported = staged_scene(scene)
+    try:
+        argv = ("bake", str(scene_file), "--estimate", "--progress", "json")
+        result = runner.run(exe, *argv, timeout=300)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    if result.returncode != 0:
+        raise RuntimeError(export.name_objects(result.message, exported.names))
+    for line in result.stdout.splitlines():
+        try:
+            event = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(event, dict) and event.get("event") == "estimate":
+            return event
+    raise RuntimeError("capilla printed no estimate")
 
 
 _BLOCKING = bpy.props.BoolProperty(
@@ -379,14 +469,15 @@ class CAPILLA_OT_bake(bpy.types.Operator, _BakeOperator):
 
     def prepare(self, context, scene, cache: Path) -> Path:
         if (cache / layout.name("manifest")).exists():
-            raise RuntimeError(f"{cache} already holds a bake: Resume it, or Free it to bake again")
+            raise RuntimeError(
+                f"{cache} already holds a bake: Resume it, or Free it to bake again, or Bake from "
+                "Current Frame"
+            )
         exported = export.build(scene, session.table)
         for warning in exported.warnings:
             self.report({"WARNING"}, f"capilla: {warning}")
         scene_file = export.write(cache, exported)
         session.names[str(cache)] = exported.names
-        if exported.particles:
-            print(f"capilla: about {exported.particles} fluid particles at the start", flush=True)
         if not scene.capilla.cache_dir.strip():
             scene.capilla.cache_dir = export.default_cache_dir()
         return scene_file
@@ -408,6 +499,60 @@ class CAPILLA_OT_resume(bpy.types.Operator, _BakeOperator):
         self.check_owner(cache)
         session.names[str(cache)] = export.item_names(scene, session.table)
         return scene_file
+
+
+class CAPILLA_OT_bake_from_frame(bpy.types.Operator, _BakeOperator):
+    """Bake again from the scene's current frame with the scene as it is now (settings, objects,
+    meshes); the frames before it stay as they are. It starts from the checkpoint kept nearest
+    before the frame (Scene settings: checkpoint every)"""
+
+    bl_idname = "capilla.bake_from_frame"
+    bl_label = "Bake from Current Frame"
+    blocking: _BLOCKING
+    other_blend: _OTHER_BLEND
+    needs_flag = "--from-frame"
+
+    def prepare(self, context, scene, cache: Path) -> Path:
+        if not (cache / layout.name("manifest")).exists():
+            raise RuntimeError(f"{cache} holds no bake yet: Bake first")
+        self.check_owner(cache)
+        folder, scene_file, exported = staged_scene(scene)
+        for warning in exported.warnings:
+            self.report({"WARNING"}, f"capilla: {warning}")
+        # The bake copies the meshes into the cache's input/ and its scene into scene.toml at
+        # its start; the folder goes when the bake ends (_ended).
+        session.staging[runner.Jobs.key(cache)] = folder
+        session.names[str(cache)] = exported.names
+        self.from_frame = scene.frame_current
+        return scene_file
+
+    def header(self, cache: Path) -> str:
+        return f"capilla: baking {cache} again from frame {self.from_frame}"
+
+
+class CAPILLA_OT_estimate(bpy.types.Operator, _CacheOperator):
+    """Count the fluid and boundary particles a bake of the scene as it is now makes and
+    estimate the memory it needs (capilla's own estimate); nothing is baked"""
+
+    bl_idname = "capilla.estimate"
+    bl_label = "Estimate"
+
+    def invoke(self, context, _event):
+        return self.execute(context)
+
+    def execute(self, context):
+        try:
+            cache = self.cache(context)
+            exe = session.executable(context)
+            if not session.accepts(exe, "--estimate"):
+                raise RuntimeError("this capilla has no `bake --estimate`: update it")
+            fields = estimate(context.scene, exe)
+        except (export.ExportError, runner.CapillaNotFound, RuntimeError, OSError) as e:
+            self.report({"ERROR"}, f"capilla: {e}")
+            return {"CANCELLED"}
+        session.estimates[runner.Jobs.key(cache)] = fields
+        self.report({"INFO"}, str(fields.get("message", "")))
+        return {"FINISHED"}
 
 
 class CAPILLA_OT_cancel(bpy.types.Operator, _CacheOperator):
@@ -524,8 +669,10 @@ class CAPILLA_OT_export_scene(bpy.types.Operator, _CacheOperator):
 
 CLASSES = (
     CAPILLA_OT_bake,
+    CAPILLA_OT_bake_from_frame,
     CAPILLA_OT_resume,
     CAPILLA_OT_cancel,
+    CAPILLA_OT_estimate,
     CAPILLA_OT_free,
     CAPILLA_OT_load,
     CAPILLA_OT_export_scene,

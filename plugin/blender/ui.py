@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import export, ops, schema
+from . import export, ops, runner, schema
 
 
 def _draw_object(layout, obj) -> None:
@@ -53,10 +53,18 @@ def _draw_bake(layout, context) -> None:
         for i, line in enumerate(_wrap(f"This cache was made by {made}", 48)):
             layout.label(text=line, icon="ERROR" if i == 0 else "BLANK1")
     running = job is not None and job.running
+    _draw_estimate(layout, session.estimates.get(runner.Jobs.key(cache)) if cache else None)
     row = layout.row(align=True)
     row.enabled = not running  # without a usable capilla, Bake looks again and says why not
     row.operator("capilla.bake", icon="PHYSICS")
     row.operator("capilla.resume", icon="PLAY")
+    row = layout.row(align=True)
+    row.enabled = not running
+    row.operator(
+        "capilla.bake_from_frame",
+        text=f"Bake from Current Frame ({scene.frame_current})",
+        icon="FRAME_NEXT",
+    )
     row = layout.row(align=True)
     cancel = row.row(align=True)
     cancel.enabled = running
@@ -75,6 +83,39 @@ def _draw_bake(layout, context) -> None:
             layout.label(text=line, icon=icon if i == 0 else "BLANK1")
     if version:
         layout.label(text=version)
+
+
+def estimate_lines(est: dict | None) -> list[str]:
+    """The panel's lines for capilla's estimate (the Estimate button's, or the last bake's):
+    fluid and boundary particles and the memory the bake needs."""
+    if not est:
+        return ["Estimate: particle counts and memory"]
+
+    def count(key: str) -> str:
+        n = est.get(key)
+        return "too many to count" if n is None else f"{n:,}"
+
+    fluid = f"Fluid: {count('fluid_particles')} particles"
+    if est.get("emitted_particles"):
+        fluid += f" ({count('emitted_particles')} emitted)"
+    need = est.get("bytes")
+    if need is None:
+        memory = "Memory: more than any machine has"
+    elif need < 2**30:
+        memory = f"Memory: about {need / 2**20:,.0f} MiB"
+    else:
+        memory = f"Memory: about {need / 2**30:,.1f} GiB"
+    return [fluid, f"Boundary: {count('boundary_particles')} particles", memory]
+
+
+def _draw_estimate(layout, est: dict | None) -> None:
+    col = layout.column(align=True)
+    lines = estimate_lines(est)
+    row = col.row(align=True)
+    row.label(text=lines[0], icon="INFO")
+    row.operator("capilla.estimate", text="", icon="FILE_REFRESH")
+    for line in lines[1:]:
+        col.label(text=line, icon="BLANK1")
 
 
 def _wrap(text: str, width: int) -> list[str]:

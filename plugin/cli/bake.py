@@ -39,6 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the .blend file that made this scene, recorded in the manifest (blend_file)",
     )
     p.add_argument(
+        "--estimate",
+        action="store_true",
+        help="print the fluid and boundary particle counts and the memory estimate (a bake's "
+        "first line), then stop: nothing is baked or written",
+    )
+    p.add_argument(
         "--threads",
         type=_thread_count,
         help="threads for every step, at least 1; more than the cores (or NUMBA_NUM_THREADS) "
@@ -121,6 +127,25 @@ def run_scene_schema(_args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_estimate(scene, args: argparse.Namespace) -> None:
+    """The bake's first line: particle counts and memory (baker/memory.py), on stdout, as an
+    `estimate` event with --progress json. A scene whose meshes cannot be read yet (a resume
+    that reads the cache's copies) gets no line: the bake reads them and says what is wrong."""
+    from baker import memory
+    from baker.errors import SceneError
+
+    try:
+        est = memory.estimate(scene, args.scene.parent)
+    except SceneError as e:  # mesh errors know the key, not the file
+        if args.estimate:
+            raise SceneError(args.scene, e.key, e.problem) from None
+        return
+    if args.progress == "json":
+        Progress("json", total=0, desc="").emit("estimate", **est.fields())
+    else:
+        print(est.line(), flush=True)
+
+
 def run_bake(args: argparse.Namespace) -> int:
     from baker import scene_io
     from baker.bake import BakeRequest, bake
@@ -143,6 +168,9 @@ def run_bake(args: argparse.Namespace) -> int:
     first, last = frames or scene.scene.frames
     if args.from_frame is not None:
         first = args.from_frame
+    _print_estimate(scene, args)
+    if args.estimate:
+        return 0
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
     progress.watch_compiles()
 

@@ -29,7 +29,16 @@ FROM_BLENDER = {
     "output.cache",
 }
 # Names that scripts rely on (the README's Blender section: `bpy.ops.capilla.bake(blocking=True)`).
-OPERATORS = ("bake", "cancel", "resume", "free", "load", "export_scene")
+OPERATORS = (
+    "bake",
+    "bake_from_frame",
+    "cancel",
+    "resume",
+    "estimate",
+    "free",
+    "load",
+    "export_scene",
+)
 OBJECT_SETTINGS = ("adhesion", "friction", "inside", "velocity", "speed", "start", "end")
 
 
