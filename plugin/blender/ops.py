@@ -227,10 +227,13 @@ def current_job(cache: Path) -> runner.BakeJob | None:
 
 
 def estimate_of(job: runner.BakeJob) -> dict | None:
-    """The bake's `estimate` event (capilla prints it first), if it printed one."""
-    for event in job.events[:2]:
+    """The bake's `estimate` event (capilla prints it before its first frame, after the compile
+    events of a first bake), if it printed one."""
+    for event in job.events:
         if event.get("event") == "estimate":
             return event
+        if event.get("event") == "frame":
+            break
     return None
 
 
@@ -257,7 +260,7 @@ def wait(job: runner.BakeJob, header: str | None = None) -> None:
             if stop.pop("sigint", False):
                 # A terminal's Ctrl-C reached the bake already; `kill -INT` of Blender did not.
                 job.cancel()
-            if header is not None and (job.events or not running):
+            if header is not None and (estimate_of(job) or job.frame_lines or not running):
                 note_estimate(job)
                 est = estimate_of(job)
                 if est is not None:

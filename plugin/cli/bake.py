@@ -127,10 +127,12 @@ def run_scene_schema(_args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_estimate(scene, args: argparse.Namespace) -> None:
+def _estimate_line(scene, args: argparse.Namespace, progress: Progress | None):
     """The bake's first line: particle counts and memory (baker/memory.py), on stdout, as an
-    `estimate` event with --progress json. A scene whose meshes cannot be read yet (a resume
-    that reads the cache's copies) gets no line: the bake reads them and says what is wrong."""
+    `estimate` event with --progress json. Returns a function that prints it, once, when the
+    bake has started (its first frame or step: a scene the bake refuses prints nothing on
+    stdout). A scene whose meshes cannot be read yet (a resume that reads the cache's copies)
+    gets no line: the bake reads them and says what is wrong."""
     from baker import memory
     from baker.errors import SceneError
 
@@ -139,11 +141,23 @@ def _print_estimate(scene, args: argparse.Namespace) -> None:
     except SceneError as e:  # mesh errors know the key, not the file
         if args.estimate:
             raise SceneError(args.scene, e.key, e.problem) from None
-        return
-    if args.progress == "json":
-        Progress("json", total=0, desc="").emit("estimate", **est.fields())
-    else:
-        print(est.line(), flush=True)
+        return lambda: None
+    pending = [est]
+
+    def show() -> None:
+        if not pending:
+            return
+        pending.clear()
+        if args.progress == "json":
+            Progress("json", total=0, desc="").emit("estimate", **est.fields())
+        elif progress is not None and progress.mode == "bar":
+            from tqdm import tqdm
+
+            tqdm.write(est.line(), file=sys.stdout)  # above the bar, which it redraws
+        else:
+            print(est.line(), flush=True)
+
+    return show
 
 
 def run_bake(args: argparse.Namespace) -> int:
@@ -168,18 +182,21 @@ def run_bake(args: argparse.Namespace) -> int:
     first, last = frames or scene.scene.frames
     if args.from_frame is not None:
         first = args.from_frame
-    _print_estimate(scene, args)
     if args.estimate:
+        _estimate_line(scene, args, None)()
         return 0
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
     progress.watch_compiles()
+    estimate_line = _estimate_line(scene, args, progress)
 
     def on_step(frame: int, st) -> None:
+        estimate_line()
         progress.status(
             f"f{frame} t={st.t:.3f}s dt={st.dt * 1e3:.2f}ms n={st.n} it={st.iterations}"
         )
 
     def on_frame(frame: int, sim_time: float, **stats) -> None:
+        estimate_line()
         if frame < first:
             return
         progress.advance(
