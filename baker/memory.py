@@ -35,9 +35,11 @@ SAMPLING_OVERHEAD = 1.3  # triangulated faces sample denser than area / spacing^
 EXACT_LAYER_BELOW = 1e4  # particles in one nozzle layer
 EXACT_EMITTED_BELOW = 1e9  # particles emitted over the bake
 # A mesh source whose bounding box holds fewer lattice nodes than this is counted node by node, as
-# the bake fills it (a containment test of each node, about a second a million); a larger one by
-# its volume, which overcounts by the node layer on its surface (2x for a 5-node cube).
-EXACT_MESH_NODES_BELOW = 1e6
+# the bake fills it (trimesh's containment test of each node: 0.6 s for 10^3 nodes of a 320-face
+# sphere, 7 s for 10^3 of a 5,120-face one, 17 s and 0.5 GB for 1.6 * 10^4 of the 320-face one
+# on a shared 2-core machine, so it stays small); a larger one by its volume, which overcounts by
+# the node layer on its surface (2x for a 5-node cube).
+EXACT_MESH_NODES_BELOW = 1e4
 
 
 @dataclass(frozen=True)
@@ -114,8 +116,29 @@ def _fluid_counts(scene: Scene, scene_dir: Path) -> dict[str, float]:
             q = src.radius / s
             counts[key] = _whole(4.0 / 3.0 * math.pi * q * q * q)
         else:
-            counts[f"{key}.path"] = _mesh_count(load_mesh(scene_dir / src.path, f"{key}.path"), s)
+            counts[f"{key}.path"] = _mesh_source_count(scene_dir / src.path, f"{key}.path", s)
     return counts
+
+
+# Mesh sources counted in this process, by file version and spacing: `capilla bake` prints its
+# estimate and the bake's memory check estimates again, and the node count is the slow part.
+_MESH_COUNTS: dict[tuple, float] = {}
+
+
+def _mesh_source_count(path: Path, key: str, s: float) -> float:
+    try:
+        st = path.stat()
+        tag = (str(path.resolve()), st.st_mtime_ns, st.st_size, s)
+    except (OSError, RuntimeError):  # load_mesh says what is wrong with the file
+        tag = None
+    if tag is not None and tag in _MESH_COUNTS:
+        return _MESH_COUNTS[tag]
+    n = _mesh_count(load_mesh(path, key), s)
+    if tag is not None:
+        if len(_MESH_COUNTS) > 64:
+            _MESH_COUNTS.clear()
+        _MESH_COUNTS[tag] = n
+    return n
 
 
 def _mesh_count(mesh, s: float) -> float:
