@@ -55,7 +55,7 @@ class MemoryEstimate:
 
     def line(self) -> str:
         """What a bake prints first: both counts and the memory, in words."""
-        start = self.fluid_particles - self.emitted_particles
+        start = float(self.fluid_particles) - float(self.emitted_particles)  # inf - inf: nan
         fluid = f"{_counted(start)} fluid particles at the start"
         if self.emitted_particles:
             fluid += f" and {_counted(self.emitted_particles)} from the emitters"
@@ -147,7 +147,8 @@ def _mesh_count(mesh, s: float) -> float:
     lo, hi = mesh.bounds
     if _box_count(lo, hi, s) < EXACT_MESH_NODES_BELOW and mesh.is_watertight:
         return float(len(mesh_lattice(mesh, s)))
-    return _whole(abs(mesh.volume) / s / s / s)
+    # A Python float: numpy's would warn on stderr where the count overflows to inf.
+    return _whole(float(abs(mesh.volume)) / s / s / s)
 
 
 def _emitted_counts(scene: Scene) -> dict[str, float]:
