@@ -208,6 +208,9 @@ def stop_all() -> None:
     """Interrupt every running bake (SIGINT: each checkpoints and stays resumable)."""
     if session is not None:
         session.jobs.interrupt_all()
+        for folder in session.staging.values():  # re-bakes' scenes: no _ended() will see them
+            shutil.rmtree(folder, ignore_errors=True)
+        session.staging.clear()
 
 
 @bpy.app.handlers.persistent
