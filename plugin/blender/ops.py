@@ -360,7 +360,8 @@ class _BakeOperator(_CacheOperator):
 
     resume = False
     needs_flag = ""  # a `capilla bake` option this operator cannot do without
-    from_frame: int | None = None  # set by prepare: the frame a re-bake starts from
+    from_frame = None  # set by prepare: the frame a re-bake starts from (no annotation: bpy
+    # reads a class's annotations as its properties)
 
     def _argv(self, exe: str, scene_file: Path, cache: Path) -> list[str]:
         argv = [exe, "bake", str(scene_file), "--cache", str(cache), "--progress", "json"]
