@@ -1,6 +1,7 @@
 """What a bake on Blender's own Python needs, found from inside Blender: the capilla packages this
 extension carries, the folder where Blender installed the extension's wheels, Blender's bundled
-modules (NumPy, `openvdb`, `pxr`) and a Numba cache folder in Blender's user folder. runner.py
+modules (NumPy, `openvdb`, `pxr`), and the Numba cache and the child's bytecode in Blender's user
+folder. runner.py
 asks for `child()` when no capilla executable is set; the build (`make blender-extension`) puts
 the packages into PACKAGES and lists the wheels in blender_manifest.toml."""
 
@@ -16,6 +17,7 @@ PACKAGES = Path(__file__).with_name("capilla_packages")  # baker/, meshing/, plu
 WHEEL_MODULES = ("numba", "llvmlite", "pydantic", "trimesh")  # any one locates the wheels' folder
 BLENDER_MODULES = ("openvdb", "pxr", "numpy")  # Blender's own, never bundled
 NUMBA_CACHE = "numba-cache"
+PYCACHE = "pycache"  # the child's bytecode (PYTHONPYCACHEPREFIX)
 
 
 class NotPortable(RuntimeError):
@@ -91,16 +93,21 @@ def blender_module_folders() -> list[Path]:
     return list(dict.fromkeys(f for f in found if f.is_dir()))
 
 
-def numba_cache_folder(package: str | None) -> Path | None:
-    """Numba's cache in Blender's user folder for this extension: the extension's own folder is
-    replaced on every update and may be read-only (a system repository)."""
+def user_folder(package: str | None, name: str) -> Path | None:
+    """Folder `name` in Blender's user folder for this extension (created): the extension's own
+    folder is replaced on every update and may be read-only (a system repository)."""
     bpy = _bpy()
     if bpy is None or not package:
         return None
     try:
-        return Path(bpy.utils.extension_path_user(package, path=NUMBA_CACHE, create=True))
+        return Path(bpy.utils.extension_path_user(package, path=name, create=True))
     except (ValueError, OSError, AttributeError):  # not an extension (a legacy add-on)
         return None
+
+
+def numba_cache_folder(package: str | None) -> Path | None:
+    """Numba's compiled kernels, in Blender's user folder for this extension."""
+    return user_folder(package, NUMBA_CACHE)
 
 
 def child(package: str | None) -> Child:
@@ -117,4 +124,14 @@ def child(package: str | None) -> Child:
     cache = numba_cache_folder(package)
     if cache is not None:
         env["NUMBA_CACHE_DIR"] = str(cache)
+    bytecode = user_folder(package, PYCACHE)
+    if bytecode is not None:
+        # Without .pyc files every bake compiles the ~700 modules it imports (baker, numba,
+        # scipy, trimesh, pydantic) from source again: 1.5-2 s of a later bake's start, measured
+        # (bench/portable_start.py). Blender unpacks the wheels without bytecode, the extension's
+        # folder may be read-only, and a PYTHONDONTWRITEBYTECODE in Blender's environment would
+        # stop the child from writing any; so the child keeps its own in the user folder ("" is
+        # Python's "not set").
+        env["PYTHONPYCACHEPREFIX"] = str(bytecode)
+        env["PYTHONDONTWRITEBYTECODE"] = ""
     return Child((sys.executable, "-m", "plugin.cli"), env, cache)

@@ -7,9 +7,10 @@ BLENDER_PYTHON: `python -m plugin.cli` on Blender's own Python with the packages
 extension carries (portable.py). Either way the same code below runs it, on every platform:
 
 - A bake prints one JSON object per line (`--progress json`, plugin/progress.py): `compile` events
-  while Numba compiles, `frame` events with frame / of / sim_time / eta_s, then `done` or `error`
-  (message, status). A reader thread moves the lines into a queue; `BakeJob.poll()` takes what
-  arrived and returns at once, so a Blender timer can call it.
+  while Numba compiles, `start` after its first step, `frame` events with frame / of / sim_time /
+  eta_s, then `done` or `error` (message, status). A reader thread moves the lines into a queue,
+  each with the time it arrived; `BakeJob.poll()` takes what arrived and returns at once, so a
+  Blender timer can call it.
 - Cancel creates the cache's stop-request file, which the bake polls between steps
   (baker/stop.py): it checkpoints and exits with 130, resumable. No signal is needed; on POSIX a
   bake that has not stopped after CANCEL_GRACE_S (a capilla too old to know the file) is sent
@@ -43,6 +44,7 @@ EXIT_INTERRUPTED = 130
 _PR_SET_PDEATHSIG = 1
 BLENDER_PYTHON = "<Blender's Python>"  # the executable when no capilla_executable is set
 PARENT_ENV = "CAPILLA_PARENT_PID"  # baker/stop.py: the bake stops when this process is gone
+COMPILE_LINE_S = 5.0  # a first bake's console gets a compile progress line this often at most
 CANCEL_GRACE_S = 10.0  # after this long a bake that ignored the stop request gets SIGINT (POSIX)
 # Windows: no console window for the bake, and Ctrl+C in Blender's console is not the bake's.
 _WINDOWS_FLAGS = 0x08000000 | 0x00000200  # CREATE_NO_WINDOW | CREATE_NEW_PROCESS_GROUP
@@ -227,12 +229,19 @@ class BakeJob:
     message: str = ""
     returncode: int | None = None
     events: list[dict] = field(default_factory=list)
-    frame_lines: list[str] = field(default_factory=list)  # a console line per frame, in order
+    # The console's lines, in order: compile progress on a first run, then one per frame.
+    frame_lines: list[str] = field(default_factory=list)
+    # Seconds from the request (this object made) to the `start` event (the first step done)
+    # and to the first frame, as the reader thread saw the lines arrive: a bake's start.
+    start_s: float | None = None
+    first_frame_s: float | None = None
     cancel_requested: bool = False
     signalled: bool = False  # the stop request went unanswered and SIGINT was sent
     _cancelled_at: float | None = None
 
     def __post_init__(self) -> None:
+        self._requested = time.monotonic()
+        self._compile_shown = (0, 0.0)  # kernels and time of the last compile line printed
         prefix, env = command(self.argv[0])
         env = dict(os.environ if env is None else env)
         env[PARENT_ENV] = str(os.getpid())
@@ -274,10 +283,11 @@ class BakeJob:
             pass
 
     def _read(self) -> None:
-        """The reader thread: blocking reads of whole lines, into the queue; None at the end."""
+        """The reader thread: blocking reads of whole lines, into the queue with the time each
+        arrived (a poll may come later); None at the end."""
         try:
             for line in self.proc.stdout:
-                self._lines.put(line)
+                self._lines.put((time.monotonic(), line))
         finally:
             self._lines.put(None)
 
@@ -285,14 +295,14 @@ class BakeJob:
         """Handle the lines that arrived; False once the reader reached the end of the pipe."""
         while True:
             try:
-                line = self._lines.get_nowait()
+                got = self._lines.get_nowait()
             except queue.Empty:
                 return True
-            if line is None:
+            if got is None:
                 return False
-            self._handle(line)
+            self._handle(*got)
 
-    def _handle(self, line: bytes) -> None:
+    def _handle(self, at: float, line: bytes) -> None:
         try:
             event = json.loads(line)
         except ValueError:
@@ -301,7 +311,11 @@ class BakeJob:
             return
         self.events.append(event)
         kind = event.get("event")
-        if kind == "frame":
+        if kind == "start" and self.start_s is None:
+            self.start_s = at - self._requested
+        elif kind == "frame":
+            if self.first_frame_s is None:
+                self.first_frame_s = at - self._requested
             self.frames_done += 1
             self.frame = event.get("frame", self.frame)
             self.of = event.get("of", self.of)
@@ -314,8 +328,18 @@ class BakeJob:
             self.frame_lines.append(line)
         elif kind == "compile":
             self.compiled = int(event.get("compiled", self.compiled + 1))
+            self._compile_line(at)
         elif kind == "error":
             self.message = str(event.get("message", ""))
+
+    def _compile_line(self, at: float) -> None:
+        """A console line for the compile's progress: at the first kernel, then at most one every
+        COMPILE_LINE_S, so a headless first bake does not sit silent for its half minute of
+        compiling, nor print a line per kernel."""
+        shown, when = self._compile_shown
+        if shown == 0 or at - when >= COMPILE_LINE_S:
+            self._compile_shown = (self.compiled, at)
+            self.frame_lines.append(self.status_text)
 
     def poll(self) -> bool:
         """One polling step: handle the lines that arrived, notice the exit. Never blocks.
@@ -409,6 +433,8 @@ class BakeJob:
             if self.compiled or self.first_run:
                 done = f": {self.compiled} kernels so far" if self.compiled else ""
                 return f"capilla: compiling, once (the first bake after installing){done}..."
+            if self.start_s is not None:
+                return "capilla: baking the first frame..."
             return "capilla: starting the bake..."
         text = f"capilla: frame {self.frame}"
         if self.of:

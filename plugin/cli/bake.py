@@ -146,7 +146,12 @@ def run_bake(args: argparse.Namespace) -> int:
     progress = Progress(args.progress, total=last - first + 1, desc=scene.scene.name)
     progress.watch_compiles()
 
+    started = []
+
     def on_step(frame: int, st) -> None:
+        if not started:  # the Blender extension times a bake's start by this event
+            started.append(True)
+            progress.emit("start", frame=frame, particles=st.n)
         progress.status(
             f"f{frame} t={st.t:.3f}s dt={st.dt * 1e3:.2f}ms n={st.n} it={st.iterations}"
         )

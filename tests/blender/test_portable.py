@@ -26,6 +26,8 @@ import pytest
 from conftest import MODULE, ROOT, poll_until, this_platform
 from scenes import drop_on_plane
 
+RENDER_SIZE = (48, 36)  # pixels: enough to tell the liquid from the empty film around it
+COMPILING = re.compile(r"compiling, once .*: (\d+) kernels so far")
 PLATFORMS = ("linux_x64", "windows_x64", "macos_arm64", "macos_x64")
 # A compiled wheel's platform tag must name the zip's platform (Blender's blender_ext.py reads
 # wheel names the same way: manylinux/musllinux -> linux, win -> windows, macosx -> macos).
@@ -76,19 +78,52 @@ def _vdb_library_version(path: Path) -> tuple[int, int]:
     return struct.unpack("<II", path.read_bytes()[12:20])
 
 
-def _bake_watching(ext, scene) -> tuple[object, list[str], float | None]:
-    """A non-blocking bake polled to its end; (job, every status text, s to the first frame)."""
-    started = time.monotonic()
+def _bake_watching(ext, scene) -> tuple[object, list[str]]:
+    """A non-blocking bake polled to its end; (job, every status text)."""
     assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}
     job = ext.ops.session.jobs.get(ext.export.cache_folder(scene))
-    texts, first = [], None
+    texts = []
     while job.poll():
         if not texts or texts[-1] != job.status_text:
             texts.append(job.status_text)
-        if first is None and job.frame is not None:
-            first = time.monotonic() - started
         time.sleep(0.01)
-    return job, texts, first
+    return job, texts
+
+
+def _render_liquid_alpha(scene, loaded, path: Path) -> np.ndarray:
+    """Cycles on the CPU, tiny and few samples: the loaded liquid mesh alone (and a sun) seen by
+    a camera in front of the drop, on a transparent film; the alpha, (height, width)."""
+    bpy.ops.object.camera_add(location=(0.0, -1.2, 0.25), rotation=(np.pi / 2, 0.0, 0.0))
+    scene.camera = bpy.context.object
+    bpy.ops.object.light_add(type="SUN", rotation=(0.6, 0.3, 0.0))
+    for obj in scene.objects:
+        obj.hide_render = not (obj in loaded and obj.type == "MESH") and obj.type != "LIGHT"
+    scene.render.engine = "CYCLES"
+    scene.cycles.device, scene.cycles.samples, scene.cycles.seed = "CPU", 4, 0
+    scene.cycles.use_denoising = False
+    scene.render.resolution_x, scene.render.resolution_y = RENDER_SIZE
+    scene.render.resolution_percentage = 100
+    scene.render.film_transparent = True
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    pixels = np.empty(len(image.pixels), dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    bpy.data.images.remove(image)
+    return pixels.reshape(RENDER_SIZE[1], RENDER_SIZE[0], 4)[..., 3]
+
+
+def _pixels_of(scene, points: np.ndarray) -> np.ndarray:
+    """Each point's pixel (row, column) in the camera's picture, rows from the bottom as
+    Blender stores an image."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    uv = np.array([tuple(world_to_camera_view(scene, scene.camera, Vector(p)))[:2] for p in points])
+    col = np.clip((uv[:, 0] * RENDER_SIZE[0]).astype(int), 0, RENDER_SIZE[0] - 1)
+    row = np.clip((uv[:, 1] * RENDER_SIZE[1]).astype(int), 0, RENDER_SIZE[1] - 1)
+    return np.stack([row, col], axis=1)
 
 
 def test_blenders_python_has_what_the_bake_needs_and_nothing_of_the_venv(portable):
@@ -104,14 +139,20 @@ def test_blenders_python_has_what_the_bake_needs_and_nothing_of_the_venv(portabl
     assert "/bpy/" in pxr_file and "/python/lib/" in pxr_file, pxr_file  # Blender's own USD
 
 
-def test_first_bake_compiles_once_then_meshes_exports_and_loads(portable, tmp_path):
+def test_first_bake_compiles_once_then_meshes_exports_loads_and_renders(portable, tmp_path):
     first_run = _child(portable).first_run
     scene = drop_on_plane(tmp_path, frames=4)
-    job, texts, _ = _bake_watching(portable, scene)
+    job, texts = _bake_watching(portable, scene)
     assert job.state == "DONE", job.message
     if first_run:  # the session's fresh user folder: this is the extension's first bake
         assert job.compiled > 0 and [e for e in job.events if e["event"] == "compile"]
+        # The panel says so, with a count that grows, and so does the console (a headless bake
+        # prints job.frame_lines): a line at the first kernel, before any frame line.
+        counts = [int(m.group(1)) for t in texts if (m := COMPILING.search(t))]
         assert [t for t in texts if "compiling, once" in t], texts
+        assert counts and counts[-1] > counts[0], texts
+        assert "compiling, once" in job.frame_lines[0], job.frame_lines
+    print(f"first bake: {job.compiled} kernels compiled; console: {job.frame_lines}")
     cache_folder = _child(portable).numba_cache
     assert cache_folder is not None and any(cache_folder.rglob("*.nbi"))
     assert str(cache_folder).startswith(bpy.utils.user_resource("EXTENSIONS"))
@@ -128,12 +169,27 @@ def test_first_bake_compiles_once_then_meshes_exports_and_loads(portable, tmp_pa
     manifest = json.loads((cache / "manifest.json").read_text())
     assert manifest["complete"] and "meshing" in manifest and "export" in manifest
 
-    # The second bake loads the kernels: no compile event; its start is timed (docs/blender.md).
+    # A frame in Cycles: the liquid covers the pixels where the drop's particles are.
+    scene.frame_set(4)
+    alpha = _render_liquid_alpha(scene, loaded, tmp_path / "liquid.exr")
+    with np.load(cache / "particles" / "fluid_0004.npz") as frame:
+        at = _pixels_of(scene, frame["position"])
+    covered = alpha > 0.5
+    on_drop = covered[at[:, 0], at[:, 1]].mean()
+    assert on_drop > 0.8, on_drop  # the surface lies a particle radius outside the centres
+    print(f"render: {covered.sum()} of {covered.size} pixels liquid, {on_drop:.0%} on the drop")
+    assert 0 < covered.sum() < covered.size / 2  # the film around the drop stays transparent
+
+    # The second bake loads the kernels: no compile event. Its start is printed, not asserted
+    # (a measurement on shared cores; bench/portable_start.py and bench/RESULTS.md have them).
     scene.capilla.cache_dir = str(tmp_path / "second")
-    again, _, to_first_frame = _bake_watching(portable, scene)
+    again, _ = _bake_watching(portable, scene)
     assert again.state == "DONE" and again.compiled == 0, again.message
-    print(f"second bake: first frame after {to_first_frame:.2f} s")
-    assert to_first_frame < 15  # measured 3.2-3.7 s on 2 shared cores; a compile takes > 20 s
+    assert again.start_s is not None and again.first_frame_s is not None
+    print(
+        f"second bake: first step {again.start_s:.2f} s and first frame "
+        f"{again.first_frame_s:.2f} s after the request (load {os.getloadavg()[0]:.1f})"
+    )
 
 
 def test_cancel_through_the_stop_request_then_resume_is_bitwise(portable, tmp_path):
