@@ -8,7 +8,11 @@ package is installed read-only (README). With a warm cache this takes a few seco
 
 `python -m baker.warmup --meshing` compiles only the meshing kernels, on a ball of particles: the
 Blender extension runs it beside the first bake of an install, so that the first Load does not
-wait for the compiler after the bake already did.
+wait for the compiler after the bake already did. With `--bytecode` it then writes the bytecode of
+every module a bake and a Load import as hash-checked .pyc files (PEP 552): Blender extracts the
+extension's wheels again whenever it syncs them (an update, a factory reset), which gives their
+files new times, and the .pyc files an import writes, checked by time, would then be compiled
+again by the next bake; hash-checked ones stay valid while the source is the same.
 """
 
 from __future__ import annotations
@@ -59,9 +63,54 @@ def meshing_only() -> int:
     return 0
 
 
+# What a bake and a Load import on Blender's Python (the modules these import come with them).
+BAKE_AND_LOAD_MODULES = (
+    "plugin.cli",
+    "plugin.cli.bake",
+    "plugin.cli.mesh",
+    "plugin.cli.cache",
+    "baker.bake",
+    "meshing.run",
+    "plugin.export.usd",
+)
+
+
+def hash_checked_bytecode() -> int:
+    """Import what a bake and a Load import, then write each imported module's bytecode as a
+    hash-checked .pyc where the import system looks for it (PYTHONPYCACHEPREFIX when set)."""
+    import importlib
+    import importlib.util
+    import py_compile
+
+    t0 = time.perf_counter()
+    for name in BAKE_AND_LOAD_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:  # a part this install lacks (USD): the bake imports it just as late
+            pass
+    written = 0
+    for module in list(sys.modules.values()):
+        source = getattr(module, "__file__", None)
+        if not source or not source.endswith(".py"):
+            continue
+        try:
+            py_compile.compile(
+                source,
+                cfile=importlib.util.cache_from_source(source),
+                doraise=True,
+                invalidation_mode=py_compile.PycInvalidationMode.CHECKED_HASH,
+            )
+            written += 1
+        except (OSError, py_compile.PyCompileError):  # a read-only or odd file: left as it is
+            pass
+    print(f"warmup: {written} modules' bytecode in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def main() -> int:
-    if sys.argv[1:] == ["--meshing"]:
-        return meshing_only()
+    if sys.argv[1:2] == ["--meshing"]:
+        status = meshing_only()
+        return hash_checked_bytecode() if sys.argv[2:] == ["--bytecode"] else status
     t0 = time.perf_counter()
     from baker import scene_io
     from baker.solver import Simulation

@@ -6,17 +6,20 @@ Run it with a bpy venv's Python from the repository root (after `make blender-ex
 
     NUMBA_NUM_THREADS=2 .venv-bpy50/bin/python bench/portable_start.py [--runs 3] [--zip Z]
 
-A bake's start is timed from the request (the Bake operator) to the child's `start` event (its
-first step done) and to its first frame, as the runner's reader thread saw the lines arrive
-(runner.BakeJob.start_s, first_frame_s). A zip built before the `start` event gives only the
-first frame, timed here by polling every 5 ms. The load average and the CPU are printed: the
-figures move with what else runs on the machine (bench/RESULTS.md)."""
+A bake's start is timed from the request (the Bake operator) to the child's first frame (the
+scene's state at its first frame, written before any step) and to its `start` event (the first
+step done), as the runner's reader thread saw the lines arrive (runner.BakeJob.first_frame_s,
+start_s); cpu_s is the bake process's CPU time, all of it (4 frames). A zip built before the
+`start` event gives only the first frame, timed here by polling every 5 ms. The load average
+and the CPU are printed: the wall times move with what else runs on the machine
+(bench/RESULTS.md)."""
 
 from __future__ import annotations
 
 import argparse
 import datetime
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -40,6 +43,7 @@ def _bake(ext, scene, cache: Path) -> dict:
     import bpy
 
     scene.capilla.cache_dir = str(cache)
+    cpu0 = _children_cpu()
     t0 = time.monotonic()
     assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}
     job = ext.ops.session.jobs.get(cache)
@@ -53,9 +57,17 @@ def _bake(ext, scene, cache: Path) -> dict:
         "start_s": getattr(job, "start_s", None),
         "first_frame_s": getattr(job, "first_frame_s", None) or polled_frame,
         "total_s": time.monotonic() - t0,
+        "cpu_s": _children_cpu() - cpu0,
         "compiled": job.compiled,
         "lines": list(getattr(job, "frame_lines", [])),
     }
+
+
+def _children_cpu() -> float:
+    """User and system CPU s of the ended children (poll() reaps the bake): a figure that moves
+    less with the load than the wall times do."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _seconds(x: float | None) -> str:
@@ -92,14 +104,23 @@ def main() -> int:
         f"{os.cpu_count()} cores, bpy {bpy.app.version_string}, {args.zip.name}, "
         f"NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', '-')}"
     )
-    print("bake    start_s  first_frame_s  total_s  compiled  load(1 min)")
+    # What a Blender session's first Bake runs before its bake: the executable's check and the
+    # question whether its `bake` takes --blend-file (ops.py asks each once per session).
+    cpu0, t0 = _children_cpu(), time.monotonic()
+    ext.ops.session.check(bpy.context)
+    ext.ops.session.accepts(ext.runner.BLENDER_PYTHON, "--blend-file")
+    print(
+        f"# the session's checks before its first bake: {time.monotonic() - t0:.2f} s, "
+        f"{_children_cpu() - cpu0:.2f} s CPU"
+    )
+    print("bake    first_frame_s  start_s  total_s  cpu_s  compiled  load(1 min)")
     for run in range(args.runs + 1):
         load = os.getloadavg()[0]
         got = _bake(ext, scene, work / f"cache_{run}")
         name = "first" if run == 0 else f"later{run}"
         print(
-            f"{name:7s} {_seconds(got['start_s']):>7s}  {_seconds(got['first_frame_s']):>13s}"
-            f"  {got['total_s']:7.2f}  {got['compiled']:8d}  {load:.2f}",
+            f"{name:7s} {_seconds(got['first_frame_s']):>13s}  {_seconds(got['start_s']):>7s}"
+            f"  {got['total_s']:7.2f}  {got['cpu_s']:5.2f}  {got['compiled']:8d}  {load:.2f}",
             flush=True,
         )
         if run == 0:

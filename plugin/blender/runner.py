@@ -183,8 +183,10 @@ def check_executable(name: str) -> tuple[str, str, dict]:
 def _start_meshing_warmup(prefix: list[str], env: dict) -> subprocess.Popen | None:
     """The first bake of an install compiles the solver's kernels; beside it, the meshing
     kernels compile in a second process (`python -m baker.warmup --meshing`, one core), so the
-    first Load does not freeze Blender for the compiler after the bake already did."""
-    argv = [prefix[0], "-m", "baker.warmup", "--meshing"]
+    first Load does not freeze Blender for the compiler after the bake already did; then it
+    writes hash-checked bytecode (`--bytecode`), which Blender's next extraction of the wheels
+    does not make stale."""
+    argv = [prefix[0], "-m", "baker.warmup", "--meshing", "--bytecode"]
     try:
         proc = subprocess.Popen(
             argv,
@@ -242,6 +244,7 @@ class BakeJob:
     def __post_init__(self) -> None:
         self._requested = time.monotonic()
         self._compile_shown = (0, 0.0)  # kernels and time of the last compile line printed
+        self._compiling = False  # the last event was a compile
         prefix, env = command(self.argv[0])
         env = dict(os.environ if env is None else env)
         env[PARENT_ENV] = str(os.getpid())
@@ -311,6 +314,7 @@ class BakeJob:
             return
         self.events.append(event)
         kind = event.get("event")
+        self._compiling = kind == "compile"  # the step's kernels compile after frame 1 is out
         if kind == "start" and self.start_s is None:
             self.start_s = at - self._requested
         elif kind == "frame":
@@ -339,7 +343,7 @@ class BakeJob:
         shown, when = self._compile_shown
         if shown == 0 or at - when >= COMPILE_LINE_S:
             self._compile_shown = (self.compiled, at)
-            self.frame_lines.append(self.status_text)
+            self.frame_lines.append(self.compile_text)
 
     def poll(self) -> bool:
         """One polling step: handle the lines that arrived, notice the exit. Never blocks.
@@ -426,13 +430,20 @@ class BakeJob:
             self.poll()
 
     @property
+    def compile_text(self) -> str:
+        done = f": {self.compiled} kernels so far" if self.compiled else ""
+        after = f", frame {self.frame} written" if self.frame is not None else ""
+        return f"capilla: compiling, once (the first bake after installing){done}{after}..."
+
+    @property
     def status_text(self) -> str:
         if not self.running:
             return self.message
+        if self._compiling:
+            return self.compile_text
         if self.frame is None:
             if self.compiled or self.first_run:
-                done = f": {self.compiled} kernels so far" if self.compiled else ""
-                return f"capilla: compiling, once (the first bake after installing){done}..."
+                return self.compile_text
             if self.start_s is not None:
                 return "capilla: baking the first frame..."
             return "capilla: starting the bake..."
