@@ -9,7 +9,8 @@ Run it with a bpy venv's Python from the repository root (after `make blender-ex
 A bake's start is timed from the request (the Bake operator) to the child's first frame (the
 scene's state at its first frame, written before any step) and to its `start` event (the first
 step done), as the runner's reader thread saw the lines arrive (runner.BakeJob.first_frame_s,
-start_s); cpu_s is the bake process's CPU time, all of it (4 frames). A zip built before the
+start_s); cpu_s is the bake process's CPU time, all of it (4 frames), and cpu_to_frame,start
+its CPU time up to those two events. A zip built before the
 `start` event gives only the first frame, timed here by polling every 5 ms. The load average
 and the CPU are printed: the wall times move with what else runs on the machine
 (bench/RESULTS.md)."""
@@ -47,10 +48,12 @@ def _bake(ext, scene, cache: Path) -> dict:
     t0 = time.monotonic()
     assert bpy.ops.capilla.bake(blocking=False) == {"FINISHED"}
     job = ext.ops.session.jobs.get(cache)
-    polled_frame = None
+    polled_frame = cpu_frame = cpu_start = None
     while job.poll():
         if polled_frame is None and job.frame is not None:
-            polled_frame = time.monotonic() - t0
+            polled_frame, cpu_frame = time.monotonic() - t0, _process_cpu(job.proc.pid)
+        if cpu_start is None and getattr(job, "start_s", None) is not None:
+            cpu_start = _process_cpu(job.proc.pid)
         time.sleep(0.005)
     assert job.state == "DONE", job.message
     return {
@@ -58,9 +61,21 @@ def _bake(ext, scene, cache: Path) -> dict:
         "first_frame_s": getattr(job, "first_frame_s", None) or polled_frame,
         "total_s": time.monotonic() - t0,
         "cpu_s": _children_cpu() - cpu0,
+        "cpu_frame_s": cpu_frame,
+        "cpu_start_s": cpu_start,
         "compiled": job.compiled,
         "lines": list(getattr(job, "frame_lines", [])),
     }
+
+
+def _process_cpu(pid: int) -> float | None:
+    """The running process's user and system CPU s so far (/proc/PID/stat), at most 5 ms
+    after the event it is read for."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _children_cpu() -> float:
@@ -113,14 +128,15 @@ def main() -> int:
         f"# the session's checks before its first bake: {time.monotonic() - t0:.2f} s, "
         f"{_children_cpu() - cpu0:.2f} s CPU"
     )
-    print("bake    first_frame_s  start_s  total_s  cpu_s  compiled  load(1 min)")
+    print("bake    first_frame_s  start_s  total_s  cpu_s  cpu_to_frame,start  compiled  load")
     for run in range(args.runs + 1):
         load = os.getloadavg()[0]
         got = _bake(ext, scene, work / f"cache_{run}")
         name = "first" if run == 0 else f"later{run}"
         print(
             f"{name:7s} {_seconds(got['first_frame_s']):>13s}  {_seconds(got['start_s']):>7s}"
-            f"  {got['total_s']:7.2f}  {got['cpu_s']:5.2f}  {got['compiled']:8d}  {load:.2f}",
+            f"  {got['total_s']:7.2f}  {got['cpu_s']:5.2f}  {_seconds(got['cpu_frame_s']):>12s}"
+            f",{_seconds(got['cpu_start_s']):5s}  {got['compiled']:8d}  {load:.2f}",
             flush=True,
         )
         if run == 0:
