@@ -1,8 +1,9 @@
 """The extension on its own: the zip for this platform, installed into the session's fresh user
 folder, bakes on Blender's Python (no capilla executable set, none on PATH, no .venv on the
 child's path, Debian's pyopenvdb out of reach), compiles its kernels once into Blender's user
-folder, meshes through Blender's `openvdb`, exports through Blender's `pxr`, loads, cancels
-through the stop-request file and resumes bitwise. The other platforms' zips pass Blender's
+folder (saying so on the panel and the console, with a count), meshes through Blender's
+`openvdb`, exports through Blender's `pxr`, loads, renders a frame of the liquid in Cycles,
+cancels through the stop-request file and resumes bitwise. The other platforms' zips pass Blender's
 validation and carry compiled wheels for their platform only. The runner path here is the one
 every platform takes (only the Popen flags differ on Windows)."""
 
@@ -176,7 +177,9 @@ def test_first_bake_compiles_once_then_meshes_exports_loads_and_renders(portable
         at = _pixels_of(scene, frame["position"])
     covered = alpha > 0.5
     on_drop = covered[at[:, 0], at[:, 1]].mean()
-    assert on_drop > 0.8, on_drop  # the surface lies a particle radius outside the centres
+    # Every centre lies inside the surface (a particle radius in, at least); a centre may fall on
+    # a pixel the edge of the drop covers only in part.
+    assert on_drop > 0.8, on_drop
     print(f"render: {covered.sum()} of {covered.size} pixels liquid, {on_drop:.0%} on the drop")
     assert 0 < covered.sum() < covered.size / 2  # the film around the drop stays transparent
 
