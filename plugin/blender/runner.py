@@ -160,9 +160,16 @@ def check_executable(name: str) -> tuple[str, str, dict]:
     """(path, version, scene schema) of a usable capilla, or CapillaNotFound saying why not. A
     capilla without `scene-schema` is too old for this extension."""
     path = resolve_executable(name)
-    probe = run(path, "scene-schema", timeout=300)  # Blender's Python: pydantic's first import
-    if probe.returncode != 0 and path == BLENDER_PYTHON:
-        raise CapillaNotFound(f"capilla does not start on Blender's Python: {probe.message}")
+    if path == BLENDER_PYTHON:
+        # The capilla this extension carries was built with it: its scene model is the
+        # extension's own (scene_schema.json came from it). Asking it would start a Python that
+        # imports pydantic and the scene model: 1-3 s of a session's first Bake on 2 shared
+        # cores (bench/portable_start.py); a capilla that does not start fails its bake instead,
+        # with its own message.
+        from . import portable, schema
+
+        return path, f"capilla {portable.version()} (on Blender's Python)", schema.load()
+    probe = run(path, "scene-schema", timeout=300)
     if probe.returncode != 0:
         raise CapillaNotFound(
             f"{path} is too old for this extension (it has no `capilla scene-schema`): "
@@ -172,10 +179,6 @@ def check_executable(name: str) -> tuple[str, str, dict]:
         table = json.loads(probe.stdout)
     except ValueError:
         raise CapillaNotFound(f"{path}: `capilla scene-schema` did not print JSON") from None
-    if path == BLENDER_PYTHON:
-        from . import portable
-
-        return path, f"capilla {portable.version()} (on Blender's Python)", table
     version = run(path, "--version", timeout=60)
     return path, (version.stdout.strip() if version.returncode == 0 else ""), table
 
