@@ -189,8 +189,13 @@ def run_bake(args: argparse.Namespace) -> int:
     progress.watch_compiles()
     estimate_line = _estimate_line(scene, args, progress)
 
+    started = []
+
     def on_step(frame: int, st) -> None:
         estimate_line()
+        if not started:  # the Blender extension times a bake's start by this event
+            started.append(True)
+            progress.emit("start", frame=frame, particles=st.n)
         progress.status(
             f"f{frame} t={st.t:.3f}s dt={st.dt * 1e3:.2f}ms n={st.n} it={st.iterations}"
         )
