@@ -44,6 +44,7 @@ class StepStats:
     capillary_bound: float  # s, time_step.capillary / omega_c (inf when off)
     viscous_bound: float  # s, time_step.viscous / omega_v (inf when off)
     kept_out: int = 0  # particles the collision safety net moved back out of a boundary
+    dt_limit: str = ""  # what set dt (timestep.LIMITS)
 
     def as_json(self) -> dict:
         def num(x: float) -> float | None:
@@ -63,6 +64,7 @@ class StepStats:
             "viscous_bound": num(self.viscous_bound),
             "removed": self.removed,
             "kept_out": self.kept_out,
+            "dt_limit": self.dt_limit,
         }
 
 
@@ -317,6 +319,7 @@ class Simulation:
             removed=removed,
             kept_out=kept_out,
             speed_after=speed_after,
+            dt_limit=size.limit,
         )
 
     def _step_size(self, a_np: np.ndarray, remaining: float) -> tuple[float, float, StepSize]:

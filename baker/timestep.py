@@ -32,6 +32,14 @@ class StepSize:
     force_bound: float  # s, lambda_f sqrt(h / a_max)
     capillary_bound: float  # s (inf when disabled)
     viscous_bound: float  # s, viscous / omega_v (inf when disabled or without viscosity)
+    limit: str = "dt_max"  # what set dt: one of LIMITS
+
+
+# What can set a step's dt (StepSize.limit, stats.jsonl's dt_limit): a bound, dt_max, time_step.dt
+# in fixed mode, or "frame" for a step cut to under half of what those allow so that it lands on
+# a frame time. A step shortened less, so that whole steps fill the time to the frame evenly, is
+# named after the bound: that bound set how many steps the frame takes.
+LIMITS = ("cfl", "force", "capillary", "viscous", "dt_max", "fixed", "frame")
 
 
 def _lattice_neighbours(spacing: float, h: float) -> np.ndarray:
@@ -107,12 +115,23 @@ def choose(
     cap = ts.capillary / omega_capillary if ts.capillary > 0 and omega_capillary > 0 else math.inf
     visc = ts.viscous / omega_viscous if ts.viscous > 0 and omega_viscous > 0 else math.inf
     if ts.mode == "fixed":
-        dt = ts.dt
+        allowed, limit = ts.dt, "fixed"
     else:
-        dt = min(cfl, force, cap, visc, ts.dt_max)
+        # min() keeps the first of equal bounds, in LIMITS' order.
+        allowed, limit = min(
+            zip((cfl, force, cap, visc, ts.dt_max), LIMITS[:5], strict=True), key=lambda p: p[0]
+        )
+    dt = allowed
     if remaining > 0 and math.isfinite(dt) and dt > 0:
         steps = max(1, math.ceil(remaining / dt - 1e-9))
         dt = remaining / steps
+        if dt < 0.5 * allowed:
+            limit = "frame"
     return StepSize(
-        dt=dt, cfl_bound=cfl, force_bound=force, capillary_bound=cap, viscous_bound=visc
+        dt=dt,
+        cfl_bound=cfl,
+        force_bound=force,
+        capillary_bound=cap,
+        viscous_bound=visc,
+        limit=limit,
     )

@@ -228,6 +228,45 @@ def _weighted_mean(records: list[dict], key: str) -> float | None:
     return sum(float(s[key]) * int(s["steps"]) for s in rows) / w if w else None
 
 
+# What a step's dt_limit names (baker/timestep.py's LIMITS), as info's sentence says it.
+LIMIT_WORDS = {
+    "cfl": "the CFL bound",
+    "force": "the force bound",
+    "capillary": "the capillary bound",
+    "viscous": "the viscous bound",
+    "dt_max": "time_step.dt_max",
+    "fixed": "time_step.dt (fixed mode)",
+    "frame": "landing on frame times",
+}
+
+
+def _dt_limits(c: Cache, baked: list[int], problems: list[str]) -> dict | None:
+    """How many of the baked frames' steps each limit set (stats.jsonl's dt_limit), the one that
+    set most and its share; None without steps that record it (caches baked before it was
+    recorded). A damaged stats.jsonl is a problem, not a failure: info reads the manifest."""
+    try:
+        steps = c.read_stats()
+    except CacheError as e:
+        problems.append(str(e))
+        return None
+    frames = set(baked)
+    counts: dict[str, int] = {}
+    total = 0
+    for d in steps:
+        if d["frame"] not in frames:
+            continue
+        total += 1
+        limit = d.get("dt_limit")
+        if isinstance(limit, str) and limit:
+            counts[limit] = counts.get(limit, 0) + 1
+    if not counts:
+        return None
+    counts = dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+    main = next(iter(counts))
+    # Steps without the field (an older bake resumed by this one) count in `steps`, not in a share.
+    return {"counts": counts, "steps": total, "main": main, "share": counts[main] / total}
+
+
 def info(cache: Cache | str | Path) -> dict:
     """What a cache holds, as a JSON-ready dict: scene, frames baked / missing / meshed /
     exported, particle counts, dt range, mean solver iterations, bake wall time, what is stale
@@ -280,6 +319,8 @@ def info(cache: Cache | str | Path) -> dict:
             "min": min(dt_mins) if dt_mins else None,
             "max": max(dt_maxs) if dt_maxs else None,
         },
+        # What set the time step, counted over stats.jsonl's steps of the baked frames.
+        "dt_limit": _dt_limits(c, baked, problems),
         "mean_iterations": _weighted_mean(on_disk, "mean_iterations"),
         "mean_density_error": _weighted_mean(on_disk, "mean_density_error"),
         # Particles the collision safety net moved back out of a boundary (baker/solver.py),
@@ -381,6 +422,23 @@ def _human_bytes(n: int) -> str:
     return f"{n:.1f} TiB"
 
 
+def _limit_sentence(limits: dict | None) -> str:
+    """'set by the capillary bound in 98 % of 6,180 steps (CFL bound 2 %)'."""
+    if not limits:
+        return "what set it is not recorded (stats.jsonl from an older bake, or no steps)"
+    counts, total = limits["counts"], limits["steps"]
+    main = limits["main"]
+    text = (
+        f"set by {LIMIT_WORDS.get(main, main)} in {100 * limits['share']:.0f} % of {total:,} steps"
+    )
+
+    def share(n: int) -> str:
+        return "under 1 %" if n < 0.01 * total else f"{100 * n / total:.0f} %"
+
+    rest = [f"{LIMIT_WORDS.get(k, k)} {share(n)}" for k, n in counts.items() if k != main]
+    return text + (f" ({', '.join(rest)})" if rest else "")
+
+
 def format_info(d: dict) -> str:
     """info()'s dict as the few lines a person reads on a terminal."""
 
@@ -413,6 +471,7 @@ def format_info(d: dict) -> str:
         f"steps      {d['steps']}, dt {num(d['dt_s']['min'], '.3g')} to "
         f"{num(d['dt_s']['max'], '.3g')} s, mean iterations {num(d['mean_iterations'], '.1f')}, "
         f"mean density error {num(err_pct, '.3f')} %",
+        f"time step  {_limit_sentence(d.get('dt_limit'))}",
         f"walls      the safety net moved {num(d['kept_out'], 'd')} particles back out "
         "(summed over steps; the pressure solve should leave it nothing)",
         f"bake time  {num(d['bake_wall_s'], '.1f')} s",

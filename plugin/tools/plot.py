@@ -32,11 +32,20 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 STAT_KEYS = ("frame", "t", "dt", "iterations", "density_error", "v_max", "a_max", "n")
+# The time-step bounds drawn beside dt (baker/timestep.py): stats key, legend label, colour.
+# A bound that is off or infinite (the CFL bound at rest) is null in stats.jsonl: NaN, no line.
+BOUNDS = (
+    ("cfl_bound", "CFL bound", "#d62728"),
+    ("force_bound", "force bound", "#8c564b"),
+    ("capillary_bound", "capillary bound", "#17becf"),
+    ("viscous_bound", "viscous bound", "#bcbd22"),
+)
 
 
 def read_stats(c: Cache) -> dict[str, np.ndarray]:
     """stats.jsonl as arrays: frame, t (s), dt (s), iterations, density_error (fraction), v_max
-    (m/s), a_max (m/s^2), n; a key a step lacks is NaN."""
+    (m/s), a_max (m/s^2), n and the four bounds (s); a key a step lacks is NaN; dt_limit (what
+    set dt, "" where a step of an older bake lacks it) as strings."""
     if not c.stats_path.is_file():
         raise CacheError(f"{c.stats_path}: no step statistics (the cache has no baked steps)")
     steps = c.read_stats()
@@ -47,7 +56,11 @@ def read_stats(c: Cache) -> dict[str, np.ndarray]:
         v = d.get(k)
         return float(v) if isinstance(v, int | float) else np.nan
 
-    return {k: np.array([value(d, k) for d in steps], dtype=np.float64) for k in STAT_KEYS}
+    keys = STAT_KEYS + tuple(k for k, _, _ in BOUNDS)
+    out = {k: np.array([value(d, k) for d in steps], dtype=np.float64) for k in keys}
+    limits = [d.get("dt_limit") for d in steps]
+    out["dt_limit"] = np.array([x if isinstance(x, str) else "" for x in limits], dtype=object)
+    return out
 
 
 def _figure(size: tuple[int, int]):
@@ -95,19 +108,7 @@ def _panels(axes, s: dict[str, np.ndarray], scene: dict) -> None:
     dt_max = (scene.get("time_step") or {}).get("dt_max")
     blue, orange, green, purple = "#1f6fb4", "#e07b00", "#2a9d3a", "#7b3fa0"
 
-    ax = axes[0]
-    ax.step(t, s["dt"] * 1e3, where="post", color=blue, lw=1.2)
-    if dt_max:
-        ax.axhline(dt_max * 1e3, color="0.4", ls="--", lw=0.9, label=f"dt_max {dt_max * 1e3:g} ms")
-    ax.set_ylabel("time step (ms)")
-    positive = s["dt"][np.isfinite(s["dt"]) & (s["dt"] > 0)]
-    if len(positive) and positive.max() / positive.min() > 20:
-        ax.set_yscale("log")  # dt spans decades when a splash forces small steps
-        from matplotlib.ticker import FuncFormatter, LogLocator
-
-        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+    _time_step_panel(axes[0], s, dt_max, blue)
 
     ax = axes[1]
     ax.step(t, s["iterations"], where="post", color=orange, lw=1.0)
@@ -128,6 +129,54 @@ def _panels(axes, s: dict[str, np.ndarray], scene: dict) -> None:
     lo, hi = np.nanmin(s["n"]), np.nanmax(s["n"])
     pad = max(1.0, 0.05 * (hi - lo) if hi > lo else 0.05 * hi)
     ax.set_ylim(lo - pad, hi + pad)
+
+
+def _time_step_panel(ax, s: dict[str, np.ndarray], dt_max: float | None, colour: str) -> None:
+    """dt and, thinner beside it, each bound that is finite somewhere: where dt runs along a
+    bound, that bound set it. Lines carry gids (dt, bound-cfl_bound, ...) in an SVG."""
+    t = s["t"]
+    (line,) = ax.step(t, s["dt"] * 1e3, where="post", color=colour, lw=1.6, label="dt", zorder=3)
+    line.set_gid("dt")
+    shown = [s["dt"]]
+    for key, label, c in BOUNDS:
+        b = s[key]
+        if not np.isfinite(b).any():
+            continue
+        (line,) = ax.step(t, b * 1e3, where="post", color=c, lw=0.8, alpha=0.9, label=label)
+        line.set_gid(f"bound-{key}")
+        shown.append(b)
+    if dt_max:
+        ax.axhline(dt_max * 1e3, color="0.4", ls="--", lw=0.9, label=f"dt_max {dt_max * 1e3:g} ms")
+    ax.set_ylabel("time step (ms)")
+    values = np.concatenate(shown)
+    positive = values[np.isfinite(values) & (values > 0)]
+    dts = s["dt"][np.isfinite(s["dt"]) & (s["dt"] > 0)]
+    if len(dts) and len(positive) and positive.max() / positive.min() > 20:
+        ax.set_yscale("log")  # dt spans decades when a splash forces small steps
+        from matplotlib.ticker import FuncFormatter, LogLocator
+
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+        # A bound far above dt (the CFL bound of fluid almost at rest) would flatten dt's
+        # curve: the view stops at 100x dt's largest.
+        top = min(positive.max(), 100 * max(dts.max(), dt_max or 0)) * 1.5e3
+        ax.set_ylim(dts.min() * 0.5e3, top)
+
+
+LIMIT_LABELS = {"cfl": "CFL", "force": "force", "capillary": "capillary", "viscous": "viscous"}
+
+
+def _limit_title(s: dict[str, np.ndarray]) -> str:
+    """', dt set by capillary 98 %' from the steps' dt_limit; '' for an older bake's stats."""
+    limits = [x for x in s["dt_limit"] if x]
+    if not limits:
+        return ""
+    names, counts = np.unique(np.array(limits, dtype=str), return_counts=True)
+    k = int(np.argmax(counts))
+    name = str(names[k])
+    name = f"the {LIMIT_LABELS[name]} bound" if name in LIMIT_LABELS else name
+    return f", dt set by {name} in {100 * counts[k] / len(s['dt_limit']):.0f} % of steps"
 
 
 def _frame_marks(axes, s: dict[str, np.ndarray], manifest) -> list[int]:
@@ -181,6 +230,7 @@ def plot(
     wall = manifest.wall_s
     title = f"{manifest.scene_name or c.root.name}: {steps} steps over {len(frames_done)} frames"
     title += f", dt {np.nanmin(s['dt']) * 1e3:.3g} to {np.nanmax(s['dt']) * 1e3:.3g} ms"
+    title += _limit_title(s)
     title += f", mean {np.nanmean(s['iterations']):.1f} iterations"
     if wall:
         title += f", bake {wall:.0f} s"
