@@ -13,6 +13,11 @@ capilla's side, without touching baker/:
   --omega W        Jacobi relaxation (both: 0.5)
   --tol E          max_density_error (0.001); --min-iter N (2)
   --sph-aii        a_ii as SPlisHSPlasH computes it (with a d_bi term for boundary neighbours)
+  --dt S           a fixed time step (time_step.mode = fixed)
+  --also-dt F      also solve every step's state at dt x F, its pressures thrown away: the
+                   iterations a shorter step would need in the same flow
+  --until T        run to T seconds instead of --steps; --window A:B also summarises the steps
+                   ending in (A, B] s; --quiet: no line per step
 
     .venv/bin/python bench/iisph_iterations.py capilla --size 40k --steps 20 [--src DIR] [knobs]
     bench/.venvs/splishsplash/bin/python bench/iisph_iterations.py splish --size 40k --steps 20
@@ -70,11 +75,21 @@ def capilla(args) -> list[dict]:
         "time_step.cfl=0.2",
         f"time_step.dt_max={vs.DT_MAX}",
     ]
+    if args.dt:
+        overrides += ["time_step.mode=fixed", f"time_step.dt={args.dt}"]
     scene, _ = scene_io.load(vs.DAM_BREAK, overrides)
     probe: dict = {}
 
     class Probe(Simulation):
         def _solve_pressure(self, rho, a_np, dt, walls, nb):
+            if args.also_dt:
+                # The same state solved at dt x F, its pressures thrown away: the iterations a
+                # shorter (or longer) step would need here, the flow left as it is.
+                _, _, its, _ = self._solve_at(rho, a_np, args.also_dt * dt, walls, nb, {})
+                probe["iterations_also_dt"] = its
+            return self._solve_at(rho, a_np, dt, walls, nb, probe)
+
+        def _solve_at(self, rho, a_np, dt, walls, nb, probe):
             # Simulation._solve_pressure with the warm-start factor as a knob.
             st, m, const, solver = self.state, self.mass, self.constants, self.scene.solver
             n = len(st.x)
@@ -117,12 +132,14 @@ def capilla(args) -> list[dict]:
     sim.walls.psi *= args.wall_scale
     n = len(sim.state.x)
     out = []
-    for k in range(args.steps):
+    k = 0
+    while (sim.state.t < args.until - 1e-12) if args.until else (k < args.steps):
+        k += 1
         c0 = time.process_time()
         st = sim.step(10.0)
         out.append(
             {
-                "step": k + 1,
+                "step": k,
                 "t": round(st.t, 6),
                 "dt": st.dt,
                 "iterations": st.iterations,
@@ -131,7 +148,8 @@ def capilla(args) -> list[dict]:
                 **probe,
             }
         )
-        print(json.dumps(out[-1]), flush=True)
+        if not args.quiet:
+            print(json.dumps(out[-1]), flush=True)
     assert np.isfinite(sim.state.x).all()
     z = sim.state.x[:, 2]
     import baker
@@ -221,19 +239,31 @@ def splish(args) -> list[dict]:
     return out
 
 
-def summary(rows: list[dict], label: str) -> None:
+def summary(rows: list[dict], label: str, window: tuple[float, float] | None = None) -> None:
+    if window:
+        rows = [r for r in rows if window[0] < r["t"] <= window[1] + 1e-9]
     if not rows:
         return
-    timed = rows[1:] or rows
+    timed = rows if window else (rows[1:] or rows)
     mean = sum(r["iterations"] for r in timed) / len(timed)
     dts = sorted({r["dt"] for r in rows})
     print(
         json.dumps(
             {
                 "summary": label,
+                "window_s": list(window) if window else None,
                 "steps": len(rows),
                 "mean_iterations_steps_2_N": round(mean, 3),
                 "mean_iterations_all": round(sum(r["iterations"] for r in rows) / len(rows), 3),
+                **(
+                    {
+                        "mean_iterations_also_dt": round(
+                            sum(r["iterations_also_dt"] for r in rows) / len(rows), 3
+                        )
+                    }
+                    if "iterations_also_dt" in rows[0]
+                    else {}
+                ),
                 "dt_min": dts[0],
                 "dt_max": dts[-1],
                 "load": [round(x, 2) for x in os.getloadavg()],
@@ -257,10 +287,18 @@ def main() -> None:
     ap.add_argument("--sph-aii", action="store_true", help="SPlisHSPlasH's boundary a_ii term")
     ap.add_argument("--nominal", action="store_true", help="SPlisHSPlasH: maxError 0.1 %%")
     ap.add_argument("--tol-percent", type=float, default=None, help="SPlisHSPlasH maxError")
+    ap.add_argument("--until", type=float, default=0.0, help="run to this time (s), not --steps")
+    ap.add_argument("--window", help="A:B, also summarise the steps ending in (A, B] s")
+    ap.add_argument("--dt", type=float, default=0.0, help="capilla: a fixed time step (s)")
+    ap.add_argument("--also-dt", type=float, default=0.0, help="also solve each state at dt x F")
+    ap.add_argument("--quiet", action="store_true", help="no line per step")
     args = ap.parse_args()
     rows = capilla(args) if args.engine == "capilla" else splish(args)
     knobs = {k: v for k, v in vars(args).items() if k not in ("engine", "src")}
     summary(rows, f"{args.engine} {json.dumps(knobs)}")
+    if args.window:
+        a, b = (float(x) for x in args.window.split(":"))
+        summary(rows, f"{args.engine} window", (a, b))
 
 
 if __name__ == "__main__":
