@@ -16,6 +16,9 @@ capilla's side, without touching baker/:
   --dt S           a fixed time step (time_step.mode = fixed)
   --also-dt F      also solve every step's state at dt x F, its pressures thrown away: the
                    iterations a shorter step would need in the same flow
+  --precondition sph | walls:F   the Jacobi update divides the exact residual by another
+                   diagonal (SPlisHSPlasH's a_ii, or a_ii with the wall volumes x F): the
+                   system and the error tested stay capilla's
   --until T        run to T seconds instead of --steps; --window A:B also summarises the steps
                    ending in (A, B] s; --quiet: no line per step
 
@@ -97,6 +100,7 @@ def capilla(args) -> list[dict]:
                 st.v, a_np, rho, walls, const, dt, nb
             )
             rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, const, dt, nb)
+            exact = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
             if args.sph_aii:
                 # SPlisHSPlasH's a_ii also takes -d_bi . grad W_ib for each boundary neighbour b,
                 # as if b moved under i's pressure: -sum_b psi_b dt^2 m / rho_i^2 |grad W_ib|^2.
@@ -105,16 +109,29 @@ def capilla(args) -> list[dict]:
                 owner = np.repeat(np.arange(n), np.diff(fb.start))
                 a_ii = a_ii - dt * dt * m / (rho * rho) * np.bincount(owner, g2, minlength=n)
             system = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
+            if args.precondition:
+                # Another diagonal D in the update only: p' = p - omega r / D with r the exact
+                # residual, so the system solved and the error tested stay capilla's. Handing
+                # pressure_jacobi D for a_ii and rho_adv + (a_ii - D) p gives exactly that.
+                diag = _diagonal(args.precondition, exact, rho, a_np, dt, walls, nb, const)
             p = args.warm * st.p
             iterations, error, errors = 0, math.inf, []
             while iterations < solver.max_iterations:
                 dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
+                if args.precondition:
+                    shifted = exact._replace(rho_adv=rho_adv + (a_ii - diag) * p, a_ii=diag)
+                    system = shifted
                 p, err = passes.pressure_jacobi(p, dij_pj, c, system, const, dt, nb)
                 iterations += 1
                 error = float(err.sum()) / n
                 errors.append(error)
                 if iterations >= solver.min_iterations and error <= solver.max_density_error:
                     break
+            # The error the returned pressures leave, on capilla's own system (its exact a_ii):
+            # the same measure for every knob, which --sph-aii's stopping test is not.
+            dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
+            _, err = passes.pressure_jacobi(p, dij_pj, c, exact, const, dt, nb)
+            probe["final_error"] = float(err.sum()) / n
             r = rho / self.rho0
             probe.update(
                 compressed=float((r > 1).mean()),
@@ -157,6 +174,26 @@ def capilla(args) -> list[dict]:
     end = {"fluid": n, "boundary": sim.boundary.count, "z_mean_end": float(z.mean())}
     print(json.dumps({**end, "baker": baker.__file__}))
     return out
+
+
+def _diagonal(kind: str, exact, rho, a_np, dt, walls, nb, const):
+    """--precondition: "sph" is SPlisHSPlasH's a_ii (a -d_bi . grad W_ib term for each
+    boundary neighbour); "walls:F" is a_ii computed with the boundary volumes x F."""
+    import numpy as np
+
+    from baker import passes
+
+    m, n = const.m, len(rho)
+    fb = nb.fb
+    if kind == "sph":
+        g2 = (fb.grad**2).sum(axis=1) * walls.psi[fb.nbr]
+        owner = np.repeat(np.arange(n), np.diff(fb.start))
+        return exact.a_ii - dt * dt * m / (rho * rho) * np.bincount(owner, g2, minlength=n)
+    scale = float(kind.split(":")[1])
+    stiff = walls._replace(psi=walls.psi * scale)
+    v = np.zeros((n, 3))
+    _, d_ii, _, _ = passes.predict_advection(v, a_np, rho, stiff, const, dt, nb)
+    return passes.predict_density(v, d_ii, rho, stiff, const, dt, nb)[1]
 
 
 def splish(args) -> list[dict]:
@@ -255,6 +292,13 @@ def summary(rows: list[dict], label: str, window: tuple[float, float] | None = N
                 "steps": len(rows),
                 "mean_iterations_steps_2_N": round(mean, 3),
                 "mean_iterations_all": round(sum(r["iterations"] for r in rows) / len(rows), 3),
+                # The error each step stopped at (its own test) and the one its returned
+                # pressures leave on capilla's exact system (the same measure for every knob).
+                **{
+                    f"mean_{k}": sum(r[k] for r in rows) / len(rows)
+                    for k in ("error", "final_error")
+                    if k in rows[0]
+                },
                 **(
                     {
                         "mean_iterations_also_dt": round(
@@ -291,6 +335,7 @@ def main() -> None:
     ap.add_argument("--window", help="A:B, also summarise the steps ending in (A, B] s")
     ap.add_argument("--dt", type=float, default=0.0, help="capilla: a fixed time step (s)")
     ap.add_argument("--also-dt", type=float, default=0.0, help="also solve each state at dt x F")
+    ap.add_argument("--precondition", help="sph or walls:F, another diagonal in the update only")
     ap.add_argument("--quiet", action="store_true", help="no line per step")
     args = ap.parse_args()
     rows = capilla(args) if args.engine == "capilla" else splish(args)
