@@ -32,6 +32,11 @@ Finding (2026-12-20): SPlisHSPlasH's fewer iterations over the first
 0.1 s are its start-up transient: its unscaled Akinci walls push the fluid off at steps 1-2 (38
 and 18 iterations at 40K), leaving it expanded and mostly pressure-free, so steps 3-33 stop at
 minIterations (2). Once settled (steps 61-100) it takes 7.3 a step against capilla's 8.0.
+
+Finding (2026-12-22, bench/RESULTS.md "Pressure iterations at 152K"): at 152K, 12.4 against 6.4
+in 0.3-0.5 s comes from the wall volumes (capilla's calibrated ones against Akinci's): with
+--wall-scale 1.4286 --sph-aii capilla's solver takes 7.2 and follows SPlisHSPlasH's flow; the
+time step (--also-dt) and the update's diagonal (--precondition) are not the cause.
 """
 
 from __future__ import annotations
