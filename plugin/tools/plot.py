@@ -142,7 +142,8 @@ def _time_step_panel(ax, s: dict[str, np.ndarray], dt_max: float | None, colour:
         b = s[key]
         if not np.isfinite(b).any():
             continue
-        (line,) = ax.step(t, b * 1e3, where="post", color=c, lw=0.8, alpha=0.9, label=label)
+        # Over dt, thin: the bound that set dt shows as a line along its curve.
+        (line,) = ax.step(t, b * 1e3, where="post", color=c, lw=0.8, label=label, zorder=4)
         line.set_gid(f"bound-{key}")
         shown.append(b)
     if dt_max:
@@ -168,7 +169,8 @@ LIMIT_LABELS = {"cfl": "CFL", "force": "force", "capillary": "capillary", "visco
 
 
 def _limit_title(s: dict[str, np.ndarray]) -> str:
-    """', dt set by capillary 98 %' from the steps' dt_limit; '' for an older bake's stats."""
+    """'dt set by the capillary bound in 98 % of steps' from the steps' dt_limit; '' for an
+    older bake's stats."""
     limits = [x for x in s["dt_limit"] if x]
     if not limits:
         return ""
@@ -176,7 +178,7 @@ def _limit_title(s: dict[str, np.ndarray]) -> str:
     k = int(np.argmax(counts))
     name = str(names[k])
     name = f"the {LIMIT_LABELS[name]} bound" if name in LIMIT_LABELS else name
-    return f", dt set by {name} in {100 * counts[k] / len(s['dt_limit']):.0f} % of steps"
+    return f"dt set by {name} in {100 * counts[k] / len(s['dt_limit']):.0f} % of steps"
 
 
 def _frame_marks(axes, s: dict[str, np.ndarray], manifest) -> list[int]:
@@ -230,10 +232,10 @@ def plot(
     wall = manifest.wall_s
     title = f"{manifest.scene_name or c.root.name}: {steps} steps over {len(frames_done)} frames"
     title += f", dt {np.nanmin(s['dt']) * 1e3:.3g} to {np.nanmax(s['dt']) * 1e3:.3g} ms"
-    title += _limit_title(s)
     title += f", mean {np.nanmean(s['iterations']):.1f} iterations"
     if wall:
         title += f", bake {wall:.0f} s"
-    fig.suptitle(title, fontsize=11)
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.07)
+    limit = _limit_title(s)
+    fig.suptitle(title + (f"\n{limit}" if limit else ""), fontsize=11)
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.87 if limit else 0.9, bottom=0.07)
     return save_figure(fig, out)
