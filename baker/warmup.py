@@ -1,8 +1,9 @@
 """Compile every Numba kernel once, so that the first bake or mesh of a fresh install does not.
 
 `make setup` runs `python -m baker.warmup`: a drop of a few hundred particles on a box with
-cohesion, curvature, adhesion and friction takes a few steps (every pass of the step, with the
-argument types a bake uses), and its particles are meshed once. The kernels are cached on disk
+cohesion, curvature, adhesion and friction, beside a deforming board, takes a few steps (every
+pass of the step, with the argument types a bake uses), and its particles are meshed once with
+each kernel (isotropic and anisotropic). The kernels are cached on disk
 (cache=True): in the package's __pycache__ folders, or where NUMBA_CACHE_DIR points when the
 package is installed read-only (README). With a warm cache this takes a few seconds.
 
@@ -107,6 +108,24 @@ def hash_checked_bytecode() -> int:
     return 0
 
 
+def _deforming_board(folder: Path) -> str:
+    """A board beside the drop that rises as it is squashed (a vertex animation of two poses):
+    the riding kernel and the moving walls' grid. Returns its [[boundary]] table."""
+    import trimesh
+
+    from baker import deform_file
+
+    board = trimesh.creation.box(extents=(0.2, 0.2, 0.05))
+    board.apply_translation((0.35, 0.0, 0.05))
+    board.export(folder / "board.ply")
+    lift = board.vertices * (1.0, 1.0, 0.8) + (0.0, 0.0, 0.05)
+    deform_file.save(folder / "board.npz", [0.0, 0.02], [board.vertices, lift], board.faces)
+    return (
+        '\n[[boundary]]\nname = "squashed"\nshape = "mesh"\npath = "board.ply"\n'
+        'deform = "board.npz"\n'
+    )
+
+
 def main() -> int:
     if sys.argv[1:2] == ["--meshing"]:
         status = meshing_only()
@@ -117,7 +136,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory(prefix="capilla-warmup-") as tmp:
         path = Path(tmp) / "scene.toml"
-        path.write_text(SCENE)
+        path.write_text(SCENE + _deforming_board(Path(tmp)))
         scene, _ = scene_io.load(path)
         sim = Simulation(scene, path.parent)
         for _ in range(3):
@@ -128,8 +147,9 @@ def main() -> int:
         baked = time.perf_counter() - t0
         from meshing import surface
 
-        settings = surface.Settings.default(scene.fluid.particle_radius)
-        surface.surface_from_particles(sim.state.x, sim.state.v, settings)
+        for kernel in ("isotropic", "anisotropic"):
+            settings = surface.Settings.default(scene.fluid.particle_radius, kernel=kernel)
+            surface.surface_from_particles(sim.state.x, sim.state.v, settings)
     print(
         f"warmup: baker kernels ready in {baked:.1f} s, meshing in "
         f"{time.perf_counter() - t0 - baked:.1f} s"
