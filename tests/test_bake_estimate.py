@@ -90,9 +90,11 @@ def test_the_bake_prints_its_estimate_first_and_makes_that_many(tmp_path):
         f"{est['boundary_particles']:,} boundary particles, about "
     )
 
-    again = capilla("bake", str(scene), "--cache", str(tmp_path / "c2"), "--progress", "none")
+    again = capilla("bake", str(scene), "--cache", str(tmp_path / "c2"), "--progress", "bar")
     assert again.returncode == 0, again.stderr
-    assert again.stdout.splitlines()[0] == est["message"]
+    assert again.stdout.splitlines()[0] == est["message"]  # the bar is on stderr
+    quiet = capilla("bake", str(scene), "--cache", str(tmp_path / "c3"), "--progress", "none")
+    assert quiet.returncode == 0 and quiet.stdout == "", quiet.stdout  # none: a silent bake
 
 
 def test_estimate_only_prints_the_line_and_writes_nothing(tmp_path):

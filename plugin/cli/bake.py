@@ -132,7 +132,10 @@ def _estimate_line(scene, args: argparse.Namespace, progress: Progress | None):
     `estimate` event with --progress json. Returns a function that prints it, once, when the
     bake has started (its first frame or step: a scene the bake refuses prints nothing on
     stdout). A scene whose meshes cannot be read yet (a resume that reads the cache's copies)
-    gets no line: the bake reads them and says what is wrong."""
+    gets no line: the bake reads them and says what is wrong. `--progress none` (and auto
+    without a terminal) keeps a bake silent: no line."""
+    if progress is not None and progress.mode == "none":
+        return lambda: None
     from baker import memory
     from baker.errors import SceneError
 
