@@ -1,0 +1,70 @@
+"""A 5 mm water drop onto a wetting board at a low Weber number: does it spread, pull back and
+stay on the board?
+
+The drop (D_0 = 5 mm, R = --radii particle radii: 515 particles at 10 r, 2,109 at 16 r) starts a
+spacing above a board of contact angle --theta, water's sigma and viscosity, gravity on, and
+arrives at --weber; its base diameter (the first layer's radial extent), the particles on the
+board and its centre's thickness are measured every 0.5 ms for --duration s
+(tests/board_impact.py, which tests/test_impact.py asserts on). beta_max is compared with
+Pasandideh-Fard et al. 1996 at the We and Re of the drop's mean speed on arrival.
+
+    python bench/impact.py [--radii 10,16] [--weber 7] [--theta 90] [--duration 0.08]
+                           [--viscosity 1e-6] [--series] [--threads 1]
+
+Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--radii", default="10,16", help="drop radius in particle radii")
+    ap.add_argument("--weber", type=float, default=7.0)
+    ap.add_argument("--theta", type=float, default=90.0, help="the board's contact_angle")
+    ap.add_argument("--duration", type=float, default=0.08, help="s")
+    ap.add_argument("--viscosity", type=float, default=1e-6, help="fluid.viscosity, m^2/s")
+    ap.add_argument("--series", action="store_true", help="print the base over time")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args()
+    from common import use_threads
+
+    use_threads(args.threads)
+    from board_impact import wetting_impact
+
+    rows = []
+    for radius in (float(v) for v in args.radii.split(",")):
+        m = wetting_impact(radius, args.weber, args.theta, args.duration, 0.0005, args.viscosity)
+        rows.append(m)
+        print({k: v for k, v in m.items() if k != "series"}, flush=True)
+        if args.series:
+            for t, base, on, centre in m["series"][::4]:
+                print(
+                    f"  t {1e3 * t:5.1f} ms  base/D0 {base / m['d0']:.2f}  on {on}"
+                    f"  centre {centre / m['spacing']:.1f} s"
+                )
+    print()
+    print(
+        "| R | particles | We | Re | beta_max | Pasandideh-Fard | at ms | recoil | at ms "
+        "| kept | thinnest centre (spacings) | steps | CPU s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for m in rows:
+        print(
+            f"| {m['radius']:g} r | {m['particles']} | {m['weber']:.1f} | {m['reynolds']:.0f} "
+            f"| {m['beta_max']:.2f} | {m['beta_pf']:.2f} | {1e3 * m['t_max']:.1f} "
+            f"| {100 * m['recoil']:.0f} % | {1e3 * m['t_recoil']:.1f} | {100 * m['kept']:.1f} % "
+            f"| {m['thinnest']:.1f} | {m['steps']} | {m['cpu_s']:.0f} |"
+        )
+
+
+if __name__ == "__main__":
+    # baker from the repository root; the scene and its measurements from tests/board_impact.py.
+    sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
+    main()
