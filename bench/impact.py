@@ -9,7 +9,8 @@ board and its centre's thickness are measured every 0.5 ms for --duration s
 Pasandideh-Fard et al. 1996 at the We and Re of the drop's mean speed on arrival.
 
     python bench/impact.py [--radii 10,16] [--weber 7] [--theta 90] [--duration 0.08]
-                           [--viscosity 1e-6] [--series] [--threads 1]
+                           [--viscosity 1e-6] [--friction 0,4e-5]
+                           [--series] [--threads 1]
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -30,6 +31,9 @@ def main() -> None:
     ap.add_argument("--theta", type=float, default=90.0, help="the board's contact_angle")
     ap.add_argument("--duration", type=float, default=0.08, help="s")
     ap.add_argument("--viscosity", type=float, default=1e-6, help="fluid.viscosity, m^2/s")
+    ap.add_argument(
+        "--friction", default="0", help="the board's friction, m^2/s (comma list; 0 free slip)"
+    )
     ap.add_argument("--series", action="store_true", help="print the base over time")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
@@ -39,8 +43,12 @@ def main() -> None:
     from board_impact import wetting_impact
 
     rows = []
-    for radius in (float(v) for v in args.radii.split(",")):
-        m = wetting_impact(radius, args.weber, args.theta, args.duration, 0.0005, args.viscosity)
+    cases = [(float(f), float(r)) for f in args.friction.split(",") for r in args.radii.split(",")]
+    for friction, radius in cases:
+        m = wetting_impact(
+            radius, args.weber, args.theta, args.duration, 0.0005, args.viscosity, friction
+        )
+        m["friction"] = friction
         rows.append(m)
         print({k: v for k, v in m.items() if k != "series"}, flush=True)
         if args.series:
@@ -51,13 +59,13 @@ def main() -> None:
                 )
     print()
     print(
-        "| R | particles | We | Re | beta_max | Pasandideh-Fard | at ms | recoil | at ms "
+        "| friction m^2/s | R | particles | We | Re | beta_max | Pasandideh-Fard | at ms | recoil | at ms "
         "| kept | thinnest centre (spacings) | steps | CPU s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for m in rows:
         print(
-            f"| {m['radius']:g} r | {m['particles']} | {m['weber']:.1f} | {m['reynolds']:.0f} "
+            f"| {m['friction']:g} | {m['radius']:g} r | {m['particles']} | {m['weber']:.1f} | {m['reynolds']:.0f} "
             f"| {m['beta_max']:.2f} | {m['beta_pf']:.2f} | {1e3 * m['t_max']:.1f} "
             f"| {100 * m['recoil']:.0f} % | {1e3 * m['t_recoil']:.1f} | {100 * m['kept']:.1f} % "
             f"| {m['thinnest']:.1f} | {m['steps']} | {m['cpu_s']:.0f} |"

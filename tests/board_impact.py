@@ -176,10 +176,13 @@ def pasandideh_fard(weber: float, reynolds: float, theta_deg: float) -> float:
     return math.sqrt((weber + 12.0) / (3.0 * (1.0 - c) + 4.0 * weber / math.sqrt(reynolds)))
 
 
-def wetting_drop_scene(radius: float, weber: float, theta: float, viscosity: float = WATER_NU):
+def wetting_drop_scene(
+    radius: float, weber: float, theta: float, viscosity: float = WATER_NU, friction: float = 0.0
+):
     """The 5 mm drop of `radius` particle radii one spacing above a board (top face z = 0, 8 D_0
-    wide, 4 spacings thick) of contact angle theta, fired down so that it arrives at `weber`
-    (the start speed less what gravity adds over that spacing)."""
+    wide, 4 spacings thick) of contact angle theta and `friction` (m^2/s; 0 free slip), fired
+    down so that it arrives at `weber` (the start speed less what gravity adds over that
+    spacing)."""
     r = 0.5 * DROP_DIAMETER / radius
     s, big_r = 2 * r, 0.5 * DROP_DIAMETER
     v = impact_speed(weber)
@@ -211,6 +214,7 @@ def wetting_drop_scene(radius: float, weber: float, theta: float, viscosity: flo
                 "min": [-half, -half, -4 * s],
                 "max": [half, half, 0.0],
                 "contact_angle": theta,
+                "friction": friction,
             }
         ],
     }
@@ -244,13 +248,14 @@ def wetting_impact(
     duration: float = 0.08,
     every: float = 0.0005,
     viscosity: float = WATER_NU,
+    friction: float = 0.0,
 ) -> dict:
     """The drop of wetting_drop_scene for `duration` s, its footprint every `every` s: the series
     (t, base, on_board, centre), the impact's We and Re from the drop's mean speed when it first
     comes within h of the board, D_0 from its volume, and the measures of the spread and recoil."""
     from baker import scene_io, solver
 
-    doc = wetting_drop_scene(radius, weber, theta, viscosity)
+    doc = wetting_drop_scene(radius, weber, theta, viscosity, friction)
     with tempfile.TemporaryDirectory() as tmp:
         sim = solver.Simulation(scene_io.validate(doc), Path(tmp))
         s = sim.scene.spacing
