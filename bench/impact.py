@@ -59,13 +59,14 @@ def main() -> None:
                 )
     print()
     print(
-        "| friction m^2/s | R | particles | We | Re | beta_max | Pasandideh-Fard | at ms | recoil | at ms "
-        "| kept | thinnest centre (spacings) | steps | CPU s |"
+        "| friction m^2/s | R | particles | We | Re | beta_max | Pasandideh-Fard | at ms "
+        "| recoil | at ms | kept | thinnest centre (spacings) | steps | CPU s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for m in rows:
         print(
-            f"| {m['friction']:g} | {m['radius']:g} r | {m['particles']} | {m['weber']:.1f} | {m['reynolds']:.0f} "
+            f"| {m['friction']:g} | {m['radius']:g} r | {m['particles']} | {m['weber']:.1f} "
+            f"| {m['reynolds']:.0f} "
             f"| {m['beta_max']:.2f} | {m['beta_pf']:.2f} | {1e3 * m['t_max']:.1f} "
             f"| {100 * m['recoil']:.0f} % | {1e3 * m['t_recoil']:.1f} | {100 * m['kept']:.1f} % "
             f"| {m['thinnest']:.1f} | {m['steps']} | {m['cpu_s']:.0f} |"
