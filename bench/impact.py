@@ -10,7 +10,12 @@ Pasandideh-Fard et al. 1996 at the We and Re of the drop's mean speed on arrival
 
     python bench/impact.py [--radii 10,16] [--weber 7] [--theta 90] [--duration 0.08]
                            [--viscosity 1e-6] [--friction 0,4e-5]
-                           [--series] [--threads 1]
+                           [--dials W,GAMMA] [--cfl 0.2] [--capillary 1] [--series]
+                           [--threads 1]
+
+--dials replaces the board's (w, gamma / delta) from baker/wetting.py's dials with these (the
+scene still says --theta; this process only), to run the weight in the normals or the adhesion
+alone; --cfl and --capillary set time_step.cfl and time_step.capillary.
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -34,13 +39,19 @@ def main() -> None:
     ap.add_argument(
         "--friction", default="0", help="the board's friction, m^2/s (comma list; 0 free slip)"
     )
+    ap.add_argument("--dials", help="W,GAMMA: the board's normal weight and adhesion / cohesion")
+    ap.add_argument("--cfl", type=float, help="time_step.cfl")
+    ap.add_argument("--capillary", type=float, help="time_step.capillary")
     ap.add_argument("--series", action="store_true", help="print the base over time")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     from common import use_threads
 
     use_threads(args.threads)
+    import board_impact
     from board_impact import wetting_impact
+
+    override(board_impact, args)
 
     rows = []
     cases = [(float(f), float(r)) for f in args.friction.split(",") for r in args.radii.split(",")]
@@ -71,6 +82,20 @@ def main() -> None:
             f"| {100 * m['recoil']:.0f} % | {1e3 * m['t_recoil']:.1f} | {100 * m['kept']:.1f} % "
             f"| {m['thinnest']:.1f} | {m['steps']} | {m['cpu_s']:.0f} |"
         )
+
+
+def override(board_impact, args) -> None:
+    """--dials, --cfl and --capillary, in this process only: wetting.dials answers the given
+    pair, and the scene builder adds the time-step keys."""
+    from baker import wetting
+
+    if args.dials:
+        w, gamma = (float(v) for v in args.dials.split(","))
+        wetting.dials = lambda _theta: (w, gamma)
+    keys = {k: v for k, v in (("cfl", args.cfl), ("capillary", args.capillary)) if v is not None}
+    if keys:
+        build = board_impact.wetting_drop_scene
+        board_impact.wetting_drop_scene = lambda *a: build(*a) | {"time_step": keys}
 
 
 if __name__ == "__main__":
