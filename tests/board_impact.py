@@ -1,6 +1,7 @@
 """A ball of fluid fired at a thin board, and what the board let through: the scene and the run
 of tests/test_thin_board.py, which bench/thin_board.py runs over thicknesses, speeds and time
-steps.
+steps; and, at the end, a 5 mm water drop hitting a wetting board (tests/test_impact.py,
+bench/impact.py: wetting_impact).
 
 A ball of radius R = 10 r (515 particles at r = 1 mm: a 2 cm drop, a raindrop's speed) starts two
 spacings above a square board 12 R wide and is fired straight down at it, gravity off. The board
@@ -222,10 +223,11 @@ def wetting_drop_scene(
 
 def footprint(x, spacing: float) -> dict:
     """What the drop looks like on the board now: base diameter (m: twice the largest distance
-    from the drop's axis of the particles within a spacing of the first layer's height, plus a
-    spacing for the surface half a spacing beyond their centres), particles on the board (above
-    its top face, inside its 8 D_0 footprint), and the centre's thickness (m: the highest particle
-    within a spacing of the axis, plus half a spacing, over the liquid's floor at z = s / 2)."""
+    from the drop's axis of the first layer's particles, those below 1.5 spacings, within a
+    spacing of the liquid's floor at s / 2, plus a spacing for the surface half a spacing beyond
+    their centres), particles on the board (above its top face, inside its 8 D_0 footprint), and
+    the centre's thickness (m: the highest particle within a spacing of the axis, plus half a
+    spacing, over the liquid's floor at z = s / 2)."""
     import numpy as np
 
     half = 4 * DROP_DIAMETER
@@ -281,7 +283,7 @@ def wetting_impact(
     }
 
 
-def summarise(series, arrival, n0, d0, spacing, theta, viscosity) -> dict:  # wide: the run's facts
+def summarise(series, arrival, n0, d0, spacing, theta, viscosity) -> dict:
     """beta_max measured (the widest base over D_0) and Pasandideh-Fard's at the arrival's We
     and Re, the recoil (how far the base shrank after its widest, as a share of it: the narrowest
     base after the maximum), particles kept on the board at the end, the thinnest centre."""
