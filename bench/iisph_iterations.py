@@ -13,6 +13,14 @@ capilla's side, without touching baker/:
   --omega W        Jacobi relaxation (both: 0.5)
   --tol E          max_density_error (0.001); --min-iter N (2)
   --sph-aii        a_ii as SPlisHSPlasH computes it (with a d_bi term for boundary neighbours)
+  --dt S           a fixed time step (time_step.mode = fixed)
+  --also-dt F      also solve every step's state at dt x F, its pressures thrown away: the
+                   iterations a shorter step would need in the same flow
+  --precondition sph | walls:F   the Jacobi update divides the exact residual by another
+                   diagonal (SPlisHSPlasH's a_ii, or a_ii with the wall volumes x F): the
+                   system and the error tested stay capilla's
+  --until T        run to T seconds instead of --steps; --window A:B also summarises the steps
+                   ending in (A, B] s; --quiet: no line per step
 
     .venv/bin/python bench/iisph_iterations.py capilla --size 40k --steps 20 [--src DIR] [knobs]
     bench/.venvs/splishsplash/bin/python bench/iisph_iterations.py splish --size 40k --steps 20
@@ -24,6 +32,11 @@ Finding (2026-12-20): SPlisHSPlasH's fewer iterations over the first
 0.1 s are its start-up transient: its unscaled Akinci walls push the fluid off at steps 1-2 (38
 and 18 iterations at 40K), leaving it expanded and mostly pressure-free, so steps 3-33 stop at
 minIterations (2). Once settled (steps 61-100) it takes 7.3 a step against capilla's 8.0.
+
+Finding (2026-12-22, bench/RESULTS.md "Pressure iterations at 152K"): at 152K, 12.4 against 6.4
+in 0.3-0.5 s comes from the wall volumes (capilla's calibrated ones against Akinci's): with
+--wall-scale 1.4286 --sph-aii capilla's solver takes 7.2 and follows SPlisHSPlasH's flow; the
+time step (--also-dt) and the update's diagonal (--precondition) are not the cause.
 """
 
 from __future__ import annotations
@@ -70,11 +83,21 @@ def capilla(args) -> list[dict]:
         "time_step.cfl=0.2",
         f"time_step.dt_max={vs.DT_MAX}",
     ]
+    if args.dt:
+        overrides += ["time_step.mode=fixed", f"time_step.dt={args.dt}"]
     scene, _ = scene_io.load(vs.DAM_BREAK, overrides)
     probe: dict = {}
 
     class Probe(Simulation):
         def _solve_pressure(self, rho, a_np, dt, walls, nb):
+            if args.also_dt:
+                # The same state solved at dt x F, its pressures thrown away: the iterations a
+                # shorter (or longer) step would need here, the flow left as it is.
+                _, _, its, _ = self._solve_at(rho, a_np, args.also_dt * dt, walls, nb, {})
+                probe["iterations_also_dt"] = its
+            return self._solve_at(rho, a_np, dt, walls, nb, probe)
+
+        def _solve_at(self, rho, a_np, dt, walls, nb, probe):
             # Simulation._solve_pressure with the warm-start factor as a knob.
             st, m, const, solver = self.state, self.mass, self.constants, self.scene.solver
             n = len(st.x)
@@ -82,6 +105,7 @@ def capilla(args) -> list[dict]:
                 st.v, a_np, rho, walls, const, dt, nb
             )
             rho_adv, a_ii = passes.predict_density(v_adv, d_ii, rho, walls, const, dt, nb)
+            exact = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
             if args.sph_aii:
                 # SPlisHSPlasH's a_ii also takes -d_bi . grad W_ib for each boundary neighbour b,
                 # as if b moved under i's pressure: -sum_b psi_b dt^2 m / rho_i^2 |grad W_ib|^2.
@@ -90,16 +114,29 @@ def capilla(args) -> list[dict]:
                 owner = np.repeat(np.arange(n), np.diff(fb.start))
                 a_ii = a_ii - dt * dt * m / (rho * rho) * np.bincount(owner, g2, minlength=n)
             system = passes.PressureSystem(rho, rho_adv, a_ii, grad_sum, grad_sq)
+            if args.precondition:
+                # Another diagonal D in the update only: p' = p - omega r / D with r the exact
+                # residual, so the system solved and the error tested stay capilla's. Handing
+                # pressure_jacobi D for a_ii and rho_adv + (a_ii - D) p gives exactly that.
+                diag = _diagonal(args.precondition, exact, rho, a_np, dt, walls, nb, const)
             p = args.warm * st.p
             iterations, error, errors = 0, math.inf, []
             while iterations < solver.max_iterations:
                 dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
+                if args.precondition:
+                    shifted = exact._replace(rho_adv=rho_adv + (a_ii - diag) * p, a_ii=diag)
+                    system = shifted
                 p, err = passes.pressure_jacobi(p, dij_pj, c, system, const, dt, nb)
                 iterations += 1
                 error = float(err.sum()) / n
                 errors.append(error)
                 if iterations >= solver.min_iterations and error <= solver.max_density_error:
                     break
+            # The error the returned pressures leave, on capilla's own system (its exact a_ii):
+            # the same measure for every knob, which --sph-aii's stopping test is not.
+            dij_pj, c = passes.sum_dij_pj(m * p / (rho * rho), p, d_ii, dt, nb)
+            _, err = passes.pressure_jacobi(p, dij_pj, c, exact, const, dt, nb)
+            probe["final_error"] = float(err.sum()) / n
             r = rho / self.rho0
             probe.update(
                 compressed=float((r > 1).mean()),
@@ -117,12 +154,14 @@ def capilla(args) -> list[dict]:
     sim.walls.psi *= args.wall_scale
     n = len(sim.state.x)
     out = []
-    for k in range(args.steps):
+    k = 0
+    while (sim.state.t < args.until - 1e-12) if args.until else (k < args.steps):
+        k += 1
         c0 = time.process_time()
         st = sim.step(10.0)
         out.append(
             {
-                "step": k + 1,
+                "step": k,
                 "t": round(st.t, 6),
                 "dt": st.dt,
                 "iterations": st.iterations,
@@ -131,7 +170,8 @@ def capilla(args) -> list[dict]:
                 **probe,
             }
         )
-        print(json.dumps(out[-1]), flush=True)
+        if not args.quiet:
+            print(json.dumps(out[-1]), flush=True)
     assert np.isfinite(sim.state.x).all()
     z = sim.state.x[:, 2]
     import baker
@@ -139,6 +179,26 @@ def capilla(args) -> list[dict]:
     end = {"fluid": n, "boundary": sim.boundary.count, "z_mean_end": float(z.mean())}
     print(json.dumps({**end, "baker": baker.__file__}))
     return out
+
+
+def _diagonal(kind: str, exact, rho, a_np, dt, walls, nb, const):
+    """--precondition: "sph" is SPlisHSPlasH's a_ii (a -d_bi . grad W_ib term for each
+    boundary neighbour); "walls:F" is a_ii computed with the boundary volumes x F."""
+    import numpy as np
+
+    from baker import passes
+
+    m, n = const.m, len(rho)
+    fb = nb.fb
+    if kind == "sph":
+        g2 = (fb.grad**2).sum(axis=1) * walls.psi[fb.nbr]
+        owner = np.repeat(np.arange(n), np.diff(fb.start))
+        return exact.a_ii - dt * dt * m / (rho * rho) * np.bincount(owner, g2, minlength=n)
+    scale = float(kind.split(":")[1])
+    stiff = walls._replace(psi=walls.psi * scale)
+    v = np.zeros((n, 3))
+    _, d_ii, _, _ = passes.predict_advection(v, a_np, rho, stiff, const, dt, nb)
+    return passes.predict_density(v, d_ii, rho, stiff, const, dt, nb)[1]
 
 
 def splish(args) -> list[dict]:
@@ -221,19 +281,38 @@ def splish(args) -> list[dict]:
     return out
 
 
-def summary(rows: list[dict], label: str) -> None:
+def summary(rows: list[dict], label: str, window: tuple[float, float] | None = None) -> None:
+    if window:
+        rows = [r for r in rows if window[0] < r["t"] <= window[1] + 1e-9]
     if not rows:
         return
-    timed = rows[1:] or rows
+    timed = rows if window else (rows[1:] or rows)
     mean = sum(r["iterations"] for r in timed) / len(timed)
     dts = sorted({r["dt"] for r in rows})
     print(
         json.dumps(
             {
                 "summary": label,
+                "window_s": list(window) if window else None,
                 "steps": len(rows),
                 "mean_iterations_steps_2_N": round(mean, 3),
                 "mean_iterations_all": round(sum(r["iterations"] for r in rows) / len(rows), 3),
+                # The error each step stopped at (its own test) and the one its returned
+                # pressures leave on capilla's exact system (the same measure for every knob).
+                **{
+                    f"mean_{k}": sum(r[k] for r in rows) / len(rows)
+                    for k in ("error", "final_error")
+                    if k in rows[0]
+                },
+                **(
+                    {
+                        "mean_iterations_also_dt": round(
+                            sum(r["iterations_also_dt"] for r in rows) / len(rows), 3
+                        )
+                    }
+                    if "iterations_also_dt" in rows[0]
+                    else {}
+                ),
                 "dt_min": dts[0],
                 "dt_max": dts[-1],
                 "load": [round(x, 2) for x in os.getloadavg()],
@@ -257,10 +336,19 @@ def main() -> None:
     ap.add_argument("--sph-aii", action="store_true", help="SPlisHSPlasH's boundary a_ii term")
     ap.add_argument("--nominal", action="store_true", help="SPlisHSPlasH: maxError 0.1 %%")
     ap.add_argument("--tol-percent", type=float, default=None, help="SPlisHSPlasH maxError")
+    ap.add_argument("--until", type=float, default=0.0, help="run to this time (s), not --steps")
+    ap.add_argument("--window", help="A:B, also summarise the steps ending in (A, B] s")
+    ap.add_argument("--dt", type=float, default=0.0, help="capilla: a fixed time step (s)")
+    ap.add_argument("--also-dt", type=float, default=0.0, help="also solve each state at dt x F")
+    ap.add_argument("--precondition", help="sph or walls:F, another diagonal in the update only")
+    ap.add_argument("--quiet", action="store_true", help="no line per step")
     args = ap.parse_args()
     rows = capilla(args) if args.engine == "capilla" else splish(args)
     knobs = {k: v for k, v in vars(args).items() if k not in ("engine", "src")}
     summary(rows, f"{args.engine} {json.dumps(knobs)}")
+    if args.window:
+        a, b = (float(x) for x in args.window.split(":"))
+        summary(rows, f"{args.engine} window", (a, b))
 
 
 if __name__ == "__main__":
