@@ -1,6 +1,9 @@
 """Load a cache into Blender: the surface as a VDB volume sequence, the surface mesh and the
 particles through the cache's USD export. `capilla mesh` and `capilla export` run first where
-`capilla info --json` says the meshes or the USD file are stale.
+`capilla info --json` says the meshes or the USD file are stale, or where the cache's meshing
+record names another kernel than the scene's Surface kernel (info's "unmeshed" counts frames
+meshed with any settings as meshed: a changed kernel re-meshes the loaded range, and mesh's
+own check skips the frames already meshed with the kernel asked for).
 
 What Load makes is ready to render: the surface mesh shaded smooth (the file's normals when it
 has them, Blender's smooth shading otherwise) with a water material, its `velocity` attribute
@@ -41,31 +44,76 @@ def _check(result: runner.Result, what: str) -> None:
         raise LoadError(f"{what} failed: {result.message}")
 
 
-def stale(exe: str, cache: Path) -> dict:
-    """What the cache says is stale ({"unmeshed": frames, "export_current": bool}), from
-    `capilla info --json`: the extension never decides it by itself."""
+def info(exe: str, cache: Path) -> dict:
+    """`capilla info --json`: the extension never decides what is stale by itself."""
     result = runner.run(exe, "info", str(cache), "--json")
     _check(result, "capilla info")
     try:
-        return json.loads(result.stdout)["stale"]
+        found = json.loads(result.stdout)
+        said = {"unmeshed", "export_current"} <= set(found["stale"])
     except (ValueError, KeyError, TypeError):
-        raise LoadError(f"{cache}: `capilla info --json` did not say what is stale") from None
+        said = False
+    if not said:
+        raise LoadError(f"{cache}: `capilla info --json` did not say what is stale")
+    return found
 
 
-def prepare(exe: str, cache: Path) -> dict[int, Path]:
-    """Mesh and export what the cache says is stale; returns the baked frames' particle files."""
+def stale(exe: str, cache: Path) -> dict:
+    """What the cache says is stale ({"unmeshed": frames, "export_current": bool})."""
+    return info(exe, cache)["stale"]
+
+
+DEFAULT_KERNEL = "isotropic"  # what `capilla mesh` uses without --kernel, and a record without one
+_mesh_flags: dict[str, bool] = {}  # executable -> does its `mesh` take --kernel
+
+
+def mesh_takes_kernel(exe: str) -> bool:
+    """Does this capilla's `mesh` take --kernel? Asked once per executable, from its --help; an
+    older capilla meshes as it always did."""
+    if exe == runner.BLENDER_PYTHON:  # the capilla this extension carries was built with it
+        return True
+    if exe not in _mesh_flags:
+        result = runner.run(exe, "mesh", "--help", timeout=60)
+        _mesh_flags[exe] = result.returncode == 0 and "--kernel" in result.stdout
+    return _mesh_flags[exe]
+
+
+def scene_kernel(scene: bpy.types.Scene) -> str:
+    return scene.capilla.surface_kernel.lower()
+
+
+def _mesh_args(exe: str, found: dict, frames: list[int], kernel: str) -> list[str]:
+    """`capilla mesh` arguments for what Load must mesh, or [] when nothing. The kernel the
+    meshing record names (the record of the last run; none: isotropic) against the scene's: a
+    change re-meshes the whole baked range."""
+    unmeshed = found["stale"]["unmeshed"]
+    record = found.get("meshing") if isinstance(found.get("meshing"), dict) else {}
+    meshed_with = record.get("kernel", DEFAULT_KERNEL) if record else DEFAULT_KERNEL
+    flag = []
+    if (kernel != DEFAULT_KERNEL or meshed_with != kernel) and mesh_takes_kernel(exe):
+        flag = ["--kernel", kernel]
+        if meshed_with != kernel:
+            unmeshed = frames
+    if not unmeshed:
+        return []
+    span = f"{unmeshed[0]}:{unmeshed[-1]}"  # mesh skips the frames in it that are current
+    return ["--frames", span, *flag]
+
+
+def prepare(exe: str, cache: Path, kernel: str = DEFAULT_KERNEL) -> dict[int, Path]:
+    """Mesh (with `kernel`, where this capilla has a choice) and export what the cache says is
+    stale; returns the baked frames' particle files."""
     particles = layout.frame_files(cache, "particles")
     if not particles:
         raise LoadError(f"{cache}: no baked frames to load")
-    todo = stale(exe, cache)
-    unmeshed = todo["unmeshed"]
-    if unmeshed:
-        frames = f"{unmeshed[0]}:{unmeshed[-1]}"  # mesh skips the frames in it that are current
+    found = info(exe, cache)
+    mesh = _mesh_args(exe, found, sorted(particles), kernel)
+    if mesh:
         _check(
-            runner.run(exe, "mesh", str(cache), "--frames", frames, "--progress", "none"),
+            runner.run(exe, "mesh", str(cache), *mesh, "--progress", "none"),
             "capilla mesh",
         )
-    if unmeshed or not todo["export_current"]:
+    if mesh or not found["stale"]["export_current"]:
         _check(runner.run(exe, "export", str(cache), "--progress", "none"), "capilla export")
     return particles
 
@@ -286,7 +334,7 @@ def show_roles(scene: bpy.types.Scene) -> None:
 
 
 def load(scene: bpy.types.Scene, exe: str, cache: Path) -> list[bpy.types.Object]:
-    particles = prepare(exe, cache)
+    particles = prepare(exe, cache, scene_kernel(scene))
     frames = sorted(particles)
     if frames != list(range(frames[0], frames[-1] + 1)):
         raise LoadError(f"{cache}: the baked frames have gaps; resume the bake first")

@@ -1,5 +1,6 @@
 """Blender properties generated from the scene model's parameter table (schema.py):
-`Scene.capilla` (cache_dir and one property per artist-settable scene key), `Object.capilla`
+`Scene.capilla` (cache_dir, surface_kernel and one property per artist-settable scene key),
+`Object.capilla`
 (role and the role's item keys) and the preference `capilla_executable`."""
 
 from __future__ import annotations
@@ -19,6 +20,22 @@ ROLES = (
         "EMITTER",
         "Emitter",
         "A round nozzle: flow along the object's local Z axis, radius from its size",
+    ),
+)
+
+# `capilla mesh --kernel`: how Load meshes the particles. Not a scene key (the bake never reads
+# it): the cache's meshing record names it, and Load re-meshes when it changes.
+KERNELS = (
+    (
+        "ISOTROPIC",
+        "Isotropic",
+        "Zhu & Bridson 2005: round kernels, capilla's default",
+    ),
+    (
+        "ANISOTROPIC",
+        "Anisotropic (Yu & Turk 2013)",
+        "Kernels stretched along the surface: flatter sheets and thinner splashes, about 1.5x "
+        "the meshing time",
     ),
 )
 
@@ -69,7 +86,14 @@ def scene_settings_class(table: dict) -> type:
             default="",
             # Blender 4.5+ warns about "//" paths unless the property says it takes them.
             options={"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set(),
-        )
+        ),
+        "surface_kernel": bpy.props.EnumProperty(
+            name="Surface kernel",
+            description="How Load meshes the particles into the surface; a change re-meshes "
+            "the loaded frames",
+            items=KERNELS,
+            default="ISOTROPIC",
+        ),
     }
     for p in schema.scene_params(table):
         annotations[p.prop] = bpy_property(p)

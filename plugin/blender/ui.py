@@ -38,6 +38,7 @@ def _draw_bake(layout, context) -> None:
     layout.prop(scene.capilla, "cache_dir")
     if not scene.capilla.cache_dir.strip():
         layout.label(text=f"Cache: {export.default_cache_dir()}")
+    layout.prop(scene.capilla, "surface_kernel")  # how Load meshes: beside the cache it meshes
     path, version, problem = session.check(context)
     if problem:
         icon = "INFO" if path else "ERROR"

@@ -122,7 +122,7 @@ def test_every_artist_key_has_a_property_and_every_property_a_key(ext, model_sch
     artist = {k: n for k, n in keys.items() if k not in FROM_BLENDER and "items" not in n}
     assert "fluid.particle_radius" in artist and "time_step.mode" in artist
     rna = bpy.types.Scene.bl_rna.properties["capilla"].fixed_type.properties
-    props = {p.identifier for p in rna} - {"rna_type", "name", "cache_dir"}
+    props = {p.identifier for p in rna} - {"rna_type", "name", "cache_dir", "surface_kernel"}
     assert props == {k.replace(".", "_") for k in artist}
     for key, node in artist.items():
         prop = rna[key.replace(".", "_")]
@@ -371,7 +371,7 @@ def test_the_panels_draw_every_setting_and_the_bake_state(ext, tmp_path):
     bpy.context.view_layer.objects.active = board
     main = _draw(ext, "PT_physics")
     props = {e[1] for e in main if e[0] == "prop"}
-    assert {"role", "adhesion", "friction", "inside", "cache_dir"} <= props
+    assert {"role", "adhesion", "friction", "inside", "cache_dir", "surface_kernel"} <= props
     assert "velocity" not in props  # a fluid's setting, not an obstacle's
     labels = [e[1] for e in main if e[0] == "label"]
     assert any("motion is baked" in t for t in labels)
