@@ -1,6 +1,7 @@
 """The scene's Surface kernel with the project's real capilla in headless Blender: Load meshes
 with the kernel the scene names, re-meshes the baked frames when it changes (the cache's meshing
-record follows), and leaves them alone when it does not."""
+record follows), leaves them alone when it does not, and meshes as before with a capilla whose
+`mesh` has no --kernel."""
 
 from __future__ import annotations
 
@@ -46,21 +47,14 @@ def test_load_meshes_with_the_scenes_kernel_and_a_change_re_meshes(ext, tmp_path
     assert sorted(iso) == ["0001", "0002"]
     assert all(iso[k] != aniso[k] for k in iso)
 
-
-def test_a_capilla_without_the_kernel_flag_meshes_as_before(ext, tmp_path):
-    """What Load does with an older capilla, whose `mesh --help` has no --kernel: the scene's
-    kernel is not passed and the frames keep the meshing they have."""
-    scene = drop_on_plane(tmp_path, frames=1)
-    cache = tmp_path / "capilla_drop"
-    assert bpy.ops.capilla.bake(blocking=True) == {"FINISHED"}
-    assert bpy.ops.capilla.load() == {"FINISHED"}
-    before = _frame_ids(cache)
+    # An older capilla, whose `mesh --help` has no --kernel: the scene's kernel is not passed
+    # and the frames keep the meshing they have.
     exe = ext.ops.session.executable(bpy.context)
-    ext.load._mesh_flags[exe] = False  # the answer an older capilla's --help gives
+    ext.load._mesh_flags[exe] = False  # the answer such a capilla's --help gives
     try:
         scene.capilla.surface_kernel = "ANISOTROPIC"
         assert bpy.ops.capilla.load() == {"FINISHED"}
     finally:
         ext.load._mesh_flags.pop(exe)
     assert "kernel" not in _meshing(cache)
-    assert _frame_ids(cache) == before
+    assert _frame_ids(cache) == iso
