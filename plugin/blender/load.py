@@ -45,7 +45,9 @@ def _check(result: runner.Result, what: str) -> None:
 
 
 def info(exe: str, cache: Path) -> dict:
-    """`capilla info --json`: the extension never decides what is stale by itself."""
+    """`capilla info --json`: its "stale" ({"unmeshed": frames, "export_current": bool}) says
+    what is stale (the extension never decides it by itself), its "meshing" the last meshing
+    run's record."""
     result = runner.run(exe, "info", str(cache), "--json")
     _check(result, "capilla info")
     try:
@@ -56,11 +58,6 @@ def info(exe: str, cache: Path) -> dict:
     if not said:
         raise LoadError(f"{cache}: `capilla info --json` did not say what is stale")
     return found
-
-
-def stale(exe: str, cache: Path) -> dict:
-    """What the cache says is stale ({"unmeshed": frames, "export_current": bool})."""
-    return info(exe, cache)["stale"]
 
 
 DEFAULT_KERNEL = "isotropic"  # what `capilla mesh` uses without --kernel, and a record without one
@@ -87,8 +84,10 @@ def _mesh_args(exe: str, found: dict, frames: list[int], kernel: str) -> list[st
     meshing record names (the record of the last run; none: isotropic) against the scene's: a
     change re-meshes the whole baked range."""
     unmeshed = found["stale"]["unmeshed"]
-    record = found.get("meshing") if isinstance(found.get("meshing"), dict) else {}
-    meshed_with = record.get("kernel", DEFAULT_KERNEL) if record else DEFAULT_KERNEL
+    record = found.get("meshing")
+    meshed_with = (
+        record.get("kernel", DEFAULT_KERNEL) if isinstance(record, dict) else DEFAULT_KERNEL
+    )
     flag = []
     if (kernel != DEFAULT_KERNEL or meshed_with != kernel) and mesh_takes_kernel(exe):
         flag = ["--kernel", kernel]
