@@ -222,17 +222,22 @@ def contact_line(rho, first, wall, const, nb):
 
 
 @njit(cache=True, parallel=True)
-def contact_line_pinning(x, v, layer, bnd, const, dt, nb):
-    """Velocity change of each first-layer particle (`layer`, a WallLayer) from the contact
-    line's static friction (baker/wetting.py): its velocity along the wall, relative to the wall,
-    is taken away up to l_i F dt / m, l_i its share of the line and F the solid's hold per unit
-    length. x: the step's start (its neighbour lists); v: the velocity after it."""
+def wall_slip(x, v, layer, bnd, const, nb):
+    """Each first-layer particle's slip on a pinning solid (`layer`, a WallLayer): its velocity
+    relative to the wall's (the W-weighted velocity of its boundary neighbours) along the wall
+    and away from it (the ways its contact line moves: sliding, receding off the wall), the
+    hold its share of the contact line carries, |l_i| F in N (F the solid's hold per unit
+    length, baker/wetting.py), and whether it is held at all (inside a patch the line's share
+    is 0, and the particle is still held with its patch). Zero and False for every other
+    particle. x: the step's start (its neighbour lists); v: the velocity after it."""
     fb_start, fb_nbr = nb.fb[0], nb.fb[1]
     near, first, wall, line = layer
     xb, psi, vb, hold = bnd.x, bnd.psi, bnd.v, bnd.pinning
-    m, h = const.m, const.h
+    h = const.h
     n = x.shape[0]
-    dv = np.zeros((n, 3))
+    slip = np.zeros((n, 3))
+    cap = np.zeros(n)
+    on = np.zeros(n, np.bool_)
     for i in prange(n):
         b = near[i]
         if not first[i] or hold[b] <= 0.0:
@@ -245,18 +250,56 @@ def contact_line_pinning(x, v, layer, bnd, const, dt, nb):
             ux += w * vb[c, 0]
             uy += w * vb[c, 1]
             uz += w * vb[c, 2]
+        if wsum == 0.0:
+            continue
         wx, wy, wz = wall[i, 0], wall[i, 1], wall[i, 2]
         ux, uy, uz = v[i, 0] - ux / wsum, v[i, 1] - uy / wsum, v[i, 2] - uz / wsum
-        un = ux * wx + uy * wy + uz * wz
-        ux, uy, uz = ux - un * wx, uy - un * wy, uz - un * wz
-        slip = np.sqrt(ux * ux + uy * uy + uz * uz)
-        if slip == 0.0:
-            continue
-        length = np.sqrt(line[i, 0] ** 2 + line[i, 1] ** 2 + line[i, 2] ** 2)
-        take = min(1.0, length * hold[b] * dt / (m * slip))
-        dv[i, 0] = -take * ux
-        dv[i, 1] = -take * uy
-        dv[i, 2] = -take * uz
+        # Towards the wall is the pressure's business; along it and away from it is the line's
+        # moving: a held patch keeps its particles where they are (its line stays put).
+        un = min(ux * wx + uy * wy + uz * wz, 0.0)
+        slip[i, 0] = ux - un * wx
+        slip[i, 1] = uy - un * wy
+        slip[i, 2] = uz - un * wz
+        cap[i] = np.sqrt(line[i, 0] ** 2 + line[i, 1] ** 2 + line[i, 2] ** 2) * hold[b]
+        on[i] = True
+    return slip, cap, on
+
+
+def footprints(held: np.ndarray, nb) -> tuple[int, np.ndarray]:
+    """The wetted patches of pinning solids: connected sets of first-layer particles (`held`,
+    N bools) that are each other's neighbours, as (count, label per particle, -1 off them).
+    One drop's base is one patch; two drops whose bases touch are one."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    start, nbr = nb.ff[0], nb.ff[1]
+    n = len(held)
+    rows = np.repeat(np.arange(n), np.diff(start))
+    keep = held[rows] & held[nbr]
+    graph = csr_matrix((np.ones(int(keep.sum())), (rows[keep], nbr[keep])), shape=(n, n))
+    count, label = connected_components(graph, directed=False)
+    return count, np.where(held, label, -1)
+
+
+def footprint_pinning(slip, cap, held, m, dt, nb) -> np.ndarray:
+    """Velocity change of the first-layer particles from the hysteresis' static friction, held
+    by whole patches (footprints): the wall must take the impulse J = sum m u_i of a patch's
+    slips u_i (slip, on the `held` particles) to hold it; where |J| <= C dt, C the sum of its
+    particles' line holds (cap; Furmidge's w sigma (cos theta_R - cos theta_A) for a round
+    base), every slip is cancelled, so the patch and its line stay put; else each slip is cut
+    by C dt / |J| (kinetic friction C). Coulomb's law on the patch as one body: it only ever
+    shrinks a slip, so it never adds energy (docs/method.md, Wetting). The sums per patch are
+    NumPy's, in particle order, so they do not depend on the thread count."""
+    dv = np.zeros_like(slip)
+    if not held.any():
+        return dv
+    count, label = footprints(held, nb)
+    where = label[held]
+    impulse = np.stack([np.bincount(where, m * slip[held, c], count) for c in range(3)], 1)
+    size = np.linalg.norm(impulse, axis=1)
+    hold = np.bincount(where, cap[held], count) * dt
+    take = np.where(size <= hold, 1.0, hold / np.where(size > 0.0, size, 1.0))
+    dv[held] = -take[where, None] * slip[held]
     return dv
 
 

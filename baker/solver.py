@@ -338,14 +338,15 @@ class Simulation:
         return v_max, a_max, size
 
     def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
-        """The contact line's static friction (baker/wetting.py) on the step's end velocities,
-        and the positions moved with the change: the liquid's first layer on pinning solids and
-        its share of the line come from the step's start."""
+        """The hysteresis' static friction on each wetted patch (baker/wetting.py) on the step's
+        end velocities, and the positions moved with the change: the liquid's first layer on
+        pinning solids and its share of the line come from the step's start."""
         st, const = self.state, self.constants
         near, wall, first = passes.wall_layer(x_start, walls, const, nb)
         line = passes.contact_line(rho, first, wall, const, nb)
         layer = passes.WallLayer(near, first, wall, line)
-        dv = passes.contact_line_pinning(x_start, st.v, layer, walls, const, dt, nb)
+        slip, cap, held = passes.wall_slip(x_start, st.v, layer, walls, const, nb)
+        dv = passes.footprint_pinning(slip, cap, held, const.m, dt, nb)
         st.v += dv
         st.x += dt * dv
 

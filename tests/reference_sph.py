@@ -177,16 +177,15 @@ def contact_line(x, rho, first, wall, m, h, area):
     return np.where(first[:, None], -tangential * area, 0.0)
 
 
-def contact_line_pinning(x, v, near, first, wall, line, xb, psi, vb, hold, m, h, dt):
-    """Slip along the wall relative to its W-weighted velocity, removed up to |line| F dt / m."""
+def wall_slip(x, v, near, first, wall, line, xb, psi, vb, hold, h):
+    """Velocity relative to the wall's W-weighted one, along it and away from it (not towards
+    it), on first-layer particles of pinning solids; their |line| F; which those are."""
     _, r, within = pairs(x, xb, h)
     w = psi[None, :] * cubic_w_np(r, h) * within
     wsum = w.sum(1)
     vw = (w[..., None] * vb[None, :, :]).sum(1) / np.where(wsum > 0, wsum, 1)[:, None]
     u = v - vw
-    u = u - (u * wall).sum(1)[:, None] * wall
-    slip = np.linalg.norm(u, axis=1)
-    cap = np.linalg.norm(line, axis=1) * hold[np.maximum(near, 0)] * dt / m
-    take = np.minimum(1.0, cap / np.where(slip > 0, slip, 1))
-    active = first & (hold[np.maximum(near, 0)] > 0) & (slip > 0) & (wsum > 0)
-    return np.where(active[:, None], -take[:, None] * u, 0.0)
+    u = u - np.minimum((u * wall).sum(1), 0.0)[:, None] * wall
+    on = first & (hold[np.maximum(near, 0)] > 0) & (wsum > 0)
+    cap = np.linalg.norm(line, axis=1) * hold[np.maximum(near, 0)]
+    return np.where(on[:, None], u, 0.0), np.where(on, cap, 0.0), on

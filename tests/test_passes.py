@@ -344,9 +344,9 @@ def test_wetting_passes(setup):
         line, ref.contact_line(x, rho, first, wall, M, H, 3e-4), rtol=1e-10, atol=1e-14
     )
     layer = passes.WallLayer(near, first, wall, line)
-    dv = passes.contact_line_pinning(x, s["v"], layer, bnd, const, DT, nb)
-    want = ref.contact_line_pinning(
-        x, s["v"], near, first, wall, line, xb, bnd.psi, bnd.v, bnd.pinning, M, H, DT
-    )
-    np.testing.assert_allclose(dv, want, rtol=1e-10, atol=1e-14)
-    assert 0 < np.count_nonzero(np.abs(dv).sum(1)) < first.sum()  # some held, some free
+    slip, cap, held = passes.wall_slip(x, s["v"], layer, bnd, const, nb)
+    want = ref.wall_slip(x, s["v"], near, first, wall, line, xb, bnd.psi, bnd.v, bnd.pinning, H)
+    np.testing.assert_allclose(slip, want[0], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(cap, want[1], rtol=1e-10, atol=1e-14)
+    np.testing.assert_array_equal(held, want[2])
+    assert 0 < held.sum() < first.sum()  # some on pinning solids, some not

@@ -88,25 +88,96 @@ def test_unset_wetting_keys_leave_the_resolved_scene_as_before():
     assert "contact_angle = 60" in wet
 
 
-def slide(hysteresis: float) -> float:
-    """Spacings the centroid of a 10 r drop on a no-slip board of contact angle 90 (Bond number 1)
-    moves in 6 capillary times at 3/4 of Furmidge's critical tilt for 20 degrees of hysteresis."""
-    keys = {"contact_angle_hysteresis": hysteresis} if hysteresis else {}
-    doc = wm.sessile_scene(90, 10, bond=1.0, **keys)
-    doc["boundary"][0]["friction"] = doc["fluid"]["viscosity"]
-    sim = make_sim(doc)
-    tc, s = wm.capillary_time(10), sim.scene.spacing
-    wm.settle(sim, 6 * tc)
-    base = wm.cap(sim.state.x, s, sim.h)["base"]
-    wm.tilt(sim, 0.75 * wm.furmidge_angle(sim, base, 90, 20))
-    start = sim.state.x[:, 0].mean()
-    wm.settle(sim, 6 * tc)
-    return float(sim.state.x[:, 0].mean() - start) / s
+def _patches_reference(x, held, h):
+    """Labels of the held particles' connected sets (pairs closer than h), by flood fill."""
+    label = np.full(len(x), -1)
+    count = 0
+    for seed in np.flatnonzero(held):
+        if label[seed] >= 0:
+            continue
+        label[seed], todo = count, [seed]
+        while todo:
+            i = todo.pop()
+            close = held & (label < 0) & (np.linalg.norm(x - x[i], axis=1) < h)
+            label[close] = count
+            todo.extend(np.flatnonzero(close).tolist())
+        count += 1
+    return label
+
+
+def test_footprint_pinning_holds_patches_as_coulomb_bodies():
+    """Two patches of first-layer particles: the one whose wall impulse is below its summed line
+    hold is held exactly, the other is slowed by the hold as kinetic friction, the particles
+    off them are left alone; against a flood-fill reference of the patches."""
+    from baker import passes
+    from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
+
+    h, m, dt = 0.04, 1e-3, 1e-3
+    rng = np.random.default_rng(5)
+    lattice = np.array([(i, j, 0.0) for i in range(6) for j in range(6)]) * 0.02
+    x = np.r_[lattice, lattice + [0.3, 0.0, 0.0], lattice + [0.0, 0.3, 0.04]]
+    x += rng.uniform(-0.002, 0.002, x.shape)
+    grid = NeighbourGrid(x, h)
+    x = grid.sorted_points
+    nb = Neighbours(neighbour_pairs(x, grid, h), neighbour_pairs(x, grid, h))
+    held = x[:, 2] < 0.02  # the third block is off the wall
+    right = x[:, 0] > 0.2
+    slip = rng.normal(0.0, 0.01, x.shape) + np.where(right, 1.0, 0.02)[:, None] * [1, 0, 0]
+    slip[~held] = 0.0
+    cap = np.where(held, rng.uniform(0, 0.1, len(x)), 0.0)
+    dv = passes.footprint_pinning(slip, cap, held, m, dt, nb)
+
+    label = _patches_reference(x, held, h)
+    assert label.max() == 1  # two patches
+    want = np.zeros_like(slip)
+    for patch in range(2):
+        on = label == patch
+        impulse = np.linalg.norm((m * slip[on]).sum(0))
+        take = min(1.0, cap[on].sum() * dt / impulse)
+        want[on] = -take * slip[on]
+        assert (take == 1.0) == (patch == label[~right & held][0]), "left held, right slides"
+    np.testing.assert_allclose(dv, want, rtol=1e-12, atol=1e-15)
+    assert not dv[~held].any()
+    assert ((slip + dv) ** 2).sum() <= (slip**2).sum()  # no energy added
+
+
+# The tilted drop (Furmidge 1962; wetting_measures.tilted_drift): a 10 r drop at 90 degrees on a
+# no-slip board at Bond number 1 settles for 6 capillary times, is tilted to a fraction of
+# Furmidge's critical angle alpha_c for HYSTERESIS degrees (its own mass and base width) and
+# runs 6 more. Pinned: its centre moves less than HELD spacings over the last
+# CREEP capillary times (a drift of 0.05 spacings per capillary time, against about 1.5 of a
+# sliding drop). Sliding: more than SLID spacings over the same time, and more than FAR in all.
+# The brackets 0.6 and 1.6 lie outside the issue's 25 % on alpha_c either side.
+HYSTERESIS = wm.TILT_HYSTERESIS
+CREEP = 2
+HELD, SLID, FAR = 0.1, 1.0, 3.0
+
+
+def _creep(drift: list[float]) -> float:
+    return drift[-1] - drift[-1 - CREEP]
+
+
+def test_hysteresis_pins_a_drop_below_furmidges_angle():
+    drift = wm.tilted_drift(0.6, HYSTERESIS)
+    assert abs(_creep(drift)) < HELD, drift
+
+
+def test_hysteresis_lets_a_drop_slide_above_furmidges_angle():
+    drift = wm.tilted_drift(1.6, HYSTERESIS)
+    assert _creep(drift) > SLID and drift[-1] > FAR, drift
+
+
+def test_without_hysteresis_a_drop_slides_below_furmidges_angle():
+    drift = wm.tilted_drift(0.6, 0.0)
+    assert _creep(drift) > SLID and drift[-1] > FAR, drift
 
 
 @pytest.mark.slow
-def test_hysteresis_resists_sliding():
-    """Below Furmidge's tilt the contact line's friction slows the drop; it does not yet hold
-    it: the drop creeps, its rim's particles overtaken by those behind (docs/method.md)."""
-    held, free = slide(20), slide(0)
-    assert 0 < held < free, (held, free)
+@pytest.mark.parametrize(("fraction", "pins"), [(0.8, True), (1.25, False)])
+def test_critical_angle_within_a_quarter_of_furmidges(fraction, pins):
+    """The bisection's last bracket: alpha_c lies within 25 % of Furmidge's (the issue's)."""
+    drift = wm.tilted_drift(fraction, HYSTERESIS)
+    if pins:
+        assert abs(_creep(drift)) < HELD, drift
+    else:
+        assert _creep(drift) > SLID, drift

@@ -146,3 +146,32 @@ def furmidge_angle(sim, base: float, theta: float, hysteresis: float) -> float:
     hold = 2 * base * SIGMA * (math.cos(t - half) - math.cos(t + half))
     weight = len(sim.state.x) * sim.mass * float(np.linalg.norm(sim.gravity))
     return math.degrees(math.asin(min(1.0, hold / weight)))
+
+
+TILT_HYSTERESIS = 20.0  # degrees: the hysteresis whose Furmidge angle the tilted drop is set to
+
+
+def tilted_drift(fraction: float, hysteresis: float, settle_units=6, run_units=6) -> list[float]:
+    """Spacings the centre of a tilted drop has moved down the slope after each capillary time:
+    a 10 r drop at 90 degrees on a no-slip board (friction = the viscosity) of that hysteresis
+    at Bond number 1 settles for `settle_units` capillary times, is tilted to `fraction` of
+    Furmidge's angle for TILT_HYSTERESIS (its own mass and base width) and runs `run_units`."""
+    from pathlib import Path
+
+    from baker import scene_io
+    from baker.solver import Simulation
+
+    keys = {"contact_angle_hysteresis": hysteresis} if hysteresis else {}
+    doc = sessile_scene(90, 10, bond=1.0, **keys)
+    doc["boundary"][0]["friction"] = doc["fluid"]["viscosity"]
+    sim = Simulation(scene_io.validate(doc), Path(__file__).resolve().parents[1])
+    tc, s = capillary_time(10), sim.scene.spacing
+    settle(sim, settle_units * tc)
+    base = cap(sim.state.x, s, sim.h)["base"]
+    tilt(sim, fraction * furmidge_angle(sim, base, 90, TILT_HYSTERESIS))
+    start = sim.state.x[:, 0].mean()
+    drift = []
+    for _ in range(run_units):
+        settle(sim, tc)
+        drift.append(float(sim.state.x[:, 0].mean() - start) / s)
+    return drift
