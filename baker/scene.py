@@ -331,13 +331,16 @@ class _Boundary(_Model):
     )
     contact_angle_hysteresis: Float = _param(
         0.0,
-        "advancing minus receding contact angle: friction on the contact line; needs contact_angle",
+        "advancing minus receding contact angle: pins drops below Furmidge's tilt; needs "
+        "contact_angle",
         "degrees",
-        note="The contact line's first layer of liquid is held by a static friction of up to "
-        "sigma (cos theta_R - cos theta_A) / pi per unit length of line, theta_A and theta_R half "
-        "the hysteresis either side of contact_angle, which a round line sums to Furmidge's hold "
-        "on an incline. Measured, it slows a drop on an incline (4 times at 3/4 of Furmidge's "
-        "angle) but does not hold it yet: the drop creeps (docs/method.md).",
+        note="Each drop's wetted base is held in place as one body (Coulomb's law) up to "
+        "sigma (cos theta_R - cos theta_A) / pi per unit length of its contact line, theta_A "
+        "and theta_R half the hysteresis either side of contact_angle, which a round base of "
+        "width w sums to Furmidge's w sigma (cos theta_R - cos theta_A): a drop on an incline "
+        "stays below Furmidge's angle and slides above it (measured between 0.8 and 1.25 times "
+        "it, docs/method.md). A base held this way also spreads only as far as liquid reaches "
+        "the wall at its rim.",
         ge=0,
         le=180,
     )

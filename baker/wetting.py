@@ -15,11 +15,12 @@ docs/method.md):
 CALIBRATION holds the angle a drop settles to along that path, at 10 and 16 particle radii
 (they agree within 3 degrees from 45 to 160); `dials` inverts it.
 
-Hysteresis pins the contact line (passes.contact_line_pinning): a static friction on the
-liquid's first layer at the line, up to sigma (cos theta_R - cos theta_A) / pi per unit length,
-so that a round contact line, resisting along its whole length, holds a drop with Furmidge's
-w sigma (cos theta_R - cos theta_A), w = 2 a its width (Furmidge 1962; the contact-line force of
-Huber et al. 2016 is bounded the same way).
+Hysteresis pins the contact line (passes.wall_slip, passes.footprint_pinning): each wetted
+patch (one drop's first layer on the solid) is held as one body by a static friction whose limit
+is the sum of its particles' shares of the line times sigma (cos theta_R - cos theta_A) / pi
+(line_hold), which a round base of width w = 2 a sums to Furmidge's w sigma (cos theta_R -
+cos theta_A) (Furmidge 1962): below it the patch's slips are cancelled, above it cut by that
+force (Coulomb's law; docs/method.md).
 """
 
 from __future__ import annotations

@@ -10,8 +10,14 @@ board without a contact angle (same steps, same thread count).
 With --calibrate W,W,... it runs the solid's normal weight w itself (baker/wetting.py's
 dials, the adhesion along its path) instead of an angle: the table CALIBRATION holds.
 
+With --tilt F,F,... it runs the tilted drop instead (tests/wetting_measures.py tilted_drift: a
+10 r drop at 90 degrees with 20 degrees of hysteresis on a no-slip board at Bond number 1,
+tilted to each fraction F of Furmidge's angle after settling) and prints how far its centre has
+moved after each capillary time; --hysteresis sets the board's (0: none).
+
     python bench/wetting.py [--angles 30,60,90,120,150] [--radii 10,16] [--units 12]
                             [--calibrate -1,-0.5,0,1,2,3,3.5,4] [--threads 1]
+    python bench/wetting.py --tilt 0.6,0.8,1,1.25,1.6 [--hysteresis 20] [--units 9]
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -61,6 +67,8 @@ def main() -> None:
     ap.add_argument("--units", type=int, default=12)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--calibrate", help="normal weights w to run instead of angles")
+    ap.add_argument("--tilt", help="fractions of Furmidge's angle to tilt a drop to")
+    ap.add_argument("--hysteresis", type=float, default=20.0)
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     import numba
@@ -68,6 +76,9 @@ def main() -> None:
     numba.set_num_threads(args.threads)
     if args.calibrate:
         calibrate([float(v) for v in args.radii.split(",")], args.calibrate, args.units)
+        return
+    if args.tilt:
+        tilted([float(v) for v in args.tilt.split(",")], args.hysteresis, args.units)
         return
     rows = []
     for radius in (float(v) for v in args.radii.split(",")):
@@ -94,6 +105,20 @@ def calibrate(radii: list[float], weights: str, units: int) -> None:
     for weight in (float(v) for v in weights.split(",")):
         got = [run(None, radius, units, weight)["reached"] for radius in radii]
         print(f"| {weight:g} | " + " | ".join(f"{a:.1f}" for a in got) + " |", flush=True)
+
+
+def tilted(fractions: list[float], hysteresis: float, units: int) -> None:
+    """The tilted drop at each fraction of Furmidge's angle: its centre's drift (spacings) after
+    each capillary time, and over the last two (a pinned drop's is near 0)."""
+    from tests import wetting_measures as wm
+
+    print("| tilt / Furmidge's | hysteresis | drift after each capillary time | last two |")
+    print("|---|---|---|---|")
+    for fraction in fractions:
+        drift = wm.tilted_drift(fraction, hysteresis, run_units=units)
+        line = " ".join(f"{d:.2f}" for d in drift)
+        creep = drift[-1] - drift[-3]
+        print(f"| {fraction:g} | {hysteresis:g} | {line} | {creep:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
