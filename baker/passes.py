@@ -265,20 +265,38 @@ def wall_slip(x, v, layer, bnd, const, nb):
     return slip, cap, on
 
 
-def footprints(held: np.ndarray, nb) -> tuple[int, np.ndarray]:
+def footprints(held: np.ndarray, nb) -> np.ndarray:
     """The wetted patches of pinning solids: connected sets of first-layer particles (`held`,
-    N bools) that are each other's neighbours, as (count, label per particle, -1 off them).
-    One drop's base is one patch; two drops whose bases touch are one."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
-
+    N bools) that are each other's neighbours, as each held particle's patch label (the
+    smallest index in its patch; -1 off them). One drop's base is one patch; two drops whose
+    bases touch are one. Labels spread as minima over neighbours until none changes."""
     start, nbr = nb.ff[0], nb.ff[1]
-    n = len(held)
-    rows = np.repeat(np.arange(n), np.diff(start))
-    keep = held[rows] & held[nbr]
-    graph = csr_matrix((np.ones(int(keep.sum())), (rows[keep], nbr[keep])), shape=(n, n))
-    count, label = connected_components(graph, directed=False)
-    return count, np.where(held, label, -1)
+    label = np.where(held, np.arange(len(held)), -1)
+    changed = True
+    while changed:
+        label, changed = _spread_patch_label(held, label, start, nbr)
+    return label
+
+
+@njit(cache=True, parallel=True)
+def _spread_patch_label(held, label, start, nbr):
+    """One sweep of footprints: each held particle takes the smallest label among itself, its
+    held neighbours and its label's own label (pointer jumping, so a patch n particles across
+    settles in far fewer than n sweeps); whether any label changed."""
+    n = held.shape[0]
+    out = label.copy()
+    moved = np.zeros(n, np.bool_)
+    for i in prange(n):
+        if not held[i]:
+            continue
+        best = min(label[i], label[label[i]])
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            if held[j] and label[j] < best:
+                best = label[j]
+        out[i] = best
+        moved[i] = best != label[i]
+    return out, moved.any()
 
 
 def footprint_pinning(slip, cap, held, m, dt, nb) -> np.ndarray:
@@ -293,8 +311,8 @@ def footprint_pinning(slip, cap, held, m, dt, nb) -> np.ndarray:
     dv = np.zeros_like(slip)
     if not held.any():
         return dv
-    count, label = footprints(held, nb)
-    where = label[held]
+    count = len(held)
+    where = footprints(held, nb)[held]
     impulse = np.stack([np.bincount(where, m * slip[held, c], count) for c in range(3)], 1)
     size = np.linalg.norm(impulse, axis=1)
     hold = np.bincount(where, cap[held], count) * dt

@@ -129,6 +129,11 @@ def test_footprint_pinning_holds_patches_as_coulomb_bodies():
 
     label = _patches_reference(x, held, h)
     assert label.max() == 1  # two patches
+    got = passes.footprints(held, nb)
+    assert (got[~held] == -1).all()
+    for patch in range(2):  # the same partition
+        assert len(set(got[label == patch].tolist())) == 1
+    assert got[label == 0][0] != got[label == 1][0]
     want = np.zeros_like(slip)
     for patch in range(2):
         on = label == patch
