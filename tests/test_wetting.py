@@ -1,5 +1,6 @@
-"""Wetting (baker/wetting.py): sessile drops settle to the contact angle their board sets, and
-the scene keys refuse what they cannot do.
+"""Wetting (baker/wetting.py): sessile drops settle to the contact angle their board sets, drops
+on a tilted board with hysteresis stay below Furmidge's angle and slide above it, and the scene
+keys refuse what they cannot do.
 
 A drop of 10 or 16 particle radii at Bond number 0.2 (tests/wetting_measures.py) settles for 12
 capillary times; its cap's angle (the mean of the last three) must be within 5 degrees of the
@@ -149,10 +150,11 @@ def test_footprint_pinning_holds_patches_as_coulomb_bodies():
 # The tilted drop (Furmidge 1962; wetting_measures.tilted_drift): a 10 r drop at 90 degrees on a
 # no-slip board at Bond number 1 settles for 6 capillary times, is tilted to a fraction of
 # Furmidge's critical angle alpha_c for HYSTERESIS degrees (its own mass and base width) and
-# runs 6 more. Pinned: its centre moves less than HELD spacings over the last
-# CREEP capillary times (a drift of 0.05 spacings per capillary time, against about 1.5 of a
-# sliding drop). Sliding: more than SLID spacings over the same time, and more than FAR in all.
-# The brackets 0.6 and 1.6 lie outside the issue's 25 % on alpha_c either side.
+# runs 6 more. Pinned: its centre moves less than HELD spacings over the last CREEP capillary
+# times (0.05 spacings per capillary time, a thirtieth of the 1.4 at which the same drop without
+# hysteresis slides at 0.6 alpha_c: bench/RESULTS.md). Sliding: more than SLID spacings over the
+# same time, and more than FAR in all. The brackets 0.6 and 1.6 lie outside the issue's 25 % on
+# alpha_c either side; the slow test's 0.8 and 1.25 just inside it.
 HYSTERESIS = wm.TILT_HYSTERESIS
 CREEP = 2
 HELD, SLID, FAR = 0.1, 1.0, 3.0
