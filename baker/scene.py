@@ -339,8 +339,9 @@ class _Boundary(_Model):
         "and theta_R half the hysteresis either side of contact_angle, which a round base of "
         "width w sums to Furmidge's w sigma (cos theta_R - cos theta_A): a drop on an incline "
         "stays below Furmidge's angle and slides above it (measured between 0.8 and 1.25 times "
-        "it, docs/method.md). A base held this way also spreads only as far as liquid reaches "
-        "the wall at its rim.",
+        "it, docs/method.md). A base held this way spreads only as liquid reaches the wall at "
+        "its rim: a drop set down settles steeper than the advancing angle (109 degrees at "
+        "90 +- 10).",
         ge=0,
         le=180,
     )
