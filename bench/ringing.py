@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from tension_measures import lattice_ellipsoid, make_sim, quadrupole, volume_radius  # noqa: E402
+from tension_measures import lattice_ellipsoid, make_sim, volume_radius  # noqa: E402
 
 WATER = 0.072
 
@@ -43,17 +43,40 @@ def scene(r: float, nu: float, eta: float, dt_max: float, capillary: float) -> d
     }
 
 
-def ring(r: float, nu: float, eta: float, dt_max: float, capillary: float, t_end: float):
-    """(t, q, R, steps) of the drop of radius 5 mm at particle radius r, rung from e = 0.15."""
-    sim = make_sim(scene(r, nu, eta, dt_max, capillary), lattice_ellipsoid(0.005, 2 * r, 0.15))
-    ts, qs = [0.0], [quadrupole(sim.state.x)]
+def moments(x: np.ndarray) -> np.ndarray:
+    """The traceless second moment of the particles about their centroid as its five independent
+    components (m^2): xx - yy, xx + yy - 2 zz (over sqrt 3), 2 xy, 2 xz, 2 yz. Their squares sum
+    to the l = 2 shape's whole amplitude, whichever way the drop's axis points."""
+    c = x - x.mean(axis=0)
+    m = c.T @ c / len(c)
+    return np.array(
+        [
+            m[0, 0] - m[1, 1],
+            (m[0, 0] + m[1, 1] - 2 * m[2, 2]) / math.sqrt(3),
+            2 * m[0, 1],
+            2 * m[0, 2],
+            2 * m[1, 2],
+        ]
+    )
+
+
+def run(sim, t_end: float):
+    """(t, moments, steps) of sim stepped (at most 1 ms a call) to t_end."""
+    ts, qs = [0.0], [moments(sim.state.x)]
     steps = 0
     while sim.state.t < t_end - 1e-12:
         sim.step(min(t_end, sim.state.t + 0.001))
         steps += 1
         ts.append(sim.state.t)
-        qs.append(quadrupole(sim.state.x))
-    return np.array(ts), np.array(qs), volume_radius(sim), steps
+        qs.append(moments(sim.state.x))
+    return np.array(ts), np.array(qs), steps
+
+
+def ring(r: float, nu: float, eta: float, dt_max: float, capillary: float, t_end: float):
+    """(t, q, R, steps) of the drop of radius 5 mm at particle radius r, rung from e = 0.15."""
+    sim = make_sim(scene(r, nu, eta, dt_max, capillary), lattice_ellipsoid(0.005, 2 * r, 0.15))
+    t, q, steps = run(sim, t_end)
+    return t, q, volume_radius(sim), steps
 
 
 def ring_relaxed(r, nu, eta, dt_max, capillary, t_end, settle=0.3, nu_settle=5e-5, strain=3.0):
@@ -66,37 +89,36 @@ def ring_relaxed(r, nu, eta, dt_max, capillary, t_end, settle=0.3, nu_settle=5e-
     x = rest.state.x - rest.state.x.mean(axis=0)
     sim = make_sim(scene(r, nu, eta, dt_max, capillary), x)
     sim.state.v = x * np.array([2.0, -1.0, -1.0]) * strain
-    ts, qs = [0.0], [quadrupole(sim.state.x)]
-    steps = 0
-    while sim.state.t < t_end - 1e-12:
-        sim.step(min(t_end, sim.state.t + 0.001))
-        steps += 1
-        ts.append(sim.state.t)
-        qs.append(quadrupole(sim.state.x))
-    return np.array(ts), np.array(qs), volume_radius(sim), steps
+    t, q, steps = run(sim, t_end)
+    return t, q, volume_radius(sim), steps
 
 
 def fit_decay(t: np.ndarray, q: np.ndarray, omega0: float) -> dict:
-    """Least squares of q = c + A exp(-t / tau) cos(omega t + phi) (s, 1/s): the envelope's decay
-    rate 1 / tau, the angular frequency, and the rms residual over the amplitude."""
-    from scipy.optimize import curve_fit
+    """Least squares of every moment component k to c_k + exp(-t / tau) (a_k cos omega t + b_k
+    sin omega t), one decay rate 1 / tau and one omega for all (variable projection: the linear
+    coefficients solved for each (rate, omega), those two searched on a grid, then refined).
+    Returns the rate (1/s), omega (rad/s) and the rms residual over the initial amplitude."""
+    from scipy.optimize import minimize
 
-    def model(t, c, a, rate, omega, phi):
-        return c + a * np.exp(-rate * t) * np.cos(omega * t + phi)
+    def residual(rate_omega):
+        rate, omega = rate_omega
+        e = np.exp(-rate * t)
+        basis = np.stack([np.ones_like(t), e * np.cos(omega * t), e * np.sin(omega * t)], 1)
+        coef, *_ = np.linalg.lstsq(basis, q, rcond=None)
+        return float(((basis @ coef - q) ** 2).sum()), coef
 
-    best = None
-    starts = [(w, phi) for w in (0.8, 0.9, 1.0) for phi in (0.0, -0.5 * math.pi, 0.5 * math.pi)]
-    for w, phi in starts:
-        p0 = (q.mean(), 0.5 * (q.max() - q.min()), 1.0, w * omega0, phi)
-        try:
-            p, _ = curve_fit(model, t, q, p0=p0, maxfev=20000)
-        except RuntimeError:
-            continue
-        res = float(np.sqrt(np.mean((model(t, *p) - q) ** 2)))
-        if best is None or res < best[1]:
-            best = (p, res)
-    p, res = best
-    return {"rate": float(p[2]), "omega": float(abs(p[3])), "residual": res / abs(p[1])}
+    rates, omegas = np.linspace(0, 20, 41), np.linspace(0.7, 1.2, 26) * omega0
+    grid = [(rate, omega) for rate in rates for omega in omegas]
+    start = min(grid, key=lambda p: residual(p)[0])
+    best = minimize(lambda p: residual(p)[0], start, method="Nelder-Mead")
+    rate, omega = best.x
+    sq, coef = residual(best.x)
+    amplitude = float(np.sqrt((coef[1:] ** 2).sum()))
+    return {
+        "rate": float(rate),
+        "omega": float(abs(omega)),
+        "residual": math.sqrt(sq / q.size) / amplitude,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,6 +135,10 @@ def main(argv: list[str] | None = None) -> int:
         help="ellipsoid: the lattice ellipsoid e = 0.15 at rest; relaxed: a settled sphere set "
         "moving in the mode's flow",
     )
+    ap.add_argument(
+        "--strain", type=float, default=3.0, help="relaxed: the mode flow's strain rate (1/s)"
+    )
+    ap.add_argument("--save", help="write t and the moments to this .npz")
     ap.add_argument("--periods", type=float, default=3.0, help="run length in Rayleigh periods")
     a = ap.parse_args(argv)
     r = 0.005 / a.spacing_per_radius
@@ -120,15 +146,24 @@ def main(argv: list[str] | None = None) -> int:
     omega_r = math.sqrt(8 * WATER / (1000.0 * R0**3))
     start = time.perf_counter()
     t, q, R, steps = (ring if a.release == "ellipsoid" else ring_relaxed)(
-        r, a.nu, a.eta, a.dt_max, a.capillary, a.periods * 2 * math.pi / omega_r
+        r,
+        a.nu,
+        a.eta,
+        a.dt_max,
+        a.capillary,
+        a.periods * 2 * math.pi / omega_r,
+        **({"strain": a.strain} if a.release == "relaxed" else {}),
     )
     wall = time.perf_counter() - start
+    if a.save:
+        np.savez(a.save, t=t, moments=q, radius=R)
     omega_r = math.sqrt(8 * WATER / (1000.0 * R**3))
     f = fit_decay(t, q, omega_r)
     lamb = 5 * a.nu / R**2
     print(
         f"R/r {a.spacing_per_radius:g}  nu {a.nu:g}  eta {a.eta:g}  dt_max {a.dt_max:g}  "
-        f"capillary {a.capillary:g}  release {a.release}  steps {steps}  mean dt {t[-1] / steps * 1e3:.3f} ms  "
+        f"capillary {a.capillary:g}  release {a.release}  steps {steps}  "
+        f"mean dt {t[-1] / steps * 1e3:.3f} ms  "
         f"wall {wall:.0f} s"
     )
     print(

@@ -184,3 +184,30 @@ def first_period(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
         return 2 * t_min, math.nan
     _, q_max = vertex(k_max)
     return 2 * t_min, (q_max - q_min) / (q[0] - q_min)
+
+
+def mode_flow(x: np.ndarray, strain: float = 1.0) -> np.ndarray:
+    """The l = 2 mode's own flow about the centroid, v = strain (2x, -y, -z) (1/s): the gradient of
+    the potential strain (x^2 - (y^2 + z^2) / 2), irrotational and divergence-free (Lamb 1932,
+    section 355: a drop's l = 2 oscillation is this flow to first order in the amplitude)."""
+    return (x - x.mean(axis=0)) * np.array([2.0, -1.0, -1.0]) * strain
+
+
+def viscous_decay_rate(sim) -> float:
+    """The amplitude decay rate (1/s) that the baker's viscosity gives the l = 2 mode on the
+    drop's particles as they are: with v = mode_flow, the viscous power P = sum_i v_i . F_i of
+    pair_forces' viscosity term over 4 times the kinetic energy (the mode's energy is kinetic at
+    its peak and averages half of it over a cycle, the amplitude decaying at half the energy's
+    rate). For the continuum this is Lamb's 5 nu / R^2: P = 2 mu integral of e:e = 12 mu s^2 V
+    and KE = 0.6 rho s^2 R^2 V for strain s."""
+    saved = sim.state.v
+    sim.state.v = mode_flow(sim.state.x)
+    try:
+        i, j, _, forces = pair_forces(sim)
+    finally:
+        v, sim.state.v = sim.state.v, saved
+    n = len(v)
+    f = forces["viscosity"]
+    total = np.stack([np.bincount(i, c, n) - np.bincount(j, c, n) for c in f.T], 1)
+    power = float((v * total).sum())
+    return -power / (4 * 0.5 * sim.mass * float((v * v).sum()))

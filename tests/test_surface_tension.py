@@ -16,6 +16,7 @@ from tension_measures import (
     pair_forces,
     quadrupole,
     resting_core,
+    viscous_decay_rate,
     volume_radius,
 )
 
@@ -166,3 +167,21 @@ def test_the_laplace_measures_pair_forces_are_the_bakers(spline):
         assert np.abs(summed(forces[name])).max() > 1e-3 * scale
     a_p_mine = summed(forces["pressure"])[order]
     assert np.abs(a_p_mine - a_p).max() < 1e-9 * np.abs(a_p).max()
+
+
+@pytest.mark.parametrize("per_radius", [10, 16])
+def test_the_viscosity_damps_the_l2_modes_own_flow_within_2x_of_lamb(per_radius):
+    """Lamb's damping of a drop's l = 2 oscillation, 1 / tau = (l - 1)(2 l + 1) nu / R^2 =
+    5 nu / R^2 (Lamb 1932, Hydrodynamics section 355), is the dissipation 2 mu e:e of the mode's
+    irrotational flow. The baker's viscosity (passes.viscosity_standard_sph) on that flow over the
+    5 mm drop's lattice sphere gives it within 2x (the issue's tolerance; about 1.3x at 10 and 16 r,
+    all of it in the surface shell where the kernel is cut): the operator is right for the mode. A
+    ringing drop still decays several times faster (docs/method.md, "Damping of a ringing drop";
+    bench/ringing.py): particle-scale velocities that ride on the mode, not the mode's flow, take
+    the excess."""
+    r = 0.005 / per_radius
+    sim = make_sim(doc(r=r, nu=1e-6, sigma=WATER))
+    R = volume_radius(sim)
+    rate = viscous_decay_rate(sim)
+    lamb = 5 * 1e-6 / R**2
+    assert 0.5 < rate / lamb < 2.0, (rate, lamb)
