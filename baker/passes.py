@@ -51,6 +51,7 @@ class Constants(NamedTuple):
     gravity: tuple[float, float, float]  # m/s^2
     relaxation: float  # omega of the relaxed Jacobi update (pressure_jacobi)
     line_area: float  # m^2, the contact line's length per unit of colour gradient (wetting.py)
+    morris: bool = False  # fluid viscosity of Morris's form (viscosity_morris), else Monaghan's
 
 
 class WallLayer(NamedTuple):
@@ -279,6 +280,27 @@ def viscosity_standard_sph(nu, volume, xij, vij, grad, h):
 
 
 @njit(cache=True, inline="always")
+def viscosity_morris(nu, volume, xij, vij, grad, h):
+    """Morris, Fox and Zhu 1997's viscosity: 2 nu V_j (x_ij . grad W_ij) / (|x_ij|^2 + 0.01 h^2)
+    v_ij. Its continuum limit is nu lap v alone, where the standard form's is
+    nu (lap v + 2 grad div v) (Espanol and Revenga 2003): it does not damp the particles'
+    compression, which a ringing drop's mode feeds (docs/method.md, "Damping of a ringing drop").
+    The pair force is along v_ij, not x_ij: equal and opposite, but with a torque."""
+    xdotg = xij[0] * grad[0] + xij[1] * grad[1] + xij[2] * grad[2]
+    r2 = xij[0] * xij[0] + xij[1] * xij[1] + xij[2] * xij[2]
+    f = 2.0 * nu * volume * xdotg / (r2 + VISCOSITY_EPS * h * h)
+    return f * vij[0], f * vij[1], f * vij[2]
+
+
+@njit(cache=True, inline="always")
+def viscosity_pair(morris, nu, volume, xij, vij, grad, h):
+    """The fluid-fluid viscosity of the scene's fluid.viscosity_form."""
+    if morris:
+        return viscosity_morris(nu, volume, xij, vij, grad, h)
+    return viscosity_standard_sph(nu, volume, xij, vij, grad, h)
+
+
+@njit(cache=True, inline="always")
 def friction_standard_sph(nu_b, psi_b, rho0, xib, vib, grad, h):
     """Friction against a boundary particle: the viscosity of viscosity_standard_sph with the
     boundary's own kinematic viscosity nu_b and the boundary particle's volume psi_b / rho0
@@ -335,7 +357,7 @@ def nonpressure_acceleration(x, v, rho, normals, bnd, const, nb):
     ff_start, ff_nbr, ff_grad = nb.ff
     fb_start, fb_nbr, fb_grad = nb.fb
     xb, psi, b_adhesion, b_friction, vb = bnd.x, bnd.psi, bnd.adhesion, bnd.friction, bnd.v
-    m, rho0, h, nu = const.m, const.rho0, const.h, const.nu
+    m, rho0, h, nu, morris = const.m, const.rho0, const.h, const.nu, const.morris
     cohesion, curvature, density_spline = const.cohesion, const.curvature, const.density_spline
     gx, gy, gz = const.gravity
     n = x.shape[0]
@@ -353,7 +375,8 @@ def nonpressure_acceleration(x, v, rho, normals, bnd, const, nb):
             grad = (ff_grad[k, 0], ff_grad[k, 1], ff_grad[k, 2])
             # m / rho_j of the standard form with rho_j -> (rho_i + rho_j) / 2: equal at rest
             # density, and the pair forces become equal and opposite, so momentum is conserved.
-            fx, fy, fz = viscosity_standard_sph(nu, 2.0 * m / (rho[i] + rho[j]), xij, vij, grad, h)
+            volume = 2.0 * m / (rho[i] + rho[j])
+            fx, fy, fz = viscosity_pair(morris, nu, volume, xij, vij, grad, h)
             ax += fx
             ay += fy
             az += fz

@@ -221,6 +221,7 @@ class Simulation:
             gravity=tuple(float(g) for g in self.gravity),
             relaxation=float(s.solver.relaxation),
             line_area=float(self.line_area),
+            morris=s.fluid.viscosity_form == "morris",
         )
 
     def _check_bounds(self) -> None:

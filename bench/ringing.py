@@ -24,9 +24,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from tension_measures import lattice_ellipsoid, make_sim, volume_radius  # noqa: E402
+from tension_measures import (  # noqa: E402
+    fit_decay,
+    lattice_ellipsoid,
+    make_sim,
+    moments,
+    volume_radius,
+)
 
 WATER = 0.072
+
+
+FORM = {"form": "monaghan"}  # fluid.viscosity_form, set by --form
 
 
 def scene(r: float, nu: float, eta: float, dt_max: float, capillary: float) -> dict:
@@ -35,29 +44,13 @@ def scene(r: float, nu: float, eta: float, dt_max: float, capillary: float) -> d
         "fluid": {
             "particle_radius": r,
             "viscosity": nu,
+            "viscosity_form": FORM["form"],
             "surface_tension": {"sigma": WATER},
             "source": [{"shape": "sphere", "center": [0, 0, 0], "radius": 0.005}],
         },
         "solver": {"max_density_error": eta},
         "time_step": {"dt_max": dt_max, "capillary": capillary},
     }
-
-
-def moments(x: np.ndarray) -> np.ndarray:
-    """The traceless second moment of the particles about their centroid as its five independent
-    components (m^2): xx - yy, xx + yy - 2 zz (over sqrt 3), 2 xy, 2 xz, 2 yz. Their squares sum
-    to the l = 2 shape's whole amplitude, whichever way the drop's axis points."""
-    c = x - x.mean(axis=0)
-    m = c.T @ c / len(c)
-    return np.array(
-        [
-            m[0, 0] - m[1, 1],
-            (m[0, 0] + m[1, 1] - 2 * m[2, 2]) / math.sqrt(3),
-            2 * m[0, 1],
-            2 * m[0, 2],
-            2 * m[1, 2],
-        ]
-    )
 
 
 def run(sim, t_end: float):
@@ -93,34 +86,6 @@ def ring_relaxed(r, nu, eta, dt_max, capillary, t_end, settle=0.3, nu_settle=5e-
     return t, q, volume_radius(sim), steps
 
 
-def fit_decay(t: np.ndarray, q: np.ndarray, omega0: float) -> dict:
-    """Least squares of every moment component k to c_k + exp(-t / tau) (a_k cos omega t + b_k
-    sin omega t), one decay rate 1 / tau and one omega for all (variable projection: the linear
-    coefficients solved for each (rate, omega), those two searched on a grid, then refined).
-    Returns the rate (1/s), omega (rad/s) and the rms residual over the initial amplitude."""
-    from scipy.optimize import minimize
-
-    def residual(rate_omega):
-        rate, omega = rate_omega
-        e = np.exp(-rate * t)
-        basis = np.stack([np.ones_like(t), e * np.cos(omega * t), e * np.sin(omega * t)], 1)
-        coef, *_ = np.linalg.lstsq(basis, q, rcond=None)
-        return float(((basis @ coef - q) ** 2).sum()), coef
-
-    rates, omegas = np.linspace(0, 20, 41), np.linspace(0.7, 1.2, 26) * omega0
-    grid = [(rate, omega) for rate in rates for omega in omegas]
-    start = min(grid, key=lambda p: residual(p)[0])
-    best = minimize(lambda p: residual(p)[0], start, method="Nelder-Mead")
-    rate, omega = best.x
-    sq, coef = residual(best.x)
-    amplitude = float(np.sqrt((coef[1:] ** 2).sum()))
-    return {
-        "rate": float(rate),
-        "omega": float(abs(omega)),
-        "residual": math.sqrt(sq / q.size) / amplitude,
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--spacing-per-radius", type=float, default=16.0, help="R / r")
@@ -138,9 +103,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--strain", type=float, default=3.0, help="relaxed: the mode flow's strain rate (1/s)"
     )
+    ap.add_argument("--form", choices=["monaghan", "morris"], default="monaghan")
     ap.add_argument("--save", help="write t and the moments to this .npz")
     ap.add_argument("--periods", type=float, default=3.0, help="run length in Rayleigh periods")
     a = ap.parse_args(argv)
+    FORM["form"] = a.form
     r = 0.005 / a.spacing_per_radius
     R0 = 0.005
     omega_r = math.sqrt(8 * WATER / (1000.0 * R0**3))
@@ -162,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     lamb = 5 * a.nu / R**2
     print(
         f"R/r {a.spacing_per_radius:g}  nu {a.nu:g}  eta {a.eta:g}  dt_max {a.dt_max:g}  "
-        f"capillary {a.capillary:g}  release {a.release}  steps {steps}  "
+        f"capillary {a.capillary:g}  release {a.release}  form {a.form}  steps {steps}  "
         f"mean dt {t[-1] / steps * 1e3:.3f} ms  "
         f"wall {wall:.0f} s"
     )

@@ -80,13 +80,19 @@ def pair_forces(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.n
     k_ij = 2 * sim.rho0 / (rho[i] + rho[j])
     nu = sim.scene.fluid.viscosity
     cohesion_c_np = COHESION_SPLINES[sim.cohesion_spline][0]
-    vdotx = ((v[i] - v[j]) * xij).sum(axis=1)
+    vij = v[i] - v[j]
+    vdotx = (vij * xij).sum(axis=1)
     volume = 2 * m / (rho[i] + rho[j])
+    if sim.scene.fluid.viscosity_form == "morris":
+        xdotg = (xij * grad).sum(axis=1)
+        viscous = (m * 2 * nu * volume * xdotg / (r * r + 0.01 * h * h))[:, None] * vij
+    else:
+        viscous = (m * 10 * nu * volume * vdotx / (r * r + 0.01 * h * h))[:, None] * grad
     forces = {
         "pressure": -(m * m * (p[i] / rho[i] ** 2 + p[j] / rho[j] ** 2))[:, None] * grad,
         "cohesion": -(m * sim.cohesion * k_ij * m * cohesion_c_np(r, h) / r)[:, None] * xij,
         "curvature": -(m * sim.curvature * k_ij)[:, None] * (normals[i] - normals[j]),
-        "viscosity": (m * 10 * nu * volume * vdotx / (r * r + 0.01 * h * h))[:, None] * grad,
+        "viscosity": viscous,
     }
     return i, j, xij, forces
 
@@ -211,3 +217,48 @@ def viscous_decay_rate(sim) -> float:
     total = np.stack([np.bincount(i, c, n) - np.bincount(j, c, n) for c in f.T], 1)
     power = float((v * total).sum())
     return -power / (4 * 0.5 * sim.mass * float((v * v).sum()))
+
+
+def moments(x: np.ndarray) -> np.ndarray:
+    """The traceless second moment of the particles about their centroid as its five independent
+    components (m^2): xx - yy, xx + yy - 2 zz (over sqrt 3), 2 xy, 2 xz, 2 yz. Their squares sum
+    to the l = 2 shape's whole amplitude, whichever way the drop's axis points."""
+    c = x - x.mean(axis=0)
+    m = c.T @ c / len(c)
+    return np.array(
+        [
+            m[0, 0] - m[1, 1],
+            (m[0, 0] + m[1, 1] - 2 * m[2, 2]) / math.sqrt(3),
+            2 * m[0, 1],
+            2 * m[0, 2],
+            2 * m[1, 2],
+        ]
+    )
+
+
+def fit_decay(t: np.ndarray, q: np.ndarray, omega0: float) -> dict:
+    """Least squares of every moment component k to c_k + exp(-t / tau) (a_k cos omega t + b_k
+    sin omega t), one decay rate 1 / tau and one omega for all (variable projection: the linear
+    coefficients solved for each (rate, omega), those two searched on a grid, then refined).
+    Returns the rate (1/s), omega (rad/s) and the rms residual over the initial amplitude."""
+    from scipy.optimize import minimize
+
+    def residual(rate_omega):
+        rate, omega = rate_omega
+        e = np.exp(-rate * t)
+        basis = np.stack([np.ones_like(t), e * np.cos(omega * t), e * np.sin(omega * t)], 1)
+        coef, *_ = np.linalg.lstsq(basis, q, rcond=None)
+        return float(((basis @ coef - q) ** 2).sum()), coef
+
+    rates, omegas = np.linspace(0, 20, 41), np.linspace(0.7, 1.2, 26) * omega0
+    grid = [(rate, omega) for rate in rates for omega in omegas]
+    start = min(grid, key=lambda p: residual(p)[0])
+    best = minimize(lambda p: residual(p)[0], start, method="Nelder-Mead")
+    rate, omega = best.x
+    sq, coef = residual(best.x)
+    amplitude = float(np.sqrt((coef[1:] ** 2).sum()))
+    return {
+        "rate": float(rate),
+        "omega": float(abs(omega)),
+        "residual": math.sqrt(sq / q.size) / amplitude,
+    }
