@@ -573,10 +573,10 @@ class Fluid(_Model):
     viscosity_form: Literal["monaghan", "morris"] = _param(
         "monaghan",
         "the viscosity between fluid particles: monaghan (along x_ij) or morris (along v_ij)",
-        note="morris damps a ringing drop at Lamb's rate (within 2x at 16 r; monaghan 14x, "
-        "damping the compression the pressure solve leaves) but conserves angular momentum "
-        'only approximately (docs/method.md, "Damping of a ringing drop"). Boundary friction '
-        "keeps monaghan's form.",
+        note="morris damps a ringing drop at Lamb's rate (within 2x at 16 r; monaghan 14x: "
+        "its grad div part damps the particle-scale compression riding on the ringing) but "
+        "conserves angular momentum only approximately (docs/method.md, "
+        '"Damping of a ringing drop"). Boundary friction keeps monaghan\'s form.',
     )
     surface_tension: SurfaceTension = _param(SurfaceTension(), "Akinci 2013 surface tension")
     # Before `source`, whose validator sees the emitters: a scene may start empty and fill.

@@ -202,8 +202,9 @@ def test_water_drop_of_5_mm_rings_down_within_2x_of_lambs_rate_with_morris_visco
     (Lamb 1932, section 355). Measured 0.34 / s (1.7x): the inviscid floor (nu = 0: 0.29 / s,
     the release's and the solver's own losses) plus Morris's share, which on the mode's own
     flow is 0.45x Lamb's (the cut kernel at the surface). Monaghan's form, the default, gives
-    2.7 / s (14x; 6.7x after the first period): it damps the compression the pressure solve
-    leaves (docs/method.md, "Damping of a ringing drop"; bench/ringing.py)."""
+    2.7 / s (14x; 6.7x after the first period): its grad div part damps the particle-scale
+    compression that rides on the ringing (docs/method.md, "Damping of a ringing drop";
+    bench/ringing.py)."""
     scene = {**doc(r=R16, nu=1e-6, sigma=WATER), "time_step": {"dt_max": 0.002}}
     scene["fluid"]["viscosity_form"] = "morris"
     sim = make_sim(scene, lattice_ellipsoid(0.005, 2 * R16, 0.15))
