@@ -573,7 +573,7 @@ class Fluid(_Model):
     viscosity_form: Literal["monaghan", "morris"] = _param(
         "monaghan",
         "the viscosity between fluid particles: monaghan (along x_ij) or morris (along v_ij)",
-        note="morris damps a ringing drop at Lamb's rate (within 2x at 16 r; monaghan 14x: "
+        note="morris damps a ringing water drop near Lamb's rate (1.7x at 16 r; monaghan 14x: "
         "its grad div part damps the particle-scale compression riding on the ringing) but "
         "conserves angular momentum only approximately (docs/method.md, "
         '"Damping of a ringing drop"). Boundary friction keeps monaghan\'s form.',
