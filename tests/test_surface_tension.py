@@ -203,8 +203,9 @@ def test_water_drop_of_5_mm_rings_down_within_2x_of_lambs_rate_with_morris_visco
     the release's and the solver's own losses) plus Morris's share, which on the mode's own
     flow is 0.45x Lamb's (the cut kernel at the surface). Monaghan's form, the default, gives
     2.7 / s (14x; 6.7x after the first period): its grad div part damps the particle-scale
-    compression that rides on the ringing (docs/method.md, "Damping of a ringing drop";
-    bench/ringing.py)."""
+    compression that rides on the ringing. Not everywhere within 2x: a settled sphere set moving
+    in the mode's flow decays at 5.8x with Morris's form, and this drop at nu = 1e-5 at 2.9x
+    (docs/method.md, "Damping of a ringing drop"; bench/ringing.py)."""
     scene = {**doc(r=R16, nu=1e-6, sigma=WATER), "time_step": {"dt_max": 0.002}}
     scene["fluid"]["viscosity_form"] = "morris"
     sim = make_sim(scene, lattice_ellipsoid(0.005, 2 * R16, 0.15))
