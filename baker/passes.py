@@ -283,9 +283,8 @@ def viscosity_standard_sph(nu, volume, xij, vij, grad, h):
 def viscosity_morris(nu, volume, xij, vij, grad, h):
     """Morris, Fox and Zhu 1997's viscosity: 2 nu V_j (x_ij . grad W_ij) / (|x_ij|^2 + 0.01 h^2)
     v_ij. Its continuum limit is nu lap v alone, where the standard form's is
-    nu (lap v + 2 grad div v) (Espanol and Revenga 2003): it adds no damping of the
-    particles' compression, which rides on a ringing drop's mode at the particle scale
-    (docs/method.md, "Damping of a ringing drop").
+    nu (lap v + 2 grad div v) (Espanol and Revenga 2003): it has no bulk (grad div) part
+    (fluid.viscosity_form = "morris"; docs/method.md, "Damping of a ringing drop").
     The pair force is along v_ij, not x_ij: equal and opposite, but with a torque."""
     xdotg = xij[0] * grad[0] + xij[1] * grad[1] + xij[2] * grad[2]
     r2 = xij[0] * xij[0] + xij[1] * xij[1] + xij[2] * xij[2]

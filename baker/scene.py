@@ -573,9 +573,8 @@ class Fluid(_Model):
     viscosity_form: Literal["monaghan", "morris"] = _param(
         "monaghan",
         "the viscosity between fluid particles: monaghan (along x_ij) or morris (along v_ij)",
-        note="morris damps a ringing water drop near Lamb's rate (1.7x at 16 r; monaghan 14x: "
-        "its grad div part damps the particle-scale compression riding on the ringing) but "
-        "conserves angular momentum only approximately (docs/method.md, "
+        note="morris has no grad div (bulk) part and damps a rigid spin; neither form rings a "
+        "water drop down at Lamb's rate at 10-20 r (docs/method.md, "
         '"Damping of a ringing drop"). Boundary friction keeps monaghan\'s form.',
     )
     surface_tension: SurfaceTension = _param(SurfaceTension(), "Akinci 2013 surface tension")

@@ -1,7 +1,8 @@
 """Measures of a drop's surface tension, shared by tests/test_surface_tension.py and the bench
 (bench/surface_tension_fit.py, bench/laplace_sigma.py): a drop's mechanical pressure from the
 virial of the baker's pair forces (Laplace: 2 sigma / R), and the period of its l = 2 shape
-oscillation (Rayleigh: omega^2 = 8 sigma / (rho0 R^3)).
+oscillation (Rayleigh: omega^2 = 8 sigma / (rho0 R^3)), and its decay (Lamb: 5 nu / R^2;
+bench/ringing.py): the viscosity's share on the mode's own flow, and the envelope's fit.
 
 The pair forces are restated in NumPy from passes.py; tests/test_surface_tension.py checks that
 they sum to the baker's accelerations, so what these measure is what the baker applies.
