@@ -574,6 +574,13 @@ class Fluid(_Model):
         "behaviour the same at every particle size (docs/method.md).",
         ge=0,
     )
+    viscosity_form: Literal["monaghan", "morris"] = _param(
+        "monaghan",
+        "the viscosity between fluid particles: monaghan (along x_ij) or morris (along v_ij)",
+        note="morris has no grad div (bulk) part and damps a rigid spin; neither form rings a "
+        "water drop down at Lamb's rate at 10-20 r (docs/method.md, "
+        '"Damping of a ringing drop"). Boundary friction keeps monaghan\'s form.',
+    )
     surface_tension: SurfaceTension = _param(SurfaceTension(), "Akinci 2013 surface tension")
     # Before `source`, whose validator sees the emitters: a scene may start empty and fill.
     emitter: list[Emitter] = _param(

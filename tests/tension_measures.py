@@ -1,7 +1,8 @@
 """Measures of a drop's surface tension, shared by tests/test_surface_tension.py and the bench
 (bench/surface_tension_fit.py, bench/laplace_sigma.py): a drop's mechanical pressure from the
 virial of the baker's pair forces (Laplace: 2 sigma / R), and the period of its l = 2 shape
-oscillation (Rayleigh: omega^2 = 8 sigma / (rho0 R^3)).
+oscillation (Rayleigh: omega^2 = 8 sigma / (rho0 R^3)), and its decay (Lamb: 5 nu / R^2;
+bench/ringing.py): the viscosity's share on the mode's own flow, and the envelope's fit.
 
 The pair forces are restated in NumPy from passes.py; tests/test_surface_tension.py checks that
 they sum to the baker's accelerations, so what these measure is what the baker applies.
@@ -80,13 +81,19 @@ def pair_forces(sim) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.n
     k_ij = 2 * sim.rho0 / (rho[i] + rho[j])
     nu = sim.scene.fluid.viscosity
     cohesion_c_np = COHESION_SPLINES[sim.cohesion_spline][0]
-    vdotx = ((v[i] - v[j]) * xij).sum(axis=1)
+    vij = v[i] - v[j]
+    vdotx = (vij * xij).sum(axis=1)
     volume = 2 * m / (rho[i] + rho[j])
+    if sim.scene.fluid.viscosity_form == "morris":
+        xdotg = (xij * grad).sum(axis=1)
+        viscous = (m * 2 * nu * volume * xdotg / (r * r + 0.01 * h * h))[:, None] * vij
+    else:
+        viscous = (m * 10 * nu * volume * vdotx / (r * r + 0.01 * h * h))[:, None] * grad
     forces = {
         "pressure": -(m * m * (p[i] / rho[i] ** 2 + p[j] / rho[j] ** 2))[:, None] * grad,
         "cohesion": -(m * sim.cohesion * k_ij * m * cohesion_c_np(r, h) / r)[:, None] * xij,
         "curvature": -(m * sim.curvature * k_ij)[:, None] * (normals[i] - normals[j]),
-        "viscosity": (m * 10 * nu * volume * vdotx / (r * r + 0.01 * h * h))[:, None] * grad,
+        "viscosity": viscous,
     }
     return i, j, xij, forces
 
@@ -184,3 +191,75 @@ def first_period(t: np.ndarray, q: np.ndarray) -> tuple[float, float]:
         return 2 * t_min, math.nan
     _, q_max = vertex(k_max)
     return 2 * t_min, (q_max - q_min) / (q[0] - q_min)
+
+
+def mode_flow(x: np.ndarray, strain: float = 1.0) -> np.ndarray:
+    """The l = 2 mode's own flow about the centroid, v = strain (2x, -y, -z) (1/s): the gradient of
+    the potential strain (x^2 - (y^2 + z^2) / 2), irrotational and divergence-free (Lamb 1932,
+    section 355: a drop's l = 2 oscillation is this flow to first order in the amplitude)."""
+    return (x - x.mean(axis=0)) * np.array([2.0, -1.0, -1.0]) * strain
+
+
+def viscous_decay_rate(sim) -> float:
+    """The amplitude decay rate (1/s) that the baker's viscosity gives the l = 2 mode on the
+    drop's particles as they are: with v = mode_flow, the viscous power P = sum_i v_i . F_i of
+    pair_forces' viscosity term over 4 times the kinetic energy (the mode's energy is kinetic at
+    its peak and averages half of it over a cycle, the amplitude decaying at half the energy's
+    rate). For the continuum this is Lamb's 5 nu / R^2: P = 2 mu integral of e:e = 12 mu s^2 V
+    and KE = 0.6 rho s^2 R^2 V for strain s."""
+    saved = sim.state.v
+    sim.state.v = mode_flow(sim.state.x)
+    try:
+        i, j, _, forces = pair_forces(sim)
+    finally:
+        v, sim.state.v = sim.state.v, saved
+    n = len(v)
+    f = forces["viscosity"]
+    total = np.stack([np.bincount(i, c, n) - np.bincount(j, c, n) for c in f.T], 1)
+    power = float((v * total).sum())
+    return -power / (4 * 0.5 * sim.mass * float((v * v).sum()))
+
+
+def moments(x: np.ndarray) -> np.ndarray:
+    """The traceless second moment of the particles about their centroid as its five independent
+    components (m^2): xx - yy, xx + yy - 2 zz (over sqrt 3), 2 xy, 2 xz, 2 yz. Their squares sum
+    to the l = 2 shape's whole amplitude, whichever way the drop's axis points."""
+    c = x - x.mean(axis=0)
+    m = c.T @ c / len(c)
+    return np.array(
+        [
+            m[0, 0] - m[1, 1],
+            (m[0, 0] + m[1, 1] - 2 * m[2, 2]) / math.sqrt(3),
+            2 * m[0, 1],
+            2 * m[0, 2],
+            2 * m[1, 2],
+        ]
+    )
+
+
+def fit_decay(t: np.ndarray, q: np.ndarray, omega0: float) -> dict:
+    """Least squares of every moment component k to c_k + exp(-t / tau) (a_k cos omega t + b_k
+    sin omega t), one decay rate 1 / tau and one omega for all (variable projection: the linear
+    coefficients solved for each (rate, omega), those two searched on a grid, then refined).
+    Returns the rate (1/s), omega (rad/s) and the rms residual over the initial amplitude."""
+    from scipy.optimize import minimize
+
+    def residual(rate_omega):
+        rate, omega = rate_omega
+        e = np.exp(-rate * t)
+        basis = np.stack([np.ones_like(t), e * np.cos(omega * t), e * np.sin(omega * t)], 1)
+        coef, *_ = np.linalg.lstsq(basis, q, rcond=None)
+        return float(((basis @ coef - q) ** 2).sum()), coef
+
+    rates, omegas = np.linspace(0, 20, 41), np.linspace(0.7, 1.2, 26) * omega0
+    grid = [(rate, omega) for rate in rates for omega in omegas]
+    start = min(grid, key=lambda p: residual(p)[0])
+    best = minimize(lambda p: residual(p)[0], start, method="Nelder-Mead")
+    rate, omega = best.x
+    sq, coef = residual(best.x)
+    amplitude = float(np.sqrt((coef[1:] ** 2).sum()))
+    return {
+        "rate": float(rate),
+        "omega": float(abs(omega)),
+        "residual": math.sqrt(sq / q.size) / amplitude,
+    }
