@@ -1,11 +1,12 @@
 """Compile every Numba kernel once, so that the first bake or mesh of a fresh install does not.
 
 `make setup` runs `python -m baker.warmup`: a drop of a few hundred particles on a box with
-cohesion, curvature, adhesion and friction, beside a deforming board, takes a few steps (every
-pass of the step, with the argument types a bake uses), and its particles are meshed once with
-each kernel (isotropic and anisotropic). The kernels are cached on disk
-(cache=True): in the package's __pycache__ folders, or where NUMBA_CACHE_DIR points when the
-package is installed read-only (README). With a warm cache this takes a few seconds.
+cohesion, curvature, adhesion and friction, under a pane with a contact angle and its hysteresis
+and beside a deforming board, takes a few steps (every pass of the step, with the argument types
+a bake uses), and its particles are meshed once with each kernel (isotropic and anisotropic). The
+kernels are cached on disk (cache=True): in the package's __pycache__ folders, or where
+NUMBA_CACHE_DIR points when the package is installed read-only (README). With a warm cache this
+takes a few seconds.
 
 `python -m baker.warmup --meshing` compiles only the meshing kernels, on a ball of particles: the
 Blender extension runs it beside the first bake of an install, so that the first Load does not
@@ -46,6 +47,14 @@ min = [-0.3, -0.3, -0.1]
 max = [0.3, 0.3, 0.0]
 adhesion = 1.0
 friction = 0.01
+
+[[boundary]]
+name = "pane"
+shape = "box"
+min = [-0.3, -0.3, 0.45]
+max = [0.3, 0.3, 0.5]
+contact_angle = 60
+contact_angle_hysteresis = 20
 """
 
 
