@@ -38,13 +38,14 @@ docs: setup
 check: setup lint
 	NUMBA_NUM_THREADS=$(THREADS) $(PY) -m pytest -q -m "not slow"
 
-# The library's tests and the headless-Blender tests run side by side on one Numba thread each
-# (CI has two cores and neither half keeps two busy); the Blender half's log is printed after.
+# The library's tests (two pytest workers) and the headless-Blender tests run side by side on one
+# Numba thread each: most tests wait on child processes and files, so CI's two cores keep three
+# busy. The Blender half's log is printed after.
 test: setup lint blender-venvs
 	@mkdir -p build; \
 	( $(MAKE) --no-print-directory test-blender THREADS=1 > build/test-blender.log 2>&1; \
 	  echo $$? > build/test-blender.rc ) & \
-	NUMBA_NUM_THREADS=1 $(PY) -m pytest -q; pytest_rc=$$?; \
+	NUMBA_NUM_THREADS=1 $(PY) -m pytest -q -n 2; pytest_rc=$$?; \
 	wait; cat build/test-blender.log; blender_rc=$$(cat build/test-blender.rc); \
 	echo "make test: pytest exit $$pytest_rc, tests/blender exit $$blender_rc"; \
 	[ $$pytest_rc -eq 0 ] && [ $$blender_rc -eq 0 ]
