@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from baker.boundary import WALL_GAP, load_mesh
+from baker.boundary import WALL_GAP
 from baker.errors import SceneError
 from baker.motion import Motion
 from baker.scene import MeshEmitter, Scene
-from baker.sources import mesh_lattice
+from baker.sources import closed_mesh, mesh_lattice
 
 # A site is taken while fluid lies nearer than this many spacings: fluid at rest sits one spacing
 # apart, a few per cent closer under its own weight, so a whole spacing would refuse sites next
@@ -116,14 +116,7 @@ def _clear_of(x: np.ndarray, others: np.ndarray, gap: float) -> np.ndarray:
 def build_mesh_inflow(e: MeshEmitter, key: str, scene: Scene, scene_dir: Path) -> MeshInflow:
     """The emitter's sites; SceneError naming `key`.path for a mesh that is open or holds no
     lattice site, `key` for one with no site inside scene.domain where it starts."""
-    mesh = load_mesh(scene_dir / e.path, f"{key}.path")
-    if not mesh.is_watertight:
-        raise SceneError(
-            None,
-            f"{key}.path",
-            f"{e.path} is not watertight (open edges or holes): an emitter's mesh must be closed "
-            "so that its inside is defined",
-        )
+    mesh = closed_mesh(e.path, scene_dir, key, "an emitter's mesh")
     s = scene.spacing
     sites = mesh_lattice(mesh, s)
     if not len(sites):

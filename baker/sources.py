@@ -50,15 +50,21 @@ def fill_source(source, scene_dir: Path, spacing: float, key: str) -> np.ndarray
     if isinstance(source, SphereSource):
         return sphere_lattice(source.center, source.radius, spacing)
     assert isinstance(source, MeshSource)
-    mesh = load_mesh(scene_dir / source.path, f"{key}.path")
+    return mesh_lattice(closed_mesh(source.path, scene_dir, key, "a fluid source mesh"), spacing)
+
+
+def closed_mesh(path: str, scene_dir: Path, key: str, what: str):
+    """The watertight mesh at scene_dir / path, to be filled; SceneError naming `key`.path for
+    an open one (`what` says whose mesh it is)."""
+    mesh = load_mesh(scene_dir / path, f"{key}.path")
     if not mesh.is_watertight:
         raise SceneError(
             None,
             f"{key}.path",
-            f"{source.path} is not watertight (open edges or holes): a fluid source mesh must be "
-            "closed so that its inside is defined",
+            f"{path} is not watertight (open edges or holes): {what} must be closed so that its "
+            "inside is defined",
         )
-    return mesh_lattice(mesh, spacing)
+    return mesh
 
 
 def initial_fluid(

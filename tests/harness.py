@@ -55,3 +55,44 @@ min = [0.0, 0.0, 0.0]
 max = [0.4, 0.4, 0.6]
 inside = true
 """
+
+
+def killed_and_resumed(scene: Path, folder: Path, threads: int, kill_from: int, timeout: float):
+    """Bake `scene` whole into folder/ref, and again into folder/killed, SIGKILLed once its
+    checkpoint reaches frame `kill_from`, then resumed; asserts the resumed frames equal the
+    whole bake's byte for byte. Returns (ref, killed) Caches."""
+    import signal
+    import sys
+    import time
+
+    from conftest import ROOT, run_capilla
+
+    from baker.cache import Cache
+
+    ref = Cache(folder / "ref")
+    res = run_capilla("bake", str(scene), "--cache", str(ref.root), "--threads", str(threads))
+    assert res.returncode == 0, res.stderr
+    c = Cache(folder / "killed")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(c.root)]
+        + ["--threads", str(threads), "--progress", "none"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    deadline = time.monotonic() + timeout
+    while c.checkpoint_next_frame() is None or c.checkpoint_next_frame() < kill_from:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert c.frames() != ref.frames()  # killed before the end
+    res = run_capilla(
+        "bake", str(scene), "--cache", str(c.root), "--resume", "--threads", str(threads)
+    )
+    assert res.returncode == 0, res.stderr
+    assert c.frames() == ref.frames()
+    for f in ref.frames():
+        assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
+    return ref, c

@@ -308,43 +308,15 @@ def test_flexing_plate_resumes_bitwise_after_sigkill(tmp_path):
     bytes in every frame as an uninterrupted bake: the plate's particles are a function of the
     time (their lattice too), the fluid's state comes from the checkpoint."""
     import json
-    import signal
-    import subprocess
-    import sys
-    import time
 
-    from conftest import ROOT, run_capilla
-
-    from baker.cache import Cache
+    from harness import killed_and_resumed
 
     doc = plate_scene(tmp_path, 6)
     doc["output"] = {"checkpoint_every": 1}
     scene = tmp_path / "scene.json"
     scene.write_text(json.dumps(doc))
-    ref = Cache(tmp_path / "ref")
-    res = run_capilla("bake", str(scene), "--cache", str(ref.root), "--threads", "1")
-    assert res.returncode == 0, res.stderr
-    c = Cache(tmp_path / "killed")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(c.root)]
-        + ["--threads", "1", "--progress", "none"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 120
-    while c.checkpoint_next_frame() is None or c.checkpoint_next_frame() < 4:
-        assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert c.frames() != ref.frames()  # killed before the end
-    res = run_capilla("bake", str(scene), "--cache", str(c.root), "--resume", "--threads", "1")
-    assert res.returncode == 0, res.stderr
-    assert c.frames() == ref.frames() == list(range(1, 7))
-    for f in ref.frames():
-        assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
+    ref, c = killed_and_resumed(scene, tmp_path, threads=1, kill_from=4, timeout=120)
+    assert ref.frames() == list(range(1, 7))
     assert (c.root / "input" / "plate.npz").is_file()  # the animation travels with the cache
 
 

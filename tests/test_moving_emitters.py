@@ -444,42 +444,14 @@ def test_resume_after_a_kill_with_moving_and_mesh_emitters_is_bitwise(tmp_path):
     mesh emitter resumes to the same bytes in every frame as an uninterrupted bake: the poses
     come from the time, each emitter's phase (layers, particles) from the checkpoint, the free
     sites from the fluid's positions."""
-    import signal
-    import subprocess
-    import sys
-    import time
 
-    from conftest import ROOT, run_capilla
-
-    from baker.cache import Cache
+    from harness import killed_and_resumed
 
     trimesh.creation.icosphere(subdivisions=2, radius=0.05).export(tmp_path / "ball.ply")
     scene = tmp_path / "scene.toml"
     scene.write_text(RESUME_SCENE)
-    ref = Cache(tmp_path / "ref")
-    res = run_capilla("bake", str(scene), "--cache", str(ref.root), "--threads", "1")
-    assert res.returncode == 0, res.stderr
-    c = Cache(tmp_path / "killed")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(c.root)]
-        + ["--threads", "1", "--progress", "none"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 120
-    while c.checkpoint_next_frame() is None or c.checkpoint_next_frame() < 4:
-        assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < deadline
-        time.sleep(0.005)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert c.frames() != ref.frames()  # killed before the end
-    res = run_capilla("bake", str(scene), "--cache", str(c.root), "--resume", "--threads", "1")
-    assert res.returncode == 0, res.stderr
-    assert c.frames() == ref.frames() == list(range(1, 7))
-    for f in ref.frames():
-        assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
+    ref, c = killed_and_resumed(scene, tmp_path, threads=1, kill_from=4, timeout=120)
+    assert ref.frames() == list(range(1, 7))
     last = ref.read_frame(6)
     assert set(np.unique(last["source"]).tolist()) == {0, 1}
     assert len(np.unique(last["id"])) == len(last["id"])

@@ -467,42 +467,15 @@ def test_resume_after_sigkill_with_a_moving_obstacle_and_an_emitter_is_bitwise(t
     emitter resumes to the same bytes in every frame file as an uninterrupted bake: the paddle's
     pose comes from the time, the emitter's phase and the next id from the checkpoint. The
     manifest holds the paddle's pose per frame and boundary.npz its rest pose."""
-    import signal
-    import subprocess
-    import sys
-    import time
 
-    from conftest import ROOT, run_capilla
+    from harness import killed_and_resumed
 
-    from baker.cache import Cache
     from baker.motion import Motion
 
     scene = tmp_path / "scene.toml"
     scene.write_text(RESUME_SCENE)
-    ref = Cache(tmp_path / "ref")
-    res = run_capilla("bake", str(scene), "--cache", str(ref.root), "--threads", "2")
-    assert res.returncode == 0, res.stderr
-    c = Cache(tmp_path / "killed")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "plugin.cli", "bake", str(scene), "--cache", str(c.root)]
-        + ["--threads", "2", "--progress", "none"],
-        cwd=ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    deadline = time.monotonic() + 300
-    while c.checkpoint_next_frame() is None or c.checkpoint_next_frame() < 5:
-        assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert c.frames() != ref.frames()  # killed before the end
-    res = run_capilla("bake", str(scene), "--cache", str(c.root), "--resume", "--threads", "2")
-    assert res.returncode == 0, res.stderr
-    assert c.frames() == ref.frames() == list(range(1, 10))
-    for f in ref.frames():
-        assert c.particles(f).read_bytes() == ref.particles(f).read_bytes(), f"frame {f} differs"
+    ref, c = killed_and_resumed(scene, tmp_path, threads=2, kill_from=5, timeout=300)
+    assert ref.frames() == list(range(1, 10))
     last = ref.read_frame(9)
     doc = scene_io.validate(ref.manifest().scene)
     emitted = len(build_nozzles(doc)[0].points) * build_nozzles(doc)[0].layers_by(0.4)

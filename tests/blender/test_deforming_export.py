@@ -249,12 +249,10 @@ def _baker_has(ext, list_key: str, shape: str, key: str) -> bool:
 
 
 def test_a_deforming_obstacle_and_a_moving_emitter_bake(ext, tmp_path):
-    """Runs once the baker takes boundary[].deform and fluid.emitter[].keyframe: the extension's
-    own Export (its bundled schema, which `make blender-extension` takes from that baker) and a
-    real `capilla bake`."""
+    """The extension's own Export (its bundled schema, which `make blender-extension` takes from
+    the baker) and a real `capilla bake`; the baker must take both keys."""
     for key in (("boundary", "mesh", "deform"), ("fluid.emitter", "disk", "keyframe")):
-        if not _baker_has(ext, *key):
-            pytest.skip(f"this capilla's scene model has no {key[0]}[].{key[2]} yet")
+        assert _baker_has(ext, *key), f"capilla's scene model has no {key[0]}[].{key[2]}"
     drop_on_plane(tmp_path, frames=3)
     _bulging_cube("Bulge")
     bpy.ops.mesh.primitive_circle_add(radius=0.04, fill_type="NGON", location=(0.0, 0.0, 0.7))
