@@ -13,6 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from baker.arrays import bounds, take_rows
 from baker.kernels import cubic_grad_factor
 
 
@@ -52,14 +53,14 @@ class NeighbourGrid:
         points = np.ascontiguousarray(points, dtype=np.float64)
         self.cell_size = float(cell_size)
         if len(points):
-            lo, hi = points.min(axis=0), points.max(axis=0)
+            lo, hi = bounds(points)  # in parallel, as the sorted copy below
         else:
             lo = hi = np.zeros(3)
         self.origin = lo - cell_size
         self.dims = (np.floor((hi - self.origin) / cell_size).astype(np.int64) + 2).clip(1)
         cells = cell_index(points, self.origin, self.cell_size, self.dims)
         self.order, self.cell_start = counting_sort(cells, int(np.prod(self.dims)))
-        self.sorted_points = np.ascontiguousarray(points[self.order])
+        self.sorted_points = take_rows(points, self.order)
 
 
 @njit(cache=True, inline="always")

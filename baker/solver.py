@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from baker import emitters, passes, timestep, wetting
+from baker import arrays, emitters, passes, timestep, wetting
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.errors import SceneError
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
@@ -124,9 +124,14 @@ class FluidState:
         state.append(x, v, source)
         return state
 
-    def permute(self, order: np.ndarray) -> None:
-        """Apply one permutation to every per-particle array."""
-        self._take(order)
+    def permute(self, order: np.ndarray, x: np.ndarray | None = None) -> None:
+        """Apply one permutation to every per-particle array (a parallel gather); `x`: the
+        positions already in that order (the grid's sorted points), not gathered again."""
+        for f in PARTICLE_FIELDS:
+            if f.name == "x" and x is not None:
+                self.x = x
+            else:
+                setattr(self, f.name, arrays.take_rows(getattr(self, f.name), order))
 
     def keep(self, which: np.ndarray) -> None:
         """Keep only the particles where `which` is true, in order."""
@@ -266,8 +271,8 @@ class Simulation:
         """Advance one step towards `target_time` (the next frame's time), landing on it exactly."""
         st, const = self.state, self.constants
         remaining = target_time - st.t
-        order, nb = self._neighbours(st.x)
-        st.permute(order)  # cell order: neighbours sit close in memory
+        grid, nb = self._neighbour_grid(st.x)
+        st.permute(grid.order, grid.sorted_points)  # cell order: neighbours sit close in memory
         walls = self.walls.particles
 
         rho = passes.density(st.x, walls, const, nb)
@@ -335,7 +340,7 @@ class Simulation:
             self.walls.max_speed(st.t, t1),
             emitters.max_speed(self.nozzles, st.t, t1),
         )
-        a_max = _fastest(a_np + st.a_p)
+        a_max = _fastest(a_np, st.a_p)
         size = timestep.choose(
             ts, self.h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
         )
@@ -364,7 +369,7 @@ class Simulation:
             st.x, x_start, st.v, walls, COLLISION_GAP * self.scene.spacing, nb
         )
         # The pressure solve should keep fluid out; this counts what the net had to catch.
-        return int((st.x != free).any(axis=1).sum())
+        return arrays.rows_changed(st.x, free)
 
     def _solve_pressure(self, rho, a_np, dt, walls, nb):
         """IISPH: predict advection, then relaxed Jacobi on the pressure Poisson equation."""
@@ -380,7 +385,9 @@ class Simulation:
         p = 0.5 * st.p  # warm start (Ihmsen 2014)
         iterations, error = 0, math.inf
         while iterations < solver.max_iterations:
-            dij_pj, c = passes.sum_dij_pj(const.m * p / (rho * rho), p, d_ii, dt, nb)
+            dij_pj, c = passes.sum_dij_pj(
+                passes.pressure_over_rho2(p, rho, const.m), p, d_ii, dt, nb
+            )
             p, err = passes.pressure_jacobi(p, dij_pj, c, system, const, dt, nb)
             iterations += 1
             error = float(err.sum()) / n
@@ -400,7 +407,7 @@ class Simulation:
 
     def _remove_outside_domain(self) -> int:
         st = self.state
-        inside = np.all((st.x > self.domain_min) & (st.x < self.domain_max), axis=1)
+        inside = arrays.inside_box(st.x, self.domain_min, self.domain_max)
         gone = int(len(inside) - inside.sum())
         if gone:
             st.keep(inside)
@@ -409,24 +416,28 @@ class Simulation:
 
     def _neighbours(self, x: np.ndarray) -> tuple[np.ndarray, Neighbours]:
         """The cell order of `x` and the fluid-fluid and fluid-boundary lists of x in that order."""
+        grid, nb = self._neighbour_grid(x)
+        return grid.order, nb
+
+    def _neighbour_grid(self, x: np.ndarray) -> tuple[NeighbourGrid, Neighbours]:
+        """The grid of `x` (its cell order, x in that order) and the lists in that order."""
         grid = NeighbourGrid(x, self.h)
         ff = neighbour_pairs(grid.sorted_points, grid, self.h)
         fb = self.walls.pairs(grid.sorted_points)
-        return grid.order, Neighbours(ff, fb)
+        return grid, Neighbours(ff, fb)
 
     def fluid_density(self) -> np.ndarray:
         """Densities of the current state (for tests and diagnostics), in particle order."""
-        order, nb = self._neighbours(self.state.x)
-        rho = passes.density(self.state.x[order], self.walls.particles, self.constants, nb)
+        grid, nb = self._neighbour_grid(self.state.x)
+        order = grid.order
+        rho = passes.density(grid.sorted_points, self.walls.particles, self.constants, nb)
         out = np.empty_like(rho)
         out[order] = rho
         return out
 
 
-def _fastest(vectors: np.ndarray) -> float:
-    """The largest norm of the rows of `vectors` (N,3); 0 for none. A norm past float range is
-    inf, which the time-step bounds and the stability check report, not a NumPy warning."""
-    if not len(vectors):
-        return 0.0
-    with np.errstate(over="ignore"):
-        return float(np.sqrt((vectors**2).sum(axis=1).max()))
+def _fastest(vectors: np.ndarray, plus: np.ndarray | None = None) -> float:
+    """The largest norm of the rows of `vectors` (N,3), or of vectors + plus; 0 for none. A norm
+    past float range is inf, which the time-step bounds and the stability check report, not a
+    NumPy warning; NaN if any row is NaN (arrays.max_norm: NumPy's figure, in parallel)."""
+    return arrays.max_norm(vectors, plus)

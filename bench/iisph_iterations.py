@@ -9,6 +9,8 @@ capilla's side, without touching baker/:
   --mass-scale F   fluid mass x F (SPlisHSPlasH's git source has particle volume 0.8 (2r)^3;
                    the 2.19.0 wheel measured has 1.0 (2r)^3, as capilla: the splish side prints it)
   --wall-scale F   boundary psi x F (F = 1 / 0.70 gives Akinci 2012's unscaled volumes)
+  --pressure-wall-scale F   psi x F in the pressure solve and the pressure force only (the
+                   density keeps the calibrated psi; F = 1 / 0.70: Akinci's volumes there)
   --warm F         warm start p = F p_last (capilla and SPlisHSPlasH: 0.5)
   --omega W        Jacobi relaxation (both: 0.5)
   --tol E          max_density_error (0.001); --min-iter N (2)
@@ -69,9 +71,10 @@ def capilla(args) -> list[dict]:
     from baker import passes, scene_io
     from baker.solver import Simulation
 
+    block = SIZES[args.size]
     overrides = [
         f"fluid.particle_radius={vs.R}",
-        f"fluid.source[0].max={list(vs.BLOCKS[args.size])}",
+        f"fluid.source[0].max={list(block)}",
         f"fluid.viscosity={vs.VISCOSITY}",
         f"fluid.surface_tension.cohesion={vs.TENSION}",
         f"fluid.surface_tension.curvature={vs.TENSION}",
@@ -85,6 +88,11 @@ def capilla(args) -> list[dict]:
     ]
     if args.dt:
         overrides += ["time_step.mode=fixed", f"time_step.dt={args.dt}"]
+    if block[1] < 12.0:
+        # A slice of the dam break: the tank as wide as the block (its depth and the run of the
+        # surge the same, a tenth of the particles at 1.2 m).
+        overrides += [f"boundary[0].max=[12.0, {block[1]}, 8.0]"]
+        overrides += [f"scene.domain.max=[12.1, {block[1] + 0.1}, 8.1]"]
     scene, _ = scene_io.load(vs.DAM_BREAK, overrides)
     probe: dict = {}
 
@@ -100,6 +108,8 @@ def capilla(args) -> list[dict]:
         def _solve_at(self, rho, a_np, dt, walls, nb, probe):
             # Simulation._solve_pressure with the warm-start factor as a knob.
             st, m, const, solver = self.state, self.mass, self.constants, self.scene.solver
+            if args.pressure_wall_scale != 1.0:
+                walls = walls._replace(psi=walls.psi * args.pressure_wall_scale)
             n = len(st.x)
             v_adv, d_ii, grad_sum, grad_sq = passes.predict_advection(
                 st.v, a_np, rho, walls, const, dt, nb
@@ -139,6 +149,9 @@ def capilla(args) -> list[dict]:
             probe["final_error"] = float(err.sum()) / n
             r = rho / self.rho0
             probe.update(
+                # The density the step starts from (the walls' calibrated psi): the error the
+                # last step's pressures left, the same measure for every knob.
+                over_mean=float(np.maximum(r - 1.0, 0.0).mean()),
                 compressed=float((r > 1).mean()),
                 rho_mean=float(r.mean()),
                 rho_max=float(r.max()),
@@ -149,6 +162,14 @@ def capilla(args) -> list[dict]:
             )
             return v_adv, p, iterations, error
 
+    if args.pressure_wall_scale != 1.0:
+        # The pressure force's walls as the solve's (step() calls it outside _solve_pressure).
+        force = passes.pressure_acceleration
+
+        def scaled_force(p, rho, bnd, const, nb):
+            return force(p, rho, bnd._replace(psi=bnd.psi * args.pressure_wall_scale), const, nb)
+
+        passes.pressure_acceleration = scaled_force
     sim = Probe(scene, vs.DAM_BREAK.parent)
     sim.mass *= args.mass_scale
     sim.walls.psi *= args.wall_scale
@@ -301,7 +322,7 @@ def summary(rows: list[dict], label: str, window: tuple[float, float] | None = N
                 # pressures leave on capilla's exact system (the same measure for every knob).
                 **{
                     f"mean_{k}": sum(r[k] for r in rows) / len(rows)
-                    for k in ("error", "final_error")
+                    for k in ("error", "final_error", "over_mean", "rho_mean", "rho_max")
                     if k in rows[0]
                 },
                 **(
@@ -321,14 +342,20 @@ def summary(rows: list[dict], label: str, window: tuple[float, float] | None = N
     )
 
 
+# The blocks of bench/vs_splishsplash.py, and a 1.2 m slice of the 152K one in a tank as wide
+# (15K particles: the same depth, the same settling, a tenth of the time).
+SIZES = {**vs.BLOCKS, "slice": (2.6, 1.2, 5.2)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("engine", choices=["capilla", "splish"])
-    ap.add_argument("--size", default="40k", choices=sorted(vs.BLOCKS))
+    ap.add_argument("--size", default="40k", choices=sorted(SIZES))
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--src", help="import baker from this folder (read before argparse)")
     ap.add_argument("--mass-scale", type=float, default=1.0)
     ap.add_argument("--wall-scale", type=float, default=1.0)
+    ap.add_argument("--pressure-wall-scale", type=float, default=1.0)
     ap.add_argument("--warm", type=float, default=0.5)
     ap.add_argument("--omega", type=float, default=0.5)
     ap.add_argument("--tol", type=float, default=vs.MAX_ERROR)
