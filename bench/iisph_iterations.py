@@ -9,6 +9,8 @@ capilla's side, without touching baker/:
   --mass-scale F   fluid mass x F (SPlisHSPlasH's git source has particle volume 0.8 (2r)^3;
                    the 2.19.0 wheel measured has 1.0 (2r)^3, as capilla: the splish side prints it)
   --wall-scale F   boundary psi x F (F = 1 / 0.70 gives Akinci 2012's unscaled volumes)
+  --fluid-gap G    the fluid starts G spacings from the walls (1); with --wall-scale 1.4286,
+                   G = 1.098 is where lattice fluid by a flat wall reads rho0 (a calm start)
   --pressure-wall-scale F   psi x F in the pressure solve and the pressure force only (the
                    density keeps the calibrated psi; F = 1 / 0.70: Akinci's volumes there)
   --warm F         warm start p = F p_last (capilla and SPlisHSPlasH: 0.5)
@@ -88,11 +90,18 @@ def capilla(args) -> list[dict]:
     ]
     if args.dt:
         overrides += ["time_step.mode=fixed", f"time_step.dt={args.dt}"]
-    if block[1] < 12.0:
+    # --fluid-gap G: the fluid's first layer G spacings from the floor and the walls it starts at
+    # (1: the lattice's one spacing), the tank widened so the far side wall is G spacings away too.
+    d = (args.fluid_gap - 1.0) * 2 * vs.R
+    width = block[1] + 2 * d
+    if d:
+        overrides[1] = f"fluid.source[0].max={[block[0] + d, block[1] + d, block[2] + d]}"
+        overrides += [f"fluid.source[0].min={[d, d, d]}"]
+    if block[1] < 12.0 or d:
         # A slice of the dam break: the tank as wide as the block (its depth and the run of the
         # surge the same, a tenth of the particles at 1.2 m).
-        overrides += [f"boundary[0].max=[12.0, {block[1]}, 8.0]"]
-        overrides += [f"scene.domain.max=[12.1, {block[1] + 0.1}, 8.1]"]
+        overrides += [f"boundary[0].max=[12.0, {width}, 8.0]"]
+        overrides += [f"scene.domain.max=[12.1, {width + 0.1}, 8.1]"]
     scene, _ = scene_io.load(vs.DAM_BREAK, overrides)
     probe: dict = {}
 
@@ -356,6 +365,7 @@ def main() -> None:
     ap.add_argument("--mass-scale", type=float, default=1.0)
     ap.add_argument("--wall-scale", type=float, default=1.0)
     ap.add_argument("--pressure-wall-scale", type=float, default=1.0)
+    ap.add_argument("--fluid-gap", type=float, default=1.0, help="spacings from the walls")
     ap.add_argument("--warm", type=float, default=0.5)
     ap.add_argument("--omega", type=float, default=0.5)
     ap.add_argument("--tol", type=float, default=vs.MAX_ERROR)

@@ -14,7 +14,7 @@ speed-up Amdahl's law allows with it, and the step's measured speed-up. Wall-clo
 mean something only on a quiet machine: the load average and the steal share of each round are
 printed beside them.
 
-    python bench/scaling.py [--size full|40k|slice] [--steps 5] [--rounds 2] [--json]
+    python bench/scaling.py [--size full|40k|slice] [--steps 5] [--rounds 2] [--json] [--src DIR]
 """
 
 from __future__ import annotations
@@ -32,6 +32,10 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_NUM_THREADS", "2")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# --src DIR: import baker from DIR (e.g. `git archive main baker | tar -x -C DIR`), to time
+# another version beside this one.
+if "--src" in sys.argv:
+    sys.path.insert(0, sys.argv[sys.argv.index("--src") + 1])
 
 import numba  # noqa: E402
 from common import cpu_model  # noqa: E402
@@ -103,9 +107,14 @@ def instrument(profile: Profile) -> None:
     methods, in every module that holds a reference to them."""
     from baker import grid, moving, passes, solver
 
-    modules = (grid, passes, moving, solver)
+    try:
+        from baker import arrays  # the parallel whole-array helpers, where they exist
+    except ImportError:
+        arrays = None
+    numba_modules = tuple(m for m in (grid, passes, moving, arrays) if m is not None)
+    modules = (*numba_modules, solver)
     wrapped = {}
-    for mod in (grid, passes, moving):
+    for mod in numba_modules:
         for name, fn in list(vars(mod).items()):
             kind = _numba_kind(fn)
             if kind:
@@ -117,6 +126,9 @@ def instrument(profile: Profile) -> None:
     for name in ("neighbour_pairs",):
         fn = getattr(grid, name)
         wrapped[id(fn)] = profile.wrap(name, "numpy", fn)
+    for name in ("take_rows", "max_norm", "bounds", "rows_changed") if arrays else ():
+        fn = getattr(arrays, name)  # the Python around their prange kernels
+        wrapped[id(fn)] = profile.wrap(name, "numpy", fn)
     fn = solver._fastest
     wrapped[id(fn)] = profile.wrap("_fastest", "numpy", fn)
     for mod in modules:
@@ -126,7 +138,8 @@ def instrument(profile: Profile) -> None:
     methods = [
         (grid.NeighbourGrid, "__init__", "NeighbourGrid"),
         (moving.Walls, "pairs", "Walls.pairs"),
-        (solver.FluidState, "_take", "FluidState.permute"),
+        (solver.FluidState, "permute", "FluidState.permute"),
+        (solver.FluidState, "_take", "FluidState._take"),
     ]
     methods += [
         (solver.Simulation, name, name)
@@ -255,6 +268,7 @@ def main() -> None:
     ap.add_argument("--warm-steps", type=int, default=3, help="steps before the timed state")
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--json", action="store_true", help="also print the result as JSON")
+    ap.add_argument("--src", help="import baker from this folder (read before argparse)")
     args = ap.parse_args()
 
     from baker import scene_io
@@ -276,6 +290,7 @@ def main() -> None:
                 "fluid": len(sim.state.x),
                 "boundary": sim.boundary.count,
                 "threading_layer": numba.threading_layer(),
+                "baker": str(Path(sys.modules["baker"].__file__).parent),
                 "load": os.getloadavg(),
             }
         ),
