@@ -4,7 +4,8 @@ A step of the 152K dam break spent about 8 % of its one-thread CPU time in NumPy
 (the grid's bounds and sort, the permutation of every particle field, the fastest speed and
 acceleration, the domain test, the collision net's count): work the second core never shared
 (bench/scaling.py). These do the same in `prange` loops that each write only their own rows or
-chunks, with the same arithmetic as the NumPy they replace, so every result keeps its bits.
+chunks, with the same arithmetic as the NumPy they replace, so every result keeps its bits;
+arrays shorter than PARALLEL_MIN rows stay with NumPy.
 """
 
 from __future__ import annotations
@@ -15,6 +16,9 @@ from numba import njit, prange
 # Reductions run in this many chunks, each its own maximum or count, then combined in order:
 # enough for any thread count here, few enough that the combining is nothing.
 CHUNKS = 64
+# Below this many rows NumPy does it: waking the worker threads for a parallel loop costs more
+# than a NumPy pass over a small drop's arrays (the result is the same either way).
+PARALLEL_MIN = 16384
 
 
 @njit(cache=True, parallel=True)
@@ -39,6 +43,8 @@ def _take_2d(a, index):
 
 def take_rows(a: np.ndarray, index: np.ndarray) -> np.ndarray:
     """a[index] (contiguous) for a 1-D or 2-D array a and an integer index array (a gather)."""
+    if len(index) < PARALLEL_MIN:
+        return np.ascontiguousarray(a[index])
     a = np.ascontiguousarray(a)
     return _take_1d(a, index) if a.ndim == 1 else _take_2d(a, index)
 
@@ -70,6 +76,10 @@ def max_norm(a: np.ndarray, b: np.ndarray | None = None) -> float:
     any row is NaN."""
     if not len(a):
         return 0.0
+    if len(a) < PARALLEL_MIN:
+        with np.errstate(over="ignore", invalid="ignore"):
+            rows = a if b is None else a + b
+            return float(np.sqrt((rows**2).sum(axis=1).max()))
     chunks = _chunk_max_norm2(a, a if b is None else b, b is not None)
     return float(np.sqrt(chunks.max()))
 
@@ -101,14 +111,22 @@ def _chunk_bounds(points):
 
 def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """points.min(axis=0), points.max(axis=0) of points (N,3), N > 0, NaN where NumPy's are."""
+    if len(points) < PARALLEL_MIN:
+        return points.min(axis=0), points.max(axis=0)
     lo, hi = _chunk_bounds(points)
     return lo.min(axis=0), hi.max(axis=0)
 
 
-@njit(cache=True, parallel=True)
-def inside_box(x, lo, hi):
+def inside_box(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Which rows of x (N,3) lie strictly inside the box (lo, hi): np.all((x > lo) & (x < hi),
     axis=1) (a NaN coordinate is outside)."""
+    if len(x) < PARALLEL_MIN:
+        return np.all((x > lo) & (x < hi), axis=1)
+    return _inside_box(x, lo, hi)
+
+
+@njit(cache=True, parallel=True)
+def _inside_box(x, lo, hi):
     n = x.shape[0]
     out = np.empty(n, np.bool_)
     for i in prange(n):
@@ -135,4 +153,6 @@ def _chunk_rows_changed(a, b):
 
 def rows_changed(a: np.ndarray, b: np.ndarray) -> int:
     """How many rows of a and b (N,3) differ: int((a != b).any(axis=1).sum())."""
-    return int(_chunk_rows_changed(a, b).sum()) if len(a) else 0
+    if len(a) < PARALLEL_MIN:
+        return int((a != b).any(axis=1).sum())
+    return int(_chunk_rows_changed(a, b).sum())

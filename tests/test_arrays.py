@@ -9,6 +9,13 @@ import pytest
 from baker import arrays, passes
 
 
+@pytest.fixture(params=["parallel", "numpy"])
+def path(request, monkeypatch):
+    """Each helper both ways: its prange kernels (every length) and NumPy (short arrays)."""
+    monkeypatch.setattr(arrays, "PARALLEL_MIN", 0 if request.param == "parallel" else 10**9)
+    return request.param
+
+
 @pytest.fixture(scope="module")
 def rows():
     rng = np.random.default_rng(3)
@@ -16,7 +23,7 @@ def rows():
     return rng.normal(size=(1003, 3)) * rng.uniform(1e-3, 1e3, (1003, 1))
 
 
-def test_take_rows_is_numpy_fancy_indexing(rows):
+def test_take_rows_is_numpy_fancy_indexing(rows, path):
     order = np.random.default_rng(4).permutation(len(rows))
     np.testing.assert_array_equal(arrays.take_rows(rows, order), rows[order])
     for a in (
@@ -29,7 +36,7 @@ def test_take_rows_is_numpy_fancy_indexing(rows):
         np.testing.assert_array_equal(got, a[order])
 
 
-def test_max_norm_is_numpys_figure(rows):
+def test_max_norm_is_numpys_figure(rows, path):
     other = rows[::-1].copy()
     assert arrays.max_norm(rows) == float(np.sqrt((rows**2).sum(axis=1).max()))
     assert arrays.max_norm(rows, other) == float(np.sqrt(((rows + other) ** 2).sum(axis=1).max()))
@@ -45,7 +52,7 @@ def test_max_norm_is_numpys_figure(rows):
         assert np.isnan(arrays.max_norm(bad))
 
 
-def test_bounds_inside_box_and_rows_changed(rows):
+def test_bounds_inside_box_and_rows_changed(rows, path):
     lo, hi = arrays.bounds(rows)
     np.testing.assert_array_equal(lo, rows.min(axis=0))
     np.testing.assert_array_equal(hi, rows.max(axis=0))
