@@ -3,6 +3,7 @@ block, see bench/vs_splishsplash.py) and small drops (the 515-particle demo drop
 for a fixed simulated time, adaptive dt and optionally fixed dt (the smallest dt the adaptive run
 took). Reports wall and CPU time (CPU: all threads of this process), per step and per pass, with
 the load average: on a shared machine, CPU time on one thread is the steadier figure.
+bench/scaling.py times every pass and the NumPy between them on 1 and 2 threads.
 
 Prints a JSON line per run and a table; record the figures in bench/RESULTS.md.
     python bench/bake.py [--sizes 40k,full,drop,drop5k] [--modes adaptive,fixed]
@@ -40,6 +41,7 @@ PASSES = (
     "nonpressure_acceleration",
     "predict_advection",
     "predict_density",
+    "pressure_over_rho2",
     "sum_dij_pj",
     "pressure_jacobi",
     "pressure_acceleration",
