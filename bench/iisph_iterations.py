@@ -41,6 +41,11 @@ Finding (2026-12-22, bench/RESULTS.md "Pressure iterations at 152K"): at 152K, 1
 in 0.3-0.5 s comes from the wall volumes (capilla's calibrated ones against Akinci's): with
 --wall-scale 1.4286 --sph-aii capilla's solver takes 7.2 and follows SPlisHSPlasH's flow; the
 time step (--also-dt) and the update's diagonal (--precondition) are not the cause.
+
+Finding (2026-12-22, later, bench/RESULTS.md "Akinci's volumes in the pressure solve alone"): nor
+are the wall volumes themselves. Akinci's in the pressure solve alone (--pressure-wall-scale
+1.4286) take 12.6 at 152K, and Akinci's everywhere with a calm start (--fluid-gap 1.098
+--wall-scale 1.4286) 12.5: the 4.6 came from the kick of overdense walls at the start.
 """
 
 from __future__ import annotations
