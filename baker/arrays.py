@@ -156,3 +156,20 @@ def rows_changed(a: np.ndarray, b: np.ndarray) -> int:
     if len(a) < PARALLEL_MIN:
         return int((a != b).any(axis=1).sum())
     return int(_chunk_rows_changed(a, b).sum())
+
+
+def warm() -> None:
+    """Compile every kernel here with the argument types a bake passes (baker/warmup.py): the
+    warm-up's small drop stays below PARALLEL_MIN, where NumPy does the work."""
+    from baker import passes
+
+    x = np.linspace(0.0, 1.0, 12).reshape(4, 3)
+    order = np.arange(4, dtype=np.int64)[::-1].copy()
+    _take_2d(x, order)
+    for dtype in (np.float64, np.uint32, np.int32):  # p and age, ids, source
+        _take_1d(np.zeros(4, dtype), order)
+    _chunk_max_norm2(x, x, False)
+    _chunk_bounds(x)
+    _inside_box(x, np.zeros(3), np.ones(3))
+    _chunk_rows_changed(x, x)
+    passes.pressure_over_rho2(x[:, 0].copy(), x[:, 1] + 1.0, 1.0)

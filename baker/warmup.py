@@ -153,6 +153,9 @@ def main() -> int:
         from baker.wetness import touched
 
         touched(sim.walls.x, sim.state.x, sim.h)  # the wetness map's gather
+        from baker import arrays
+
+        arrays.warm()  # the whole-array kernels a large bake uses (the drop is too small)
         baked = time.perf_counter() - t0
         from meshing import surface
 
