@@ -2,11 +2,10 @@
 
 A step of the 152K dam break spent about 8 % of its one-thread CPU time in NumPy on whole arrays
 (the grid's bounds and sort, the permutation of every particle field, the fastest speed and
-acceleration, the domain test, the collision net's count): work the second core never shared
-(bench/scaling.py). These do the same in `prange` loops that each write only their own rows or
-chunks, with the same arithmetic as the NumPy they replace, so every result keeps its bits;
-arrays shorter than PARALLEL_MIN rows stay with NumPy.
-"""
+acceleration, the domain test, the collision net's count, m p / rho^2 in every Jacobi
+iteration): work the second core never shared (bench/scaling.py). These do the same in `prange`
+loops that each write only their own rows or chunks, with the same arithmetic as the NumPy they
+replace, so every result keeps its bits; arrays shorter than PARALLEL_MIN rows stay with NumPy."""
 
 from __future__ import annotations
 
@@ -158,11 +157,26 @@ def rows_changed(a: np.ndarray, b: np.ndarray) -> int:
     return int(_chunk_rows_changed(a, b).sum())
 
 
+@njit(cache=True, parallel=True)
+def _over_rho2(p, rho, m):
+    n = p.shape[0]
+    out = np.empty(n)
+    for i in prange(n):
+        out[i] = m * p[i] / (rho[i] * rho[i])
+    return out
+
+
+def over_rho2(p: np.ndarray, rho: np.ndarray, m: float) -> np.ndarray:
+    """m p / rho^2, the factor passes.sum_dij_pj gathers in every Jacobi iteration: NumPy's
+    m * p / (rho * rho), the same operations in the same order (the same bits)."""
+    if len(p) < PARALLEL_MIN:
+        return m * p / (rho * rho)
+    return _over_rho2(p, rho, m)
+
+
 def warm() -> None:
     """Compile every kernel here with the argument types a bake passes (baker/warmup.py): the
     warm-up's small drop stays below PARALLEL_MIN, where NumPy does the work."""
-    from baker import passes
-
     x = np.linspace(0.0, 1.0, 12).reshape(4, 3)
     order = np.arange(4, dtype=np.int64)[::-1].copy()
     _take_2d(x, order)
@@ -172,4 +186,4 @@ def warm() -> None:
     _chunk_bounds(x)
     _inside_box(x, np.zeros(3), np.ones(3))
     _chunk_rows_changed(x, x)
-    passes.pressure_over_rho2(x[:, 0].copy(), x[:, 1] + 1.0, 1.0)
+    _over_rho2(x[:, 0].copy(), x[:, 1] + 1.0, 1.0)

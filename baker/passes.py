@@ -564,17 +564,6 @@ def predict_density(v_adv, d_ii, rho, bnd, const, dt, nb):
 
 
 @njit(cache=True, parallel=True)
-def pressure_over_rho2(p, rho, m):
-    """pr_i = m p_i / rho_i^2, the factor sum_dij_pj gathers (NumPy's m * p / (rho * rho), the
-    same operations in the same order: the same bits)."""
-    n = p.shape[0]
-    out = np.empty(n)
-    for i in prange(n):
-        out[i] = m * p[i] / (rho[i] * rho[i])
-    return out
-
-
-@njit(cache=True, parallel=True)
 def sum_dij_pj(pr, p, d_ii, dt, nb):
     """IISPH's sum_j d_ij p_j = -dt^2 sum_j pr_j grad W_ij, with pr_j = m p_j / rho_j^2 computed
     once a particle by the caller instead of once a pair, and c_i = d_ii p_i + sum_j d_ij p_j,

@@ -385,7 +385,7 @@ class Simulation:
         p = 0.5 * st.p  # warm start (Ihmsen 2014)
         iterations, error = 0, math.inf
         while iterations < solver.max_iterations:
-            dij_pj, c = passes.sum_dij_pj(_over_rho2(p, rho, const.m), p, d_ii, dt, nb)
+            dij_pj, c = passes.sum_dij_pj(arrays.over_rho2(p, rho, const.m), p, d_ii, dt, nb)
             p, err = passes.pressure_jacobi(p, dij_pj, c, system, const, dt, nb)
             iterations += 1
             error = float(err.sum()) / n
@@ -432,13 +432,6 @@ class Simulation:
         out = np.empty_like(rho)
         out[order] = rho
         return out
-
-
-def _over_rho2(p: np.ndarray, rho: np.ndarray, m: float) -> np.ndarray:
-    """m p / rho^2 (what sum_dij_pj gathers): in parallel for large arrays, the same bits."""
-    if len(p) < arrays.PARALLEL_MIN:
-        return m * p / (rho * rho)
-    return passes.pressure_over_rho2(p, rho, m)
 
 
 def _fastest(vectors: np.ndarray, plus: np.ndarray | None = None) -> float:

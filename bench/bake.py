@@ -41,7 +41,6 @@ PASSES = (
     "nonpressure_acceleration",
     "predict_advection",
     "predict_density",
-    "pressure_over_rho2",
     "sum_dij_pj",
     "pressure_jacobi",
     "pressure_acceleration",

@@ -1,12 +1,12 @@
-"""The parallel whole-array helpers (baker/arrays.py) and pressure_over_rho2 give NumPy's
-results bit for bit: they replace NumPy in the step, whose bakes must not change."""
+"""The parallel whole-array helpers (baker/arrays.py) give NumPy's results bit for bit: they
+replace NumPy in the step, whose bakes must not change."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from baker import arrays, passes
+from baker import arrays
 
 
 @pytest.fixture(params=["parallel", "numpy"])
@@ -70,9 +70,9 @@ def test_bounds_inside_box_and_rows_changed(rows, path):
     assert arrays.rows_changed(rows[:0], rows[:0]) == 0
 
 
-def test_pressure_over_rho2_is_numpys(rows):
+def test_over_rho2_is_numpys(rows, path):
     rng = np.random.default_rng(5)
     p = np.abs(rows[:, 0]) * 1e3
     rho = rng.uniform(950.0, 1050.0, len(p))
     m = 0.001234
-    np.testing.assert_array_equal(passes.pressure_over_rho2(p, rho, m), m * p / (rho * rho))
+    np.testing.assert_array_equal(arrays.over_rho2(p, rho, m), m * p / (rho * rho))
