@@ -16,8 +16,10 @@ from numba import njit, prange
 # enough for any thread count here, few enough that the combining is nothing.
 CHUNKS = 64
 # Below this many rows NumPy does it: waking the worker threads for a parallel loop costs more
-# than a NumPy pass over a small drop's arrays (the result is the same either way).
-PARALLEL_MIN = 16384
+# than a NumPy pass over a small drop's arrays (the result is the same either way). Measured
+# (bench/RESULTS.md, "Two cores"): at 500 rows NumPy's gather takes 7 us and the kernel on two
+# threads 17; from 2,000 rows up every kernel here beats NumPy, on one thread or two.
+PARALLEL_MIN = 1024
 
 
 @njit(cache=True, parallel=True)

@@ -126,7 +126,7 @@ def instrument(profile: Profile) -> None:
     for name in ("neighbour_pairs",):
         fn = getattr(grid, name)
         wrapped[id(fn)] = profile.wrap(name, "numpy", fn)
-    for name in ("take_rows", "max_norm", "bounds", "rows_changed") if arrays else ():
+    for name in ("take_rows", "max_norm", "bounds", "rows_changed", "over_rho2") if arrays else ():
         fn = getattr(arrays, name)  # the Python around their prange kernels
         wrapped[id(fn)] = profile.wrap(name, "numpy", fn)
     fn = solver._fastest
