@@ -18,6 +18,12 @@ with the one it has just computed: with relaxation omega = 0.5 its figure is (1 
 of capilla's for the same state. So SPlisHSPlasH gets maxError = (1 - omega) x 0.1 % = 0.05 %
 for capilla's 0.1 %; --nominal gives both the same number (0.1) instead.
 
+--splish-solver dfsph runs SPlisHSPlasH's DFSPH (Bender & Koschier 2015; its default and fastest
+solver) on the same scene instead: its density error is predicted with the pressure each iteration
+starts from, as capilla's is, so it gets the same 0.1 %, with its divergence solve at its default
+0.1 %. DFSPH's step is dearer and its pressure solve cheaper, so compare it in simulated seconds
+per wall second and CPU second (the table's sim/wall and the CPU ratios), not per step.
+
 Each engine runs in its own process, alternating, on the same number of threads
 (NUMBA_NUM_THREADS / OMP_NUM_THREADS, both with passive OpenMP waiting), from t = 0 to the end of
 the last window; set-up and compilation are not timed. The SPlisHSPlasH venv (bench/.venvs/
@@ -251,13 +257,43 @@ def run_capilla(size: str, windows: list[tuple[float, float]], src: str | None) 
     }
 
 
-def splish_scene(size: str, folder: Path, sim_time: float, nominal: bool) -> Path:
+# SPlisHSPlasH's simulationMethod numbers and each solver's settings block.
+SPLISH_METHODS = {"iisph": 3, "dfsph": 4}
+
+
+def splish_solver_block(solver: str, nominal: bool) -> dict:
+    """The pressure solver's settings, to the same mean density error as capilla's 0.1 %."""
+    if solver == "iisph":
+        return {
+            "IISPH": {
+                "minIterations": 2,
+                "maxIterations": 100,
+                # in percent, of an error that is (1 - omega) of capilla's (module docstring)
+                "maxError": 100 * MAX_ERROR * (1.0 if nominal else 1.0 - OMEGA),
+            }
+        }
+    # DFSPH's error is the mean compression predicted with the pressure the iteration starts
+    # from (TimeStepDFSPH::pressureSolveIteration), capilla's measure: the same 0.1 %. Its
+    # divergence solve keeps SPlisHSPlasH's default 0.1 % a step.
+    return {
+        "DFSPH": {
+            "minIterations": 2,
+            "maxIterations": 100,
+            "maxError": 100 * MAX_ERROR,
+            "maxIterationsV": 100,
+            "maxErrorV": 0.1,
+            "enableDivergenceSolver": True,
+        }
+    }
+
+
+def splish_scene(size: str, folder: Path, sim_time: float, nominal: bool, solver: str) -> Path:
     """SPlisHSPlasH's JSON scene for `size`, with absolute paths (its loader needs them here)."""
     models = SPLISH_VENV / "bin/data/models"
     scene = {
         "Configuration": {
             "particleRadius": R,
-            "simulationMethod": 3,  # IISPH
+            "simulationMethod": SPLISH_METHODS[solver],
             "gravitation": [0.0, 0.0, -9.81],
             "timeStepSize": DT_MAX,
             "cflMethod": 1,
@@ -269,12 +305,7 @@ def splish_scene(size: str, folder: Path, sim_time: float, nominal: bool) -> Pat
             "stopAt": sim_time,
             "enablePartioExport": False,
             "enableVTKExport": False,
-            "IISPH": {
-                "minIterations": 2,
-                "maxIterations": 100,
-                # in percent, of an error that is (1 - omega) of capilla's (module docstring)
-                "maxError": 100 * MAX_ERROR * (1.0 if nominal else 1.0 - OMEGA),
-            },
+            **splish_solver_block(solver, nominal),
         },
         "Materials": [
             {
@@ -323,7 +354,7 @@ def start_splish(sph, scene: Path, folder: Path, stop_at: float):
     return base
 
 
-def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> dict:
+def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool, solver: str) -> dict:
     import numpy as np
     import pysplishsplash as sph
 
@@ -331,11 +362,12 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
     with tempfile.TemporaryDirectory(prefix="splish_") as tmp:
         folder = Path(tmp)
         # stopAt a hair early: its float32 clock lands just short of the end and would step again.
-        scene = splish_scene(size, folder, end_time - EPS, nominal)
+        scene = splish_scene(size, folder, end_time - EPS, nominal, solver)
         base = start_splish(sph, scene, folder, end_time - EPS)
         sim = sph.Simulation.getCurrent()
         fluid = sim.getFluidModel(0)
         step = sim.getTimeStep()
+        step_class = sph.TimeStepIISPH if solver == "iisph" else sph.TimeStepDFSPH
         rho0 = fluid.getDensity0()
         clock = Clock()
         per_step = []
@@ -363,7 +395,7 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
                     "t": tm.getTime(),
                     "dt": tm.getTimeStepSize(),
                     "n": k,
-                    "iterations": step.getValueInt(sph.TimeStepIISPH.SOLVER_ITERATIONS),
+                    "iterations": step.getValueInt(step_class.SOLVER_ITERATIONS),
                     "rho_max": float(r.max()),
                     "above": float((r > 1).mean()),
                     "extent_m": extent(k),
@@ -385,7 +417,7 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
             "kernel": sim.getValueInt(sph.Simulation.KERNEL_METHOD),
             "grad_kernel": sim.getValueInt(sph.Simulation.GRAD_KERNEL_METHOD),
             "method": sim.getValueInt(sph.Simulation.SIMULATION_METHOD),
-            "max_error_percent": step.getValueFloat(sph.TimeStepIISPH.MAX_ERROR),
+            "max_error_percent": step.getValueFloat(step_class.MAX_ERROR),
             "cfl_factor": sim.getValueFloat(sph.Simulation.CFL_FACTOR),
             "cfl_method": sim.getValueInt(sph.Simulation.CFL_METHOD),
             "support_radius": sim.getSupportRadius(),
@@ -411,6 +443,7 @@ def run_splish(size: str, windows: list[tuple[float, float]], nominal: bool) -> 
         steps = len(per_step)
         return {
             "engine": "splishsplash",
+            "solver": solver,
             "fluid": n,
             "boundary": boundary,
             "steps": steps,
@@ -456,6 +489,7 @@ def worker(engine: str, size: str, windows: str, threads: int, python: str, args
         env["LD_PRELOAD"] = GL_DISPATCH
     cmd = [python, str(Path(__file__).resolve()), "--worker", engine, "--sizes", size]
     cmd += ["--windows", windows] + (["--nominal"] if args.nominal else [])
+    cmd += ["--splish-solver", args.splish_solver]
     if args.src and engine == "capilla":
         cmd += ["--src", args.src]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
@@ -510,6 +544,12 @@ def main() -> None:
     ap.add_argument(
         "--nominal", action="store_true", help="SPlisHSPlasH's maxError = 0.1 as well (see above)"
     )
+    ap.add_argument(
+        "--splish-solver",
+        choices=sorted(SPLISH_METHODS),
+        default="iisph",
+        help="SPlisHSPlasH's pressure solver (dfsph: its default and fastest)",
+    )
     ap.add_argument("--worker", choices=["capilla", "splishsplash"], help=argparse.SUPPRESS)
     args = ap.parse_args()
     text = window_text(args)
@@ -518,7 +558,7 @@ def main() -> None:
         if args.worker == "capilla":
             out = run_capilla(args.sizes, windows, args.src)
         else:
-            out = run_splish(args.sizes, windows, args.nominal)
+            out = run_splish(args.sizes, windows, args.nominal, args.splish_solver)
         print(json.dumps(out), flush=True)
         return
     splish = str(ensure_splish_venv())
@@ -532,6 +572,7 @@ def main() -> None:
                 "omp_wait_policy": wait,
                 "windows": windows,
                 "src": args.src,
+                "splish_solver": args.splish_solver,
                 "load": load_average(),
             }
         )
