@@ -131,6 +131,7 @@ def _run_preview(args: argparse.Namespace) -> int:
         frames=frames,
         size=parse_size(args.size),
         show=args.show,
+        wetness=args.wetness,
         progress=args.progress,
     )
     if len(written) == 1:
@@ -233,6 +234,11 @@ def _register_pictures(subparsers) -> None:
         choices=("auto", "surface", "particles"),
         default="auto",
         help="auto: the surface mesh where the frame is meshed, else particles by speed",
+    )
+    p.add_argument(
+        "--wetness",
+        action="store_true",
+        help="colour the colliders by their wetness map (dry grey to wet teal)",
     )
     add_progress_flag(p)
     p.set_defaults(run=_run_preview)

@@ -4,6 +4,10 @@ The surface mesh (mesh/fluid_####.ply) is drawn where the frame is meshed, other
 coloured by speed, with the scene's colliders at the frame's pose (keyframed ones where their keys
 put them, deforming ones as their vertex animation has them), from a three-quarter camera that
 frames the fluid.
+With `wetness`, each collider is coloured by its wetness map (wetness/fluid_####.npz, one value a
+boundary particle): each face takes the inverse-distance mean of its 4 nearest boundary particles
+of the same obstacle, in the obstacle's own space, as the USD export does for its vertices
+(plugin/export/wetness.py), from dry grey to WET_RGB.
 Rendering is matplotlib's Agg with the painter's algorithm: every triangle (and every particle,
 as a small disc) is projected, shaded here (two lights, sky ambient, specular and rim for the
 liquid, a shadow of the fluid cast on the colliders), sorted far to near and drawn as one
@@ -39,6 +43,7 @@ from plugin.tools.plot import DPI
 FLUID_RGB = np.array([0.16, 0.45, 0.82])
 RIM_RGB = np.array([0.78, 0.9, 1.0])
 COLLIDER_RGB = np.array([0.66, 0.64, 0.6])
+WET_RGB = np.array([0.05, 0.5, 0.5])  # teal: apart from the liquid's blue, darker like wet stone
 BG_TOP = np.array([0.95, 0.96, 0.97])
 BG_BOTTOM = np.array([0.74, 0.77, 0.81])
 TEXT_RGB = "#2b2f36"
@@ -224,7 +229,8 @@ def _shade(base, n, view, cam: Camera, spec=0.0, rim=0.0, shadow=None, ambient=0
     nf = np.clip(n @ fill, 0, None)
     ambient = ambient + 0.12 * n[:, 2]  # faces turned up see more sky
     light = ambient + 0.72 * nk + 0.22 * nf
-    rgb = np.asarray(base)[None, :] * light[:, None]
+    base = np.asarray(base)
+    rgb = (base[None, :] if base.ndim == 1 else base) * light[:, None]
     if spec:
         h = key[None, :] + view
         h /= np.linalg.norm(h, axis=1, keepdims=True)
@@ -343,7 +349,11 @@ def _collider_group(cam: Camera, c: dict, particles: np.ndarray, radius_m: float
         n = np.where(facing[:, None] < 0, -n, n)
     tri, n, center, view = tri[keep], n[keep], center[keep], view[keep]
     shadow = _shadow_of(particles, center, cam.key_light(), radius_m)
-    rgb = _shade(COLLIDER_RGB, n, view, cam, spec=0.04, shadow=shadow, ambient=0.45)
+    base = COLLIDER_RGB
+    if "wet" in c:  # per face, 0 dry to 1 wet
+        w = np.clip(c["wet"][keep], 0.0, 1.0)[:, None]
+        base = COLLIDER_RGB[None, :] * (1 - w) + WET_RGB[None, :] * w
+    rgb = _shade(base, n, view, cam, spec=0.04, shadow=shadow, ambient=0.45)
     xy, z = cam.project(tri)
     ok = (z > cam.near).all(axis=1)
     # Sorted as if 2 r farther: the board just in front of a resting drop is nearer by
@@ -496,6 +506,8 @@ def _overlay(fig, ax, labels: dict, fluid: dict, speed_max: float) -> None:
         color="#6b717b",
         zorder=1e6,
     )
+    if labels.get("wetness"):
+        _wetness_bar(fig, fs)
     if fluid["mode"] == "particles" and len(fluid["particles"]):
         from matplotlib import colormaps
         from matplotlib.cm import ScalarMappable
@@ -509,6 +521,21 @@ def _overlay(fig, ax, labels: dict, fluid: dict, speed_max: float) -> None:
         cb.outline.set_visible(False)
         cax.yaxis.set_ticks_position("left")
         cax.yaxis.set_label_position("left")
+
+
+def _wetness_bar(fig, fs: float) -> None:
+    """The colliders' colour scale, on the left (the speed's is on the right)."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import LinearSegmentedColormap, Normalize
+
+    cmap = LinearSegmentedColormap.from_list("wetness", [COLLIDER_RGB, WET_RGB])
+    cax = fig.add_axes([0.045, 0.3, 0.012, 0.4])
+    cb = fig.colorbar(ScalarMappable(norm=Normalize(0, 1), cmap=cmap), cax=cax, ticks=[0, 1])
+    cb.ax.set_yticklabels(["dry", "wet"])
+    cb.ax.tick_params(labelsize=fs * 0.75, colors=TEXT_RGB)
+    cb.set_label("wetness", fontsize=fs * 0.85, color=TEXT_RGB)
+    cb.outline.set_visible(False)
+    cax.yaxis.set_label_position("left")  # the ticks' words on the right
 
 
 # ---------------------------------------------------------------------------------------------
@@ -553,14 +580,57 @@ def _outputs(cache: Cache, output, frames: list[int], sequence: bool) -> list[Pa
     return [out]
 
 
+class _WetnessMap:
+    """Each obstacle's boundary particles at rest (boundary.npz, in the obstacle's own space) and
+    how a collider face reads their wetness at a frame."""
+
+    def __init__(self, cache: Cache):
+        from scipy.spatial import cKDTree
+
+        self.cache = cache
+        b = cache.read_boundary()
+        pos, obj = np.asarray(b["position"], np.float64), np.asarray(b["object"])
+        self.trees = {}
+        for i in np.unique(obj):
+            where = np.flatnonzero(obj == i)
+            self.trees[int(i)] = (cKDTree(pos[where]), where)
+
+    def frame(self, frame: int) -> np.ndarray:
+        value = self.cache.read_wetness(frame)
+        if value is None:
+            raise CacheError(
+                f"{self.cache.wetness(frame)}: no wetness map for frame {frame} (a cache baked "
+                "before wetness, or without boundaries): preview it without --wetness"
+            )
+        return value
+
+    def faces(self, tile: dict, value: np.ndarray) -> np.ndarray | None:
+        """Per face of `tile` (world vertices; "to_world" its pose, identity when static), 0..1;
+        None for an obstacle without particles."""
+        if tile["index"] not in self.trees:
+            return None
+        tree, where = self.trees[tile["index"]]
+        centre = tile["vertices"][tile["faces"]].mean(axis=1)
+        m = tile.get("to_world")
+        if m is not None:  # world = R x + t, so x = R^T (world - t)
+            centre = (centre - m[:3, 3]) @ m[:3, :3]
+        k = min(4, len(where))
+        dist, idx = tree.query(centre, k=k)
+        dist, idx = dist.reshape(len(centre), k), idx.reshape(len(centre), k)
+        w = 1.0 / np.maximum(dist, 1e-9)
+        return (value[where][idx] * w).sum(axis=1) / w.sum(axis=1)
+
+
 class _Colliders:
     """The scene's colliders as a frame shows them: static ones as read, keyframed ones at the
     frame's pose (the one the bake stored with the frame, else their keys at the frame's time),
     deforming ones (boundary[].deform) at their vertex animation's pose at the frame's time.
-    The static ones are cut into tiles once for a sequence, the others at every frame."""
+    The static ones are cut into tiles once for a sequence, the others at every frame. With
+    `wetness`, every tile but a deforming one's carries its faces' wetness ("wet")."""
 
-    def __init__(self, cache: Cache, manifest, frames: list[int]):
+    def __init__(self, cache: Cache, manifest, frames: list[int], wetness: bool = False):
         self.manifest = manifest
+        self.wetness = _WetnessMap(cache) if wetness else None
         raw = colliders(cache, manifest)
         animations, unreadable = collider_animations(cache, manifest)
         placed = collider_transforms(manifest.scene, manifest.frame_stats, frames)
@@ -600,18 +670,32 @@ class _Colliders:
             if isinstance(how, dict):
                 m = self._matrix(c, how, frame)
                 v = np.asarray(c["vertices"], np.float64) @ m[:3, :3].T + m[:3, 3]
+                # boundary.npz keeps a moving body's particles in its own space, but those of
+                # one whose keys never change where they stand (baker/boundary.py)
+                own = None if "static" in how else m
+                out.append({**c, "vertices": v, "shape": "mesh", "to_world": own})
             else:
                 v = how.pose(self.manifest.frame_time(frame))
-            out.append({**c, "vertices": v, "shape": "mesh"})
+                out.append({**c, "vertices": v, "shape": "mesh", "deforming": True})
         return out
 
     def tiles(self, frame: int, lo, hi) -> list[dict]:
         if self._static_tiles is None:
             self._static_tiles = _clip_colliders(self.static, lo, hi)
-        return self._static_tiles + _clip_colliders(self.posed(frame), lo, hi)
+        tiles = self._static_tiles + _clip_colliders(self.posed(frame), lo, hi)
+        if self.wetness is None:
+            return tiles
+        # A deforming obstacle's particles ride its triangles (baker/deforming.py): their rest
+        # places are not its posed faces' own space, so it is drawn dry.
+        value = self.wetness.frame(frame)
+        out = []
+        for t in tiles:
+            wet = None if t.get("deforming") else self.wetness.faces(t, value)
+            out.append(t if wet is None else {**t, "wet": wet})
+        return out
 
 
-def _sequence_view(cache: Cache, manifest, fluids: dict, aspect: float):
+def _sequence_view(cache: Cache, manifest, fluids: dict, aspect: float, wetness: bool = False):
     """(camera, colliders, framed box, speed scale) for the frames of `fluids` (frame -> its
     fluid, or None for one read here): one camera and one speed scale for the whole sequence,
     since a preview that jumps is useless. The camera frames the moving colliders at up to 8 of
@@ -633,7 +717,7 @@ def _sequence_view(cache: Cache, manifest, fluids: dict, aspect: float):
     all_speed = np.concatenate(speeds) if speeds else np.zeros(0)
     speed_max = float(np.percentile(all_speed, 99)) if len(all_speed) else 1.0
     speed_max = speed_max if speed_max > 1e-6 else 1.0
-    scene_colliders = _Colliders(cache, manifest, chosen)
+    scene_colliders = _Colliders(cache, manifest, chosen, wetness)
     framed = list(scene_colliders.static)
     for f in chosen[:: max(1, len(chosen) // 8)]:
         framed += scene_colliders.posed(f)
@@ -649,14 +733,16 @@ def preview(
     frames: tuple[int, int] | None = None,
     size: tuple[int, int] = (960, 540),
     show: str = "auto",
+    wetness: bool = False,
     progress: str = "none",
 ) -> list[Path]:
     """Render frame `frame` (default: the last baked frame), or every baked frame in `frames`
     (A, B inclusive) with one camera for the whole sequence, to PNGs of `size` (width, height)
     pixels. `output`: a .png for one frame, a folder for a sequence (default CACHE/preview/,
     files fluid_####.png). `show`: "auto" (surface where meshed, else particles by speed),
-    "surface" or "particles". Returns the paths written. Pictures written into the cache are
-    recorded there, so `free` removes them."""
+    "surface" or "particles". `wetness`: colour the colliders by their wetness map (a
+    CacheError for a frame without one). Returns the paths written. Pictures written into the
+    cache are recorded there, so `free` removes them."""
     from plugin.progress import Progress
 
     cache = Cache.of(cache)
@@ -679,7 +765,9 @@ def preview(
     aspect = size[0] / size[1]
 
     fluids = {f: _fluid_for(cache, f, show, meshed) if len(chosen) <= 8 else None for f in chosen}
-    cam, scene_colliders, framed, speed_max = _sequence_view(cache, manifest, fluids, aspect)
+    cam, scene_colliders, framed, speed_max = _sequence_view(
+        cache, manifest, fluids, aspect, wetness
+    )
 
     name = manifest.scene_name or cache.root.name
     bar = Progress(progress, len(chosen), "preview")
@@ -694,6 +782,7 @@ def preview(
                 "title": str(name),
                 "time": f"frame {f}   t = {manifest.frame_time(f):.3f} s",
                 "counts": counts,
+                "wetness": wetness,
             }
             tiles = scene_colliders.tiles(f, *framed)
             fig = _render(cam, size, fl, tiles, radius_m, labels, speed_max)
