@@ -392,6 +392,10 @@ class _Boundary(_Model):
             data.pop("contact_angle", None)
             if self.contact_angle_hysteresis == 0:
                 data.pop("contact_angle_hysteresis", None)
+        else:
+            # The angle sets the adhesion (baker/wetting.py): the default's value is not the
+            # one used, and a dump carrying it would not validate again (the bake re-reads it).
+            data.pop("adhesion", None)
         if float(self.drying_time) == DRYING_TIME:
             data.pop("drying_time", None)
         return data
