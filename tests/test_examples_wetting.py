@@ -14,7 +14,7 @@ import numpy as np
 
 from baker import scene_io
 from baker.cache import Cache
-from baker.motion import Motion
+from baker.motion import Motion, euler_xyz_quaternion, quat_matrix
 
 try:
     from tests.conftest import run_capilla
@@ -44,10 +44,17 @@ def _pane(doc: dict) -> dict:
     return pane
 
 
+def _tilt(board: dict) -> float:
+    """Radians: the board's top face from the horizontal (its normal's angle from +z) at its one
+    keyframe's rotation."""
+    rotation = quat_matrix(euler_xyz_quaternion(board["keyframe"][0]["rotation_euler"]))
+    return math.acos(rotation[2, 2])
+
+
 def _tilt_and_hold(doc: dict) -> tuple[float, float, float, float]:
     """(alpha, theta_A, theta_R in radians, sigma (cos theta_R - cos theta_A) in N/m)."""
     pane = _pane(doc)
-    alpha = math.radians(abs(pane["keyframe"][0]["rotation_euler"][1]))
+    alpha = _tilt(pane)
     half = 0.5 * pane["contact_angle_hysteresis"]
     advancing = math.radians(pane["contact_angle"] + half)
     receding = math.radians(pane["contact_angle"] - half)
@@ -170,7 +177,7 @@ def test_leaf_drops_roll_off(tmp_path):
         > 0.9 * 4 / 3 * math.pi * (smallest["radius"] / (2 * doc["fluid"]["particle_radius"])) ** 3
     )
     mid = _down_slope(cache, 1 + round(0.04 * doc["scene"]["fps"]))[0]
-    alpha = math.radians(abs(board["keyframe"][0]["rotation_euler"][1]))
+    alpha = _tilt(board)
     rolled = 5 / 7 * G * math.sin(alpha) * 0.04**2 / 2
     assert mid[:, 0].mean() - start[:, 0].mean() > 0.5 * rolled
     left = _down_slope(cache, last).get(0, np.zeros((0, 3)))
