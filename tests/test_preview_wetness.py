@@ -103,3 +103,10 @@ def test_a_frame_without_a_wetness_map_is_refused_naming_it(tmp_path):
     Cache(cache).wetness(2).unlink()
     with pytest.raises(CacheError, match=r"wetness/fluid_0002\.npz: no wetness map for frame 2"):
         preview.preview(cache, tmp_path / "wet.png", frame=2, size=SIZE, wetness=True)
+
+
+def test_a_wetness_map_of_another_size_is_refused_naming_it(tmp_path):
+    cache, _ = _cache(tmp_path, "still")
+    Cache(cache).write_wetness(2, np.zeros(7, np.float32))
+    with pytest.raises(CacheError, match=r"fluid_0002\.npz: 7 values for the \d+ boundary"):
+        preview.preview(cache, tmp_path / "wet.png", frame=2, size=SIZE, wetness=True)

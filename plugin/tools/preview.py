@@ -590,6 +590,7 @@ class _WetnessMap:
         self.cache = cache
         b = cache.read_boundary()
         pos, obj = np.asarray(b["position"], np.float64), np.asarray(b["object"])
+        self.count = len(obj)
         self.trees = {}
         for i in np.unique(obj):
             where = np.flatnonzero(obj == i)
@@ -601,6 +602,11 @@ class _WetnessMap:
             raise CacheError(
                 f"{self.cache.wetness(frame)}: no wetness map for frame {frame} (a cache baked "
                 "before wetness, or without boundaries): preview it without --wetness"
+            )
+        if len(value) != self.count:
+            raise CacheError(
+                f"{self.cache.wetness(frame)}: {len(value)} values for the {self.count} boundary "
+                f"particles of {self.cache.boundary_path.name}: the two do not belong together"
             )
         return value
 
