@@ -110,3 +110,29 @@ def test_a_wetness_map_of_another_size_is_refused_naming_it(tmp_path):
     Cache(cache).write_wetness(2, np.zeros(7, np.float32))
     with pytest.raises(CacheError, match=r"fluid_0002\.npz: 7 values for the \d+ boundary"):
         preview.preview(cache, tmp_path / "wet.png", frame=2, size=SIZE, wetness=True)
+
+
+@pytest.mark.parametrize("how", ["still", "keyed", "moving"])
+def test_the_usd_collider_is_wet_on_the_same_half(tmp_path, how):
+    """The USD export's wetness primvar reads the same particles as the preview: a board turned
+    by keys that never change (its particles stored where they stand, its mesh in its own space)
+    is wet on its own x < 0 half, not on the half a world-space lookup would give."""
+    from pxr import Usd, UsdGeom
+
+    from plugin.export.usd import define_colliders
+
+    cache, _ = _cache(tmp_path, how)
+    c = Cache(cache)
+    stage = Usd.Stage.CreateInMemory()
+    n, skipped = define_colliders(stage, c, c.manifest(), frames=[2])
+    assert n >= 1, skipped
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Colliders/board"))
+    points = np.array(mesh.GetPointsAttr().Get())  # the board's own space
+    wet = np.array(UsdGeom.PrimvarsAPI(mesh.GetPrim()).GetPrimvar("wetness").Get(2))
+    top = np.abs(points[:, 2]) < 0.01
+    inner = top & (np.abs(points[:, 1]) < 0.8)
+    left, right = inner & (points[:, 0] < -0.2), inner & (points[:, 0] > 0.2)
+    assert left.sum() > 4 and right.sum() > 4
+    # The map is 1 on x < 0 and 0 beyond; 4 inverse-distance neighbours on a 0.05 m grid keep
+    # a vertex 0.2 m from the edge at its side's value.
+    assert wet[left].min() > 0.99 and wet[right].max() < 0.01, (wet[left].min(), wet[right].max())

@@ -320,8 +320,9 @@ def define_colliders(
             c = {**c, "vertices": anim.points[0].astype(np.float32), "faces": anim.faces}
         mesh = UsdGeom.Mesh.Define(stage, f"/Colliders/{name}")
         v, f = c["vertices"], c["faces"]
+        still = placed.get(c["index"], {}).get("static")
         wet = (
-            collider_wetness(cache, c["index"], v, f, manifest.particle_radius)
+            collider_wetness(cache, c["index"], v, f, manifest.particle_radius, still)
             if wet_frames
             else None
         )

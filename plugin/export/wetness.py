@@ -69,13 +69,19 @@ class ColliderWetness:
 
 
 def collider_wetness(
-    cache: Cache, index: int, vertices, faces, particle_radius: float
+    cache: Cache, index: int, vertices, faces, particle_radius: float, placed=None
 ) -> ColliderWetness | None:
-    """The wetness map of boundary `index`'s collider, None when it has no boundary particles."""
+    """The wetness map of boundary `index`'s collider, None when it has no boundary particles.
+    `placed`: the 4x4 that places a collider whose keyframes never change, whose mesh is in its
+    own space while boundary.npz keeps its particles where they stand (baker/boundary.py): they
+    are taken back into its own space, where the mesh is."""
     b = cache.read_boundary()
     rest = np.asarray(b["position"], np.float64)[b["object"] == index]
     if not len(rest):
         return None
+    if placed is not None:
+        m = np.asarray(placed, np.float64)
+        rest = (rest - m[:3, 3]) @ np.linalg.inv(m[:3, :3]).T
     return ColliderWetness(vertices, faces, rest, particle_radius)
 
 
