@@ -175,3 +175,168 @@ def tilted_drift(fraction: float, hysteresis: float, settle_units=6, run_units=6
         settle(sim, tc)
         drift.append(float(sim.state.x[:, 0].mean() - start) / s)
     return drift
+
+
+# -- Hanging drops (tests/test_hanging_drop.py, bench/hanging_drop.py) -------------------------
+# A drop under a board: how large it may grow before no static shape holds it, and whether the
+# model's drop of a given size stays.
+
+HANG_SETTLE, HANG_RAMP, HANG_HOLD = 8, 6, 6  # capillary times: without gravity, ramp, held
+
+
+def pendant_limit(theta: float) -> dict:
+    """The largest drop that hangs under a flat ceiling of contact angle theta (degrees), in
+    capillary lengths l_c = sqrt(sigma / (rho g)). The axisymmetric Young-Laplace profiles from
+    the apex up, x' = cos phi, z' = sin phi, phi' = 2 / b - z - sin(phi) / x (arc length s, b the
+    apex's radius of curvature), each cut by the ceiling where phi first reaches theta. Their
+    volume grows with b up to b*, where the largest phi of the profile is theta (the meridian
+    meets the ceiling at an inflection); past b* no profile meets the ceiling at theta, so no
+    static drop of more volume hangs: b* by bisection. Returns its volume, base radius a, height,
+    volume-equivalent radius, and the Tate-style hold 2 pi a sin(theta) in the same units (the
+    weight the line's vertical pull alone would carry: larger, since the base's Laplace
+    pressure pushes the ceiling; weight = hold - pi a^2 (2 / b* - height) to round-off)."""
+    from scipy.integrate import solve_ivp
+
+    t = math.radians(theta)
+
+    def cut(b: float):
+        def rhs(_s, y):
+            x, _z, phi, _v = y
+            turn = math.sin(phi) / x if x > 1e-9 else 1.0 / b
+            bend = 2.0 / b - y[1] - turn
+            return [math.cos(phi), math.sin(phi), bend, math.pi * x * x * math.sin(phi)]
+
+        reach = lambda _s, y: y[2] - t  # noqa: E731
+        reach.terminal, reach.direction = True, 1
+        x0 = 1e-6 * b  # a small cap at the apex: the axis is singular
+        start = [x0, 0.5 * x0 * x0 / b, x0 / b, 0.0]
+        sol = solve_ivp(rhs, [0, 40], start, events=reach, rtol=1e-10, atol=1e-12, max_step=0.02)
+        return sol.y_events[0][0] if sol.t_events[0].size else None
+
+    lo, hi = 0.1, 10.0  # every angle of 30-150 degrees has its b* inside
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if cut(mid) is None else (mid, hi)
+    base, height, _phi, volume = cut(lo)
+    return {
+        "volume": volume,
+        "base": base,
+        "height": height,
+        "radius": (3 * volume / (4 * math.pi)) ** (1 / 3),
+        "tate": 2 * math.pi * base * math.sin(t),
+        "apex": lo,
+    }
+
+
+def hanging_scene(theta: float, radius: float, bond: float) -> dict:
+    """A ball of `radius` particle radii half a spacing under a board whose bottom face is z = 0
+    and of contact angle theta, gravity -z for Bond number rho g R^2 / sigma = bond (R / l_c =
+    sqrt(bond)): sessile_scene turned upside down, with room below for a fallen drop."""
+    doc = sessile_scene(theta, radius, bond)
+    s, big_r = 2 * R_PARTICLE, radius * R_PARTICLE
+    half = 6 * big_r
+    doc["boundary"][0].update(min=[-half, -half, 0.0], max=[half, half, 4 * s])
+    doc["scene"]["domain"] = {"min": [-half, -half, -10 * big_r], "max": [half, half, 8 * s]}
+    doc["fluid"]["source"][0]["center"] = [0.0, 0.0, -(big_r + 0.5 * s)]
+    return doc
+
+
+def hanging_drop(theta: float, radius: float, bond: float) -> dict:
+    """A drop of `radius` particle radii under a board of contact angle theta: it wets the board
+    without gravity for HANG_SETTLE capillary times, gravity then grows to `bond` over HANG_RAMP
+    (so that the drop is loaded slowly, as a growing drop is, not given a step's overshoot) and
+    holds HANG_HOLD more. After each capillary time of the hold: how many particles wet the
+    board (within 1.5 spacings of it) and how many fell (over 3 R below it, or out of the domain,
+    which ends 10 R below)."""
+    from tension_measures import make_sim
+
+    sim = make_sim(hanging_scene(theta, radius, bond))
+    n, s, big_r = len(sim.state.x), sim.scene.spacing, radius * R_PARTICLE
+    tc, gravity = capillary_time(radius), sim.gravity.copy()
+    sim.gravity = 0.0 * gravity
+    settle(sim, HANG_SETTLE * tc)
+    quarters = 4 * HANG_RAMP
+    for k in range(quarters):
+        sim.gravity = gravity * (k + 1) / quarters
+        settle(sim, tc / 4)
+    wet, fallen = [], []
+    for _ in range(HANG_HOLD):
+        settle(sim, tc)
+        z = sim.state.x[:, 2]
+        wet.append(int((z > -1.5 * s).sum()))
+        fallen.append(n - int((z > -3 * big_r).sum()))
+    return {"n": n, "wet": wet, "fallen": fallen, "steps": sim.state.steps}
+
+
+# -- A spoon lifted out of a pool (tests/test_spoon_wetting.py) ---------------------------------
+# A bar of SPOON_WIDTH x SPOON_THICK x SPOON_TALL spacings stands in a pool of water at
+# r = 0.25 mm (l_c = 2.7 mm = 5.4 spacings), keyframed (docs/moving.md) to rise SPOON_RISE
+# spacings at SPOON_SPEED from SPOON_START on: its foot leaves the pool (whose top layer is 5
+# spacings up) 7 spacings behind. The pool's walls are at 90 degrees, so that they draw no
+# meniscus of their own.
+
+SPOON_R = 0.00025  # m
+SPOON_WIDTH, SPOON_THICK, SPOON_TALL, SPOON_RISE = 4, 2, 10, 12  # spacings
+SPOON_START, SPOON_SPEED, SPOON_DRAIN = 0.04, 0.05, 0.05  # s, m/s, s after the lift
+POOL = (7, 4, 6)  # half length, half width, depth (spacings)
+
+
+def spoon_scene(theta: float, hysteresis: float = 0.0) -> dict:
+    """The pool and the bar of contact angle theta (degrees) and hysteresis."""
+    s = 2 * SPOON_R
+    hx, hy, depth = POOL
+    half = (0.5 * SPOON_WIDTH * s, 0.5 * SPOON_THICK * s)
+    rise = SPOON_RISE * s
+    bar = {
+        "shape": "box",
+        "name": "spoon",
+        "min": [-half[0], -half[1], 0.0],
+        "max": [half[0], half[1], SPOON_TALL * s],
+        "contact_angle": theta,
+        "keyframe": [
+            {"time": SPOON_START, "translation": [0.0, 0.0, s]},
+            {"time": SPOON_START + rise / SPOON_SPEED, "translation": [0.0, 0.0, s + rise]},
+        ],
+    }
+    if hysteresis:
+        bar["contact_angle_hysteresis"] = hysteresis
+    top = 2 * (SPOON_TALL + SPOON_RISE) * s
+    pool = {"shape": "box", "name": "pool", "inside": True, "contact_angle": 90.0}
+    pool.update(min=[-hx * s, -hy * s, 0.0], max=[hx * s, hy * s, top])
+    return {
+        "scene": {
+            "name": "spoon",
+            "domain": {
+                "min": [-(hx + 1) * s, -(hy + 1) * s, -s],
+                "max": [(hx + 1) * s, (hy + 1) * s, top + s],
+            },
+        },
+        "fluid": {
+            "particle_radius": SPOON_R,
+            "surface_tension": {"sigma": SIGMA},
+            "source": [
+                {"shape": "box", "min": [-hx * s, -hy * s, 0.0], "max": [hx * s, hy * s, depth * s]}
+            ],
+        },
+        "boundary": [pool, bar],
+    }
+
+
+def lifted_spoon(theta: float, hysteresis: float = 0.0) -> dict:
+    """The bar lifted out: the particles within 1.6 spacings of it just before the lift (its
+    meniscus), and those over 3 spacings above the pool's first top layer SPOON_DRAIN after the
+    lift (what it carried out), with the pool's particle count."""
+    from tension_measures import make_sim
+
+    sim = make_sim(spoon_scene(theta, hysteresis))
+    s = sim.scene.spacing
+    top = float(sim.state.x[:, 2].max())
+    settle(sim, SPOON_START)
+    x = sim.state.x
+    gap = np.maximum(
+        np.abs(x[:, 0]) - 0.5 * SPOON_WIDTH * s, np.abs(x[:, 1]) - 0.5 * SPOON_THICK * s
+    )
+    near = int((gap < 1.6 * s).sum())
+    settle(sim, SPOON_RISE * s / SPOON_SPEED + SPOON_DRAIN)
+    carried = int((sim.state.x[:, 2] > top + 3 * s).sum())
+    return {"n": len(x), "near": near, "carried": carried, "steps": sim.state.steps}

@@ -1,0 +1,63 @@
+"""A drop hanging under a board of 60 degrees (baker/wetting.py): it stays while small and falls
+when large; and, marked as the known failure it is, the size it falls at against Young-Laplace's.
+
+The reference is the largest drop any static shape holds under a ceiling of that angle
+(tests/wetting_measures.py pendant_limit: the axisymmetric Young-Laplace profiles meeting the
+ceiling at theta): 3.87 l_c^3 at 60 degrees, a volume-equivalent radius R_c = 0.974 l_c, l_c =
+sqrt(sigma / (rho g)). Its weight is the line's vertical pull 2 pi a sigma sin(theta) (Tate's
+law with the contact angle) less the base's Laplace pressure on the ceiling, pi a^2 sigma
+kappa_base: half the Tate-style hold (docs/method.md, "Hanging drops"). A drop's size is R / l_c,
+set here by gravity at a fixed 515 particles (10 r), so the run costs the same at every size.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import wetting_measures as wm
+
+ANGLE = 60.0
+RADIUS = 10  # particle radii: the calibrated 10 r drop of baker/wetting.py
+
+
+def _hanging(size: float) -> dict:
+    """The drop of R = size R_c (tests/wetting_measures.py hanging_drop): Bond number
+    rho g R^2 / sigma = (size R_c / l_c)^2."""
+    limit = wm.pendant_limit(ANGLE)
+    return wm.hanging_drop(ANGLE, RADIUS, (size * limit["radius"]) ** 2)
+
+
+def test_young_laplace_limit_is_below_the_tate_hold():
+    """The reference itself: at the largest hanging volume the weight balances the line's pull
+    less the base's pressure (to the integration's round-off), which is half the Tate hold."""
+    limit = wm.pendant_limit(ANGLE)
+    pressure = math.pi * limit["base"] ** 2 * (2.0 / limit["apex"] - limit["height"])
+    assert limit["volume"] == pytest.approx(limit["tate"] - pressure, rel=1e-4)
+    assert 0.45 < limit["volume"] / limit["tate"] < 0.55
+    assert limit["radius"] == pytest.approx(0.974, abs=0.002)
+
+
+def test_a_small_hanging_drop_stays():
+    """R = 0.45 R_c (Bond number 0.19): every particle within 3 R of the board, its base wet."""
+    run = _hanging(0.45)
+    assert run["fallen"][-1] == 0, run
+    assert min(run["wet"]) > 0, run
+
+
+def test_a_large_hanging_drop_falls():
+    """R = 1.4 R_c (Bond number 1.86): most of the drop is over 3 R below the board or gone."""
+    run = _hanging(1.4)
+    assert run["fallen"][-1] > run["n"] // 2, run
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the model's drop falls at 0.56-0.63 R_c at 10 r (Bond number 0.30-0.375 against "
+    "Young-Laplace's 0.948) and 0.63-0.73 R_c at 16 r: its base recedes under the load until "
+    "it peels off whole (bench/hanging_drop.py, docs/method.md)",
+)
+def test_a_hanging_drop_stays_up_to_seven_tenths_of_young_laplaces_size():
+    """The issue's 30 %: a drop of R = 0.7 R_c (Bond number 0.46) should stay."""
+    run = _hanging(0.7)
+    assert run["fallen"][-1] == 0 and run["wet"][-1] > 0, run

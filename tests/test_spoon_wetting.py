@@ -1,0 +1,42 @@
+"""A spoon with a contact angle lifted out of water (a keyframed bar, docs/moving.md): it comes
+out dry at 150 degrees, draws the liquid to it while it stands in the pool at 30 degrees, and,
+marked as the known failure it is, carries nothing out at 30 degrees either.
+
+The bar (4 x 2 x 10 spacings at r = 0.25 mm, water's sigma and the default viscosity) stands in
+a pool 5 spacings deep and rises 12 spacings at 5 cm/s, its foot leaving the surface 7 spacings
+behind (tests/wetting_measures.py spoon_scene, lifted_spoon): 380 particles, about 770 steps.
+"""
+
+from __future__ import annotations
+
+import pytest
+import wetting_measures as wm
+
+
+@pytest.fixture(scope="module")
+def lifted():
+    return {theta: wm.lifted_spoon(theta) for theta in (30.0, 150.0)}
+
+
+def test_a_non_wetting_spoon_comes_out_dry(lifted):
+    """150 degrees: no particle over 3 spacings above the pool once the bar is out."""
+    assert lifted[150.0]["carried"] == 0, lifted[150.0]
+
+
+def test_a_wetting_spoon_draws_the_liquid_while_it_stands_in_it(lifted):
+    """Within 1.6 spacings of the bar before the lift: 124 particles at 30 degrees, 76 at 150
+    (2026-12-22); the bar's wetting must show on a moving body. The bound, a quarter more at
+    30, sits between the two: the pool's sloshing moves either count by a few particles."""
+    assert lifted[30.0]["near"] > 1.25 * lifted[150.0]["near"], lifted
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="nothing is carried out at 30 degrees, with 0, 20 or 40 degrees of hysteresis, at 5 or "
+    "2 cm/s: the film a lifted plate drags (Landau-Levich, 0.94 l_c Ca^(2/3), about 0.04 mm "
+    "here) is a tenth of a spacing, and the drop that should hang under the bar's foot falls, "
+    "as the hanging drop does below Young-Laplace's size (tests/test_hanging_drop.py)",
+)
+def test_a_wetting_spoon_carries_liquid_out(lifted):
+    """30 degrees: some liquid above the pool once the bar is out."""
+    assert lifted[30.0]["carried"] > 0, lifted[30.0]
