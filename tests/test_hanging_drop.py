@@ -3,11 +3,13 @@ when large; and, marked as the known failure it is, the size it falls at against
 
 The reference is the largest drop any static shape holds under a ceiling of that angle
 (tests/wetting_measures.py pendant_limit: the axisymmetric Young-Laplace profiles meeting the
-ceiling at theta): 3.87 l_c^3 at 60 degrees, a volume-equivalent radius R_c = 0.974 l_c, l_c =
+ceiling at theta): 3.88 l_c^3 at 60 degrees, a volume-equivalent radius R_c = 0.975 l_c, l_c =
 sqrt(sigma / (rho g)). Its weight is the line's vertical pull 2 pi a sigma sin(theta) (Tate's
 law with the contact angle) less the base's Laplace pressure on the ceiling, pi a^2 sigma
-kappa_base: half the Tate-style hold (docs/method.md, "Hanging drops"). A drop's size is R / l_c,
-set here by gravity at a fixed 515 particles (10 r), so the run costs the same at every size.
+kappa_base, and at the limit, where the surface meets the ceiling at an inflection, kappa_base =
+sin(theta) / a: exactly half the Tate-style hold (docs/method.md, "Hanging drops"). A drop's
+size is R / l_c, set here by gravity at a fixed 515 particles (10 r), so the run costs the same
+at every size.
 """
 
 from __future__ import annotations
@@ -28,14 +30,15 @@ def _hanging(size: float) -> dict:
     return wm.hanging_drop(ANGLE, RADIUS, (size * limit["radius"]) ** 2)
 
 
-def test_young_laplace_limit_is_below_the_tate_hold():
+def test_young_laplace_limit_is_half_the_tate_hold():
     """The reference itself: at the largest hanging volume the weight balances the line's pull
-    less the base's pressure (to the integration's round-off), which is half the Tate hold."""
+    less the base's pressure, and the base's curvature is sin(theta) / a (the meridian's is 0),
+    so the weight is half the Tate hold; to the integration's tolerance."""
     limit = wm.pendant_limit(ANGLE)
     pressure = math.pi * limit["base"] ** 2 * (2.0 / limit["apex"] - limit["height"])
-    assert limit["volume"] == pytest.approx(limit["tate"] - pressure, rel=1e-4)
-    assert 0.45 < limit["volume"] / limit["tate"] < 0.55
-    assert limit["radius"] == pytest.approx(0.974, abs=0.002)
+    assert limit["volume"] == pytest.approx(limit["tate"] - pressure, rel=1e-6)
+    assert limit["volume"] == pytest.approx(0.5 * limit["tate"], rel=1e-6)
+    assert limit["radius"] == pytest.approx(0.975, abs=0.001)
 
 
 def test_a_small_hanging_drop_stays():
@@ -53,9 +56,10 @@ def test_a_large_hanging_drop_falls():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="the model's drop falls at 0.56-0.63 R_c at 10 r (Bond number 0.30-0.375 against "
-    "Young-Laplace's 0.948) and 0.63-0.73 R_c at 16 r: its base recedes under the load until "
-    "it peels off whole (bench/hanging_drop.py, docs/method.md)",
+    reason="the model's drop lets go at 0.55-0.6 R_c at 10 r (Bond number 0.29-0.34 against "
+    "Young-Laplace's 0.950) and 0.65-0.7 R_c at 16 r: its angle steepens under the load (60 "
+    "degrees sessile, 89-96 hanging at Bond 0.19) and its base recedes until it peels off whole "
+    "(bench/hanging_drop.py, docs/method.md)",
 )
 def test_a_hanging_drop_stays_up_to_seven_tenths_of_young_laplaces_size():
     """The issue's 30 %: a drop of R = 0.7 R_c (Bond number 0.46) should stay."""

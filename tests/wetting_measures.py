@@ -12,6 +12,7 @@ outer particles' centres: the cap's measures correct for both.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -184,47 +185,59 @@ def tilted_drift(fraction: float, hysteresis: float, settle_units=6, run_units=6
 HANG_SETTLE, HANG_RAMP, HANG_HOLD = 8, 6, 6  # capillary times: without gravity, ramp, held
 
 
+@functools.lru_cache(maxsize=8)
+def _pendant_limit(theta: float) -> tuple[tuple[str, float], ...]:
+    return tuple(_pendant_limit_of(theta).items())
+
+
 def pendant_limit(theta: float) -> dict:
+    """_pendant_limit_of(theta), computed once a process."""
+    return dict(_pendant_limit(float(theta)))
+
+
+def _pendant_limit_of(theta: float) -> dict:
     """The largest drop that hangs under a flat ceiling of contact angle theta (degrees), in
     capillary lengths l_c = sqrt(sigma / (rho g)). The axisymmetric Young-Laplace profiles from
     the apex up, x' = cos phi, z' = sin phi, phi' = 2 / b - z - sin(phi) / x (arc length s, b the
     apex's radius of curvature), each cut by the ceiling where phi first reaches theta. Their
-    volume grows with b up to b*, where the largest phi of the profile is theta (the meridian
-    meets the ceiling at an inflection); past b* no profile meets the ceiling at theta, so no
-    static drop of more volume hangs: b* by bisection. Returns its volume, base radius a, height,
-    volume-equivalent radius, and the Tate-style hold 2 pi a sin(theta) in the same units (the
-    weight the line's vertical pull alone would carry: larger, since the base's Laplace
-    pressure pushes the ceiling; weight = hold - pi a^2 (2 / b* - height) to round-off)."""
+    volume grows with b up to b*, where the profile's steepest angle (its first maximum of phi)
+    is theta itself, so that it meets the ceiling at an inflection; past b* no profile meets the
+    ceiling at theta, and no static drop of more volume hangs. b* is the root of that steepest
+    angle less theta (smooth in b, where the volume has a square-root cusp at b*). Returns its
+    volume, base radius a, height, volume-equivalent radius, and the Tate-style hold
+    2 pi a sin(theta) in the same units (the weight the line's vertical pull alone would carry:
+    more, since the base's Laplace pressure pushes the ceiling; weight = hold - pi a^2
+    (2 / b* - height))."""
     from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
 
     t = math.radians(theta)
 
-    def cut(b: float):
+    def steepest(b: float):
         def rhs(_s, y):
             x, _z, phi, _v = y
             turn = math.sin(phi) / x if x > 1e-9 else 1.0 / b
             bend = 2.0 / b - y[1] - turn
             return [math.cos(phi), math.sin(phi), bend, math.pi * x * x * math.sin(phi)]
 
-        reach = lambda _s, y: y[2] - t  # noqa: E731
-        reach.terminal, reach.direction = True, 1
+        def turning(s, y):  # phi' = 0 from above: phi's first maximum
+            return rhs(s, y)[2]
+
+        turning.terminal, turning.direction = True, -1
         x0 = 1e-6 * b  # a small cap at the apex: the axis is singular
         start = [x0, 0.5 * x0 * x0 / b, x0 / b, 0.0]
-        sol = solve_ivp(rhs, [0, 40], start, events=reach, rtol=1e-10, atol=1e-12, max_step=0.02)
-        return sol.y_events[0][0] if sol.t_events[0].size else None
+        sol = solve_ivp(rhs, [0, 40], start, events=turning, rtol=1e-11, atol=1e-13)
+        return sol.y_events[0][0]  # x, z, phi, volume there
 
-    lo, hi = 0.1, 10.0  # every angle of 30-150 degrees has its b* inside
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if cut(mid) is None else (mid, hi)
-    base, height, _phi, volume = cut(lo)
+    apex = brentq(lambda b: steepest(b)[2] - t, 0.1, 10.0, xtol=1e-12)
+    base, height, _phi, volume = steepest(apex)
     return {
         "volume": volume,
         "base": base,
         "height": height,
         "radius": (3 * volume / (4 * math.pi)) ** (1 / 3),
         "tate": 2 * math.pi * base * math.sin(t),
-        "apex": lo,
+        "apex": apex,
     }
 
 
