@@ -156,6 +156,15 @@ class SurfaceTension(_Model):
         "docs/method.md).",
     )
 
+    solver: Literal["explicit", "implicit"] = _param(
+        "explicit",
+        "how cohesion and curvature are stepped: explicit, or implicit (linearised backward Euler)",
+        note="implicit solves the two forces at the step's end positions, linearised (Jeske et "
+        "al. 2023's approach on capilla's own forces and calibration; docs/method.md, \"Implicit "
+        'surface tension"), so the capillary time-step bound does not apply and dt comes from '
+        "the CFL, force and viscous bounds.",
+    )
+
     @model_validator(mode="after")
     def _sigma_or_coefficients(self) -> SurfaceTension:
         given = sorted(set(SIGMA_EXCLUDES) & self.model_fields_set)
@@ -184,6 +193,9 @@ class SurfaceTension(_Model):
                 data.pop(key, None)
         if self.spline == "auto" and self.cohesion_spline == "akinci2013":
             data.pop("spline", None)
+        # The solver's default stays out of the dump, so caches baked before it keep their hash.
+        if self.solver == "explicit":
+            data.pop("solver", None)
         return data
 
     @property

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from baker import emitters, passes, timestep, wetting
+from baker import emitters, implicit_tension, passes, timestep, wetting
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.errors import SceneError
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
@@ -201,6 +201,9 @@ class Simulation:
         tension = s.fluid.surface_tension
         self.cohesion, self.curvature = tension.coefficients(self.rho0, self.h)
         self.cohesion_spline = tension.cohesion_spline
+        # Implicit tension (baker/implicit_tension.py) needs no capillary bound.
+        self.implicit_tension = tension.solver == "implicit"
+        self.tension_iterations = 0  # the last step's conjugate-gradient iterations, all solves
         self.wets = bool(np.any(self.boundary.contact_angle >= 0.0))
         self.pins = bool(np.any(self.boundary.pinning > 0.0))
         self.line_area = wetting.line_area(s.spacing, self.h)
@@ -230,10 +233,11 @@ class Simulation:
         """omega_c and omega_v of the capillary and viscous bounds (timestep.py), computed once;
         SceneError where either bound is below dt_min."""
         s = self.scene
-        # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
+        # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once;
+        # 0 (no bound) where the tension is implicit.
         self.omega_capillary = timestep.capillary_frequency(
-            self.cohesion,
-            self.curvature,
+            0.0 if self.implicit_tension else self.cohesion,
+            0.0 if self.implicit_tension else self.curvature,
             self.mass,
             self.rho0,
             self.h,
@@ -276,8 +280,11 @@ class Simulation:
         )
         if self.wets and self.curvature > 0:
             normals += passes.wall_normal_share(rho, walls, const, nb)
-        a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
-        v_max, a_max, size = self._step_size(a_np, remaining)
+        if self.implicit_tension:
+            a_np, (v_max, a_max, size) = self._implicit_tension(rho, normals, remaining, walls, nb)
+        else:
+            a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
+            v_max, a_max, size = self._step_size(a_np + st.a_p, remaining)
         dt = size.dt
 
         v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, walls, nb)
@@ -323,9 +330,9 @@ class Simulation:
             dt_limit=size.limit,
         )
 
-    def _step_size(self, a_np: np.ndarray, remaining: float) -> tuple[float, float, StepSize]:
-        """v_max and a_max of the step's start (moving boundaries included in v_max) and the
-        time step they allow."""
+    def _step_size(self, accel: np.ndarray, remaining: float) -> tuple[float, float, StepSize]:
+        """v_max and a_max (of `accel`, the acceleration the force bound reads) of the step's
+        start (moving boundaries included in v_max) and the time step they allow."""
         st, ts = self.state, self.scene.time_step
         # A moving boundary particle, too, moves less than the CFL fraction of h in a step, and
         # so does a moving nozzle while it emits (emitters.max_speed).
@@ -335,11 +342,25 @@ class Simulation:
             self.walls.max_speed(st.t, t1),
             emitters.max_speed(self.nozzles, st.t, t1),
         )
-        a_max = _fastest(a_np + st.a_p)
+        a_max = _fastest(accel)
         size = timestep.choose(
             ts, self.h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
         )
         return v_max, a_max, size
+
+    def _implicit_tension(self, rho, normals, remaining: float, walls, nb):
+        """The non-pressure acceleration with cohesion and curvature implicit
+        (baker/implicit_tension.py), and (v_max, a_max, StepSize). The force bound reads the
+        explicit forces alone (all but the tension): the tension is solved, and at a drop's
+        surface it and the pressure, both implicit, cancel to far less than either."""
+        st, const = self.state, self.constants
+        untensed = const._replace(cohesion=0.0, curvature=0.0)
+        free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, untensed, nb)
+        v_max, a_max, size = self._step_size(free, remaining)
+        a_np, self.tension_iterations = implicit_tension.acceleration(
+            st.v, free, st.x, rho, normals, walls, const, size.dt, nb
+        )
+        return a_np, (v_max, a_max, size)
 
     def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
         """The hysteresis' static friction on each wetted patch (baker/wetting.py) on the step's
