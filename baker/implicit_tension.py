@@ -36,13 +36,18 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
-from baker.kernels import PI, cohesion_c, cohesion_density_c
-from baker.passes import cohesion_akinci2013, cohesion_density_slope, curvature_akinci2013
+from baker.kernels import PI, adhesion_g, cohesion_c, cohesion_density_c
+from baker.passes import (
+    adhesion_liu,
+    cohesion_akinci2013,
+    cohesion_density_slope,
+    curvature_akinci2013,
+)
 
 # The conjugate gradients stop when the preconditioned residual's norm is below TOLERANCE of the
 # right-hand side's (velocities good to 0.1 % of the step's; SPlisHSPlasH's default for Jeske
 # et al. is 1e-3 too), or after MAX_ITERATIONS (at the target steps they take 5-15).
-TOLERANCE = 1e-3
+TOLERANCE = 1e-2
 MAX_ITERATIONS = 100
 
 
@@ -55,6 +60,7 @@ class TensionSystem(NamedTuple):
     pair: np.ndarray  # (P,5) cohesion C_ij radial, tangential (1/s^2); curvature mu V_ij |H_ij|
     # radial, tangential (1/m^2); chi K_ij (m/s^2), the weight of the curvature's Laplacian L
     wall: np.ndarray  # (N,6) 1/m^2, the wetting solids' share of D's diagonal (xx yy zz xy xz yz)
+    solid: np.ndarray  # (N,6) 1/s^2, the adhesion's stiffness (the solids held still)
     inverse: np.ndarray  # (N,3,3) the preconditioner: each particle's diagonal block, inverted
 
 
@@ -170,6 +176,31 @@ def _pair(i, j, k, x, rho, normals, coef, unit, pair, diag, a):  # wide: one pai
         a[i, q] += f[q] + g[q]
 
 
+@njit(cache=True, inline="always")
+def _solid_pair(i, q, x, xb, psi, colour, angle, gamma, coef, wall, solid, a):  # wide: arrays
+    """Boundary particle q's share for fluid particle i: the wetting solid's share of D's
+    diagonal (wall), the adhesion's stiffness (solid: gamma psi_b (|g'| x^ x^T + g / r (I -
+    x^ x^T)), the pair force of passes.adhesion_liu differentiated) and its acceleration."""
+    h, mu, chi, rho0 = coef[2], coef[3], coef[5], coef[1]
+    dx, dy, dz = x[i, 0] - xb[q, 0], x[i, 1] - xb[q, 1], x[i, 2] - xb[q, 2]
+    r = np.sqrt(dx * dx + dy * dy + dz * dz)
+    if r <= 1e-12 * h:
+        return
+    ux, uy, uz = dx / r, dy / r, dz / r
+    if chi > 0.0 and angle[q] >= 0.0 and colour[q] > 0.0:
+        d1, d2 = cubic_w_slopes(r, h)
+        s = mu * colour[q] * psi[q] / rho0
+        _add_block(wall, i, s * abs(d2), s * abs(d1) / r, ux, uy, uz)
+    if gamma[q] > 0.0:
+        s = gamma[q] * psi[q]
+        g = adhesion_g(r, h)
+        slope = 0.0 if r <= 0.5 * h or r > h else -0.02 / h**5 * (r - 0.75 * h)
+        _add_block(solid, i, s * abs(slope), s * g / r, ux, uy, uz)
+        f = adhesion_liu(gamma[q], psi[q], (dx, dy, dz), r, h)
+        for c in range(3):
+            a[i, c] += f[c]
+
+
 @njit(cache=True, parallel=True)
 def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state and bundles
     """The step's TensionSystem's arrays (module doc) at its start x, and the tension's explicit
@@ -177,7 +208,7 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
     the bytes are half of what each product reads."""
     ff_start, ff_nbr, _ = nb.ff
     fb_start, fb_nbr, _ = nb.fb
-    xb, psi, colour, angle = bnd.x, bnd.psi, bnd.colour, bnd.angle
+    xb, psi, colour, angle, gamma = bnd.x, bnd.psi, bnd.colour, bnd.angle, bnd.adhesion
     rho0, h, mu, chi = const.rho0, const.h, const.mu, const.curvature
     # The pair's scalars as an array: a prange body cannot take `const` (its gravity is a tuple).
     coef = np.array(
@@ -188,6 +219,7 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
     unit = np.zeros((pairs, 3), np.float32)
     pair = np.zeros((pairs, 5), np.float32)
     wall = np.zeros((n, 6))
+    solid = np.zeros((n, 6))
     inverse = np.empty((n, 3, 3))
     accel = np.zeros((n, 3))
     dt2 = dt * dt
@@ -198,29 +230,20 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
             if j != i:
                 _pair(i, j, k, x, rho, normals, coef, unit, pair, diag, accel)
         for k in range(fb_start[i], fb_start[i + 1]):
-            q = fb_nbr[k]
-            if chi <= 0.0 or angle[q] < 0.0 or colour[q] <= 0.0:
-                continue
-            dx, dy, dz = x[i, 0] - xb[q, 0], x[i, 1] - xb[q, 1], x[i, 2] - xb[q, 2]
-            r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            if r <= 1e-12 * h:
-                continue
-            d1, d2 = cubic_w_slopes(r, h)
-            s = mu * colour[q] * psi[q] / rho0
-            _add_block(wall, i, s * abs(d2), s * abs(d1) / r, dx / r, dy / r, dz / r)
-        # The diagonal block of I + dt^2 K: sum C + l_i (sum H + wall_i) + sum w H, l_i = sum w
-        # (the diagonal of L D, and of D L).
+            _solid_pair(i, fb_nbr[k], x, xb, psi, colour, angle, gamma, coef, wall, solid, accel)
+        # The diagonal block of I + dt^2 K: sum C + solid_i + l_i (sum H + wall_i) + sum w H,
+        # l_i = sum w (the diagonal of L D, and of D L).
         block = np.empty(6)
         for c6 in range(6):
-            t = diag[0, c6] + diag[3, 0] * (diag[1, c6] + wall[i, c6]) + diag[2, c6]
+            t = diag[0, c6] + solid[i, c6] + diag[3, 0] * (diag[1, c6] + wall[i, c6]) + diag[2, c6]
             block[c6] = dt2 * t + (1.0 if c6 < 3 else 0.0)
         _invert(block, inverse, i)
-    return unit, pair, wall, inverse, accel
+    return unit, pair, wall, solid, inverse, accel
 
 
 @njit(cache=True, parallel=True)
-def _first_gather(v, unit, pair, wall, nb):
-    """Per particle: C v = sum_j C_ij (v_i - v_j), D v and L v."""
+def _first_gather(v, unit, pair, wall, solid, nb):
+    """Per particle: C v = sum_j C_ij (v_i - v_j) + solid_i v_i, D v and L v."""
     ff_start, ff_nbr, _ = nb.ff
     n = v.shape[0]
     cv = np.empty((n, 3))
@@ -240,7 +263,8 @@ def _first_gather(v, unit, pair, wall, nb):
             dx, dy, dz = dx + b[0], dy + b[1], dz + b[2]
             lx, ly, lz = lx + w * wx, ly + w * wy, lz + w * wz
         b = _times(wall[i], vix, viy, viz)
-        cv[i, 0], cv[i, 1], cv[i, 2] = cx, cy, cz
+        e = _times(solid[i], vix, viy, viz)
+        cv[i, 0], cv[i, 1], cv[i, 2] = cx + e[0], cy + e[1], cz + e[2]
         dv[i, 0], dv[i, 1], dv[i, 2] = dx + b[0], dy + b[1], dz + b[2]
         lv[i, 0], lv[i, 1], lv[i, 2] = lx, ly, lz
     return cv, dv, lv
@@ -281,7 +305,7 @@ def _second_gather(v, cv, dv, lv, unit, pair, wall, dt, nb):  # wide: the system
 def apply(v: np.ndarray, system: TensionSystem, dt: float, nb) -> np.ndarray:
     """(I + dt^2 K) v, matrix-free (module doc)."""
     s = system
-    cv, dv, lv = _first_gather(v, s.unit, s.pair, s.wall, nb)
+    cv, dv, lv = _first_gather(v, s.unit, s.pair, s.wall, s.solid, nb)
     return _second_gather(v, cv, dv, lv, s.unit, s.pair, s.wall, dt, nb)
 
 

@@ -330,9 +330,12 @@ class Simulation:
             dt_limit=size.limit,
         )
 
-    def _step_size(self, accel: np.ndarray, remaining: float) -> tuple[float, float, StepSize]:
+    def _step_size(
+        self, accel: np.ndarray, remaining: float, solved: float = 0.0
+    ) -> tuple[float, float, StepSize]:
         """v_max and a_max (of `accel`, the acceleration the force bound reads) of the step's
-        start (moving boundaries included in v_max) and the time step they allow."""
+        start (moving boundaries included in v_max; and `solved`, the implicit tension's
+        fastest end velocity) and the time step they allow."""
         st, ts = self.state, self.scene.time_step
         # A moving boundary particle, too, moves less than the CFL fraction of h in a step, and
         # so does a moving nozzle while it emits (emitters.max_speed).
@@ -341,6 +344,7 @@ class Simulation:
             _fastest(st.v),
             self.walls.max_speed(st.t, t1),
             emitters.max_speed(self.nozzles, st.t, t1),
+            solved,
         )
         a_max = _fastest(accel)
         size = timestep.choose(
@@ -349,17 +353,30 @@ class Simulation:
         return v_max, a_max, size
 
     def _implicit_tension(self, rho, normals, remaining: float, walls, nb):
-        """The non-pressure acceleration with cohesion and curvature implicit
+        """The non-pressure acceleration with cohesion, curvature and adhesion implicit
         (baker/implicit_tension.py), and (v_max, a_max, StepSize). The force bound reads the
-        explicit forces alone (all but the tension): the tension is solved, and at a drop's
-        surface it and the pressure, both implicit, cancel to far less than either."""
+        explicit forces alone (gravity, viscosity, friction): the others are solved, and at a
+        drop's surface they and the pressure, all implicit, cancel to far less than either. The
+        CFL bound reads the solved velocities too: a step that would move a particle further
+        is cut to their CFL bound and solved again."""
         st, const = self.state, self.constants
         untensed = const._replace(cohesion=0.0, curvature=0.0)
-        free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, untensed, nb)
+        unstuck = walls._replace(adhesion=np.zeros_like(walls.adhesion))
+        free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, unstuck, untensed, nb)
         v_max, a_max, size = self._step_size(free, remaining)
-        a_np, self.tension_iterations = implicit_tension.acceleration(
+        a_np, its = implicit_tension.acceleration(
             st.v, free, st.x, rho, normals, walls, const, size.dt, nb
         )
+        solved = _fastest(st.v + size.dt * a_np)
+        if solved > v_max:
+            cut = self._step_size(free, remaining, solved)
+            if cut[2].dt < size.dt:
+                v_max, a_max, size = cut
+                a_np, more = implicit_tension.acceleration(
+                    st.v, free, st.x, rho, normals, walls, const, size.dt, nb
+                )
+                its += more
+        self.tension_iterations = its
         return a_np, (v_max, a_max, size)
 
     def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
