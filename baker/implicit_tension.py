@@ -1,30 +1,36 @@
-"""Implicit surface tension: cohesion and curvature by linearised backward Euler, after Jeske et
-al. 2023, "Implicit Surface Tension for SPH Fluid Simulation" (ACM TOG).
+"""Implicit surface tension: cohesion, curvature and adhesion by linearised backward Euler, after
+Jeske et al. 2023, "Implicit Surface Tension for SPH Fluid Simulation" (ACM TOG).
 
 The forces are capilla's own (passes.nonpressure_acceleration: cohesion along the scene's spline,
-Akinci's curvature term on the normals of seed eq. (4)), with the same coefficients and so the
-same calibration of `sigma` (baker/tension.py). What changes is when they are evaluated: at the
-step's end positions x + dt v', linearised about the step's start,
+Akinci's curvature term on the normals of seed eq. (4), the seed's adhesion), with the same
+coefficients and so the same calibration of `sigma` (baker/tension.py) and of contact angles
+(baker/wetting.py). What changes is where they are evaluated: at the step's end positions
+x + dt v', linearised about the step's start,
 
     v' = v + dt a(x) + dt^2 J v'   =>   (I + dt^2 K) v' = v + dt a(x),   K ~ -J,
 
-a the step's explicit non-pressure acceleration (every term, tension included) and J the
-Jacobian of the tension's acceleration. K is J made positive semi-definite pair by pair (the
-stiffness of every pair block taken by its size, docs/method.md "Implicit surface tension"), so
-that the system is symmetric positive definite and conjugate gradients solve it; an explicit step
-is stable only while dt omega_c stays about 1 (the capillary bound), this one at any dt. The
-acceleration handed on to the pressure solve is (v' - v) / dt.
+a the step's non-pressure acceleration (every term) plus the last pressure acceleration (a
+known force, so that what the solve filters is the imbalance: a drop at rest stays at rest with
+its tension applied as is), and J the Jacobian of the tension's acceleration. K is the part of
+-J that resists motion, taken pair by pair (each pair's block of -J with its negative stiffness
+dropped), so that the system is symmetric positive definite and conjugate gradients solve it.
+An explicit step is stable only while dt omega_c stays about 1 (the capillary bound), this one
+at any dt. The acceleration handed on to the pressure solve is (v' - v) / dt less the last
+pressure acceleration.
 
 K v, matrix-free, as two gathers over the fluid-fluid lists (each prange iteration writes only
 its own particle):
-- cohesion: sum_j C_ij (v_i - v_j), C_ij = delta K_ij m (|c'(r)| x^ x^T + c(r) / r (I - x^ x^T)),
-  the pair force -delta K_ij m c(r) x^ differentiated, its radial stiffness by its size;
+- cohesion: sum_j C_ij (v_i - v_j), C_ij = delta K_ij m (max(c'(r), 0) x^ x^T + c(r) / r
+  (I - x^ x^T)), the pair force -delta K_ij m c(r) x^ differentiated: the stretch of a pair whose
+  pull weakens with distance (c' < 0, most of them) softens, which only the pressure resists;
 - curvature: a_i = -chi sum_j K_ij (n_i - n_j) with n_i = mu sum_j V_j grad W_ij moves by
-  dn_i = mu sum_j V_ij H_ij (v_i - v_j) (H the Hessian of W, by its size: |W''| x^ x^T +
-  |W' / r| (I - x^ x^T), V_ij = 2 m / (rho_i + rho_j)), plus the wetting solids' share of the
-  normals, whose particles the step holds still. The term's K is chi L D (L the Laplacian of
-  weights K_ij, D that of dn), which is symmetric only where L and D commute (on the lattice);
-  the system takes its symmetric part (L D + D L) / 2, the same on the rest lattice.
+  dn_i = mu sum_j V_ij H_ij (v_i - v_j) (H the Hessian of W, its positive part max(W'', 0)
+  x^ x^T: W' / r < 0 across; V_ij = 2 m / (rho_i + rho_j)), plus the wetting solids' share of
+  the normals, whose particles the step holds still. The term's K is chi L D (L the Laplacian
+  of weights K_ij, D that of dn), symmetric only where L and D commute (on the lattice); the
+  system takes its symmetric part (L D + D L) / 2, the same on the rest lattice;
+- adhesion: solid_i v_i, solid_i = sum_b gamma psi_b (|g'(r)| x^ x^T + g(r) / r (I - x^ x^T)),
+  the seed's pair force -gamma psi_b g(r) x^ differentiated (the solids held still).
 The preconditioner is the inverse of each particle's 3x3 diagonal block. The dot products are
 NumPy's sums in particle order, so the solve gives the same bits at any thread count.
 """
@@ -45,8 +51,9 @@ from baker.passes import (
 )
 
 # The conjugate gradients stop when the preconditioned residual's norm is below TOLERANCE of the
-# right-hand side's (velocities good to 0.1 % of the step's; SPlisHSPlasH's default for Jeske
-# et al. is 1e-3 too), or after MAX_ITERATIONS (at the target steps they take 5-15).
+# right-hand side's, or after MAX_ITERATIONS (they take 3-15 at the benches' steps). 1e-2, not
+# SPlisHSPlasH's 1e-3 for Jeske et al.: a resting drop's pressure came out the same at 1e-4
+# (docs/method.md), at about twice the iterations.
 TOLERANCE = 1e-2
 MAX_ITERATIONS = 100
 
@@ -57,7 +64,7 @@ class TensionSystem(NamedTuple):
     the vector and the two numbers (8 floats a pair instead of 2 x 6)."""
 
     unit: np.ndarray  # (P,3) x^ = x_ij / r
-    pair: np.ndarray  # (P,5) cohesion C_ij radial, tangential (1/s^2); curvature mu V_ij |H_ij|
+    pair: np.ndarray  # (P,5) cohesion C_ij radial, tangential (1/s^2); curvature mu V_ij H_ij+
     # radial, tangential (1/m^2); chi K_ij (m/s^2), the weight of the curvature's Laplacian L
     wall: np.ndarray  # (N,6) 1/m^2, the wetting solids' share of D's diagonal (xx yy zz xy xz yz)
     solid: np.ndarray  # (N,6) 1/s^2, the adhesion's stiffness (the solids held still)
@@ -155,10 +162,10 @@ def _pair(i, j, k, x, rho, normals, coef, unit, pair, diag, a):  # wide: one pai
     k_ij = 2.0 * rho0 / (rho[i] + rho[j])
     c = cohesion_density_c(r, h) if dens else cohesion_c(r, h)
     s = delta * k_ij * m
-    cr, ct = s * abs(cohesion_slope(r, h, dens)), s * abs(c) / r
-    d1, d2 = cubic_w_slopes(r, h)
+    cr, ct = s * max(cohesion_slope(r, h, dens), 0.0), s * abs(c) / r
+    d2 = cubic_w_slopes(r, h)[1]
     s = mu * 2.0 * m / (rho[i] + rho[j])
-    hr, ht, w = s * abs(d2), s * abs(d1) / r, chi * k_ij
+    hr, ht, w = s * max(d2, 0.0), 0.0, chi * k_ij
     pair[k, 0], pair[k, 1], pair[k, 2], pair[k, 3], pair[k, 4] = cr, ct, hr, ht, w
     _add_block(diag, 0, cr, ct, ux, uy, uz)
     _add_block(diag, 1, hr, ht, ux, uy, uz)
@@ -188,9 +195,9 @@ def _solid_pair(i, q, x, xb, psi, colour, angle, gamma, coef, wall, solid, a):  
         return
     ux, uy, uz = dx / r, dy / r, dz / r
     if chi > 0.0 and angle[q] >= 0.0 and colour[q] > 0.0:
-        d1, d2 = cubic_w_slopes(r, h)
+        d2 = cubic_w_slopes(r, h)[1]
         s = mu * colour[q] * psi[q] / rho0
-        _add_block(wall, i, s * abs(d2), s * abs(d1) / r, ux, uy, uz)
+        _add_block(wall, i, s * max(d2, 0.0), 0.0, ux, uy, uz)
     if gamma[q] > 0.0:
         s = gamma[q] * psi[q]
         g = adhesion_g(r, h)

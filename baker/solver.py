@@ -364,8 +364,12 @@ class Simulation:
         unstuck = walls._replace(adhesion=np.zeros_like(walls.adhesion))
         free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, unstuck, untensed, nb)
         v_max, a_max, size = self._step_size(free, remaining)
+        # The last pressure acceleration joins the solve as a known force, so that what the
+        # solve filters is the imbalance: a drop at rest under tension and pressure stays at
+        # rest, its tension applied as is, not smeared over the layers below its surface.
+        held = free + st.a_p
         a_np, its = implicit_tension.acceleration(
-            st.v, free, st.x, rho, normals, walls, const, size.dt, nb
+            st.v, held, st.x, rho, normals, walls, const, size.dt, nb
         )
         solved = _fastest(st.v + size.dt * a_np)
         if solved > v_max:
@@ -373,11 +377,11 @@ class Simulation:
             if cut[2].dt < size.dt:
                 v_max, a_max, size = cut
                 a_np, more = implicit_tension.acceleration(
-                    st.v, free, st.x, rho, normals, walls, const, size.dt, nb
+                    st.v, held, st.x, rho, normals, walls, const, size.dt, nb
                 )
                 its += more
         self.tension_iterations = its
-        return a_np, (v_max, a_max, size)
+        return a_np - st.a_p, (v_max, a_max, size)
 
     def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
         """The hysteresis' static friction on each wetted patch (baker/wetting.py) on the step's

@@ -3,7 +3,7 @@
 `make setup` runs `python -m baker.warmup`: a drop of a few hundred particles on a box with
 cohesion, curvature, adhesion and friction, under a pane with a contact angle and its hysteresis
 and beside a deforming board, takes a few steps (every pass of the step, with the argument types
-a bake uses), and its particles are meshed once with each kernel (isotropic and anisotropic). The
+a bake uses; and one with the tension implicit), and its particles are meshed once with each kernel (isotropic and anisotropic). The
 kernels are cached on disk (cache=True): in the package's __pycache__ folders, or where
 NUMBA_CACHE_DIR points when the package is installed read-only (README). With a warm cache this
 takes a few seconds.
@@ -150,6 +150,9 @@ def main() -> int:
         sim = Simulation(scene, path.parent)
         for _ in range(3):
             sim.step(0.01)
+        # The implicit tension's solve (baker/implicit_tension.py), on the same scene.
+        implicit, _ = scene_io.load(path, ["fluid.surface_tension.solver=implicit"])
+        Simulation(implicit, path.parent).step(0.01)
         from baker.wetness import touched
 
         touched(sim.walls.x, sim.state.x, sim.h)  # the wetness map's gather
