@@ -3,8 +3,8 @@
 `make setup` runs `python -m baker.warmup`: a drop of a few hundred particles on a box with
 cohesion, curvature, adhesion and friction, under a pane with a contact angle and its hysteresis
 and beside a deforming board, takes a few steps (every pass of the step, with the argument types
-a bake uses; and one with the tension implicit), and its particles are meshed once with each kernel (isotropic and anisotropic). The
-kernels are cached on disk (cache=True): in the package's __pycache__ folders, or where
+a bake uses; one of them with the tension implicit), and its particles are meshed once with each
+kernel (isotropic and anisotropic). The kernels are cached on disk (cache=True): in the package's __pycache__ folders, or where
 NUMBA_CACHE_DIR points when the package is installed read-only (README). With a warm cache this
 takes a few seconds.
 
