@@ -4,9 +4,9 @@
 cohesion, curvature, adhesion and friction, under a pane with a contact angle and its hysteresis
 and beside a deforming board, takes a few steps (every pass of the step, with the argument types
 a bake uses; one of them with the tension implicit), and its particles are meshed once with each
-kernel (isotropic and anisotropic). The kernels are cached on disk (cache=True): in the package's __pycache__ folders, or where
-NUMBA_CACHE_DIR points when the package is installed read-only (README). With a warm cache this
-takes a few seconds.
+kernel (isotropic and anisotropic). The kernels are cached on disk (cache=True): in the package's
+__pycache__ folders, or where NUMBA_CACHE_DIR points when the package is installed read-only
+(README). With a warm cache this takes a few seconds.
 
 `python -m baker.warmup --meshing` compiles only the meshing kernels, on a ball of particles: the
 Blender extension runs it beside the first bake of an install, so that the first Load does not
