@@ -335,14 +335,15 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.ndarray, int]:
-    """Preconditioned conjugate gradients on (I + dt^2 K) v = rhs, from the preconditioned rhs;
+    """Preconditioned conjugate gradients on (I + dt^2 K) v = rhs from v = 0 (whose first
+    iteration is the best multiple of the preconditioned rhs, without a product to start);
     (v, iterations)."""
-    v = precondition(rhs, system.inverse)
-    r = rhs - apply(v, system, dt, nb)
+    v = np.zeros_like(rhs)
+    r = rhs.copy()
     z = precondition(r, system.inverse)
     p = z.copy()
     rz = _dot(r, z)
-    goal = TOLERANCE * TOLERANCE * _dot(rhs, precondition(rhs, system.inverse))
+    goal = TOLERANCE * TOLERANCE * rz
     iterations = 0
     while iterations < MAX_ITERATIONS and rz > goal:
         ap = apply(p, system, dt, nb)
@@ -357,12 +358,15 @@ def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.nda
 
 
 def acceleration(v, a_free, x, rho, normals, bnd, const, dt: float, nb):  # wide: the step's
-    """The non-pressure acceleration with the tension implicit, from a_free, the explicit rest
-    (gravity, viscosity, friction, adhesion): (v' - v) / dt with (I + dt^2 K) v' = v + dt (a_free
-    + the tension at x) (module doc); and the solver's iterations."""
-    if len(v) == 0 or (const.cohesion <= 0.0 and const.curvature <= 0.0):
+    """The non-pressure acceleration with the tension implicit, from a_free, the rest (gravity,
+    viscosity, friction; and any known force, such as the last pressure acceleration): dv / dt
+    with (I + dt^2 K) (v + dv) = v + dt (a_free + the tension at x) (module doc), solved for the
+    change dv, so that the solve's tolerance is one of the step's change, not of v; and the
+    solver's iterations."""
+    if len(v) == 0:
         return a_free, 0
     *parts, tension = pair_blocks(x, rho, normals, bnd, const, dt, nb)
     system = TensionSystem(*parts)
-    v_new, iterations = solve(v + dt * (a_free + tension), system, dt, nb)
-    return (v_new - v) / dt, iterations
+    rhs = dt * (a_free + tension) - (apply(v, system, dt, nb) - v)
+    dv, iterations = solve(rhs, system, dt, nb)
+    return dv / dt, iterations

@@ -158,11 +158,14 @@ class SurfaceTension(_Model):
 
     solver: Literal["explicit", "implicit"] = _param(
         "explicit",
-        "how cohesion and curvature are stepped: explicit, or implicit (linearised backward Euler)",
-        note="implicit solves the two forces at the step's end positions, linearised (Jeske et "
+        "how cohesion, curvature and adhesion are stepped: explicit, or implicit (linearised "
+        "backward Euler)",
+        note="implicit solves the three forces at the step's end positions, linearised (Jeske et "
         "al. 2023's approach on capilla's own forces and calibration; docs/method.md, \"Implicit "
-        'surface tension"), so the capillary time-step bound does not apply and dt comes from '
-        "the CFL, force and viscous bounds.",
+        'surface tension"): no capillary time-step bound, dt from the CFL, force and viscous '
+        "bounds, 2.5-3.5 times fewer steps where the capillary bound set dt, at about the same "
+        "CPU time per simulated second; a resting drop's pressure is then 17 % above 2 sigma / R "
+        "at a 12 r drop's 0.5 ms steps. Explicit is the default.",
     )
 
     @model_validator(mode="after")

@@ -2,11 +2,13 @@
 CPU time per simulated second of the same scene stepped both ways, one after the other, for
 
 - a 1.5 mm sessile water drop (12 r, r = 0.125 mm, 925 particles, Bond number 0.2, contact angle
-  90, water's viscosity 1e-6 m^2/s so that the viscous bound is not the one that sets dt), four
-  capillary times;
+  90) settled, then four capillary times with water's viscosity (1e-6 m^2/s; at
+  tests/wetting_measures.py's the viscous bound, 67 us, would set dt either way);
 - the 5 mm ringing water drop of tests/test_implicit_tension.py (16 r, zero gravity, released as a
   prolate ellipsoid), 0.17 s, and its first l = 2 period against Rayleigh's;
-- examples/tap_drip at r = 5 mm (as tests/test_emitters.py bakes it), its first 12 frames.
+- examples/tap_drip as it is (r = 2.5 mm), its first 6 frames: the board's friction (0.01 m^2/s)
+  sets dt through the viscous bound either way; and the same with the board's friction at the
+  fluid's viscosity, where the capillary bound sets the explicit dt.
 
 The cases run in the order given, each explicit then implicit, in this process (its CPU time,
 time.process_time, so that other processes' load counts only through the caches and the steal);
@@ -39,16 +41,30 @@ def _cpu_ticks() -> tuple[int, int]:
     return sum(fields[:8]), fields[7]
 
 
+_SETTLED: dict = {}
+
+
 def _sessile(solver: str):
+    """The 1.5 mm drop settled first (12 capillary times, explicit, at tests/wetting_measures.py's
+    viscosity, once a run), then stepped with water's viscosity from that state."""
     import wetting_measures as wm
     from tension_measures import make_sim
 
+    from baker.solver import FluidState, Simulation
+
     doc = wm.sessile_scene(90.0, 12)
+    if not _SETTLED:
+        sim = make_sim(doc)
+        wm.settle(sim, 12 * wm.capillary_time(12))
+        _SETTLED.update(sim.state.arrays(), t=sim.state.t, steps=sim.state.steps)
     doc["fluid"]["viscosity"] = 1e-6
     doc["fluid"]["surface_tension"]["solver"] = solver
-    sim = make_sim(doc)
+    state = FluidState(**{k: v.copy() if hasattr(v, "copy") else v for k, v in _SETTLED.items()})
+    from baker import scene_io
+
+    sim = Simulation(scene_io.validate(doc), ROOT, state=state)
     tc = wm.capillary_time(12)
-    times = [tc * (k + 1) for k in range(4)]
+    times = [state.t + tc * (k + 1) for k in range(4)]
     return sim, times, lambda s: f"angle {wm.cap(s.state.x, s.scene.spacing, s.h)['angle']:.1f}"
 
 
@@ -78,18 +94,24 @@ def _ringing(solver: str):
     return sim, [0.01 * (k + 1) for k in range(17)], period
 
 
-def _tap(solver: str):
+def _tap(solver: str, friction: str = ""):
     from baker import scene_io
     from baker.solver import Simulation
 
     path = ROOT / "examples/tap_drip/scene.toml"
-    overrides = ["fluid.particle_radius=0.005", f"fluid.surface_tension.solver={solver}"]
+    overrides = [f"fluid.surface_tension.solver={solver}"] + ([friction] if friction else [])
     scene, _ = scene_io.load(path, overrides)
     sim = Simulation(scene, path.parent)
-    return sim, [scene.frame_time(f) for f in range(2, 14)], lambda s: f"{len(s.state.x)} particles"
+    return sim, [scene.frame_time(f) for f in range(2, 8)], lambda s: f"{len(s.state.x)} particles"
 
 
-CASES = {"sessile": _sessile, "ringing": _ringing, "tap": _tap}
+def _tap_slippery(solver: str):
+    """The tap with the board's friction at the fluid's viscosity (1e-4 m^2/s, not 0.01), whose
+    viscous bound then no longer sets dt."""
+    return _tap(solver, "boundary[1].friction=0.0001")
+
+
+CASES = {"sessile": _sessile, "ringing": _ringing, "tap": _tap, "tap-slippery": _tap_slippery}
 
 
 def run(case: str, solver: str) -> dict:
@@ -98,7 +120,7 @@ def run(case: str, solver: str) -> dict:
     from tension_measures import quadrupole
 
     limits: dict[str, int] = {}
-    iterations = 0
+    iterations, t0 = 0, sim.state.t
     cpu, wall = time.process_time(), time.perf_counter()
     for target in times:
         while sim.state.t < target * (1 - 1e-12):
@@ -112,7 +134,7 @@ def run(case: str, solver: str) -> dict:
     steps = sum(limits.values())
     return {
         "steps": steps,
-        "t": sim.state.t,
+        "t": sim.state.t - t0,
         "cpu": cpu,
         "wall": wall,
         "limits": limits,
@@ -123,7 +145,7 @@ def run(case: str, solver: str) -> dict:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cases", default="sessile,ringing,tap")
+    parser.add_argument("--cases", default="sessile,ringing,tap,tap-slippery")
     args = parser.parse_args()
     use_threads(int(os.environ.get("NUMBA_NUM_THREADS", "1")))
     import numba
