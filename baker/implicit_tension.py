@@ -51,10 +51,10 @@ from baker.passes import (
 )
 
 # The conjugate gradients stop when the preconditioned residual's norm is below TOLERANCE of the
-# right-hand side's, or after MAX_ITERATIONS (they take 3-15 at the benches' steps). 1e-2, not
-# SPlisHSPlasH's 1e-3 for Jeske et al.: a resting drop's pressure came out the same at 1e-4
-# (docs/method.md), at about twice the iterations.
-TOLERANCE = 1e-2
+# right-hand side's (the step's velocity change), or after MAX_ITERATIONS. 1e-3 as SPlisHSPlasH's
+# default for Jeske et al.: the ringing 16 r drop's first period is 1.037 of Rayleigh's at 1e-3,
+# 1.034 at 1e-4 (1.4 times the iterations), 1.07-1.16 at 1e-2 (by where the iterations start).
+TOLERANCE = 1e-3
 MAX_ITERATIONS = 100
 
 

@@ -306,15 +306,16 @@ name = "board"
 shape = "box"
 min = [-0.0025, -0.0025, -0.001]
 max = [0.0025, 0.0025, 0.0]
-contact_angle = 60.0
+adhesion = 50.0
 """
 
 
 @pytest.mark.slow
 def test_resume_after_a_kill_is_bitwise(tmp_path):
-    """Killed (SIGKILL) after its checkpoint of frame 3, a bake of a 6 r drop landing on a
-    wetting board with implicit tension resumes to the same bytes in every frame: the solve
-    starts from the step's own state (no warm start carried across steps)."""
+    """Killed (SIGKILL) after its checkpoint of frame 3, a bake of a 6 r drop landing on an
+    adhesive board with implicit tension resumes to the same bytes in every frame: the solve
+    starts from the step's own state and the checkpointed pressure acceleration (no warm start
+    carried across steps)."""
     from harness import killed_and_resumed
 
     scene = tmp_path / "scene.toml"
