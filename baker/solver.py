@@ -354,16 +354,18 @@ class Simulation:
 
     def _implicit_tension(self, rho, normals, remaining: float, walls, nb):
         """The non-pressure acceleration with cohesion, curvature and adhesion implicit
-        (baker/implicit_tension.py), and (v_max, a_max, StepSize). The force bound reads the
-        explicit forces alone (gravity, viscosity, friction): the others are solved, and at a
-        drop's surface they and the pressure, all implicit, cancel to far less than either. The
-        CFL bound reads the solved velocities too: a step that would move a particle further
-        is cut to their CFL bound and solved again."""
+        (baker/implicit_tension.py), and (v_max, a_max, StepSize). The force bound reads what
+        the explicit step's does (every non-pressure force at the step's start and the last
+        pressure acceleration): a drop at rest has nothing else to bound its step, and one
+        stride of several milliseconds on a wetting board can throw it off. The CFL bound also
+        reads the solved velocities: a step that would move a particle further is cut to
+        their bound and solved again."""
         st, const = self.state, self.constants
         untensed = const._replace(cohesion=0.0, curvature=0.0)
         unstuck = walls._replace(adhesion=np.zeros_like(walls.adhesion))
         free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, unstuck, untensed, nb)
-        v_max, a_max, size = self._step_size(free, remaining)
+        every = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
+        v_max, a_max, size = self._step_size(every + st.a_p, remaining)
         # The last pressure acceleration joins the solve as a known force, so that what the
         # solve filters is the imbalance: a drop at rest under tension and pressure stays at
         # rest, its tension applied as is, not smeared over the layers below its surface.
@@ -373,7 +375,7 @@ class Simulation:
         )
         solved = _fastest(st.v + size.dt * a_np)
         if solved > v_max:
-            cut = self._step_size(free, remaining, solved)
+            cut = self._step_size(every + st.a_p, remaining, solved)
             if cut[2].dt < size.dt:
                 v_max, a_max, size = cut
                 a_np, more = implicit_tension.acceleration(
