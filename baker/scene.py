@@ -162,10 +162,10 @@ class SurfaceTension(_Model):
         "backward Euler)",
         note="implicit solves the three forces at the step's end positions, linearised (Jeske et "
         "al. 2023's approach on capilla's own forces and calibration; docs/method.md, \"Implicit "
-        'surface tension"): no capillary time-step bound, dt from the CFL, force and viscous '
-        "bounds, 2.5-3.5 times fewer steps where the capillary bound set dt, at about the same "
-        "CPU time per simulated second; a resting drop's pressure is then 17 % above 2 sigma / R "
-        "at a 12 r drop's 0.5 ms steps. Explicit is the default.",
+        'surface tension"): no capillary time-step bound, so 2-3 times fewer steps where it set '
+        "dt, at about the same CPU time per simulated second; a resting drop's pressure is "
+        "then 17-19 % above 2 sigma / R at a 12 r drop's 0.5 ms steps, which is why explicit is "
+        "the default.",
     )
 
     @model_validator(mode="after")
