@@ -368,7 +368,7 @@ class Simulation:
         v_max, a_max, size = self._step_size(every + st.a_p, remaining)
         # The last pressure acceleration joins the solve as a known force, so that what the
         # solve filters is the imbalance: a drop at rest under tension and pressure stays at
-        # rest, its tension applied as is, not smeared over the layers below its surface.
+        # rest, its tension applied as is (docs/method.md, "Implicit surface tension").
         held = free + st.a_p
         a_np, its = implicit_tension.acceleration(
             st.v, held, st.x, rho, normals, walls, const, size.dt, nb
