@@ -156,6 +156,18 @@ class SurfaceTension(_Model):
         "docs/method.md).",
     )
 
+    solver: Literal["explicit", "implicit"] = _param(
+        "explicit",
+        "how cohesion, curvature and adhesion are stepped: explicit, or implicit (linearised "
+        "backward Euler)",
+        note="implicit solves the three forces at the step's end positions, linearised (Jeske et "
+        "al. 2023's approach on capilla's own forces and calibration; docs/method.md, \"Implicit "
+        'surface tension"): no capillary time-step bound, so 2-3 times fewer steps where it set '
+        "dt, at about the same CPU time per simulated second; a resting drop's pressure is "
+        "then 17-19 % above 2 sigma / R at a 12 r drop's 0.5 ms steps, which is why explicit is "
+        "the default.",
+    )
+
     @model_validator(mode="after")
     def _sigma_or_coefficients(self) -> SurfaceTension:
         given = sorted(set(SIGMA_EXCLUDES) & self.model_fields_set)
@@ -184,6 +196,9 @@ class SurfaceTension(_Model):
                 data.pop(key, None)
         if self.spline == "auto" and self.cohesion_spline == "akinci2013":
             data.pop("spline", None)
+        # The solver's default stays out of the dump, so caches baked before it keep their hash.
+        if self.solver == "explicit":
+            data.pop("solver", None)
         return data
 
     @property

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from baker import emitters, passes, timestep, wetting
+from baker import emitters, implicit_tension, passes, timestep, wetting
 from baker.boundary import BoundarySet, build_boundary, lattice_sum_w
 from baker.errors import SceneError
 from baker.grid import NeighbourGrid, Neighbours, neighbour_pairs
@@ -201,6 +201,9 @@ class Simulation:
         tension = s.fluid.surface_tension
         self.cohesion, self.curvature = tension.coefficients(self.rho0, self.h)
         self.cohesion_spline = tension.cohesion_spline
+        # Implicit tension (baker/implicit_tension.py) needs no capillary bound.
+        self.implicit_tension = tension.solver == "implicit"
+        self.tension_iterations = 0  # the last step's conjugate-gradient iterations, all solves
         self.wets = bool(np.any(self.boundary.contact_angle >= 0.0))
         self.pins = bool(np.any(self.boundary.pinning > 0.0))
         self.line_area = wetting.line_area(s.spacing, self.h)
@@ -230,10 +233,11 @@ class Simulation:
         """omega_c and omega_v of the capillary and viscous bounds (timestep.py), computed once;
         SceneError where either bound is below dt_min."""
         s = self.scene
-        # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once.
+        # The capillary bound's omega_c (1/s; timestep.py), from the rest lattice: computed once;
+        # 0 (no bound) where the tension is implicit.
         self.omega_capillary = timestep.capillary_frequency(
-            self.cohesion,
-            self.curvature,
+            0.0 if self.implicit_tension else self.cohesion,
+            0.0 if self.implicit_tension else self.curvature,
             self.mass,
             self.rho0,
             self.h,
@@ -276,8 +280,11 @@ class Simulation:
         )
         if self.wets and self.curvature > 0:
             normals += passes.wall_normal_share(rho, walls, const, nb)
-        a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
-        v_max, a_max, size = self._step_size(a_np, remaining)
+        if self.implicit_tension:
+            a_np, (v_max, a_max, size) = self._implicit_tension(rho, normals, remaining, walls, nb)
+        else:
+            a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
+            v_max, a_max, size = self._step_size(a_np + st.a_p, remaining)
         dt = size.dt
 
         v_adv, p, iterations, error = self._solve_pressure(rho, a_np, dt, walls, nb)
@@ -323,9 +330,12 @@ class Simulation:
             dt_limit=size.limit,
         )
 
-    def _step_size(self, a_np: np.ndarray, remaining: float) -> tuple[float, float, StepSize]:
-        """v_max and a_max of the step's start (moving boundaries included in v_max) and the
-        time step they allow."""
+    def _step_size(
+        self, accel: np.ndarray, remaining: float, solved: float = 0.0
+    ) -> tuple[float, float, StepSize]:
+        """v_max and a_max (of `accel`, the acceleration the force bound reads) of the step's
+        start (moving boundaries included in v_max; and `solved`, the implicit tension's
+        fastest end velocity) and the time step they allow."""
         st, ts = self.state, self.scene.time_step
         # A moving boundary particle, too, moves less than the CFL fraction of h in a step, and
         # so does a moving nozzle while it emits (emitters.max_speed).
@@ -334,12 +344,46 @@ class Simulation:
             _fastest(st.v),
             self.walls.max_speed(st.t, t1),
             emitters.max_speed(self.nozzles, st.t, t1),
+            solved,
         )
-        a_max = _fastest(a_np + st.a_p)
+        a_max = _fastest(accel)
         size = timestep.choose(
             ts, self.h, v_max, a_max, remaining, self.omega_capillary, self.omega_viscous
         )
         return v_max, a_max, size
+
+    def _implicit_tension(self, rho, normals, remaining: float, walls, nb):
+        """The non-pressure acceleration with cohesion, curvature and adhesion implicit
+        (baker/implicit_tension.py), and (v_max, a_max, StepSize). The force bound reads what
+        the explicit step's does (every non-pressure force at the step's start and the last
+        pressure acceleration): a drop at rest has nothing else to bound its step, and one
+        stride of several milliseconds on a wetting board can throw it off. The CFL bound also
+        reads the solved velocities: a step that would move a particle further is cut to
+        their bound and solved again."""
+        st, const = self.state, self.constants
+        untensed = const._replace(cohesion=0.0, curvature=0.0)
+        unstuck = walls._replace(adhesion=np.zeros_like(walls.adhesion))
+        free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, unstuck, untensed, nb)
+        every = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
+        v_max, a_max, size = self._step_size(every + st.a_p, remaining)
+        # The last pressure acceleration joins the solve as a known force, so that what the
+        # solve filters is the imbalance: a drop at rest under tension and pressure stays at
+        # rest, its tension applied as is (docs/method.md, "Implicit surface tension").
+        held = free + st.a_p
+        a_np, its = implicit_tension.acceleration(
+            st.v, held, st.x, rho, normals, walls, const, size.dt, nb
+        )
+        solved = _fastest(st.v + size.dt * a_np)
+        if solved > v_max:
+            cut = self._step_size(every + st.a_p, remaining, solved)
+            if cut[2].dt < size.dt:
+                v_max, a_max, size = cut
+                a_np, more = implicit_tension.acceleration(
+                    st.v, held, st.x, rho, normals, walls, const, size.dt, nb
+                )
+                its += more
+        self.tension_iterations = its
+        return a_np - st.a_p, (v_max, a_max, size)
 
     def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
         """The hysteresis' static friction on each wetted patch (baker/wetting.py) on the step's
