@@ -31,9 +31,8 @@ from common import venv_folder
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from baker.cache import baked_frames, read_frame, read_manifest, write_bytes_atomic  # noqa: E402
-from meshing import vdb  # noqa: E402
-from meshing.ply import ply_bytes  # noqa: E402
+from baker.cache import baked_frames, read_frame, read_manifest  # noqa: E402
+from meshing.run import write_frame  # noqa: E402
 from meshing.surface import Settings, surface_from_particles  # noqa: E402
 
 OUT = ROOT / "bench" / "out"
@@ -45,13 +44,14 @@ import numpy as np
 import pysplashsurf
 p = np.load(sys.argv[1]).astype(np.float64)
 r, repeat = float(sys.argv[2]), int(sys.argv[3])
-times = []
+times, cpu = [], []
 for _ in range(repeat):
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     rec = pysplashsurf.reconstruct_surface(
         p, particle_radius=r, smoothing_length=2.0, cube_size=0.5, iso_surface_threshold=0.6
     )  # lengths in multiples of the particle radius (0.14.1.0)
     times.append(time.perf_counter() - t)
+    cpu.append(time.process_time() - c)
 m = rec.mesh
 v = np.asarray(m.vertices, dtype=np.float64)
 f = np.asarray(m.triangles, dtype=np.int64)
@@ -59,7 +59,8 @@ vol = float(np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).
 problems = pysplashsurf.check_mesh_consistency(m, rec.grid, check_closed=True, check_manifold=True)
 print(json.dumps({
     "version": getattr(pysplashsurf, "__version__", "0.14.1.0"),
-    "seconds": min(times), "all_seconds": times, "vertices": len(v), "triangles": len(f),
+    "seconds": min(times), "all_seconds": times, "cpu_seconds": cpu[times.index(min(times))],
+    "vertices": len(v), "triangles": len(f),
     "volume": abs(vol), "closed_manifold": problems is None,
 }))
 """
@@ -88,21 +89,24 @@ def from_cache(cache: str, frame: int | None) -> tuple[np.ndarray, np.ndarray, f
 
 
 def capilla_once(p, v, settings: Settings) -> tuple[dict, object, int]:
+    """Particles to both files, as `capilla mesh` writes a frame (meshing/run.py's write_frame:
+    grid metadata, normals, fsync and rename); stage seconds and the run's CPU seconds (every
+    thread of this process)."""
+    c0 = time.process_time()
     t0 = time.perf_counter()
     fs = surface_from_particles(p, v, settings)
     t1 = time.perf_counter()
-    vdb.write_vdb(OUT / "capilla_fluid.vdb", [fs.surface, fs.velocity])
-    write_bytes_atomic(
-        OUT / "capilla_fluid.ply", ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity)
-    )
+    write_frame(OUT / "capilla_fluid.vdb", OUT / "capilla_fluid.ply", fs, settings)
     t2 = time.perf_counter()
     run = {
         "distance_field": fs.stats["distance_field_s"],
+        "band": fs.stats.get("band_s", 0.0),
         "grid": fs.stats["grid_s"],
         "mesh": fs.stats["mesh_s"],
         "write": t2 - t1,
         "surface_total": t1 - t0,
         "total": t2 - t0,
+        "cpu_total": time.process_time() - c0,
     }
     return run, fs, (OUT / "capilla_fluid.vdb").stat().st_size
 
@@ -199,6 +203,44 @@ def capilla_summary(runs: list, fs, vdb_size: int) -> dict:
     }
 
 
+def compare(capilla: dict, sruns: list[dict]) -> dict:
+    """splashsurf's best run and the time ratios: wall time of the best runs (in memory, and
+    against capilla with both files written) and CPU time of those runs."""
+    s = dict(min(sruns, key=lambda x: x["seconds"]))
+    s["volume"] = round(s["volume"], 4)
+    s["seconds"] = round(s["seconds"], 4)
+    s["cpu_seconds"] = round(s["cpu_seconds"], 4)
+    s["all_seconds"] = [round(x["seconds"], 4) for x in sruns]
+    c = capilla["seconds"]
+    return {
+        "splashsurf": s,
+        "ratio_splashsurf_over_capilla": round(s["seconds"] / c["surface_total"], 3),
+        "ratio_splashsurf_over_capilla_with_write": round(s["seconds"] / c["total"], 3),
+        "cpu_ratio_splashsurf_over_capilla_with_write": round(s["cpu_seconds"] / c["cpu_total"], 3),
+    }
+
+
+# The mesh must be closed, and enclose the particles' volume within this share: a lattice of
+# spacing 2r fills count x (2r)^3 (the surface radius is set for that, meshing/surface.py).
+VOLUME_TOLERANCE = 0.01
+
+
+def checks(result: dict) -> dict:
+    """The checks a run must pass: capilla's mesh closed, its volume within VOLUME_TOLERANCE of
+    the particle volume (synthetic frame only: a baked frame packs tighter) and, with
+    splashsurf, of splashsurf's volume."""
+    c = result["capilla"]
+    out = {"capilla_watertight": bool(c["watertight"])}
+    if result["source"].startswith("synthetic"):
+        share = c["volume"] / result["particle_volume"] - 1
+        out["volume_within_1%_of_particle_volume"] = abs(share) <= VOLUME_TOLERANCE
+    if "splashsurf" in result:
+        share = c["volume"] / result["splashsurf"]["volume"] - 1
+        out["volume_within_1%_of_splashsurf"] = abs(share) <= VOLUME_TOLERANCE
+        out["splashsurf_closed_manifold"] = bool(result["splashsurf"]["closed_manifold"])
+    return out
+
+
 def ensure_splashsurf() -> Path:
     py = VENV / "bin" / "python"
     if not py.exists():
@@ -250,12 +292,10 @@ def main() -> int:
         p, v, r = dam_break_frame()
         source = "synthetic dam-break-like block (jittered lattice, sloped free surface)"
     settings = Settings.default(r, args.voxel_size)
-    import numba
-
-    load_before = os.getloadavg()
     surface_from_particles(p[:2000], v[:2000], settings)  # load the compiled kernels
     if not args.no_splashsurf:
         np.save(OUT / "bench_particles.npy", p)
+    load_before, before = os.getloadavg(), cpu_times()
     # The two tools alternate, so a busy machine slows both alike; the best run of each is kept.
     runs, sruns = [], []
     for _ in range(args.repeat):
@@ -263,6 +303,7 @@ def main() -> int:
         runs.append(run)
         if not args.no_splashsurf:
             sruns.append(run_splashsurf(r))
+    spent = [b - a for a, b in zip(before, cpu_times(), strict=True)]
     result = {
         "bench": "mesh",
         "source": source,
@@ -271,23 +312,16 @@ def main() -> int:
         "voxel_size": settings.voxel_size,
         "particle_volume": round(len(p) * (2 * r) ** 3, 4),
         "machine": {
-            "cpus": os.cpu_count(),
-            "numba_threads": numba.get_num_threads(),
-            "python": platform.python_version(),
+            **machine(),
             "platform": platform.platform(),
             "load_average_before_after": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
+            "steal_share": round(spent[7] / max(sum(spent), 1), 4),
         },
         "capilla": capilla_summary(runs, fs, size),
     }
     if sruns:
-        s = dict(min(sruns, key=lambda x: x["seconds"]))
-        s["volume"] = round(s["volume"], 4)
-        s["seconds"] = round(s["seconds"], 4)
-        s["all_seconds"] = [round(x["seconds"], 4) for x in sruns]
-        result["splashsurf"] = s
-        c = result["capilla"]["seconds"]
-        result["ratio_splashsurf_over_capilla"] = round(s["seconds"] / c["surface_total"], 3)
-        result["ratio_splashsurf_over_capilla_with_write"] = round(s["seconds"] / c["total"], 3)
+        result.update(compare(result["capilla"], sruns))
+    result["checks"] = checks(result)
     print(json.dumps(result, indent=1))
     c = result["capilla"]
     print()
@@ -309,9 +343,13 @@ def main() -> int:
         )
         print(
             f"splashsurf / capilla time: {result['ratio_splashsurf_over_capilla']:.2f}x "
-            f"({result['ratio_splashsurf_over_capilla_with_write']:.2f}x with capilla's write)"
+            f"({result['ratio_splashsurf_over_capilla_with_write']:.2f}x with capilla's write; "
+            f"CPU time {result['cpu_ratio_splashsurf_over_capilla_with_write']:.2f}x)"
         )
-    return 0
+    failed = [k for k, ok in result["checks"].items() if not ok]
+    if failed:
+        print(f"FAILED: {', '.join(failed)}")
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

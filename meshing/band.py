@@ -30,7 +30,7 @@ from collections import namedtuple
 import numba as nb
 import numpy as np
 
-from meshing.sdf import BRICK, _find, _key, _neighbourhood, _unkey
+from meshing.sdf import BRICK, _neighbourhood, neighbour_table
 from meshing.vdb import HALF_WIDTH
 
 # OpenVDB's CheckEikonal range for |grad phi|^2 (tools::checkLevelSet, its ninth test).
@@ -73,12 +73,13 @@ def _other_side(v, n):
 
 
 @nb.njit(cache=True, parallel=True)
-def crossing_mask(brick_keys, phi, which):
+def crossing_mask(table, phi, which):
     """OpenVDB's zero crossing (math::WenoStencil::zeroCrossing) on the bricks `which`: a voxel
-    > 0 with a 6-neighbour < 0, or a voxel <= 0 with a 6-neighbour > 0. (len(which), 8, 8, 8)."""
+    > 0 with a 6-neighbour < 0, or a voxel <= 0 with a 6-neighbour > 0. (len(which), 8, 8, 8).
+    table: the bricks' neighbour_table (meshing/sdf.py), as for every kernel here."""
     out = np.zeros((which.shape[0], BRICK, BRICK, BRICK), dtype=np.bool_)
     for r in nb.prange(which.shape[0]):
-        b = _neighbourhood(brick_keys, phi, which[r], 1)
+        b = _neighbourhood(table, phi, which[r], 1)
         for i in range(1, BRICK + 1):
             for j in range(1, BRICK + 1):
                 for k in range(1, BRICK + 1):
@@ -124,7 +125,7 @@ def _upwind_solve(m0, m1, m2, h):
 
 
 @nb.njit(cache=True, parallel=True)
-def redistance_pass(brick_keys, phi, fixed, which, k):
+def redistance_pass(table, phi, fixed, which, k):
     """One Jacobi pass over the bricks `which`: every voxel not `fixed` takes the upwind distance
     from its neighbours on its own side (capped at k.edge), with its sign (> 0 outside). Returns
     (their new values (len(which), 8, 8, 8) float32, the most a voxel of each moved (m))."""
@@ -132,7 +133,7 @@ def redistance_pass(brick_keys, phi, fixed, which, k):
     moves = np.zeros(which.shape[0], dtype=np.float64)
     for r in nb.prange(which.shape[0]):
         q = which[r]
-        blk = _neighbourhood(brick_keys, phi, q, 1)
+        blk = _neighbourhood(table, phi, q, 1)
         moved = 0.0
         for i in range(1, BRICK + 1):
             for j in range(1, BRICK + 1):
@@ -155,23 +156,6 @@ def redistance_pass(brick_keys, phi, fixed, which, k):
                     out[r, i - 1, j - 1, c - 1] = d
         moves[r] = moved
     return out, moves
-
-
-@nb.njit(cache=True, parallel=True)
-def neighbour_table(brick_keys):
-    """The index of each brick's 27 neighbours (itself included), -1 where none. (M, 27) int64."""
-    m = brick_keys.shape[0]
-    out = np.empty((m, 27), dtype=np.int64)
-    for q in nb.prange(m):
-        key = brick_keys[q]
-        bi, bj, bk = _unkey(key)
-        t = 0
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                for dk in range(-1, 2):
-                    out[q, t] = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
-                    t += 1
-    return out
 
 
 @nb.njit(cache=True, parallel=True)
@@ -240,7 +224,7 @@ def _norm_sq_grad(blk, i, j, c, k):
 
 
 @nb.njit(cache=True, parallel=True)
-def eikonal_step(brick_keys, phi, crossing, which, k):
+def eikonal_step(table, phi, crossing, which, k):
     """OpenVDB's CheckEikonal on the crossing voxels of the bricks `which`, and one
     reinitialisation step on those outside [k.lo, k.hi]: (their stepped values (len(which), 8,
     8, 8) float32, counts (len(which), 2): voxels outside OpenVDB's own range, voxels stepped)."""
@@ -249,7 +233,7 @@ def eikonal_step(brick_keys, phi, crossing, which, k):
     lo, hi = EIKONAL_RANGE
     for r in nb.prange(which.shape[0]):
         q = which[r]
-        blk = _neighbourhood(brick_keys, phi, q, 3)
+        blk = _neighbourhood(table, phi, q, 3)
         for i in range(BRICK):
             for j in range(BRICK):
                 for c in range(BRICK):
@@ -278,7 +262,7 @@ def redistance(bricks, phi: np.ndarray, fixed: np.ndarray, k: BandConstants, dir
     touched = np.zeros(len(keys), dtype=np.bool_)
     for _ in range(REDISTANCE_PASSES):
         which = np.flatnonzero(dirty)
-        new, moves = redistance_pass(keys, phi, fixed, which, k)
+        new, moves = redistance_pass(table, phi, fixed, which, k)
         touched[which[moves > 0]] = True
         phi[which] = new
         if not (moves >= k.tol).any():
@@ -297,20 +281,21 @@ def trim(phi: np.ndarray, crossing: np.ndarray, k: BandConstants):
     return np.where(band, phi, side), band
 
 
-def narrow_band(keys: np.ndarray, phi: np.ndarray, k: BandConstants):
+def narrow_band(keys: np.ndarray, phi: np.ndarray, k: BandConstants, table=None):
     """From phi whose crossing voxels hold distances (M, 8, 8, 8) float32 m: (phi on the band and
     +-background off it, the band (M, 8, 8, 8) bool, stats: rounds, stepped voxels, and the
-    crossing voxels OpenVDB's eikonal check still fails)."""
+    crossing voxels OpenVDB's eikonal check still fails). table: the keys' neighbour_table,
+    when the caller has it."""
     n = len(keys)
     every = np.arange(n)
-    bricks = (keys, neighbour_table(keys))
-    crossing = crossing_mask(keys, phi, every)
+    bricks = (keys, neighbour_table(keys) if table is None else table)
+    crossing = crossing_mask(bricks[1], phi, every)
     dist = np.where(crossing, phi, np.where(phi > 0, np.float32(k.edge), np.float32(-k.edge)))
     redistance(bricks, dist, crossing, k, np.ones(n, dtype=np.bool_))
     out, band = trim(dist, crossing, k)
     counts, stepped, which = np.zeros((n, 2), dtype=np.int64), 0, every
     for rounds in range(1, REPAIR_ROUNDS + 1):
-        new, counts[which] = eikonal_step(keys, out, crossing, which, k)
+        new, counts[which] = eikonal_step(table, out, crossing, which, k)
         failing, to_step = (int(x) for x in counts.sum(0))
         if to_step == 0 or rounds == REPAIR_ROUNDS:
             break
@@ -332,7 +317,7 @@ def _rebuild_near_steps(bricks, state, new, which, k: BandConstants) -> np.ndarr
     # The last distances, on the sides the step left every voxel on, are the next start.
     stepped = out.copy()
     stepped[which] = new
-    crossing[near] = crossing_mask(keys, stepped, near)
+    crossing[near] = crossing_mask(table, stepped, near)
     side = np.where(stepped[near] > 0, np.abs(dist[near]), -np.abs(dist[near]))
     dist[near] = np.where(crossing[near], stepped[near], side)
     touched = redistance(bricks, dist, crossing, k, spread(table, moved))

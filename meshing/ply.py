@@ -55,17 +55,16 @@ def _vertex_table(vertices, normals, velocity, attributes) -> np.ndarray:
     return table
 
 
-def ply_bytes(
+def ply_parts(
     vertices: np.ndarray,
     faces: np.ndarray,
     velocity: np.ndarray | None = None,
     surface_id: str | None = None,
     normals: np.ndarray | None = None,
     attributes: dict[str, np.ndarray] | None = None,
-) -> bytes:
-    """The PLY file; `surface_id` (the level set's file id, meshing/vdb.py's file_id) goes into
-    a header comment, so the mesh says which level set it was made with. `normals` default to
-    vertex_normals; `attributes`: speed, age, source, color per vertex (any of them)."""
+) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """The PLY file as its three parts, header, vertex table and face table, for a writer that
+    writes them one after the other (no copy of the whole file); ply_bytes joins them."""
     vertices = np.asarray(vertices, dtype=np.float32).reshape(-1, 3)
     faces = np.asarray(faces, dtype=np.int32).reshape(-1, 3)
     if velocity is None:
@@ -91,6 +90,21 @@ def ply_bytes(
     f = np.empty(len(faces), dtype=_FACE)
     f["n"] = 3
     f["v"] = faces
+    return header, v, f
+
+
+def ply_bytes(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    velocity: np.ndarray | None = None,
+    surface_id: str | None = None,
+    normals: np.ndarray | None = None,
+    attributes: dict[str, np.ndarray] | None = None,
+) -> bytes:
+    """The PLY file; `surface_id` (the level set's file id, meshing/vdb.py's file_id) goes into
+    a header comment, so the mesh says which level set it was made with. `normals` default to
+    vertex_normals; `attributes`: speed, age, source, color per vertex (any of them)."""
+    header, v, f = ply_parts(vertices, faces, velocity, surface_id, normals, attributes)
     return header + v.tobytes() + f.tobytes()
 
 

@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +31,7 @@ import numpy as np
 from baker.cache import (
     Cache,
     FrameSelection,
-    atomic_write,
+    atomic_path,
     describe_frames,
     frame_key,
     frames_in,
@@ -39,7 +39,7 @@ from baker.cache import (
 from baker.errors import CacheError, CacheInUse
 from baker.process import die_with_parent
 from meshing import surface, vdb
-from meshing.ply import ply_bytes, surface_id
+from meshing.ply import ply_parts, surface_id
 
 MAX_VOXELS_PER_RADIUS = 16.0  # finer voxels cost (r / dx)^3 and show nothing new
 
@@ -80,6 +80,37 @@ def settings_id(settings: surface.Settings) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def write_frame(surface_file: Path, mesh_file: Path, fs: surface.FrameSurface, settings) -> str:
+    """Write a frame's level set (with its settings as grid metadata) and mesh; returns the level
+    set's id, which the mesh's header carries. The VDB's bytes go to disk in a thread (its write
+    and fsync wait on the disk without Python's lock) while the PLY is laid out and written
+    beside it; the VDB is renamed first, then the PLY, as when they were written one after the
+    other, and a failure of either renames neither."""
+    for grid in (fs.surface, fs.velocity):
+        grid["voxel_size"] = settings.voxel_size
+        grid["particle_radius"] = settings.particle_radius
+        grid["capilla_method"] = settings.method
+    data = vdb.vdb_bytes([fs.surface, fs.velocity])
+    level_set = vdb.id_of(data)
+    parts = ply_parts(
+        fs.vertices, fs.faces, fs.vertex_velocity, level_set, fs.normals, fs.attributes
+    )
+    # Exits run right to left: the thread is joined, the VDB renamed, then the PLY.
+    with (
+        atomic_path(mesh_file) as ply_tmp,
+        atomic_path(surface_file) as vdb_tmp,
+        ThreadPoolExecutor(1) as pool,
+    ):
+        job = pool.submit(vdb.write_checked, vdb_tmp, data)
+        with open(ply_tmp, "wb") as f:
+            for part in parts:
+                f.write(part)
+            f.flush()
+            os.fsync(f.fileno())
+        job.result()
+    return level_set
+
+
 _KERNELS = threading.Lock()  # Numba's default threading layer takes one caller at a time
 
 
@@ -96,13 +127,7 @@ def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dic
             data["position"], data["velocity"], settings, attributes
         )
     t1 = time.perf_counter()
-    for grid in (fs.surface, fs.velocity):
-        grid["voxel_size"] = settings.voxel_size
-        grid["particle_radius"] = settings.particle_radius
-        grid["capilla_method"] = settings.method
-    level_set = vdb.write_vdb(c.surface(frame), [fs.surface, fs.velocity])
-    ply = ply_bytes(fs.vertices, fs.faces, fs.vertex_velocity, level_set, fs.normals, fs.attributes)
-    atomic_write(c.mesh(frame), ply)
+    level_set = write_frame(c.surface(frame), c.mesh(frame), fs, settings)
     st = fs.stats
     stats = {
         "particles": st["particles"],

@@ -118,34 +118,34 @@ ZbConstants = namedtuple("ZbConstants", "radius_v rbar_v dx clamp reach")
 
 
 @nb.njit(cache=True, inline="always")
-def _axis_q(q, p, inv_r2):
-    """q[a] = (a - p)^2 / R^2 for the brick's voxel rows a = 0..7 (p relative to the brick)."""
-    for a in range(BRICK):
-        q[a] = (a - p) * (a - p) * inv_r2
+def _reach(p, half):
+    """The voxel rows a = 0..7 with (a - p)^2 < half^2 (p relative to the brick), as a range's
+    (first, last): those a kernel of half-width `half` centred at p can touch."""
+    return max(0, int(np.ceil(p - half))), min(BRICK - 1, int(np.floor(p + half)))
 
 
+# wide: scalars, not a tuple, so that Numba keeps them in registers in the innermost loop
 @nb.njit(cache=True, inline="always")
-def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
+def _add_particle(sums, px, py, pz, vx, vy, vz, radius, inv_r2):
     """Add one particle (brick-relative voxel units) to a brick's sums (7, 64, 8): weight, the
-    weighted position and the weighted vector. Full rows of 8 voxels, branch-free inside, so
-    the innermost loop vectorises."""
-    qx = np.empty(BRICK)
-    qy = np.empty(BRICK)
-    qz = np.empty(BRICK)
-    _axis_q(qx, px, inv_r2)
-    _axis_q(qy, py, inv_r2)
-    _axis_q(qz, pz, inv_r2)
-    for i in range(BRICK):
-        ci = 1.0 - qx[i]
+    weighted position and the weighted vector. Only the rows (i, j) its kernel reaches are
+    visited (the disc of the sphere on the brick's i, j face: a third of the brick's rows, on
+    average, for a particle of the 27 bricks around); along k a row is taken whole,
+    branch-free, so the innermost loop vectorises (bounding k as well measured 2.3x slower).
+    Rows left out would add exact zeros: the sums are the same bits."""
+    i0, i1 = _reach(px, radius)
+    for i in range(i0, i1 + 1):
+        ci = 1.0 - (i - px) * (i - px) * inv_r2
         if ci <= 0.0:
             continue
-        for j in range(BRICK):
-            c = ci - qy[j]
+        j0, j1 = _reach(py, radius * np.sqrt(ci))
+        for j in range(j0, j1 + 1):
+            c = ci - (j - py) * (j - py) * inv_r2
             if c <= 0.0:
                 continue
             row = i * BRICK + j
             for k in range(BRICK):
-                t = max(c - qz[k], 0.0)
+                t = max(c - (k - pz) * (k - pz) * inv_r2, 0.0)
                 w = t * t * t
                 sums[0, row, k] += w
                 sums[1, row, k] += w * px
@@ -158,10 +158,14 @@ def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
 
 @nb.njit(cache=True, inline="always")
 def _brick_sums(bi, bj, bk, particles, val, k):
-    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
+    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk); a
+    particle whose kernel misses the brick's box of voxel centres is skipped (about half of
+    those in the 27 bricks around, at a kernel radius of one brick)."""
     occ_keys, occ_start, occ_count, pos = particles
     sums = np.zeros((7, BRICK * BRICK, BRICK))
-    inv_r2 = 1.0 / (k.radius_v * k.radius_v)
+    radius = k.radius_v
+    inv_r2 = 1.0 / (radius * radius)
+    top = BRICK - 1.0
     for di in range(-k.reach, k.reach + 1):
         for dj in range(-k.reach, k.reach + 1):
             for dk in range(-k.reach, k.reach + 1):
@@ -169,16 +173,15 @@ def _brick_sums(bi, bj, bk, particles, val, k):
                 if o < 0:
                     continue
                 for p in range(occ_start[o], occ_start[o] + occ_count[o]):
-                    _add_particle(
-                        sums,
-                        pos[p, 0] - bi * BRICK,
-                        pos[p, 1] - bj * BRICK,
-                        pos[p, 2] - bk * BRICK,
-                        val[p, 0],
-                        val[p, 1],
-                        val[p, 2],
-                        inv_r2,
-                    )
+                    px = pos[p, 0] - bi * BRICK
+                    py = pos[p, 1] - bj * BRICK
+                    pz = pos[p, 2] - bk * BRICK
+                    ex = max(0.0, -px, px - top)
+                    ey = max(0.0, -py, py - top)
+                    ez = max(0.0, -pz, pz - top)
+                    if ex * ex + ey * ey + ez * ez >= radius * radius:
+                        continue
+                    _add_particle(sums, px, py, pz, val[p, 0], val[p, 1], val[p, 2], radius, inv_r2)
     return sums
 
 
@@ -316,18 +319,38 @@ def band_bricks(brick_keys, flags):
     return keep
 
 
+@nb.njit(cache=True, parallel=True)
+def neighbour_table(brick_keys):
+    """The index of each brick's 27 neighbours (itself included; di, dj, dk in -1..1, k
+    fastest), -1 where none. (M, 27) int64. Built once a frame: the band's kernels read their
+    neighbourhoods through it instead of 27 binary searches a brick and pass (a quarter of a
+    redistancing pass's time)."""
+    m = brick_keys.shape[0]
+    out = np.empty((m, 27), dtype=np.int64)
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi, bj, bk = _unkey(key)
+        t = 0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    out[q, t] = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    t += 1
+    return out
+
+
 @nb.njit(cache=True)
-def _neighbourhood(brick_keys, phi, q, pad):
-    """Brick q's values (M, 8, 8, 8) with `pad` voxels around it from the neighbouring bricks:
-    (8 + 2 pad)^3 float32, NaN where the neighbour brick is missing."""
+def _neighbourhood(table, phi, q, pad):
+    """Brick q's values (M, 8, 8, 8) with `pad` voxels around it from the neighbouring bricks
+    (table: neighbour_table): (8 + 2 pad)^3 float32, NaN where the neighbour brick is missing."""
     size = BRICK + 2 * pad
-    key = brick_keys[q]
-    bi, bj, bk = _unkey(key)
     blk = np.full((size, size, size), np.nan, dtype=np.float32)
+    t = 0
     for di in range(-1, 2):
         for dj in range(-1, 2):
             for dk in range(-1, 2):
-                o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                o = table[q, t]
+                t += 1
                 if o < 0:
                     continue
                 for i in range(max(0, -pad - BRICK * di), min(BRICK, size - pad - BRICK * di)):
@@ -342,13 +365,14 @@ def _neighbourhood(brick_keys, phi, q, pad):
 
 
 @nb.njit(cache=True, parallel=True)
-def normalise_band(brick_keys, phi, band, clamp, dx):
+def normalise_band(table, phi, band, clamp, dx):
     """phi / |grad phi| on the band's voxels (central differences, one-sided where a neighbour
-    brick is missing), clamped to [-clamp, clamp]; other voxels unchanged. (M, 8, 8, 8)."""
-    m = brick_keys.shape[0]
+    brick is missing), clamped to [-clamp, clamp]; other voxels unchanged. (M, 8, 8, 8).
+    table: the bricks' neighbour_table."""
+    m = table.shape[0]
     out = phi.copy()
     for q in nb.prange(m):
-        blk = _neighbourhood(brick_keys, phi, q, 1)
+        blk = _neighbourhood(table, phi, q, 1)
         for i in range(BRICK):
             for j in range(BRICK):
                 for k in range(BRICK):

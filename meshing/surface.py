@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from meshing import anisotropic, band, sdf, vdb
-from meshing.ply import vertex_normals
+from meshing.normals import vertex_normals
 from meshing.smooth import taubin
 
 METHOD = "zhu-bridson-2005"
@@ -238,11 +238,12 @@ def _band(field: _Field, settings: Settings) -> tuple[np.ndarray, np.ndarray, di
     dx = settings.voxel_size
     # Zhu-Bridson's phi is not a distance (|grad phi| about 0.8 at the surface, less inside):
     # divided by |grad phi| it is one on the crossing voxels, where the band starts from.
-    crossing = band.crossing_mask(field.keys, field.phi, np.arange(len(field.keys)))
+    table = sdf.neighbour_table(field.keys)
+    crossing = band.crossing_mask(table, field.phi, np.arange(len(field.keys)))
     clamp = np.float32(0.999 * settings.background)
-    phi = sdf.normalise_band(field.keys, field.phi, crossing, clamp, dx)
+    phi = sdf.normalise_band(table, field.phi, crossing, clamp, dx)
     k = band.constants(dx, settings.background)
-    phi, on, stats = band.narrow_band(field.keys, phi, k)
+    phi, on, stats = band.narrow_band(field.keys, phi, k, table)
     n = len(field.keys)
     phi = np.ascontiguousarray(phi)
     sdf.fill_off_band(phi.reshape(n, -1, 1), on.reshape(n, -1), np.float32(settings.background))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import os
 import uuid
 from pathlib import Path
 
@@ -142,15 +143,26 @@ def write_vdb(path: str | Path, grids: list) -> str | None:
     file's id (file_id)."""
     data = vdb_bytes(grids)
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        written = tmp.stat().st_size
-        if written != len(data):
-            raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))
-    return _id_of(data[: _UUID.stop])
+        write_checked(tmp, data)
+    return id_of(data)
 
 
-def _id_of(head: bytes) -> str | None:
+def write_checked(tmp: Path, data: bytes) -> None:
+    """Write `data` to the temporary `tmp`, fsync it and check its size on disk (a short write
+    is ENOSPC). Holds no lock of Python's while it waits on the disk, so it can run in a thread
+    beside other work (meshing/run.py writes the PLY meanwhile)."""
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    written = tmp.stat().st_size
+    if written != len(data):
+        raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))
+
+
+def id_of(data: bytes) -> str | None:
+    """The file id (file_id) in the header of a .vdb file's bytes, None where it has none."""
+    head = data[: _UUID.stop]
     return bytes(head[_UUID]).decode("ascii") if _has_uuid(head) else None
 
 
@@ -162,7 +174,7 @@ def file_id(path: str | Path) -> str | None:
             head = f.read(_UUID.stop)
     except OSError:
         return None
-    return _id_of(head) if len(head) == _UUID.stop and head.startswith(_MAGIC) else None
+    return id_of(head) if len(head) == _UUID.stop and head.startswith(_MAGIC) else None
 
 
 _MAX_NAME = 4096  # longest grid, type or metadata name a sane file holds, in bytes

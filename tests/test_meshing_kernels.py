@@ -177,8 +177,8 @@ def test_deep_and_band_bricks_match_reference(blob):
 
 def test_normalise_band_matches_reference(surface_bricks):
     keys, phi = surface_bricks
-    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
-    got = sdf.normalise_band(keys, phi, crossing, np.float32(CLAMP), DX)
+    crossing = band.crossing_mask(sdf.neighbour_table(keys), phi, np.arange(len(keys)))
+    got = sdf.normalise_band(sdf.neighbour_table(keys), phi, crossing, np.float32(CLAMP), DX)
     expect = ref.normalise_band_reference(keys, phi, crossing, CLAMP, DX)
     assert np.abs(got - expect).max() < 1e-6
     assert np.array_equal(got[~crossing], phi[~crossing])
@@ -188,13 +188,13 @@ def test_normalise_band_matches_reference(surface_bricks):
 
 def test_crossing_mask_matches_reference(surface_bricks):
     keys, phi = surface_bricks
-    got = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    got = band.crossing_mask(sdf.neighbour_table(keys), phi, np.arange(len(keys)))
     assert np.array_equal(got, ref.crossing_reference(keys, phi))
     assert 0.005 < got.mean() < 0.5  # a surface's voxels, not none and not all
     # Exactly zero is inside, as OpenVDB reads it: a zero beside a positive voxel crosses.
     z = phi.copy()
     z[0, 4, 4, 4], z[0, 4, 4, 5] = 0.0, 0.01
-    assert band.crossing_mask(keys, z, np.arange(len(keys)))[0, 4, 4, 4]
+    assert band.crossing_mask(sdf.neighbour_table(keys), z, np.arange(len(keys)))[0, 4, 4, 4]
 
 
 def from_above(phi, crossing, k):
@@ -205,10 +205,11 @@ def from_above(phi, crossing, k):
 def test_redistance_pass_matches_reference(surface_bricks):
     keys, phi = surface_bricks
     k = band.constants(DX, 3 * DX)
-    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    table = sdf.neighbour_table(keys)
+    crossing = band.crossing_mask(table, phi, np.arange(len(keys)))
     start = from_above(phi, crossing, k)
     every = np.arange(len(keys))
-    got, moves = band.redistance_pass(keys, start, crossing, every, k)
+    got, moves = band.redistance_pass(table, start, crossing, every, k)
     expect = ref.redistance_pass_reference(keys, start, crossing, k.edge, DX)
     assert np.abs(got - expect).max() < 1e-7
     assert np.array_equal(got[crossing], start[crossing])
@@ -216,7 +217,7 @@ def test_redistance_pass_matches_reference(surface_bricks):
     assert np.allclose(moves, moved, rtol=0, atol=1e-9) and (moves >= k.tol).any()
     assert not (moves >= k.tol).all()
     # A list of some bricks gives those bricks' rows.
-    part, part_moves = band.redistance_pass(keys, start, crossing, every[1::2], k)
+    part, part_moves = band.redistance_pass(table, start, crossing, every[1::2], k)
     assert np.array_equal(part, got[1::2]) and np.array_equal(part_moves, moves[1::2])
 
 
@@ -226,9 +227,9 @@ def test_redistance_solves_the_upwind_eikonal_equation(surface_bricks):
     from the surface than any neighbour on its side."""
     keys, phi = surface_bricks
     k = band.constants(DX, 3 * DX)
-    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    crossing = band.crossing_mask(sdf.neighbour_table(keys), phi, np.arange(len(keys)))
     dist = from_above(phi, crossing, k)
-    bricks = (keys, band.neighbour_table(keys))
+    bricks = (keys, sdf.neighbour_table(keys))
     band.redistance(bricks, dist, crossing, k, np.ones(len(keys), dtype=np.bool_))
     again = ref.redistance_pass_reference(keys, dist, crossing, k.edge, DX)
     assert np.abs(again - dist).max() < k.tol
@@ -248,7 +249,7 @@ def test_spread_matches_reference(surface_bricks):
     keys, _ = surface_bricks
     flags = np.zeros(len(keys), dtype=np.bool_)
     flags[[0, len(keys) // 2]] = True
-    got = band.spread(band.neighbour_table(keys), flags)
+    got = band.spread(sdf.neighbour_table(keys), flags)
     assert np.array_equal(got, ref.spread_reference(keys, flags))
     assert got[flags].all() and 2 < got.sum() < len(keys)
 
@@ -256,17 +257,17 @@ def test_spread_matches_reference(surface_bricks):
 def test_eikonal_step_matches_reference(surface_bricks):
     keys, phi = surface_bricks
     k = band.constants(DX, 3 * DX)
-    crossing = band.crossing_mask(keys, phi, np.arange(len(keys)))
+    crossing = band.crossing_mask(sdf.neighbour_table(keys), phi, np.arange(len(keys)))
     # Zhu-Bridson's raw phi (|grad phi| about 0.8, clamped off the surface) fails the check
     # in places, so both branches of the step run.
     every = np.arange(len(keys))
-    got, counts = band.eikonal_step(keys, phi, crossing, every, k)
+    got, counts = band.eikonal_step(sdf.neighbour_table(keys), phi, crossing, every, k)
     expect, expect_counts = ref.eikonal_reference(keys, phi, crossing, k)
     assert tuple(counts.sum(0)) == expect_counts
     assert 0 < expect_counts[0] <= expect_counts[1] < crossing.sum()
     assert np.abs(got - expect).max() < 1e-6 * DX
     # A list of some bricks gives those bricks' rows.
-    part, part_counts = band.eikonal_step(keys, phi, crossing, every[1::2], k)
+    part, part_counts = band.eikonal_step(sdf.neighbour_table(keys), phi, crossing, every[1::2], k)
     assert np.array_equal(part, got[1::2]) and np.array_equal(part_counts, counts[1::2])
 
 
@@ -567,3 +568,22 @@ def test_candidate_bricks_hold_every_kernel(aniso):
     c = sdf.unpack_keys(cand)
     touched = ((c[:, None, :] >= lo[None]) & (c[:, None, :] <= hi[None])).all(2).any(1)
     assert touched.all()
+
+
+def test_vertex_normals_match_numpy():
+    """meshing/normals.py's gather gives the bits of meshing/ply.py's np.add.at version, on a
+    closed mesh, a mesh with an unused vertex, and no faces."""
+    import trimesh
+
+    from meshing import normals, ply
+
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.7)
+    rng = np.random.default_rng(3)
+    v = (m.vertices + rng.normal(0, 0.01, m.vertices.shape)).astype(np.float32)
+    v = np.concatenate([v, [[9.0, 9.0, 9.0]]]).astype(np.float32)
+    f = m.faces.astype(np.int32)
+    got = normals.vertex_normals(v, f)
+    assert got.dtype == np.float32
+    assert np.array_equal(got, ply.vertex_normals(v, f))
+    assert (got[-1] == 0).all()
+    assert normals.vertex_normals(v, np.zeros((0, 3), np.int32)).shape == (len(v), 3)
