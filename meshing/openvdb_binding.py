@@ -86,30 +86,27 @@ def grid_names(path: str | Path) -> list[str]:
     return [g.name for g in binding().readAllGridMetadata(str(path))]
 
 
-def file_bytes(grids: list) -> tuple[bytes, list[str]]:
-    """The .vdb file OpenVDB writes for `grids`, and the grid names it reads back from it."""
+def file_bytes(grids: list) -> bytes:
+    """The .vdb file OpenVDB writes for `grids` (meshing/vdb.py walks its descriptors)."""
     if hasattr(os, "memfd_create") and os.path.isdir("/proc/self/fd"):
         return _through_memfd(grids)
     with tempfile.TemporaryDirectory(prefix="capilla-vdb-") as folder:
         name = os.path.join(folder, "grids.vdb")
         binding().write(name, grids)
-        names = grid_names(name)
         with open(name, "rb") as f:
-            return f.read(), names
+            return f.read()
 
 
-def _through_memfd(grids: list) -> tuple[bytes, list[str]]:
+def _through_memfd(grids: list) -> bytes:
     """Linux: OpenVDB writes into an in-memory file, never to the disk (its writer does not always
     report a short write; Python's does, when the caller writes the bytes)."""
     fd = os.memfd_create("capilla-vdb", os.MFD_CLOEXEC)
     try:
-        name = f"/proc/self/fd/{fd}"
-        binding().write(name, grids)
-        names = grid_names(name)
+        binding().write(f"/proc/self/fd/{fd}", grids)
         size = os.fstat(fd).st_size
         data = os.pread(fd, size, 0)
     finally:
         os.close(fd)
     if len(data) != size:
         raise RuntimeError(f"OpenVDB's file read back short ({len(data)} of {size} bytes)")
-    return data, names
+    return data

@@ -69,15 +69,29 @@ def _runs(b: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _copy_bricks(grid, keys: np.ndarray, values: np.ndarray) -> None:
-    """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k)."""
-    from meshing.sdf import BRICK, unpack_keys  # numba: not for the readers of this module
+    """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k), each
+    a contiguous slice of one buffer laid out for it (sdf.run_blocks)."""
+    from meshing.sdf import BRICK, run_blocks, unpack_keys  # numba: not for this module's readers
 
     b = unpack_keys(keys)
-    for s, e in _runs(b):
-        block = values[s:e]  # (n, 8, 8, 8[, 3]) -> (8, 8, 8n[, 3])
-        block = np.moveaxis(block, 0, 2).reshape((BRICK, BRICK, BRICK * (e - s)) + block.shape[4:])
+    runs = _runs(b)
+    if not runs:
+        return
+    tail = values.shape[4:]
+    channels = int(np.prod(tail, dtype=np.int64))
+    s_e = np.array(runs, dtype=np.int64)
+    n = s_e[:, 1] - s_e[:, 0]
+    start, length = np.repeat(s_e[:, 0], n), np.repeat(n, n)
+    flat = run_blocks(
+        np.ascontiguousarray(values, dtype=np.float32).reshape(len(keys), BRICK, BRICK, BRICK, -1),
+        start,
+        length,
+    )
+    size = BRICK**3 * channels
+    for s, e in runs:
+        block = flat[s * size : e * size].reshape((BRICK, BRICK, BRICK * (e - s)) + tail)
         i, j, k = (int(c) * BRICK for c in b[s])
-        grid.copyFromArray(np.ascontiguousarray(block, dtype=np.float32), ijk=(i, j, k))
+        grid.copyFromArray(block, ijk=(i, j, k))
 
 
 def empty_grids(dx: float, background: float):
@@ -110,7 +124,7 @@ _MAGIC = b" BDV\x00\x00\x00\x00"  # OpenVDB's file magic number, little-endian
 def _content_uuid(data: bytes) -> bytes:
     """A UUID from the file's content outside the UUID field (OpenVDB writes a random one)."""
     digest = hashlib.blake2b(data[: _UUID.start], digest_size=16)
-    digest.update(memoryview(data)[_UUID.stop :])
+    digest.update(memoryview(data)[_UUID.stop :])  # a view: no copy of the grids' bytes
     return str(uuid.UUID(bytes=digest.digest(), version=4)).encode("ascii")
 
 
@@ -125,15 +139,19 @@ def _has_uuid(data: bytes) -> bool:
 def vdb_bytes(grids: list) -> bytes:
     """The .vdb file of `grids` as bytes, with the header UUID derived from the content (so the
     same grids always give the same bytes). OpenVDB writes it away from the cache
-    (openvdb_binding.file_bytes); the file is read back (its grid descriptors) before the bytes
-    are returned, and the caller writes them with Python, which reports a short write."""
-    data, names = openvdb_binding.file_bytes(grids)
-    data = bytearray(data)
-    if not data.startswith(_MAGIC) or names != [g.name for g in grids]:
+    (openvdb_binding.file_bytes); its header and grid descriptors are walked (descriptor_names:
+    every name and offset where it belongs) before the bytes are returned, and the caller
+    writes them with Python, which reports a short write."""
+    data = openvdb_binding.file_bytes(grids)
+    try:
+        names = descriptor_names(data)
+    except ValueError as e:
+        raise RuntimeError(f"OpenVDB wrote a file that does not read back: {e}") from None
+    if names != [g.name for g in grids]:
         raise RuntimeError(f"OpenVDB wrote a file that does not read back ({len(data)} bytes)")
-    if _has_uuid(data):
-        data[_UUID] = _content_uuid(bytes(data))
-    return bytes(data)
+    if not _has_uuid(data):
+        return data
+    return data[: _UUID.start] + _content_uuid(data) + data[_UUID.stop :]
 
 
 def write_vdb(path: str | Path, grids: list) -> str | None:
@@ -185,9 +203,15 @@ def check_vdb_layout(path: str | Path) -> None:
     grid) without OpenVDB, and raise ValueError on the first thing out of place. OpenVDB's reader
     trusts lengths it reads from the file: on a truncated or overwritten file it reads a "grid type"
     of hundreds of megabytes and quotes it in its exception."""
+    descriptor_names(Path(path).read_bytes())
+
+
+def descriptor_names(data: bytes) -> list[str]:
+    """The grid names of a .vdb file's bytes, from its header and grid descriptors, walked as
+    check_vdb_layout says (ValueError on the first thing out of place); [] for a file without
+    grid offsets, whose descriptors cannot be walked."""
     import struct
 
-    data = Path(path).read_bytes()
     size, pos = len(data), 0
 
     def take(n: int) -> bytes:
@@ -218,12 +242,16 @@ def check_vdb_layout(path: str | Path) -> None:
         take(u32())
     count = u32()
     if not has_offsets:
-        return  # without grid offsets the descriptors cannot be walked; OpenVDB reads the rest
+        return []  # without grid offsets the descriptors cannot be walked; OpenVDB reads the rest
+    names = []
     for _ in range(count):
-        name(), name()
+        # A unique name is the grid's name, then (for a repeated name) \x1e and a number.
+        names.append(name().split(b"\x1e")[0].decode("utf-8", errors="replace"))
+        name()  # grid type
         if version >= 216:
             name()  # instance parent
         grid, block, end = struct.unpack("<qqq", take(24))
         if not pos <= grid <= block <= end <= size:
             raise ValueError(f"a grid's data lies outside the file ({size} bytes)")
         pos = end
+    return names
