@@ -72,6 +72,58 @@ def _find(keys, key):
     return -1
 
 
+# A dense index of a sorted key array: brick (i, j, k) -> its position, one load instead of a
+# binary search (about 90 ns a search over a frame's bricks, 27 a brick in most kernels). Made
+# only where the keys' bounding box holds at most this many bricks a key (plus a floor), so a
+# frame spread thin over a large domain costs no memory: it falls back to the search.
+DENSE_PER_KEY = 32
+DENSE_FLOOR = 1 << 16
+
+
+@nb.njit(cache=True)
+def dense_index(keys):
+    """(lowest brick (3,), box shape (3,), positions (box volume,) int32, -1 where no key), or an
+    empty positions array where the box is too sparse (DENSE_PER_KEY) or there are no keys."""
+    lo = np.zeros(3, dtype=np.int64)
+    shape = np.zeros(3, dtype=np.int64)
+    m = keys.shape[0]
+    if m == 0:
+        return lo, shape, np.empty(0, dtype=np.int32)
+    hi = np.zeros(3, dtype=np.int64)
+    lo[0], lo[1], lo[2] = _unkey(keys[0])
+    hi[:] = lo
+    for q in range(1, m):
+        b = _unkey(keys[q])
+        for a in range(3):
+            lo[a] = min(lo[a], b[a])
+            hi[a] = max(hi[a], b[a])
+    for a in range(3):
+        shape[a] = hi[a] - lo[a] + 1
+    volume = shape[0] * shape[1] * shape[2]
+    if volume > DENSE_PER_KEY * m + DENSE_FLOOR:
+        return lo, shape, np.empty(0, dtype=np.int32)
+    table = np.full(volume, -1, dtype=np.int32)
+    for q in range(m):
+        bi, bj, bk = _unkey(keys[q])
+        table[((bi - lo[0]) * shape[1] + (bj - lo[1])) * shape[2] + (bk - lo[2])] = q
+    return lo, shape, table
+
+
+@nb.njit(cache=True, inline="always")
+def _lookup(index, keys, bi, bj, bk):
+    """The position of brick (bi, bj, bk) in the sorted `keys` (dense_index(keys) as `index`),
+    or -1: _find's answer."""
+    lo, shape, table = index
+    if table.shape[0] == 0:
+        return _find(keys, _key(bi, bj, bk))
+    i = bi - lo[0]
+    j = bj - lo[1]
+    k = bk - lo[2]
+    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
+        return -1
+    return table[(i * shape[1] + j) * shape[2] + k]
+
+
 class ParticleBins:
     """Particles in voxel units, sorted stably by brick, with the sorted occupied-brick keys."""
 
@@ -237,6 +289,7 @@ def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
     inv_r2 = 1.0 / (radius_v * radius_v)
     reach = int(np.ceil(radius_v / BRICK))
     span = 2 * reach + 1
+    index = dense_index(occ_keys)
     for b in nb.prange(occ_keys.shape[0]):
         key = occ_keys[b]
         bi, bj, bk = _unkey(key)
@@ -245,7 +298,7 @@ def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                     if o >= 0:
                         nbrs[nn] = o
                         nn += 1
@@ -281,6 +334,7 @@ def deep_bricks(brick_keys, occ_keys, occ_surface, reach):
     radius from every surface particle: inside the liquid, left to signedFloodFill. (M,) bool."""
     m = brick_keys.shape[0]
     deep = np.zeros(m, dtype=np.bool_)
+    index = dense_index(occ_keys)
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
@@ -288,7 +342,7 @@ def deep_bricks(brick_keys, occ_keys, occ_surface, reach):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                     if o < 0 or occ_surface[o]:
                         ok = False
         deep[q] = ok
@@ -301,6 +355,7 @@ def band_bricks(brick_keys, flags):
     missing from `brick_keys` counts as outside, non-negative). Returns (M,) bool."""
     m = brick_keys.shape[0]
     keep = np.zeros(m, dtype=np.bool_)
+    index = dense_index(brick_keys)
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
@@ -309,7 +364,7 @@ def band_bricks(brick_keys, flags):
         for di in range(-1, 2):
             for dj in range(-1, 2):
                 for dk in range(-1, 2):
-                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, brick_keys, bi + di, bj + dj, bk + dk)
                     if o < 0:
                         pos_ = True
                     else:
@@ -327,6 +382,7 @@ def neighbour_table(brick_keys):
     redistancing pass's time)."""
     m = brick_keys.shape[0]
     out = np.empty((m, 27), dtype=np.int64)
+    index = dense_index(brick_keys)
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
@@ -334,7 +390,7 @@ def neighbour_table(brick_keys):
         for di in range(-1, 2):
             for dj in range(-1, 2):
                 for dk in range(-1, 2):
-                    out[q, t] = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    out[q, t] = _lookup(index, brick_keys, bi + di, bj + dj, bk + dk)
                     t += 1
     return out
 
@@ -423,6 +479,7 @@ def trilinear_bricks(points, brick_keys, values):
     n = points.shape[0]
     nc = values.shape[4]
     out = np.zeros((n, nc), dtype=np.float32)
+    index = dense_index(brick_keys)
     for q in nb.prange(n):
         x = points[q, 0]
         y = points[q, 1]
@@ -445,7 +502,7 @@ def trilinear_bricks(points, brick_keys, values):
             w *= fz if c & 1 else 1.0 - fz
             key = _key(ci // BRICK, cj // BRICK, ck // BRICK)
             if key != last_key:  # the eight corners mostly share a brick
-                o = _find(brick_keys, key)
+                o = _lookup(index, brick_keys, ci // BRICK, cj // BRICK, ck // BRICK)
                 last_key = key
             if o < 0 or w == 0.0:
                 continue
@@ -510,6 +567,7 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
     out = np.zeros((n, nc), dtype=np.float32)
     inv_r2 = 1.0 / (radius_v * radius_v)
     reach = int(np.ceil(radius_v / BRICK))
+    index = dense_index(occ_keys)
     for q in nb.prange(n):
         x = points[q, 0]
         y = points[q, 1]
@@ -522,7 +580,7 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                     if o < 0:
                         continue
                     for p in range(occ_start[o], occ_start[o] + occ_count[o]):

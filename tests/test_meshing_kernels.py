@@ -601,3 +601,29 @@ def test_run_blocks_match_numpy():
         flat = sdf.run_blocks(values.reshape(9, 8, 8, 8, -1), start, length)
         expect = np.concatenate([np.moveaxis(values[s:e], 0, 2).reshape(-1) for s, e in runs])
         assert np.array_equal(flat, expect)
+
+
+@numba.njit
+def _lookups(keys, queries):
+    index = sdf.dense_index(keys)
+    out = np.empty((queries.shape[0], 2), dtype=np.int64)
+    for q in range(queries.shape[0]):
+        b = queries[q]
+        out[q, 0] = sdf._lookup(index, keys, b[0], b[1], b[2])
+        out[q, 1] = sdf._find(keys, sdf._key(b[0], b[1], b[2]))
+    return out, index[2].shape[0]
+
+
+def test_dense_index_answers_as_the_search():
+    """sdf.dense_index's lookups give _find's answers, on a compact set of bricks (a dense table)
+    and on two clusters far apart (too sparse: it falls back to the search)."""
+    rng = np.random.default_rng(2)
+    compact = rng.integers(-6, 6, (400, 3))
+    spread = np.concatenate([compact, compact + 5000])
+    for bricks, dense in ((compact, True), (spread, False)):
+        keys = np.unique(sdf.pack_keys(bricks))
+        queries = np.concatenate([bricks, rng.integers(-8, 8, (500, 3)), [[9999, 0, 0]]])
+        got, size = _lookups(keys, queries)
+        assert np.array_equal(got[:, 0], got[:, 1])
+        assert (got[:, 0] >= 0).any() and (got[:, 0] < 0).any()
+        assert (size > 0) == dense
