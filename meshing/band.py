@@ -293,7 +293,10 @@ def narrow_band(keys: np.ndarray, phi: np.ndarray, k: BandConstants, table=None)
     dist = np.where(crossing, phi, np.where(phi > 0, np.float32(k.edge), np.float32(-k.edge)))
     redistance(bricks, dist, crossing, k, np.ones(n, dtype=np.bool_))
     out, band = trim(dist, crossing, k)
-    counts, stepped, which = np.zeros((n, 2), dtype=np.int64), 0, every
+    # The check reads only crossing voxels: a brick without one is left as it is (a third of
+    # a frame's bricks).
+    which = np.flatnonzero(crossing.reshape(n, -1).any(1))
+    counts, stepped = np.zeros((n, 2), dtype=np.int64), 0
     for rounds in range(1, REPAIR_ROUNDS + 1):
         new, counts[which] = eikonal_step(table, out, crossing, which, k)
         failing, to_step = (int(x) for x in counts.sum(0))
