@@ -209,7 +209,7 @@ def _add_particle(sums, px, py, pz, vx, vy, vz, radius, inv_r2):
 
 
 @nb.njit(cache=True, inline="always")
-def _brick_sums(bi, bj, bk, particles, val, k):
+def _brick_sums(bi, bj, bk, particles, index, val, k):
     """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk); a
     particle whose kernel misses the brick's box of voxel centres is skipped (about half of
     those in the 27 bricks around, at a kernel radius of one brick)."""
@@ -221,7 +221,7 @@ def _brick_sums(bi, bj, bk, particles, val, k):
     for di in range(-k.reach, k.reach + 1):
         for dj in range(-k.reach, k.reach + 1):
             for dk in range(-k.reach, k.reach + 1):
-                o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                 if o < 0:
                     continue
                 for p in range(occ_start[o], occ_start[o] + occ_count[o]):
@@ -251,10 +251,11 @@ def zb_bricks(brick_keys, particles, val, k):
     phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
     mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
     flags = np.zeros((m, 2), dtype=np.bool_)
+    index = dense_index(particles[0])
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
-        s = _brick_sums(bi, bj, bk, particles, val, k)
+        s = _brick_sums(bi, bj, bk, particles, index, val, k)
         neg = False
         pos_ = False
         for i in range(BRICK):
