@@ -599,3 +599,48 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
             for d in range(nc):
                 out[q, d] = acc[d] / wsum
     return out
+
+
+@nb.njit(cache=True, parallel=True)
+def nearest_particles(points, occ_keys, occ_start, occ_count, pos):
+    """Each point's nearest particle (P, 3 and pos in voxel units, pos sorted by brick): its
+    index in the sorted order (the first of equals), searched in the 27 bricks around the point,
+    and whether that is certain: the nearest lies no further than the searched cube's nearest
+    face (else -1 / False: the caller asks a tree). A gather, replacing a k-d tree's build and
+    query over a frame (about 5x its cost)."""
+    n = points.shape[0]
+    best = np.full(n, -1, dtype=np.int64)
+    certain = np.zeros(n, dtype=np.bool_)
+    index = dense_index(occ_keys)
+    for q in nb.prange(n):
+        x = points[q, 0]
+        y = points[q, 1]
+        z = points[q, 2]
+        bi = int(np.floor(x / BRICK))
+        bj = int(np.floor(y / BRICK))
+        bk = int(np.floor(z / BRICK))
+        d2 = np.inf
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
+                    if o < 0:
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        ex = pos[p, 0] - x
+                        ey = pos[p, 1] - y
+                        ez = pos[p, 2] - z
+                        e = ex * ex + ey * ey + ez * ez
+                        if e < d2:
+                            d2 = e
+                            best[q] = p
+        margin = min(
+            x - (bi - 1) * BRICK,
+            (bi + 2) * BRICK - x,
+            y - (bj - 1) * BRICK,
+            (bj + 2) * BRICK - y,
+            z - (bk - 1) * BRICK,
+            (bk + 2) * BRICK - z,
+        )
+        certain[q] = best[q] >= 0 and d2 <= margin * margin
+    return best, certain

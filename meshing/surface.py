@@ -271,32 +271,43 @@ def vertex_attributes(
     speed = np.sqrt((np.asarray(vertex_velocity, np.float64) ** 2).sum(axis=1))
     out = {"speed": speed.astype(np.float32)}
     names = [(n, w) for n, w in POINT_ATTRIBUTES if n in attributes]
-    if names and len(vertices):
-        dx = settings.voxel_size
-        bins = sdf.ParticleBins(position, dx)
+    has_source = "source" in attributes and len(position) > 0
+    if not (names or has_source) or len(vertices) == 0:
+        return out
+    dx = settings.voxel_size
+    bins = sdf.ParticleBins(position, dx)
+    points = np.ascontiguousarray(vertices, np.float64) / dx
+    occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
+    if names:
         val = np.concatenate(
             [np.asarray(attributes[n], np.float64).reshape(-1, w) for n, w in names], axis=1
         )
-        means = sdf.point_means(
-            np.ascontiguousarray(vertices, np.float64) / dx,
-            bins.occ_keys,
-            bins.occ_start,
-            bins.occ_count,
-            bins.pos,
-            np.ascontiguousarray(val[bins.order]),
-            settings.kernel_radius * settings.particle_radius / dx,
-        )
+        radius_v = settings.kernel_radius * settings.particle_radius / dx
+        means = sdf.point_means(points, *occ, np.ascontiguousarray(val[bins.order]), radius_v)
         col = 0
         for name, width in names:
             block = means[:, col : col + width]
             out[name] = np.ascontiguousarray(block[:, 0] if width == 1 else block)
             col += width
-    if "source" in attributes and len(position) and len(vertices):
+    if has_source:
+        out["source"] = np.asarray(attributes["source"], np.int32)[
+            _nearest(vertices, points, position, bins, occ)
+        ]
+    return out
+
+
+def _nearest(vertices: np.ndarray, points: np.ndarray, position: np.ndarray, bins, occ):
+    """Each vertex's nearest particle (index into `position`): the bricks' gather at `points` (the
+    vertices in voxel units), and a k-d tree for the few vertices it cannot answer for certain
+    (those farther from every particle than from the searched bricks' edge)."""
+    best, certain = sdf.nearest_particles(points, *occ)
+    nearest = bins.order[np.maximum(best, 0)]
+    doubt = np.flatnonzero(~certain)
+    if len(doubt):
         from scipy.spatial import cKDTree
 
-        _, nearest = cKDTree(position).query(np.asarray(vertices, np.float64))
-        out["source"] = np.asarray(attributes["source"], np.int32)[nearest]
-    return out
+        _, nearest[doubt] = cKDTree(position).query(np.asarray(vertices, np.float64)[doubt])
+    return nearest
 
 
 def surface_from_particles(

@@ -627,3 +627,24 @@ def test_dense_index_answers_as_the_search():
         assert np.array_equal(got[:, 0], got[:, 1])
         assert (got[:, 0] >= 0).any() and (got[:, 0] < 0).any()
         assert (size > 0) == dense
+
+
+def test_nearest_particles_match_a_tree(blob):
+    """sdf.nearest_particles finds each point's nearest particle where it says it is certain,
+    and surface._nearest (with the k-d tree for the rest) answers as scipy's tree everywhere,
+    far points included."""
+    from scipy.spatial import cKDTree
+
+    from meshing import surface
+
+    pos, _, bins = blob
+    rng = np.random.default_rng(4)
+    pts = np.concatenate([pos + rng.normal(0, 0.03, pos.shape), rng.uniform(-2, 2, (50, 3))])
+    pts = pts.astype(np.float32)
+    occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
+    voxel = np.ascontiguousarray(pts, np.float64) / DX
+    best, certain = sdf.nearest_particles(voxel, *occ)
+    _, want = cKDTree(pos).query(pts.astype(np.float64))
+    assert certain.sum() > len(pos) // 2 and (~certain).sum() >= 40
+    assert np.array_equal(bins.order[best[certain]], want[certain])
+    assert np.array_equal(surface._nearest(pts, voxel, pos, bins, occ), want)
