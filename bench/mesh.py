@@ -12,6 +12,13 @@ CPU model, Numba threads, load and steal share over the run.
 Without CACHE it synthesises the frame: a jittered lattice (spacing 2r, r = 0.05 m) of exactly
 153,600 particles filling an 8 x 4 m block whose free surface slopes from 8 m down to 1.6 m, with
 a surge-like velocity field. Prints a JSON object, then a table.
+
+capilla's run is what `capilla mesh` does for a frame (meshing/run.py's write_frame writes both
+files, fsynced); splashsurf's is its reconstruction in memory, on as many threads as there are
+CPUs (RAYON_NUM_THREADS), as capilla's Numba. The two alternate, and each run's CPU time (every
+thread of its process) is reported beside its wall time: on a shared machine the CPU ratio is
+the steadier one. The run fails (exit 1) unless capilla's mesh is closed and its volume is
+within 1 % of the particle volume (synthetic frame) and of splashsurf's.
 """
 
 from __future__ import annotations

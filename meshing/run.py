@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import hashlib
 import json
 import multiprocessing
@@ -36,7 +37,7 @@ from baker.cache import (
     frame_key,
     frames_in,
 )
-from baker.errors import CacheError, CacheInUse
+from baker.errors import CacheError, CacheInUse, DiskFull
 from baker.process import die_with_parent
 from meshing import surface, vdb
 from meshing.ply import ply_parts, surface_id
@@ -102,11 +103,17 @@ def write_frame(surface_file: Path, mesh_file: Path, fs: surface.FrameSurface, s
         ThreadPoolExecutor(1) as pool,
     ):
         job = pool.submit(vdb.write_checked, vdb_tmp, data)
-        with open(ply_tmp, "wb") as f:
-            for part in parts:
-                f.write(part)
-            f.flush()
-            os.fsync(f.fileno())
+        try:
+            with open(ply_tmp, "wb") as f:
+                for part in parts:
+                    f.write(part)
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as e:
+            # Named here: the VDB's context, which it passes through, would name the VDB.
+            if e.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise DiskFull(f"the disk is full: could not write {mesh_file}") from None
+            raise
         job.result()
     return level_set
 

@@ -288,3 +288,36 @@ def test_compressed_particle_file_still_meshes(tmp_path):
     particles_path(cache, 2).write_bytes(buf.getvalue())
     assert main(["mesh", str(cache), "--progress", "none"]) == 0
     assert mesh_path(cache, 2).is_file()
+
+
+@pytest.mark.parametrize("failing", ["vdb", "ply"])
+def test_a_full_disk_in_either_write_names_its_file_and_renames_neither(
+    tmp_path, monkeypatch, failing
+):
+    """write_frame writes the VDB in a thread beside the PLY: a full disk in either write is
+    DiskFull naming that file, and neither file (nor a temporary) is left."""
+    import errno
+
+    from baker.errors import DiskFull
+    from meshing import run
+    from meshing.surface import Settings, surface_from_particles
+
+    settings = Settings.default(R)
+    p = lattice_sphere(0.2)
+    fs = surface_from_particles(p, np.zeros_like(p), settings)
+    full = OSError(errno.ENOSPC, "No space left on device")
+    if failing == "vdb":
+        monkeypatch.setattr(vdb, "write_checked", lambda tmp, data: (_ for _ in ()).throw(full))
+    else:
+        real_open = open
+
+        def open_(path, mode="r", *args, **kwargs):
+            if ".ply.tmp-" in str(path):  # the PLY's temporary (baker/cache.py's temporary)
+                raise full
+            return real_open(path, mode, *args, **kwargs)
+
+        monkeypatch.setattr(run, "open", open_, raising=False)
+    surface_file, mesh_file = tmp_path / "fluid_0001.vdb", tmp_path / "fluid_0001.ply"
+    with pytest.raises(DiskFull, match=(surface_file if failing == "vdb" else mesh_file).name):
+        run.write_frame(surface_file, mesh_file, fs, settings)
+    assert list(tmp_path.iterdir()) == []
