@@ -516,30 +516,6 @@ def trilinear_bricks(points, brick_keys, values):
     return out
 
 
-@nb.njit(cache=True, parallel=True)
-def run_blocks(values, run_start, run_length):
-    """The bricks (M, 8, 8, 8, C) laid out as OpenVDB's copyFromArray takes a run of bricks
-    adjacent along k: run r's bricks s..s+n as one C-order block (8, 8, 8 n, C), the runs one
-    after the other in brick order, flat (M * 512 * C,) float32. run_start / run_length: the
-    first brick and the length of the run each brick is in. One pass instead of a transpose
-    and a copy per run (a frame has thousands of runs)."""
-    m = values.shape[0]
-    nc = values.shape[4]
-    out = np.empty(m * BRICK * BRICK * BRICK * nc, dtype=np.float32)
-    for q in nb.prange(m):
-        s = run_start[q]
-        width = BRICK * run_length[q]
-        base = s * BRICK * BRICK * BRICK * nc
-        b = q - s
-        for i in range(BRICK):
-            for j in range(BRICK):
-                row = base + ((i * BRICK + j) * width + b * BRICK) * nc
-                for k in range(BRICK):
-                    for c in range(nc):
-                        out[row + k * nc + c] = values[q, i, j, k, c]
-    return out
-
-
 @nb.njit(cache=True)
 def mesh_volume(vertices, faces):
     """Signed volume of a closed triangle mesh, summed in face order (serial: the same bits for

@@ -69,29 +69,17 @@ def _runs(b: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _copy_bricks(grid, keys: np.ndarray, values: np.ndarray) -> None:
-    """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k), each
-    a contiguous slice of one buffer laid out for it (sdf.run_blocks)."""
-    from meshing.sdf import BRICK, run_blocks, unpack_keys  # numba: not for this module's readers
+    """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k)."""
+    from meshing.sdf import BRICK, unpack_keys  # numba: not for the readers of this module
 
+    # One small block a run, copied as it is passed: a single buffer for every run measured 3.5x
+    # slower (a frame's 68 MB of fresh pages fault in; the blocks of a run reuse freed memory).
     b = unpack_keys(keys)
-    runs = _runs(b)
-    if not runs:
-        return
-    tail = values.shape[4:]
-    channels = int(np.prod(tail, dtype=np.int64))
-    s_e = np.array(runs, dtype=np.int64)
-    n = s_e[:, 1] - s_e[:, 0]
-    start, length = np.repeat(s_e[:, 0], n), np.repeat(n, n)
-    flat = run_blocks(
-        np.ascontiguousarray(values, dtype=np.float32).reshape(len(keys), BRICK, BRICK, BRICK, -1),
-        start,
-        length,
-    )
-    size = BRICK**3 * channels
-    for s, e in runs:
-        block = flat[s * size : e * size].reshape((BRICK, BRICK, BRICK * (e - s)) + tail)
+    for s, e in _runs(b):
+        block = values[s:e]  # (n, 8, 8, 8[, 3]) -> (8, 8, 8n[, 3])
+        block = np.moveaxis(block, 0, 2).reshape((BRICK, BRICK, BRICK * (e - s)) + block.shape[4:])
         i, j, k = (int(c) * BRICK for c in b[s])
-        grid.copyFromArray(block, ijk=(i, j, k))
+        grid.copyFromArray(np.ascontiguousarray(block, dtype=np.float32), ijk=(i, j, k))
 
 
 def empty_grids(dx: float, background: float):

@@ -589,20 +589,6 @@ def test_vertex_normals_match_numpy():
     assert normals.vertex_normals(v, np.zeros((0, 3), np.int32)).shape == (len(v), 3)
 
 
-def test_run_blocks_match_numpy():
-    """sdf.run_blocks lays each run of bricks out as the transpose meshing/vdb.py copied before:
-    np.moveaxis(values[s:e], 0, 2).reshape(8, 8, 8 n[, C]), the runs one after the other."""
-    rng = np.random.default_rng(11)
-    runs = [(0, 3), (3, 4), (4, 9)]
-    for tail in ((), (3,)):
-        values = rng.normal(size=(9, 8, 8, 8) + tail).astype(np.float32)
-        start = np.repeat([s for s, _ in runs], [e - s for s, e in runs])
-        length = np.repeat([e - s for s, e in runs], [e - s for s, e in runs])
-        flat = sdf.run_blocks(values.reshape(9, 8, 8, 8, -1), start, length)
-        expect = np.concatenate([np.moveaxis(values[s:e], 0, 2).reshape(-1) for s, e in runs])
-        assert np.array_equal(flat, expect)
-
-
 @numba.njit
 def _lookups(keys, queries):
     index = sdf.dense_index(keys)
