@@ -517,6 +517,19 @@ def trilinear_bricks(points, brick_keys, values):
 
 
 @nb.njit(cache=True)
+def compact_rows(values, rows):
+    """values[rows] in place, for increasing `rows`: row r takes row rows[r], and the first
+    len(rows) rows are returned as a view. Serial, each row read before it is written over; no
+    new array, whose fresh pages (68 MB for a frame's velocities) would cost more to fault in
+    than the copy itself."""
+    for r in range(rows.shape[0]):
+        src = rows[r]
+        if src != r:
+            values[r] = values[src]
+    return values[: rows.shape[0]]
+
+
+@nb.njit(cache=True)
 def mesh_volume(vertices, faces):
     """Signed volume of a closed triangle mesh, summed in face order (serial: the same bits for
     any thread count)."""

@@ -181,8 +181,9 @@ def _on_bricks(bins: sdf.ParticleBins, surf: np.ndarray, cand: np.ndarray, reach
     late = np.flatnonzero(keep & deep)  # deep bricks next to outside voxels (rare)
     kept_todo = keep[todo]
     keys = cand[todo][kept_todo]
-    phi = phi[kept_todo]
-    vel_bricks = vel_bricks[kept_todo]
+    rows = np.flatnonzero(kept_todo)
+    phi = sdf.compact_rows(phi, rows)
+    vel_bricks = sdf.compact_rows(vel_bricks, rows)
     if len(late):
         phi_l, vel_l, _ = evaluate(cand[late])
         keys = np.concatenate([keys, cand[late]])

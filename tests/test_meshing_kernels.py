@@ -634,3 +634,12 @@ def test_nearest_particles_match_a_tree(blob):
     assert certain.sum() > len(pos) // 2 and (~certain).sum() >= 40
     assert np.array_equal(bins.order[best[certain]], want[certain])
     assert np.array_equal(surface._nearest(pts, voxel, pos, bins, occ), want)
+
+
+def test_compact_rows_is_fancy_indexing():
+    rng = np.random.default_rng(8)
+    values = rng.normal(size=(40, 8, 8, 8, 3)).astype(np.float32)
+    rows = np.sort(rng.choice(40, 23, replace=False))
+    expect = values[rows]
+    got = sdf.compact_rows(values, rows)
+    assert np.array_equal(got, expect) and got.flags.c_contiguous
