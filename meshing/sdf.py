@@ -72,6 +72,58 @@ def _find(keys, key):
     return -1
 
 
+# A dense index of a sorted key array: brick (i, j, k) -> its position, one load instead of a
+# binary search (about 90 ns a search over a frame's bricks, 27 a brick in most kernels). Made
+# only where the keys' bounding box holds at most this many bricks a key (plus a floor), so a
+# frame spread thin over a large domain costs no memory: it falls back to the search.
+DENSE_PER_KEY = 32
+DENSE_FLOOR = 1 << 16
+
+
+@nb.njit(cache=True)
+def dense_index(keys):
+    """(lowest brick (3,), box shape (3,), positions (box volume,) int32, -1 where no key), or an
+    empty positions array where the box is too sparse (DENSE_PER_KEY) or there are no keys."""
+    lo = np.zeros(3, dtype=np.int64)
+    shape = np.zeros(3, dtype=np.int64)
+    m = keys.shape[0]
+    if m == 0:
+        return lo, shape, np.empty(0, dtype=np.int32)
+    hi = np.zeros(3, dtype=np.int64)
+    lo[0], lo[1], lo[2] = _unkey(keys[0])
+    hi[:] = lo
+    for q in range(1, m):
+        b = _unkey(keys[q])
+        for a in range(3):
+            lo[a] = min(lo[a], b[a])
+            hi[a] = max(hi[a], b[a])
+    for a in range(3):
+        shape[a] = hi[a] - lo[a] + 1
+    volume = shape[0] * shape[1] * shape[2]
+    if volume > DENSE_PER_KEY * m + DENSE_FLOOR:
+        return lo, shape, np.empty(0, dtype=np.int32)
+    table = np.full(volume, -1, dtype=np.int32)
+    for q in range(m):
+        bi, bj, bk = _unkey(keys[q])
+        table[((bi - lo[0]) * shape[1] + (bj - lo[1])) * shape[2] + (bk - lo[2])] = q
+    return lo, shape, table
+
+
+@nb.njit(cache=True, inline="always")
+def _lookup(index, keys, bi, bj, bk):
+    """The position of brick (bi, bj, bk) in the sorted `keys` (dense_index(keys) as `index`),
+    or -1: _find's answer."""
+    lo, shape, table = index
+    if table.shape[0] == 0:
+        return _find(keys, _key(bi, bj, bk))
+    i = bi - lo[0]
+    j = bj - lo[1]
+    k = bk - lo[2]
+    if i < 0 or j < 0 or k < 0 or i >= shape[0] or j >= shape[1] or k >= shape[2]:
+        return -1
+    return table[(i * shape[1] + j) * shape[2] + k]
+
+
 class ParticleBins:
     """Particles in voxel units, sorted stably by brick, with the sorted occupied-brick keys."""
 
@@ -118,34 +170,34 @@ ZbConstants = namedtuple("ZbConstants", "radius_v rbar_v dx clamp reach")
 
 
 @nb.njit(cache=True, inline="always")
-def _axis_q(q, p, inv_r2):
-    """q[a] = (a - p)^2 / R^2 for the brick's voxel rows a = 0..7 (p relative to the brick)."""
-    for a in range(BRICK):
-        q[a] = (a - p) * (a - p) * inv_r2
+def _reach(p, half):
+    """The voxel rows a = 0..7 with (a - p)^2 < half^2 (p relative to the brick), as a range's
+    (first, last): those a kernel of half-width `half` centred at p can touch."""
+    return max(0, int(np.ceil(p - half))), min(BRICK - 1, int(np.floor(p + half)))
 
 
+# wide: scalars, not a tuple, so that Numba keeps them in registers in the innermost loop
 @nb.njit(cache=True, inline="always")
-def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
+def _add_particle(sums, px, py, pz, vx, vy, vz, radius, inv_r2):
     """Add one particle (brick-relative voxel units) to a brick's sums (7, 64, 8): weight, the
-    weighted position and the weighted vector. Full rows of 8 voxels, branch-free inside, so
-    the innermost loop vectorises."""
-    qx = np.empty(BRICK)
-    qy = np.empty(BRICK)
-    qz = np.empty(BRICK)
-    _axis_q(qx, px, inv_r2)
-    _axis_q(qy, py, inv_r2)
-    _axis_q(qz, pz, inv_r2)
-    for i in range(BRICK):
-        ci = 1.0 - qx[i]
+    weighted position and the weighted vector. Only the rows (i, j) its kernel reaches are
+    visited (the disc of the sphere on the brick's i, j face: a third of the brick's rows, on
+    average, for a particle of the 27 bricks around); along k a row is taken whole,
+    branch-free, so the innermost loop vectorises (bounding k as well measured 2.3x slower).
+    Rows left out would add exact zeros: the sums are the same bits."""
+    i0, i1 = _reach(px, radius)
+    for i in range(i0, i1 + 1):
+        ci = 1.0 - (i - px) * (i - px) * inv_r2
         if ci <= 0.0:
             continue
-        for j in range(BRICK):
-            c = ci - qy[j]
+        j0, j1 = _reach(py, radius * np.sqrt(ci))
+        for j in range(j0, j1 + 1):
+            c = ci - (j - py) * (j - py) * inv_r2
             if c <= 0.0:
                 continue
             row = i * BRICK + j
             for k in range(BRICK):
-                t = max(c - qz[k], 0.0)
+                t = max(c - (k - pz) * (k - pz) * inv_r2, 0.0)
                 w = t * t * t
                 sums[0, row, k] += w
                 sums[1, row, k] += w * px
@@ -157,28 +209,31 @@ def _add_particle(sums, px, py, pz, vx, vy, vz, inv_r2):
 
 
 @nb.njit(cache=True, inline="always")
-def _brick_sums(bi, bj, bk, particles, val, k):
-    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk)."""
+def _brick_sums(bi, bj, bk, particles, index, val, k):
+    """The sums (7, 64, 8) of every particle within k.reach bricks of brick (bi, bj, bk); a
+    particle whose kernel misses the brick's box of voxel centres is skipped (about half of
+    those in the 27 bricks around, at a kernel radius of one brick)."""
     occ_keys, occ_start, occ_count, pos = particles
     sums = np.zeros((7, BRICK * BRICK, BRICK))
-    inv_r2 = 1.0 / (k.radius_v * k.radius_v)
+    radius = k.radius_v
+    inv_r2 = 1.0 / (radius * radius)
+    top = BRICK - 1.0
     for di in range(-k.reach, k.reach + 1):
         for dj in range(-k.reach, k.reach + 1):
             for dk in range(-k.reach, k.reach + 1):
-                o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                 if o < 0:
                     continue
                 for p in range(occ_start[o], occ_start[o] + occ_count[o]):
-                    _add_particle(
-                        sums,
-                        pos[p, 0] - bi * BRICK,
-                        pos[p, 1] - bj * BRICK,
-                        pos[p, 2] - bk * BRICK,
-                        val[p, 0],
-                        val[p, 1],
-                        val[p, 2],
-                        inv_r2,
-                    )
+                    px = pos[p, 0] - bi * BRICK
+                    py = pos[p, 1] - bj * BRICK
+                    pz = pos[p, 2] - bk * BRICK
+                    ex = max(0.0, -px, px - top)
+                    ey = max(0.0, -py, py - top)
+                    ez = max(0.0, -pz, pz - top)
+                    if ex * ex + ey * ey + ez * ez >= radius * radius:
+                        continue
+                    _add_particle(sums, px, py, pz, val[p, 0], val[p, 1], val[p, 2], radius, inv_r2)
     return sums
 
 
@@ -196,10 +251,11 @@ def zb_bricks(brick_keys, particles, val, k):
     phi = np.empty((m, BRICK, BRICK, BRICK), dtype=np.float32)
     mean = np.zeros((m, BRICK, BRICK, BRICK, 3), dtype=np.float32)
     flags = np.zeros((m, 2), dtype=np.bool_)
+    index = dense_index(particles[0])
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
-        s = _brick_sums(bi, bj, bk, particles, val, k)
+        s = _brick_sums(bi, bj, bk, particles, index, val, k)
         neg = False
         pos_ = False
         for i in range(BRICK):
@@ -234,6 +290,7 @@ def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
     inv_r2 = 1.0 / (radius_v * radius_v)
     reach = int(np.ceil(radius_v / BRICK))
     span = 2 * reach + 1
+    index = dense_index(occ_keys)
     for b in nb.prange(occ_keys.shape[0]):
         key = occ_keys[b]
         bi, bj, bk = _unkey(key)
@@ -242,7 +299,7 @@ def particle_weights(occ_keys, occ_start, occ_count, pos, radius_v):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                     if o >= 0:
                         nbrs[nn] = o
                         nn += 1
@@ -278,6 +335,7 @@ def deep_bricks(brick_keys, occ_keys, occ_surface, reach):
     radius from every surface particle: inside the liquid, left to signedFloodFill. (M,) bool."""
     m = brick_keys.shape[0]
     deep = np.zeros(m, dtype=np.bool_)
+    index = dense_index(occ_keys)
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
@@ -285,7 +343,7 @@ def deep_bricks(brick_keys, occ_keys, occ_surface, reach):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                     if o < 0 or occ_surface[o]:
                         ok = False
         deep[q] = ok
@@ -298,6 +356,7 @@ def band_bricks(brick_keys, flags):
     missing from `brick_keys` counts as outside, non-negative). Returns (M,) bool."""
     m = brick_keys.shape[0]
     keep = np.zeros(m, dtype=np.bool_)
+    index = dense_index(brick_keys)
     for q in nb.prange(m):
         key = brick_keys[q]
         bi, bj, bk = _unkey(key)
@@ -306,7 +365,7 @@ def band_bricks(brick_keys, flags):
         for di in range(-1, 2):
             for dj in range(-1, 2):
                 for dk in range(-1, 2):
-                    o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, brick_keys, bi + di, bj + dj, bk + dk)
                     if o < 0:
                         pos_ = True
                     else:
@@ -316,18 +375,39 @@ def band_bricks(brick_keys, flags):
     return keep
 
 
+@nb.njit(cache=True, parallel=True)
+def neighbour_table(brick_keys):
+    """The index of each brick's 27 neighbours (itself included; di, dj, dk in -1..1, k
+    fastest), -1 where none. (M, 27) int64. Built once a frame: the band's kernels read their
+    neighbourhoods through it instead of 27 binary searches a brick and pass (a quarter of a
+    redistancing pass's time)."""
+    m = brick_keys.shape[0]
+    out = np.empty((m, 27), dtype=np.int64)
+    index = dense_index(brick_keys)
+    for q in nb.prange(m):
+        key = brick_keys[q]
+        bi, bj, bk = _unkey(key)
+        t = 0
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    out[q, t] = _lookup(index, brick_keys, bi + di, bj + dj, bk + dk)
+                    t += 1
+    return out
+
+
 @nb.njit(cache=True)
-def _neighbourhood(brick_keys, phi, q, pad):
-    """Brick q's values (M, 8, 8, 8) with `pad` voxels around it from the neighbouring bricks:
-    (8 + 2 pad)^3 float32, NaN where the neighbour brick is missing."""
+def _neighbourhood(table, phi, q, pad):
+    """Brick q's values (M, 8, 8, 8) with `pad` voxels around it from the neighbouring bricks
+    (table: neighbour_table): (8 + 2 pad)^3 float32, NaN where the neighbour brick is missing."""
     size = BRICK + 2 * pad
-    key = brick_keys[q]
-    bi, bj, bk = _unkey(key)
     blk = np.full((size, size, size), np.nan, dtype=np.float32)
+    t = 0
     for di in range(-1, 2):
         for dj in range(-1, 2):
             for dk in range(-1, 2):
-                o = _find(brick_keys, _key(bi + di, bj + dj, bk + dk))
+                o = table[q, t]
+                t += 1
                 if o < 0:
                     continue
                 for i in range(max(0, -pad - BRICK * di), min(BRICK, size - pad - BRICK * di)):
@@ -342,13 +422,14 @@ def _neighbourhood(brick_keys, phi, q, pad):
 
 
 @nb.njit(cache=True, parallel=True)
-def normalise_band(brick_keys, phi, band, clamp, dx):
+def normalise_band(table, phi, band, clamp, dx):
     """phi / |grad phi| on the band's voxels (central differences, one-sided where a neighbour
-    brick is missing), clamped to [-clamp, clamp]; other voxels unchanged. (M, 8, 8, 8)."""
-    m = brick_keys.shape[0]
+    brick is missing), clamped to [-clamp, clamp]; other voxels unchanged. (M, 8, 8, 8).
+    table: the bricks' neighbour_table."""
+    m = table.shape[0]
     out = phi.copy()
     for q in nb.prange(m):
-        blk = _neighbourhood(brick_keys, phi, q, 1)
+        blk = _neighbourhood(table, phi, q, 1)
         for i in range(BRICK):
             for j in range(BRICK):
                 for k in range(BRICK):
@@ -399,6 +480,7 @@ def trilinear_bricks(points, brick_keys, values):
     n = points.shape[0]
     nc = values.shape[4]
     out = np.zeros((n, nc), dtype=np.float32)
+    index = dense_index(brick_keys)
     for q in nb.prange(n):
         x = points[q, 0]
         y = points[q, 1]
@@ -421,7 +503,7 @@ def trilinear_bricks(points, brick_keys, values):
             w *= fz if c & 1 else 1.0 - fz
             key = _key(ci // BRICK, cj // BRICK, ck // BRICK)
             if key != last_key:  # the eight corners mostly share a brick
-                o = _find(brick_keys, key)
+                o = _lookup(index, brick_keys, ci // BRICK, cj // BRICK, ck // BRICK)
                 last_key = key
             if o < 0 or w == 0.0:
                 continue
@@ -432,6 +514,19 @@ def trilinear_bricks(points, brick_keys, values):
             for d in range(nc):
                 out[q, d] = acc[d] / wsum
     return out
+
+
+@nb.njit(cache=True)
+def compact_rows(values, rows):
+    """values[rows] in place, for increasing `rows`: row r takes row rows[r], and the first
+    len(rows) rows are returned as a view. Serial, each row read before it is written over; no
+    new array, whose fresh pages (68 MB for a frame's velocities) would cost more to fault in
+    than the copy itself."""
+    for r in range(rows.shape[0]):
+        src = rows[r]
+        if src != r:
+            values[r] = values[src]
+    return values[: rows.shape[0]]
 
 
 @nb.njit(cache=True)
@@ -462,6 +557,7 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
     out = np.zeros((n, nc), dtype=np.float32)
     inv_r2 = 1.0 / (radius_v * radius_v)
     reach = int(np.ceil(radius_v / BRICK))
+    index = dense_index(occ_keys)
     for q in nb.prange(n):
         x = points[q, 0]
         y = points[q, 1]
@@ -474,7 +570,7 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 for dk in range(-reach, reach + 1):
-                    o = _find(occ_keys, _key(bi + di, bj + dj, bk + dk))
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
                     if o < 0:
                         continue
                     for p in range(occ_start[o], occ_start[o] + occ_count[o]):
@@ -492,3 +588,48 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
             for d in range(nc):
                 out[q, d] = acc[d] / wsum
     return out
+
+
+@nb.njit(cache=True, parallel=True)
+def nearest_particles(points, occ_keys, occ_start, occ_count, pos):
+    """Each point's nearest particle (P, 3 and pos in voxel units, pos sorted by brick): its
+    index in the sorted order (the first of equals), searched in the 27 bricks around the point,
+    and whether that is certain: the nearest lies no further than the searched cube's nearest
+    face (else -1 / False: the caller asks a tree). A gather, replacing a k-d tree's build and
+    query over a frame (about 5x its cost)."""
+    n = points.shape[0]
+    best = np.full(n, -1, dtype=np.int64)
+    certain = np.zeros(n, dtype=np.bool_)
+    index = dense_index(occ_keys)
+    for q in nb.prange(n):
+        x = points[q, 0]
+        y = points[q, 1]
+        z = points[q, 2]
+        bi = int(np.floor(x / BRICK))
+        bj = int(np.floor(y / BRICK))
+        bk = int(np.floor(z / BRICK))
+        d2 = np.inf
+        for di in range(-1, 2):
+            for dj in range(-1, 2):
+                for dk in range(-1, 2):
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
+                    if o < 0:
+                        continue
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        ex = pos[p, 0] - x
+                        ey = pos[p, 1] - y
+                        ez = pos[p, 2] - z
+                        e = ex * ex + ey * ey + ez * ez
+                        if e < d2:
+                            d2 = e
+                            best[q] = p
+        margin = min(
+            x - (bi - 1) * BRICK,
+            (bi + 2) * BRICK - x,
+            y - (bj - 1) * BRICK,
+            (bj + 2) * BRICK - y,
+            z - (bk - 1) * BRICK,
+            (bk + 2) * BRICK - z,
+        )
+        certain[q] = best[q] >= 0 and d2 <= margin * margin
+    return best, certain

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import os
 import uuid
 from pathlib import Path
 
@@ -71,6 +72,8 @@ def _copy_bricks(grid, keys: np.ndarray, values: np.ndarray) -> None:
     """copyFromArray, one call per run of bricks adjacent along k (keys sorted: i, j, k)."""
     from meshing.sdf import BRICK, unpack_keys  # numba: not for the readers of this module
 
+    # One small block a run, copied as it is passed: a single buffer for every run measured 3.5x
+    # slower (a frame's 68 MB of fresh pages fault in; the blocks of a run reuse freed memory).
     b = unpack_keys(keys)
     for s, e in _runs(b):
         block = values[s:e]  # (n, 8, 8, 8[, 3]) -> (8, 8, 8n[, 3])
@@ -109,7 +112,7 @@ _MAGIC = b" BDV\x00\x00\x00\x00"  # OpenVDB's file magic number, little-endian
 def _content_uuid(data: bytes) -> bytes:
     """A UUID from the file's content outside the UUID field (OpenVDB writes a random one)."""
     digest = hashlib.blake2b(data[: _UUID.start], digest_size=16)
-    digest.update(memoryview(data)[_UUID.stop :])
+    digest.update(memoryview(data)[_UUID.stop :])  # a view: no copy of the grids' bytes
     return str(uuid.UUID(bytes=digest.digest(), version=4)).encode("ascii")
 
 
@@ -124,15 +127,19 @@ def _has_uuid(data: bytes) -> bool:
 def vdb_bytes(grids: list) -> bytes:
     """The .vdb file of `grids` as bytes, with the header UUID derived from the content (so the
     same grids always give the same bytes). OpenVDB writes it away from the cache
-    (openvdb_binding.file_bytes); the file is read back (its grid descriptors) before the bytes
-    are returned, and the caller writes them with Python, which reports a short write."""
-    data, names = openvdb_binding.file_bytes(grids)
-    data = bytearray(data)
-    if not data.startswith(_MAGIC) or names != [g.name for g in grids]:
+    (openvdb_binding.file_bytes); its header and grid descriptors are walked (descriptor_names:
+    every name and offset where it belongs) before the bytes are returned, and the caller
+    writes them with Python, which reports a short write."""
+    data = openvdb_binding.file_bytes(grids)
+    try:
+        names = descriptor_names(data)
+    except ValueError as e:
+        raise RuntimeError(f"OpenVDB wrote a file that does not read back: {e}") from None
+    if names != [g.name for g in grids]:
         raise RuntimeError(f"OpenVDB wrote a file that does not read back ({len(data)} bytes)")
-    if _has_uuid(data):
-        data[_UUID] = _content_uuid(bytes(data))
-    return bytes(data)
+    if not _has_uuid(data):
+        return data
+    return data[: _UUID.start] + _content_uuid(data) + data[_UUID.stop :]
 
 
 def write_vdb(path: str | Path, grids: list) -> str | None:
@@ -142,15 +149,26 @@ def write_vdb(path: str | Path, grids: list) -> str | None:
     file's id (file_id)."""
     data = vdb_bytes(grids)
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        written = tmp.stat().st_size
-        if written != len(data):
-            raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))
-    return _id_of(data[: _UUID.stop])
+        write_checked(tmp, data)
+    return id_of(data)
 
 
-def _id_of(head: bytes) -> str | None:
+def write_checked(tmp: Path, data: bytes) -> None:
+    """Write `data` to the temporary `tmp`, fsync it and check its size on disk (a short write
+    is ENOSPC). Holds no lock of Python's while it waits on the disk, so it can run in a thread
+    beside other work (meshing/run.py writes the PLY meanwhile)."""
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    written = tmp.stat().st_size
+    if written != len(data):
+        raise OSError(errno.ENOSPC, f"{written} of {len(data)} bytes written", str(tmp))
+
+
+def id_of(data: bytes) -> str | None:
+    """The file id (file_id) in the header of a .vdb file's bytes, None where it has none."""
+    head = data[: _UUID.stop]
     return bytes(head[_UUID]).decode("ascii") if _has_uuid(head) else None
 
 
@@ -162,7 +180,7 @@ def file_id(path: str | Path) -> str | None:
             head = f.read(_UUID.stop)
     except OSError:
         return None
-    return _id_of(head) if len(head) == _UUID.stop and head.startswith(_MAGIC) else None
+    return id_of(head) if len(head) == _UUID.stop and head.startswith(_MAGIC) else None
 
 
 _MAX_NAME = 4096  # longest grid, type or metadata name a sane file holds, in bytes
@@ -173,9 +191,15 @@ def check_vdb_layout(path: str | Path) -> None:
     grid) without OpenVDB, and raise ValueError on the first thing out of place. OpenVDB's reader
     trusts lengths it reads from the file: on a truncated or overwritten file it reads a "grid type"
     of hundreds of megabytes and quotes it in its exception."""
+    descriptor_names(Path(path).read_bytes())
+
+
+def descriptor_names(data: bytes) -> list[str]:
+    """The grid names of a .vdb file's bytes, from its header and grid descriptors, walked as
+    check_vdb_layout says (ValueError on the first thing out of place); [] for a file without
+    grid offsets, whose descriptors cannot be walked."""
     import struct
 
-    data = Path(path).read_bytes()
     size, pos = len(data), 0
 
     def take(n: int) -> bytes:
@@ -206,12 +230,16 @@ def check_vdb_layout(path: str | Path) -> None:
         take(u32())
     count = u32()
     if not has_offsets:
-        return  # without grid offsets the descriptors cannot be walked; OpenVDB reads the rest
+        return []  # without grid offsets the descriptors cannot be walked; OpenVDB reads the rest
+    names = []
     for _ in range(count):
-        name(), name()
+        # A unique name is the grid's name, then (for a repeated name) \x1e and a number.
+        names.append(name().split(b"\x1e")[0].decode("utf-8", errors="replace"))
+        name()  # grid type
         if version >= 216:
             name()  # instance parent
         grid, block, end = struct.unpack("<qqq", take(24))
         if not pos <= grid <= block <= end <= size:
             raise ValueError(f"a grid's data lies outside the file ({size} bytes)")
         pos = end
+    return names
