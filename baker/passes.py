@@ -52,6 +52,8 @@ class Constants(NamedTuple):
     relaxation: float  # omega of the relaxed Jacobi update (pressure_jacobi)
     line_area: float  # m^2, the contact line's length per unit of colour gradient (wetting.py)
     morris: bool = False  # fluid viscosity of Morris's form (viscosity_morris), else Monaghan's
+    sheet_sigma: float = 0.0  # N/m, the thin sheet's edge tension scale (thin_sheet_edge)
+    upper_colour: float = 1.0  # the colour a full lattice puts above a particle (thin_sheet_edge)
 
 
 class WallLayer(NamedTuple):
@@ -220,6 +222,68 @@ def contact_line(rho, first, wall, const, nb):
         line[i, 1] = -(gy - gn * wy) * area
         line[i, 2] = -(gz - gn * wz) * area
     return line
+
+
+@njit(cache=True, parallel=True)
+def thin_sheet_edge(x, rho, layer, bnd, const, nb):
+    """The edge tension of a thin sheet on a solid with a contact angle, as a force (N) on each
+    first-layer particle and the kernel sum it is shared out by (sheet_edge_share): a film on
+    a solid retracts with the force -S = sigma (1 - cos theta_e) per unit length of its edge
+    (S the spreading coefficient; de Gennes, Brochard-Wyart & Quere 2004, "Capillarity and
+    Wetting Phenomena", ch. 7), here -g_i sheet_sigma (1 - cos theta_e) l_i along the
+    particle's share l_i of the contact line (contact_line, outwards).
+    g_i = max(0, 1 - c_up / c_full) is how much of a full lattice's colour above the particle
+    (neighbours over half a spacing higher, along the wall's normal) is missing: 1 under a
+    sheet one particle thick, whose surface SPH charges almost nothing, 0 under a thick drop,
+    whose edge the cohesion and curvature already pull (docs/method.md, "Wetting": impacts)."""
+    ff_start, ff_nbr, _ = nb.ff
+    near, first, wall, line = layer
+    angle = bnd.angle
+    m, h, full, sigma = const.m, const.h, const.upper_colour, const.sheet_sigma
+    n = x.shape[0]
+    force = np.zeros((n, 3))
+    wsum = np.ones(n)
+    for i in prange(n):
+        if not first[i] or sigma <= 0.0:
+            continue
+        up = 0.0
+        total = 0.0
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            dx, dy, dz, r2 = offset(x, j, x, i)
+            w = cubic_w(np.sqrt(r2), h)
+            total += w
+            if dx * wall[i, 0] + dy * wall[i, 1] + dz * wall[i, 2] > 0.25 * h:
+                up += m / rho[j] * w
+        gate = max(0.0, 1.0 - up / full)
+        f = -gate * sigma * (1.0 - np.cos(angle[near[i]]))
+        force[i, 0] = f * line[i, 0]
+        force[i, 1] = f * line[i, 1]
+        force[i, 2] = f * line[i, 2]
+        wsum[i] = total
+    return force, wsum
+
+
+@njit(cache=True, parallel=True)
+def sheet_edge_share(x, force, wsum, const, nb):
+    """The acceleration of each particle from the sheet edge's forces (thin_sheet_edge): first-
+    layer particle i's force shared out over its fluid neighbours j (itself included) by
+    W_ij / sum_k W_ik, so that the edge's column is pulled as one and the layers above the
+    first are not sheared off it; the shares sum to the force (a gather over i)."""
+    ff_start, ff_nbr, _ = nb.ff
+    m, h = const.m, const.h
+    n = x.shape[0]
+    a = np.zeros((n, 3))
+    for j in prange(n):
+        for k in range(ff_start[j], ff_start[j + 1]):
+            i = ff_nbr[k]
+            if force[i, 0] == 0.0 and force[i, 1] == 0.0 and force[i, 2] == 0.0:
+                continue
+            share = cubic_w(np.sqrt(offset(x, j, x, i)[3]), h) / (wsum[i] * m)
+            a[j, 0] += share * force[i, 0]
+            a[j, 1] += share * force[i, 1]
+            a[j, 2] += share * force[i, 2]
+    return a
 
 
 @njit(cache=True, parallel=True)

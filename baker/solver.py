@@ -204,6 +204,13 @@ class Simulation:
         self.wets = bool(np.any(self.boundary.contact_angle >= 0.0))
         self.pins = bool(np.any(self.boundary.pinning > 0.0))
         self.line_area = wetting.line_area(s.spacing, self.h)
+        # The thin sheet's edge tension on wetting solids (passes.thin_sheet_edge), N/m.
+        self.sheet_sigma = (
+            wetting.SHEET_EDGE * s.fluid.surface_tension.model_sigma(self.rho0, self.h)
+            if self.wets
+            else 0.0
+        )
+        self.upper_colour = wetting.upper_colour(s.spacing, self.h)
         self._check_bounds()
 
     @property
@@ -224,6 +231,8 @@ class Simulation:
             relaxation=float(s.solver.relaxation),
             line_area=float(self.line_area),
             morris=s.fluid.viscosity_form == "morris",
+            sheet_sigma=float(self.sheet_sigma),
+            upper_colour=float(self.upper_colour),
         )
 
     def _check_bounds(self) -> None:
@@ -277,6 +286,10 @@ class Simulation:
         if self.wets and self.curvature > 0:
             normals += passes.wall_normal_share(rho, walls, const, nb)
         a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
+        layer = self._wall_layer(rho, walls, nb) if self.wets else None
+        if self.sheet_sigma > 0:
+            force, wsum = passes.thin_sheet_edge(st.x, rho, layer, walls, const, nb)
+            a_np += passes.sheet_edge_share(st.x, force, wsum, const, nb)
         v_max, a_max, size = self._step_size(a_np, remaining)
         dt = size.dt
 
@@ -285,7 +298,7 @@ class Simulation:
         x_start = st.x
         st.x, st.v = passes.integrate(st.x, v_adv, a_p, dt)
         if self.pins:
-            self._pin_contact_lines(x_start, rho, walls, dt, nb)
+            self._pin_contact_lines(x_start, layer, walls, dt, nb)
         if self.nozzles:
             # The fluid still in a spout moves at the flow speed (emitters.in_spout).
             held, v_flow = emitters.in_spout(self.nozzles, x_start, st.t)
@@ -341,14 +354,19 @@ class Simulation:
         )
         return v_max, a_max, size
 
-    def _pin_contact_lines(self, x_start, rho, walls, dt: float, nb: Neighbours) -> None:
+    def _wall_layer(self, rho, walls, nb: Neighbours) -> passes.WallLayer:
+        """The liquid's first layer on solids with a contact angle and its share of the contact
+        line, at the step's start (what the thin sheet's edge and the hysteresis read)."""
+        const = self.constants
+        near, wall, first = passes.wall_layer(self.state.x, walls, const, nb)
+        line = passes.contact_line(rho, first, wall, const, nb)
+        return passes.WallLayer(near, first, wall, line)
+
+    def _pin_contact_lines(self, x_start, layer, walls, dt: float, nb: Neighbours) -> None:
         """The hysteresis' static friction on each wetted patch (baker/wetting.py) on the step's
         end velocities, and the positions moved with the change: the liquid's first layer on
-        pinning solids and its share of the line come from the step's start."""
+        pinning solids and its share of the line come from the step's start (`layer`)."""
         st, const = self.state, self.constants
-        near, wall, first = passes.wall_layer(x_start, walls, const, nb)
-        line = passes.contact_line(rho, first, wall, const, nb)
-        layer = passes.WallLayer(near, first, wall, line)
         slip, cap, held = passes.wall_slip(x_start, st.v, layer, walls, const, nb)
         dv = passes.footprint_pinning(slip, cap, held, const.m, dt, nb)
         st.v += dv

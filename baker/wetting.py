@@ -91,3 +91,18 @@ def line_area(spacing: float, h: float) -> float:
     g, w = lattice_weights(spacing, h)
     mono = w[np.abs(g[:, 2]) < 1e-9 * spacing].sum() / w.sum()
     return float(spacing * spacing / mono * LINE_CALIBRATION)
+
+
+# The thin sheet's edge tension (passes.thin_sheet_edge) as a share of the spreading coefficient's
+# sigma (1 - cos theta_e): 1, the film's whole retraction force (docs/method.md, "Wetting").
+SHEET_EDGE = 1.0
+
+
+def upper_colour(spacing: float, h: float) -> float:
+    """The colour sum_j m / rho0 W_ij a full lattice puts more than half a spacing above a node
+    (over the whole lattice's, 1): what passes.thin_sheet_edge measures the sheet above a
+    first-layer particle against."""
+    from baker.reference import lattice_weights
+
+    g, w = lattice_weights(spacing, h)
+    return float(w[g[:, 2] > 0.5 * spacing].sum() / w.sum())
