@@ -53,6 +53,8 @@ class Constants(NamedTuple):
     line_area: float  # m^2, the contact line's length per unit of colour gradient (wetting.py)
     morris: bool = False  # fluid viscosity of Morris's form (viscosity_morris), else Monaghan's
     sheet_sigma: float = 0.0  # N/m, the thin sheet's edge tension scale (thin_sheet_edge)
+    sheet_edge: float = 1.0  # the sheet tension's share of -S (thin_sheet_edge)
+    sheet_line_tension: float = 1.0  # N/m at kappa = 1 (wetting.sheet_line_tension)
     upper_colour: float = 1.0  # the colour a full lattice puts above a particle (thin_sheet_edge)
 
 
@@ -226,28 +228,33 @@ def contact_line(rho, first, wall, const, nb):
 
 @njit(cache=True, parallel=True)
 def thin_sheet_edge(x, rho, layer, bnd, const, nb):
-    """The edge tension of a thin sheet on a solid with a contact angle, as a force (N) on each
-    first-layer particle and the kernel sum it is shared out by (sheet_edge_share): a film on
-    a solid retracts with the force -S = sigma (1 - cos theta_e) per unit length of its edge
-    (S the spreading coefficient; de Gennes, Brochard-Wyart & Quere 2004, "Capillarity and
-    Wetting Phenomena", ch. 7), here -g_i sheet_sigma (1 - cos theta_e) l_i along the
-    particle's share l_i of the contact line (contact_line, outwards).
+    """The tension of a thin sheet on a solid with a contact angle, as a force (N) on each
+    first-layer particle and the kernel sum it is shared out by (sheet_edge_share).
+
+    A film on a solid retracts with the force -S = sigma (1 - cos theta_e) per unit length of
+    its edge (S the spreading coefficient; de Gennes, Brochard-Wyart & Quere 2004, "Capillarity
+    and Wetting Phenomena", ch. 7): the sheet is under a tension -S in its plane. Here that
+    tension is a pair attraction between first-layer particles, -kappa_ij C(r) x_ij / r on the
+    density slope's spline (kernels.cohesion_density_c), kappa_ij = G_ij sheet_edge (-S) /
+    sheet_line_tension (the lattice layer's tension at kappa = 1, wetting.sheet_line_tension),
+    G_ij = max(g_i, g_j): in a uniform sheet the pulls cancel, at its free edge they pull it
+    back with -S per unit length, and where it meets a thick rim they pull the rim in.
     g_i = max(0, 1 - c_up / c_full) is how much of a full lattice's colour above the particle
-    (neighbours over half a spacing higher, along the wall's normal) is missing: 1 under a
-    sheet one particle thick, whose surface SPH charges almost nothing, 0 under a thick drop,
-    whose edge the cohesion and curvature already pull (docs/method.md, "Wetting": impacts)."""
+    (neighbours over half a spacing higher along the wall's normal) is missing: 1 in a sheet
+    one particle thick, whose surface SPH charges almost nothing, 0 under a thick drop, whose
+    edge the cohesion and curvature already pull (docs/method.md, "Wetting": impacts)."""
     ff_start, ff_nbr, _ = nb.ff
-    near, first, wall, line = layer
+    near, first, wall, _ = layer
     angle = bnd.angle
     m, h, full, sigma = const.m, const.h, const.upper_colour, const.sheet_sigma
+    scale = const.sheet_edge * sigma / const.sheet_line_tension
     n = x.shape[0]
-    force = np.zeros((n, 3))
+    gate = np.zeros(n)
     wsum = np.ones(n)
     for i in prange(n):
         if not first[i] or sigma <= 0.0:
             continue
-        up = 0.0
-        total = 0.0
+        up = total = 0.0
         for k in range(ff_start[i], ff_start[i + 1]):
             j = ff_nbr[k]
             dx, dy, dz, r2 = offset(x, j, x, i)
@@ -255,12 +262,28 @@ def thin_sheet_edge(x, rho, layer, bnd, const, nb):
             total += w
             if dx * wall[i, 0] + dy * wall[i, 1] + dz * wall[i, 2] > 0.25 * h:
                 up += m / rho[j] * w
-        gate = max(0.0, 1.0 - up / full)
-        f = -gate * sigma * (1.0 - np.cos(angle[near[i]]))
-        force[i, 0] = f * line[i, 0]
-        force[i, 1] = f * line[i, 1]
-        force[i, 2] = f * line[i, 2]
+        gate[i] = max(0.0, 1.0 - up / full)
         wsum[i] = total
+    force = np.zeros((n, 3))
+    for i in prange(n):
+        if not first[i] or sigma <= 0.0:
+            continue
+        fx = fy = fz = 0.0
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            g = max(gate[i], gate[j])
+            if j == i or not first[j] or g == 0.0:
+                continue
+            s_ij = 1.0 - 0.5 * (np.cos(angle[near[i]]) + np.cos(angle[near[j]]))
+            dx, dy, dz, r2 = offset(x, i, x, j)
+            r = np.sqrt(r2)
+            c = -scale * g * s_ij * cohesion_density_c(r, h) / r
+            fx += c * dx
+            fy += c * dy
+            fz += c * dz
+        force[i, 0] = fx
+        force[i, 1] = fy
+        force[i, 2] = fz
     return force, wsum
 
 

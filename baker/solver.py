@@ -206,11 +206,12 @@ class Simulation:
         self.line_area = wetting.line_area(s.spacing, self.h)
         # The thin sheet's edge tension on wetting solids (passes.thin_sheet_edge), N/m.
         self.sheet_sigma = (
-            wetting.SHEET_EDGE * s.fluid.surface_tension.model_sigma(self.rho0, self.h)
+            s.fluid.surface_tension.model_sigma(self.rho0, self.h)
             if self.wets
             else 0.0
         )
         self.upper_colour = wetting.upper_colour(s.spacing, self.h)
+        self.sheet_line_tension = wetting.sheet_line_tension(s.spacing, self.h)
         self._check_bounds()
 
     @property
@@ -233,6 +234,8 @@ class Simulation:
             morris=s.fluid.viscosity_form == "morris",
             sheet_sigma=float(self.sheet_sigma),
             upper_colour=float(self.upper_colour),
+            sheet_edge=float(wetting.SHEET_EDGE),
+            sheet_line_tension=float(self.sheet_line_tension),
         )
 
     def _check_bounds(self) -> None:

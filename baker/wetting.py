@@ -100,9 +100,28 @@ SHEET_EDGE = 1.0
 
 def upper_colour(spacing: float, h: float) -> float:
     """The colour sum_j m / rho0 W_ij a full lattice puts more than half a spacing above a node
-    (over the whole lattice's, 1): what passes.thin_sheet_edge measures the sheet above a
-    first-layer particle against."""
+    (the whole lattice's is 1): what passes.thin_sheet_edge measures a first-layer particle's
+    cover against."""
     from baker.reference import lattice_weights
 
     g, w = lattice_weights(spacing, h)
     return float(w[g[:, 2] > 0.5 * spacing].sum() / w.sum())
+
+
+def sheet_line_tension(spacing: float, h: float) -> float:
+    """N/m: the tension of a square lattice layer (spacing s) whose particles attract each
+    other with the pair force C(r) (kernels.cohesion_density_c) at kappa = 1: the pull of the
+    particles beyond a line between two rows on those before it, per unit length of the line
+    (what passes.thin_sheet_edge scales to the sheet's -S)."""
+    from baker.reference import cohesion_density_c_np
+
+    n = int(np.ceil(h / spacing)) + 1
+    k = np.arange(-n, n + 1)
+    gx, gy = np.meshgrid(k, k, indexing="ij")
+    pull = 0.0
+    for row in range(n + 1):  # particles at x = -row s pulled by those at x >= s
+        dx = (gx - (-row)) * spacing
+        r = np.hypot(dx, gy * spacing)
+        beyond = (gx >= 1) & (r < h) & (r > 0)
+        pull += float((cohesion_density_c_np(r[beyond], h) * dx[beyond] / r[beyond]).sum())
+    return pull / spacing
