@@ -52,9 +52,8 @@ class Constants(NamedTuple):
     relaxation: float  # omega of the relaxed Jacobi update (pressure_jacobi)
     line_area: float  # m^2, the contact line's length per unit of colour gradient (wetting.py)
     morris: bool = False  # fluid viscosity of Morris's form (viscosity_morris), else Monaghan's
-    sheet_sigma: float = 0.0  # N/m, the thin sheet's edge tension scale (thin_sheet_edge)
-    sheet_edge: float = 1.0  # the sheet tension's share of -S (thin_sheet_edge)
-    sheet_line_tension: float = 1.0  # N/m at kappa = 1 (wetting.sheet_line_tension)
+    sheet_sigma: float = 0.0  # N/m, the thin sheet's tension scale; 0: off (thin_sheet_edge)
+    sheet_line_tension: float = 1.0  # 1/m^4, a lattice layer's at kappa = 1 (thin_sheet_edge)
     upper_colour: float = 1.0  # the colour a full lattice puts above a particle (thin_sheet_edge)
 
 
@@ -235,8 +234,9 @@ def thin_sheet_edge(x, rho, layer, bnd, const, nb):
     its edge (S the spreading coefficient; de Gennes, Brochard-Wyart & Quere 2004, "Capillarity
     and Wetting Phenomena", ch. 7): the sheet is under a tension -S in its plane. Here that
     tension is a pair attraction between first-layer particles, -kappa_ij C(r) x_ij / r on the
-    density slope's spline (kernels.cohesion_density_c), kappa_ij = G_ij sheet_edge (-S) /
-    sheet_line_tension (the lattice layer's tension at kappa = 1, wetting.sheet_line_tension),
+    density slope's spline (kernels.cohesion_density_c), kappa_ij = G_ij (-S) /
+    sheet_line_tension (a lattice layer's tension at kappa = 1, wetting.sheet_line_tension),
+    -S = sheet_sigma (1 - cos theta_e), the mean of the pair's solids' angles,
     G_ij = max(g_i, g_j): in a uniform sheet the pulls cancel, at its free edge they pull it
     back with -S per unit length, and where it meets a thick rim they pull the rim in.
     g_i = max(0, 1 - c_up / c_full) is how much of a full lattice's colour above the particle
@@ -247,7 +247,7 @@ def thin_sheet_edge(x, rho, layer, bnd, const, nb):
     near, first, wall, _ = layer
     angle = bnd.angle
     m, h, full, sigma = const.m, const.h, const.upper_colour, const.sheet_sigma
-    scale = const.sheet_edge * sigma / const.sheet_line_tension
+    scale = sigma / const.sheet_line_tension
     n = x.shape[0]
     gate = np.zeros(n)
     wsum = np.ones(n)

@@ -204,9 +204,10 @@ class Simulation:
         self.wets = bool(np.any(self.boundary.contact_angle >= 0.0))
         self.pins = bool(np.any(self.boundary.pinning > 0.0))
         self.line_area = wetting.line_area(s.spacing, self.h)
-        # The thin sheet's edge tension on wetting solids (passes.thin_sheet_edge), N/m.
+        # The thin sheet's tension on wetting solids (passes.thin_sheet_edge), N/m; off (0)
+        # unless wetting.SHEET_TENSION is set (an experiment: docs/method.md, "Wetting").
         self.sheet_sigma = (
-            s.fluid.surface_tension.model_sigma(self.rho0, self.h)
+            wetting.SHEET_TENSION * s.fluid.surface_tension.model_sigma(self.rho0, self.h)
             if self.wets
             else 0.0
         )
@@ -234,7 +235,6 @@ class Simulation:
             morris=s.fluid.viscosity_form == "morris",
             sheet_sigma=float(self.sheet_sigma),
             upper_colour=float(self.upper_colour),
-            sheet_edge=float(wetting.SHEET_EDGE),
             sheet_line_tension=float(self.sheet_line_tension),
         )
 
@@ -289,8 +289,9 @@ class Simulation:
         if self.wets and self.curvature > 0:
             normals += passes.wall_normal_share(rho, walls, const, nb)
         a_np = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
-        layer = self._wall_layer(rho, walls, nb) if self.wets else None
-        if self.sheet_sigma > 0:
+        sheet = self.sheet_sigma > 0
+        layer = self._wall_layer(rho, walls, nb) if self.pins or sheet else None
+        if sheet:
             force, wsum = passes.thin_sheet_edge(st.x, rho, layer, walls, const, nb)
             a_np += passes.sheet_edge_share(st.x, force, wsum, const, nb)
         v_max, a_max, size = self._step_size(a_np, remaining)

@@ -93,9 +93,12 @@ def line_area(spacing: float, h: float) -> float:
     return float(spacing * spacing / mono * LINE_CALIBRATION)
 
 
-# The thin sheet's edge tension (passes.thin_sheet_edge) as a share of the spreading coefficient's
-# sigma (1 - cos theta_e): 1, the film's whole retraction force (docs/method.md, "Wetting").
-SHEET_EDGE = 1.0
+# The thin sheet's tension (passes.thin_sheet_edge) as a share of the spreading coefficient's
+# -S = sigma (1 - cos theta_e); 1 is the film's whole retraction force. Off (0) by default: it
+# holds a 5 mm drop's impact on a free-slip board at 16 r, but it pulls on the rim of resting
+# caps too, and with it on no one table of the dials holds both 10 r and 16 r drops within 5
+# degrees (docs/method.md, "Wetting": impacts; bench/impact.py --sheet-tension).
+SHEET_TENSION = 0.0
 
 
 def upper_colour(spacing: float, h: float) -> float:

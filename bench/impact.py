@@ -11,11 +11,14 @@ Pasandideh-Fard et al. 1996 at the We and Re of the drop's mean speed on arrival
     python bench/impact.py [--radii 10,16] [--weber 7] [--theta 90] [--duration 0.08]
                            [--viscosity 1e-6] [--friction 0,4e-5]
                            [--dials W,GAMMA] [--cfl 0.2] [--capillary 1] [--series]
-                           [--threads 1]
+                           [--sheet-tension 1] [--threads 1]
 
 --dials replaces the board's (w, gamma / delta) from baker/wetting.py's dials with these (the
 scene still says --theta; this process only), to run the weight in the normals or the adhesion
-alone; --cfl and --capillary set time_step.cfl and time_step.capillary.
+alone; --cfl and --capillary set time_step.cfl and time_step.capillary. --sheet-tension G turns
+on the thin sheet's tension on the board (passes.thin_sheet_edge) at G times the spreading
+coefficient's -S = sigma (1 - cos theta) (baker/wetting.py's SHEET_TENSION, off by default;
+this process only).
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -43,6 +46,7 @@ def main() -> None:
     ap.add_argument("--cfl", type=float, help="time_step.cfl")
     ap.add_argument("--capillary", type=float, help="time_step.capillary")
     ap.add_argument("--series", action="store_true", help="print the base over time")
+    ap.add_argument("--sheet-tension", type=float, help="the thin sheet's tension, times -S")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     from common import use_threads
@@ -85,10 +89,13 @@ def main() -> None:
 
 
 def override(board_impact, args) -> None:
-    """--dials, --cfl and --capillary, in this process only: wetting.dials answers the given
-    pair, and the scene builder adds the time-step keys."""
+    """--dials, --cfl, --capillary and --sheet-tension, in this process only: wetting.dials
+    answers the given pair, the scene builder adds the time-step keys, and
+    wetting.SHEET_TENSION is set."""
     from baker import wetting
 
+    if args.sheet_tension is not None:
+        wetting.SHEET_TENSION = args.sheet_tension
     if args.dials:
         w, gamma = (float(v) for v in args.dials.split(","))
         wetting.dials = lambda _theta: (w, gamma)

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from baker.reference import COHESION_SPLINES, adhesion_g_np, cubic_grad_np, cubic_w_np
+from baker.reference import (
+    COHESION_SPLINES,
+    adhesion_g_np,
+    cohesion_density_c_np,
+    cubic_grad_np,
+    cubic_w_np,
+)
 
 
 def constants(m, rho0, h, **terms):
@@ -175,6 +181,30 @@ def contact_line(x, rho, first, wall, m, h, area):
     col = (m / rho[None, :, None] * g).sum(1)
     tangential = col - (col * wall).sum(1)[:, None] * wall
     return np.where(first[:, None], -tangential * area, 0.0)
+
+
+def thin_sheet_edge(x, rho, first, near, wall, angle, m, h, sigma, full, unit):
+    """The first layer's pair attraction -kappa max(g_i, g_j) (1 - mean cos theta) C(r) x_ij / r
+    between first-layer particles, g_i = max(0, 1 - sum_{j above} m / rho_j W_ij / full), and
+    each first-layer particle's sum of W over its neighbours (1 elsewhere)."""
+    d, r, within = pairs(x, x, h)
+    w = cubic_w_np(r, h) * within
+    above = (-(d * wall[:, None, :]).sum(2)) > 0.25 * h
+    gate = np.where(first, np.maximum(0.0, 1.0 - (m / rho[None, :] * w * above).sum(1) / full), 0)
+    both = first[:, None] & first[None, :] & within & (r > 0)
+    cos = np.cos(angle[np.maximum(near, 0)])
+    s_ij = 1.0 - 0.5 * (cos[:, None] + cos[None, :])
+    c = -(sigma / unit) * np.maximum(gate[:, None], gate[None, :]) * s_ij
+    c = np.where(both, c * cohesion_density_c_np(r, h) / np.where(r > 0, r, 1.0), 0.0)
+    force = (c[..., None] * d).sum(1)
+    return force, np.where(first, w.sum(1), 1.0)
+
+
+def sheet_edge_share(x, force, wsum, m, h):
+    """Each particle's share of its neighbours' sheet forces, W_ij / sum_k W_ik, over m."""
+    _, r, within = pairs(x, x, h)
+    w = cubic_w_np(r, h) * within / wsum[None, :]
+    return (w[..., None] * force[None, :, :]).sum(1) / m
 
 
 def wall_slip(x, v, near, first, wall, line, xb, psi, vb, hold, h):

@@ -350,3 +350,17 @@ def test_wetting_passes(setup):
     np.testing.assert_allclose(cap, want[1], rtol=1e-10, atol=1e-14)
     np.testing.assert_array_equal(held, want[2])
     assert 0 < held.sum() < first.sum()  # some on pinning solids, some not
+    const = const._replace(sheet_sigma=0.072, upper_colour=0.15, sheet_line_tension=2e7)
+    force, wsum = passes.thin_sheet_edge(x, rho, layer, bnd, const, nb)
+    r_force, r_wsum = ref.thin_sheet_edge(
+        x, rho, first, near, wall, bnd.angle, M, H, 0.072, 0.15, 2e7
+    )
+    np.testing.assert_allclose(wsum, r_wsum, rtol=1e-10)
+    np.testing.assert_allclose(force, r_force, rtol=1e-9, atol=1e-12 * np.abs(r_force).max())
+    assert np.abs(force).max() > 0  # some of the first layer is thin
+    a = passes.sheet_edge_share(x, force, wsum, const, nb)
+    np.testing.assert_allclose(
+        a, ref.sheet_edge_share(x, force, wsum, M, H), rtol=1e-9, atol=1e-12 * np.abs(a).max()
+    )
+    # The shares of each force sum to it: the sheet's tension moves no momentum in or out.
+    np.testing.assert_allclose(M * a.sum(0), force.sum(0), atol=1e-9 * np.abs(force).sum())
