@@ -52,6 +52,9 @@ class Constants(NamedTuple):
     relaxation: float  # omega of the relaxed Jacobi update (pressure_jacobi)
     line_area: float  # m^2, the contact line's length per unit of colour gradient (wetting.py)
     morris: bool = False  # fluid viscosity of Morris's form (viscosity_morris), else Monaghan's
+    sheet_sigma: float = 0.0  # N/m, the thin sheet's tension scale; 0: off (thin_sheet_edge)
+    sheet_line_tension: float = 1.0  # 1/m^4, a lattice layer's at kappa = 1 (thin_sheet_edge)
+    upper_colour: float = 1.0  # the colour a full lattice puts above a particle (thin_sheet_edge)
 
 
 class WallLayer(NamedTuple):
@@ -220,6 +223,90 @@ def contact_line(rho, first, wall, const, nb):
         line[i, 1] = -(gy - gn * wy) * area
         line[i, 2] = -(gz - gn * wz) * area
     return line
+
+
+@njit(cache=True, parallel=True)
+def thin_sheet_edge(x, rho, layer, bnd, const, nb):
+    """The tension of a thin sheet on a solid with a contact angle, as a force (N) on each
+    first-layer particle and the kernel sum it is shared out by (sheet_edge_share).
+
+    A film on a solid retracts with the force -S = sigma (1 - cos theta_e) per unit length of
+    its edge (S the spreading coefficient; de Gennes, Brochard-Wyart & Quere 2004, "Capillarity
+    and Wetting Phenomena", ch. 7): the sheet is under a tension -S in its plane. Here that
+    tension is a pair attraction between first-layer particles, -kappa_ij C(r) x_ij / r on the
+    density slope's spline (kernels.cohesion_density_c), kappa_ij = G_ij (-S) /
+    sheet_line_tension (a lattice layer's tension at kappa = 1, wetting.sheet_line_tension),
+    -S = sheet_sigma (1 - cos theta_e), the mean of the pair's solids' angles,
+    G_ij = max(g_i, g_j): in a uniform sheet the pulls cancel, at its free edge they pull it
+    back with -S per unit length, and where it meets a thick rim they pull the rim in.
+    g_i = max(0, 1 - c_up / c_full) is how much of a full lattice's colour above the particle
+    (neighbours over half a spacing higher along the wall's normal) is missing: 1 in a sheet
+    one particle thick, whose surface SPH charges almost nothing, 0 under a thick drop, whose
+    edge the cohesion and curvature already pull (docs/method.md, "Wetting": impacts)."""
+    ff_start, ff_nbr, _ = nb.ff
+    near, first, wall, _ = layer
+    angle = bnd.angle
+    m, h, full, sigma = const.m, const.h, const.upper_colour, const.sheet_sigma
+    scale = sigma / const.sheet_line_tension
+    n = x.shape[0]
+    gate = np.zeros(n)
+    wsum = np.ones(n)
+    for i in prange(n):
+        if not first[i] or sigma <= 0.0:
+            continue
+        up = total = 0.0
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            dx, dy, dz, r2 = offset(x, j, x, i)
+            w = cubic_w(np.sqrt(r2), h)
+            total += w
+            if dx * wall[i, 0] + dy * wall[i, 1] + dz * wall[i, 2] > 0.25 * h:
+                up += m / rho[j] * w
+        gate[i] = max(0.0, 1.0 - up / full)
+        wsum[i] = total
+    force = np.zeros((n, 3))
+    for i in prange(n):
+        if not first[i] or sigma <= 0.0:
+            continue
+        fx = fy = fz = 0.0
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            g = max(gate[i], gate[j])
+            if j == i or not first[j] or g == 0.0:
+                continue
+            s_ij = 1.0 - 0.5 * (np.cos(angle[near[i]]) + np.cos(angle[near[j]]))
+            dx, dy, dz, r2 = offset(x, i, x, j)
+            r = np.sqrt(r2)
+            c = -scale * g * s_ij * cohesion_density_c(r, h) / r
+            fx += c * dx
+            fy += c * dy
+            fz += c * dz
+        force[i, 0] = fx
+        force[i, 1] = fy
+        force[i, 2] = fz
+    return force, wsum
+
+
+@njit(cache=True, parallel=True)
+def sheet_edge_share(x, force, wsum, const, nb):
+    """The acceleration of each particle from the sheet edge's forces (thin_sheet_edge): first-
+    layer particle i's force shared out over its fluid neighbours j (itself included) by
+    W_ij / sum_k W_ik, so that the edge's column is pulled as one and the layers above the
+    first are not sheared off it; the shares sum to the force (a gather over i)."""
+    ff_start, ff_nbr, _ = nb.ff
+    m, h = const.m, const.h
+    n = x.shape[0]
+    a = np.zeros((n, 3))
+    for j in prange(n):
+        for k in range(ff_start[j], ff_start[j + 1]):
+            i = ff_nbr[k]
+            if force[i, 0] == 0.0 and force[i, 1] == 0.0 and force[i, 2] == 0.0:
+                continue
+            share = cubic_w(np.sqrt(offset(x, j, x, i)[3]), h) / (wsum[i] * m)
+            a[j, 0] += share * force[i, 0]
+            a[j, 1] += share * force[i, 1]
+            a[j, 2] += share * force[i, 2]
+    return a
 
 
 @njit(cache=True, parallel=True)
