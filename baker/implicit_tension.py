@@ -20,9 +20,11 @@ pressure acceleration.
 
 K v, matrix-free, as two gathers over the fluid-fluid lists (each prange iteration writes only
 its own particle):
-- cohesion: sum_j C_ij (v_i - v_j), C_ij = delta K_ij m (max(c'(r), 0) x^ x^T + c(r) / r
+- cohesion: sum_j C_ij (v_i - v_j), C_ij = delta K_ij m (max(c'(r), 0) x^ x^T + |c(r)| / r
   (I - x^ x^T)), the pair force -delta K_ij m c(r) x^ differentiated: the stretch of a pair whose
   pull weakens with distance (c' < 0, most of them) softens, which only the pressure resists;
+  the turn of a pair inside Akinci's repulsive core (c < 0, r < 0.27 h) is taken by its size,
+  so that the block stays positive;
 - curvature: a_i = -chi sum_j K_ij (n_i - n_j) with n_i = mu sum_j V_j grad W_ij moves by
   dn_i = mu sum_j V_ij H_ij (v_i - v_j) (H the Hessian of W, its positive part max(W'', 0)
   x^ x^T: W' / r < 0 across; V_ij = 2 m / (rho_i + rho_j)), plus the wetting solids' share of
@@ -52,8 +54,8 @@ from baker.passes import (
 
 # The conjugate gradients stop when the preconditioned residual's norm is below TOLERANCE of the
 # right-hand side's (the step's velocity change), or after MAX_ITERATIONS. 1e-3 as SPlisHSPlasH's
-# default for Jeske et al.: the ringing 16 r drop's first period is 1.037 of Rayleigh's at 1e-3,
-# 1.034 at 1e-4 (1.4 times the iterations), 1.07-1.16 at 1e-2 (by where the iterations start).
+# default for Jeske et al.: a looser one moves the ringing drop's period, a tighter one only costs
+# iterations (docs/method.md, "Implicit surface tension").
 TOLERANCE = 1e-3
 MAX_ITERATIONS = 100
 
@@ -357,7 +359,7 @@ def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.nda
     return v, iterations
 
 
-def acceleration(v, a_free, x, rho, normals, bnd, const, dt: float, nb):  # wide: the step's
+def acceleration(v, a_free, x, rho, normals, bnd, const, dt: float, nb):  # wide: step state
     """The non-pressure acceleration with the tension implicit, from a_free, the rest (gravity,
     viscosity, friction; and any known force, such as the last pressure acceleration): dv / dt
     with (I + dt^2 K) (v + dv) = v + dt (a_free + the tension at x) (module doc), solved for the
