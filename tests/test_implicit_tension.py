@@ -152,9 +152,12 @@ def test_the_linearised_system_is_the_numpy_matrix(wetted_drop, one_thread):
 
 
 def test_the_solve_meets_its_tolerance_and_the_step_applies_it(wetted_drop, one_thread):
-    """solve's answer leaves a residual within the tolerance it stops at (preconditioned norms),
-    and acceleration hands on (v' - v) / dt; the tension's share of it without any other force
-    is the explicit tension filtered by (I + dt^2 K)^-1 (the dense solve, to the tolerance)."""
+    """solve stops where its residual's preconditioned norm is TOLERANCE of the right-hand
+    side's (the step's velocity change, b), and acceleration hands on (v' - v) / dt; the
+    tension's share of it without any other force is the explicit tension filtered by
+    (I + dt^2 K)^-1, the dense solve's to what that tolerance allows."""
+    from scipy.linalg import block_diag, eigh
+
     sim = wetted_drop
     st, const, walls, nb = sim.state, sim.constants, sim.walls.particles, sim.nb
     rho = passes.density(st.x, walls, const, nb)
@@ -167,15 +170,25 @@ def test_the_solve_meets_its_tolerance_and_the_step_applies_it(wetted_drop, one_
         st.v, free, st.x, rho, normals, walls, const, dt, nb
     )
     assert 0 < iterations < implicit_tension.MAX_ITERATIONS
-    rhs = (st.v + dt * tension).ravel()
-    exact = np.linalg.solve(a_mat, rhs)
-    got = st.v.ravel() + dt * a.ravel()
-    # The A-norm of the error is below TOLERANCE of the right-hand side's (CG's own measure,
-    # preconditioned; a factor 10 for the preconditioner's scaling).
-    err = got - exact
-    assert math.sqrt(err @ a_mat @ err) <= 10 * implicit_tension.TOLERANCE * math.sqrt(
-        rhs @ a_mat @ rhs
-    )
+    *parts, explicit = implicit_tension.pair_blocks(st.x, rho, normals, walls, const, dt, nb)
+    system = implicit_tension.TensionSystem(*parts)
+    b = dt * explicit - (implicit_tension.apply(st.v, system, dt, nb) - st.v)
+    r = b - implicit_tension.apply(dt * a, system, dt, nb)
+
+    def m_norm(y):  # the preconditioned norm, sqrt(y . M^-1 y), M the 3x3 diagonal blocks
+        return math.sqrt(float(np.sum(y * implicit_tension.precondition(y, system.inverse))))
+
+    assert m_norm(r) <= implicit_tension.TOLERANCE * m_norm(b)
+    # Against the dense solve: |e|_A = |r|_(A^-1) <= |r|_(M^-1) / sqrt(lambda_min(M^-1 A)), so
+    # the error's A-norm is within TOLERANCE |b|_(M^-1) / sqrt(lambda_min); 1 % more for the
+    # float32 pair blocks, whose products are the dense matrix's to 1e-5 (the test above).
+    n = len(st.x)
+    m_mat = block_diag(*[a_mat[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] for k in range(n)])
+    lowest = eigh(a_mat, m_mat, eigvals_only=True).min()
+    exact = np.linalg.solve(a_mat, (st.v + dt * tension).ravel())
+    err = st.v.ravel() + dt * a.ravel() - exact
+    bound = 1.01 * implicit_tension.TOLERANCE * m_norm(b) / math.sqrt(lowest)
+    assert math.sqrt(err @ a_mat @ err) <= bound
 
 
 def test_the_solver_key_names_itself_and_the_default_stays_out_of_the_dump():
