@@ -232,7 +232,7 @@ LAPLACE, RAYLEIGH, ANGLE = 0.15, 0.10, 5.0
     reason="at this drop's 0.5 ms steps the implicit tension's core pressure is 1.17-1.19 of "
     "2 sigma / R (explicit: 1.06 at the same steps; implicit at 0.2 ms: 1.04): docs/method.md, "
     "'Implicit surface tension'; why the default solver stays explicit",
-    strict=False,
+    strict=True,
 )
 def test_resting_drop_holds_the_laplace_pressure(one_thread):
     """The 5 mm zero-gravity ball of tests/test_surface_tension.py (R = 12 r, nu = 5e-5 m^2/s)
