@@ -18,6 +18,7 @@ import numpy as np
 from baker.cache import Cache
 
 NEAREST = 4  # boundary particles a vertex takes its wetness from
+CLOSEST = 1e-3  # of the particle radius: the distance weights stop at (a vertex on a particle)
 FINEST_FRACTION = 1 / 64  # of the mesh's diagonal: the shortest edge subdivision aims for
 
 
@@ -45,7 +46,7 @@ class ColliderWetness:
         dist, self.index = cKDTree(rest).query(self.vertices, k=k)
         dist = dist.reshape(len(self.vertices), k)
         self.index = self.index.reshape(len(self.vertices), k)
-        w = 1.0 / np.maximum(dist, 1e-3 * particle_radius)
+        w = 1.0 / np.maximum(dist, CLOSEST * particle_radius)
         self.weights = w / w.sum(axis=1, keepdims=True)
 
     def posed(self, values: np.ndarray) -> np.ndarray:

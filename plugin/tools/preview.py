@@ -29,6 +29,7 @@ from baker.errors import CacheError
 from baker.motion import Motion, collider_transforms
 from baker.motion import matrix as motion_matrix
 from plugin.errors import UsageError
+from plugin.export.wetness import CLOSEST, NEAREST
 from plugin.frames import frame_path, has_frame_pattern
 from plugin.tools.cachetools import (
     box_mesh,
@@ -584,10 +585,11 @@ class _WetnessMap:
     """Each obstacle's boundary particles at rest (boundary.npz, in the obstacle's own space) and
     how a collider face reads their wetness at a frame."""
 
-    def __init__(self, cache: Cache):
+    def __init__(self, cache: Cache, particle_radius: float):
         from scipy.spatial import cKDTree
 
         self.cache = cache
+        self.closest = CLOSEST * particle_radius
         b = cache.read_boundary()
         pos, obj = np.asarray(b["position"], np.float64), np.asarray(b["object"])
         self.count = len(obj)
@@ -620,10 +622,10 @@ class _WetnessMap:
         m = tile.get("to_world")
         if m is not None:  # world = R x + t, so x = R^T (world - t)
             centre = (centre - m[:3, 3]) @ m[:3, :3]
-        k = min(4, len(where))
+        k = min(NEAREST, len(where))
         dist, idx = tree.query(centre, k=k)
         dist, idx = dist.reshape(len(centre), k), idx.reshape(len(centre), k)
-        w = 1.0 / np.maximum(dist, 1e-9)
+        w = 1.0 / np.maximum(dist, self.closest)
         return (value[where][idx] * w).sum(axis=1) / w.sum(axis=1)
 
 
@@ -636,7 +638,7 @@ class _Colliders:
 
     def __init__(self, cache: Cache, manifest, frames: list[int], wetness: bool = False):
         self.manifest = manifest
-        self.wetness = _WetnessMap(cache) if wetness else None
+        self.wetness = _WetnessMap(cache, manifest.particle_radius) if wetness else None
         raw = colliders(cache, manifest)
         animations, unreadable = collider_animations(cache, manifest)
         placed = collider_transforms(manifest.scene, manifest.frame_stats, frames)
