@@ -157,12 +157,13 @@ def test_window_pane_small_drop_pins_and_large_one_slides(tmp_path):
 
 def test_leaf_drops_roll_off(tmp_path):
     """The leaf's smallest drop (the others, heavier, roll at least as readily: nothing holds a
-    drop on a board without hysteresis), alone on the leaf, set 3 mm from the board's lower
-    edge (7 mm): it runs down the 20-degree board, and within 0.15 s every particle has left the
-    board (the domain's floor removes them as they fall). A body rolling at 5/7 g sin(alpha)
-    covers those 7 mm in 0.076 s, sliding at g sin(alpha) in 0.064 s: twice that is allowed for
-    the drop's own rocking and viscous loss; and by 0.04 s it has gone at least half of the
-    rolling body's 5/7 g sin(alpha) t^2 / 2 (1.9 mm): moving off, not held."""
+    drop on a board without hysteresis), alone on the leaf, set 3 mm downhill of the board's
+    centre (7 mm from its lower edge): it runs down the 20-degree board, and within 0.15 s
+    every particle has left the board (the domain's floor removes them as they fall). A body
+    rolling at 5/7 g sin(alpha) covers those 7 mm in 0.076 s, sliding at g sin(alpha) in
+    0.064 s: twice that is allowed for the drop's own rocking and viscous loss; and by 0.04 s it
+    has gone at least half of the rolling body's 5/7 g sin(alpha) t^2 / 2 (1.9 mm): moving off,
+    not held."""
     doc = _doc(LEAF)
     smallest = min(doc["fluid"]["source"], key=lambda s: s["radius"])
     last = 1 + round(0.15 * doc["scene"]["fps"])

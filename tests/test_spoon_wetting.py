@@ -24,9 +24,10 @@ def test_a_non_wetting_spoon_comes_out_dry(lifted):
 
 
 def test_a_wetting_spoon_draws_the_liquid_while_it_stands_in_it(lifted):
-    """Within 1.6 spacings of the bar before the lift: 124 particles at 30 degrees, 76 at 150
-    (2026-12-22); the bar's wetting must show on a moving body. The bound, a quarter more at
-    30, sits between the two: the pool's sloshing moves either count by a few particles."""
+    """Within 1.6 spacings of the bar before the lift, a quarter more particles at 30 degrees
+    than at 150: the bar's wetting must show on a moving body. The quarter sits between the
+    counts measured (bench/RESULTS.md, the spoon under "Wetting: a drop hanging under a board"),
+    the pool's sloshing moving either by a few particles."""
     assert lifted[30.0]["near"] > 1.25 * lifted[150.0]["near"], lifted
 
 
