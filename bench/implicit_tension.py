@@ -3,7 +3,7 @@ CPU time per simulated second of the same scene stepped both ways, one after the
 
 - a 1.5 mm sessile water drop (12 r, r = 0.125 mm, 925 particles, Bond number 0.2, contact angle
   90) settled, then four capillary times with water's viscosity (1e-6 m^2/s; at
-  tests/wetting_measures.py's the viscous bound, 67 us, would set dt either way);
+  tests/wetting_measures.py's viscosity the viscous bound, 67 us, would set dt either way);
 - the 5 mm ringing water drop of tests/test_implicit_tension.py (16 r, zero gravity, released as a
   prolate ellipsoid), 0.17 s, and its first l = 2 period against Rayleigh's;
 - examples/tap_drip as it is (r = 2.5 mm), its first 6 frames: the board's friction (0.01 m^2/s)
