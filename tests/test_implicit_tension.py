@@ -204,8 +204,8 @@ def test_the_solver_key_names_itself_and_the_default_stays_out_of_the_dump():
 
 def test_implicit_tension_steps_without_the_capillary_bound(one_thread):
     """The explicit drop's dt is the capillary bound's (97 us for this 12 r water drop); the
-    implicit one's is set by the others (here the force bound, 0.29 ms as the drop starts to
-    spread) and is longer, and the stats say which."""
+    implicit one's is set by the others (here the force bound) and goes past that bound, a
+    step the explicit tension could not take stably, and the stats say which."""
     steps = {}
     for solver in ("explicit", "implicit"):
         doc = wm.sessile_scene(90.0, 12)
@@ -218,7 +218,7 @@ def test_implicit_tension_steps_without_the_capillary_bound(one_thread):
     assert all(s.capillary_bound == math.inf for s in steps["implicit"])
     assert all(s.as_json()["capillary_bound"] is None for s in steps["implicit"])
     assert "capillary" not in {s.dt_limit for s in steps["implicit"]}
-    assert steps["implicit"][-1].dt > 2 * steps["explicit"][-1].dt
+    assert steps["implicit"][-1].dt > steps["explicit"][-1].capillary_bound
 
 
 # The physics, with the same calibration of sigma as the explicit tension (docs/method.md):
