@@ -11,6 +11,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
 from baker import scene_io
 from baker.cache import Cache
@@ -133,6 +134,7 @@ def _capillary_time(radius: float, sigma: float) -> float:
     return math.sqrt(1000.0 * radius**3 / sigma)
 
 
+@pytest.mark.slow
 def test_window_pane_small_drop_pins_and_large_one_slides(tmp_path):
     """The largest small drop and the smallest large one, alone on the example's pane for 0.1 s:
     landed by frame 4 (the small one slides a couple of mm as its base forms), then measured

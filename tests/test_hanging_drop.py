@@ -41,6 +41,7 @@ def test_young_laplace_limit_is_half_the_tate_hold():
     assert limit["radius"] == pytest.approx(0.975, abs=0.001)
 
 
+@pytest.mark.slow
 def test_a_small_hanging_drop_stays():
     """R = 0.45 R_c (Bond number 0.19): every particle within 3 R of the board, its base wet."""
     run = _hanging(0.45)
@@ -48,12 +49,14 @@ def test_a_small_hanging_drop_stays():
     assert min(run["wet"]) > 0, run
 
 
+@pytest.mark.slow
 def test_a_large_hanging_drop_falls():
     """R = 1.4 R_c (Bond number 1.86): most of the drop is over 3 R below the board or gone."""
     run = _hanging(1.4)
     assert run["fallen"][-1] > run["n"] // 2, run
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
     reason="the model's drop lets go at 0.55-0.6 R_c at 10 r (Bond number 0.29-0.34 against "

@@ -12,6 +12,9 @@ from __future__ import annotations
 import pytest
 import wetting_measures as wm
 
+# Each test here reads two lifts of tens of seconds together: the slow tier's.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def lifted():
