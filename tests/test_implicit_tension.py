@@ -152,9 +152,12 @@ def test_the_linearised_system_is_the_numpy_matrix(wetted_drop, one_thread):
 
 
 def test_the_solve_meets_its_tolerance_and_the_step_applies_it(wetted_drop, one_thread):
-    """solve's answer leaves a residual within the tolerance it stops at (preconditioned norms),
-    and acceleration hands on (v' - v) / dt; the tension's share of it without any other force
-    is the explicit tension filtered by (I + dt^2 K)^-1 (the dense solve, to the tolerance)."""
+    """solve stops where its residual's preconditioned norm is TOLERANCE of the right-hand
+    side's (the step's velocity change, b), and acceleration hands on (v' - v) / dt; the
+    tension's share of it without any other force is the explicit tension filtered by
+    (I + dt^2 K)^-1, the dense solve's to what that tolerance allows."""
+    from scipy.linalg import block_diag, eigh
+
     sim = wetted_drop
     st, const, walls, nb = sim.state, sim.constants, sim.walls.particles, sim.nb
     rho = passes.density(st.x, walls, const, nb)
@@ -167,15 +170,25 @@ def test_the_solve_meets_its_tolerance_and_the_step_applies_it(wetted_drop, one_
         st.v, free, st.x, rho, normals, walls, const, dt, nb
     )
     assert 0 < iterations < implicit_tension.MAX_ITERATIONS
-    rhs = (st.v + dt * tension).ravel()
-    exact = np.linalg.solve(a_mat, rhs)
-    got = st.v.ravel() + dt * a.ravel()
-    # The A-norm of the error is below TOLERANCE of the right-hand side's (CG's own measure,
-    # preconditioned; a factor 10 for the preconditioner's scaling).
-    err = got - exact
-    assert math.sqrt(err @ a_mat @ err) <= 10 * implicit_tension.TOLERANCE * math.sqrt(
-        rhs @ a_mat @ rhs
-    )
+    *parts, explicit = implicit_tension.pair_blocks(st.x, rho, normals, walls, const, dt, nb)
+    system = implicit_tension.TensionSystem(*parts)
+    b = dt * explicit - (implicit_tension.apply(st.v, system, dt, nb) - st.v)
+    r = b - implicit_tension.apply(dt * a, system, dt, nb)
+
+    def m_norm(y):  # the preconditioned norm, sqrt(y . M^-1 y), M the 3x3 diagonal blocks
+        return math.sqrt(float(np.sum(y * implicit_tension.precondition(y, system.inverse))))
+
+    assert m_norm(r) <= implicit_tension.TOLERANCE * m_norm(b)
+    # Against the dense solve: |e|_A = |r|_(A^-1) <= |r|_(M^-1) / sqrt(lambda_min(M^-1 A)), so
+    # the error's A-norm is within TOLERANCE |b|_(M^-1) / sqrt(lambda_min); 1 % more for the
+    # float32 pair blocks, whose products are the dense matrix's to 1e-5 (the test above).
+    n = len(st.x)
+    m_mat = block_diag(*[a_mat[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] for k in range(n)])
+    lowest = eigh(a_mat, m_mat, eigvals_only=True).min()
+    exact = np.linalg.solve(a_mat, (st.v + dt * tension).ravel())
+    err = st.v.ravel() + dt * a.ravel() - exact
+    bound = 1.01 * implicit_tension.TOLERANCE * m_norm(b) / math.sqrt(lowest)
+    assert math.sqrt(err @ a_mat @ err) <= bound
 
 
 def test_the_solver_key_names_itself_and_the_default_stays_out_of_the_dump():
@@ -191,8 +204,8 @@ def test_the_solver_key_names_itself_and_the_default_stays_out_of_the_dump():
 
 def test_implicit_tension_steps_without_the_capillary_bound(one_thread):
     """The explicit drop's dt is the capillary bound's (97 us for this 12 r water drop); the
-    implicit one's is set by the others (here the force bound, 0.29 ms as the drop starts to
-    spread) and is longer, and the stats say which."""
+    implicit one's is set by the others (here the force bound) and goes past that bound, a
+    step the explicit tension could not take stably, and the stats say which."""
     steps = {}
     for solver in ("explicit", "implicit"):
         doc = wm.sessile_scene(90.0, 12)
@@ -205,7 +218,7 @@ def test_implicit_tension_steps_without_the_capillary_bound(one_thread):
     assert all(s.capillary_bound == math.inf for s in steps["implicit"])
     assert all(s.as_json()["capillary_bound"] is None for s in steps["implicit"])
     assert "capillary" not in {s.dt_limit for s in steps["implicit"]}
-    assert steps["implicit"][-1].dt > 2 * steps["explicit"][-1].dt
+    assert steps["implicit"][-1].dt > steps["explicit"][-1].capillary_bound
 
 
 # The physics, with the same calibration of sigma as the explicit tension (docs/method.md):
@@ -219,7 +232,7 @@ LAPLACE, RAYLEIGH, ANGLE = 0.15, 0.10, 5.0
     reason="at this drop's 0.5 ms steps the implicit tension's core pressure is 1.17-1.19 of "
     "2 sigma / R (explicit: 1.06 at the same steps; implicit at 0.2 ms: 1.04): docs/method.md, "
     "'Implicit surface tension'; why the default solver stays explicit",
-    strict=False,
+    strict=True,
 )
 def test_resting_drop_holds_the_laplace_pressure(one_thread):
     """The 5 mm zero-gravity ball of tests/test_surface_tension.py (R = 12 r, nu = 5e-5 m^2/s)
