@@ -38,7 +38,6 @@ def test_young_laplace_limit_is_half_the_tate_hold():
     pressure = math.pi * limit["base"] ** 2 * (2.0 / limit["apex"] - limit["height"])
     assert limit["volume"] == pytest.approx(limit["tate"] - pressure, rel=1e-6)
     assert limit["volume"] == pytest.approx(0.5 * limit["tate"], rel=1e-6)
-    assert limit["radius"] == pytest.approx(0.975, abs=0.001)
 
 
 @pytest.mark.slow

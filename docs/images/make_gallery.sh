@@ -6,8 +6,8 @@
 # dam_break and spoon are baked at a coarser particle size for the picture only (--set, named in
 # the README's caption): at their own sizes they are 152K and 43K particles, minutes to hours on
 # a laptop. Run from the repository root after `make setup`: sh docs/images/make_gallery.sh
-# [EXAMPLE ...] (default: all). Caches go to build/gallery/; only the PNGs are kept. 2 min 40 s
-# of CPU on one thread, 7.5 min of wall time (2026-12-22, AMD EPYC, 2 cores shared at load 7-10).
+# [EXAMPLE ...] (default: all). Caches go to build/gallery/; only the PNGs are kept (its cost:
+# bench/RESULTS.md, "The README's gallery").
 set -e
 CAPILLA=${CAPILLA:-.venv/bin/capilla}
 OUT=build/gallery
