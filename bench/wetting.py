@@ -15,9 +15,16 @@ With --tilt F,F,... it runs the tilted drop instead (tests/wetting_measures.py t
 tilted to each fraction F of Furmidge's angle after settling) and prints how far its centre has
 moved after each capillary time; --hysteresis sets the board's (0: none).
 
+With --load B,B,... it loads a drop on a board of the first of --angles (tests/wetting_measures.py
+loaded_drop): sessile at Bond number B, or hanging at -B where B < 0, then takes the load off; it
+prints the angle read, the angle with gravity's flattening or stretch of the shape taken out
+(true_angle: the exact drop's angle that reads the same), the first layer, and both again
+unloaded: whether the contact angle is the wall's alone.
+
     python bench/wetting.py [--angles 30,60,90,120,150] [--radii 10,16] [--units 12]
                             [--calibrate -1,-0.5,0,1,2,3,3.5,4] [--threads 1]
     python bench/wetting.py --tilt 0.6,0.8,1,1.25,1.6 [--hysteresis 20] [--units 9]
+    python bench/wetting.py --load 0,0.1,0.2,0.5,-0.05,-0.1,-0.19 --angles 60 --radii 10
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -69,6 +76,7 @@ def main() -> None:
     ap.add_argument("--calibrate", help="normal weights w to run instead of angles")
     ap.add_argument("--tilt", help="fractions of Furmidge's angle to tilt a drop to")
     ap.add_argument("--hysteresis", type=float, default=20.0)
+    ap.add_argument("--load", help="Bond numbers to load a drop with (< 0: hanging)")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     import numba
@@ -76,6 +84,10 @@ def main() -> None:
     numba.set_num_threads(args.threads)
     if args.calibrate:
         calibrate([float(v) for v in args.radii.split(",")], args.calibrate, args.units)
+        return
+    if args.load:
+        theta = float(args.angles.split(",")[0])
+        loads([float(v) for v in args.radii.split(",")], theta, args.load)
         return
     if args.tilt:
         tilted([float(v) for v in args.tilt.split(",")], args.hysteresis, args.units)
@@ -105,6 +117,29 @@ def calibrate(radii: list[float], weights: str, units: int) -> None:
     for weight in (float(v) for v in weights.split(",")):
         got = [run(None, radius, units, weight)["reached"] for radius in radii]
         print(f"| {weight:g} | " + " | ".join(f"{a:.1f}" for a in got) + " |", flush=True)
+
+
+def loads(radii: list[float], theta: float, bonds: str) -> None:
+    """The drop on a board of contact angle theta under each load (tests/wetting_measures.py
+    loaded_drop): a Bond number B >= 0 is a sessile drop at B, B < 0 a drop hanging at -B. Its
+    angle read, and with gravity's flattening or stretch of the shape taken out (true_angle),
+    the first layer's particles, and the same after the load is switched off."""
+    sys.path.insert(0, str(ROOT / "tests"))  # wetting_measures' hanging scene imports its peers
+    from tests import wetting_measures as wm
+
+    print("| R | Bond | hanging | read | without the shape's | first layer | unloaded | first |")
+    print("|---|---|---|---|---|---|---|---|")
+    for radius in radii:
+        for bond in (float(v) for v in bonds.split(",")):
+            hang, b = bond < 0, abs(bond)
+            got = wm.loaded_drop(theta, radius, b, hang)
+            true = wm.true_angle(got["loaded"], b, radius, hang) if b > 0 else got["loaded"]
+            print(
+                f"| {radius:g} r | {b:g} | {'yes' if hang else 'no'} | {got['loaded']:.1f} | "
+                f"{true:.1f} | {got['first_loaded']} | {got['unloaded']:.1f} | "
+                f"{got['first_unloaded']} |",
+                flush=True,
+            )
 
 
 def tilted(fractions: list[float], hysteresis: float, units: int) -> None:

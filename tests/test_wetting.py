@@ -188,3 +188,19 @@ def test_critical_angle_within_a_quarter_of_furmidges(fraction, pins):
         assert abs(_creep(drift)) < HELD, drift
     else:
         assert _creep(drift) > SLID, drift
+
+
+def test_the_cap_fit_reads_gravitys_shape_on_exact_drops():
+    """The reading the angles above are taken with (wetting_measures.cap_reading: `cap`'s sphere
+    fit on the exact Young-Laplace drop): without gravity it reads the drop's own angle, and at
+    the calibration's Bond number 0.2 gravity's flattening makes a sessile drop read low and a
+    hanging one's stretch high (a spherical cap reads exactly, so the 1e-6 of the integration
+    bounds the first; the signs are the physics). The drop's volume is the one asked for."""
+    for theta in (60.0, 120.0):
+        assert wm.cap_reading(theta, 1e-6, 16) == pytest.approx(theta, abs=1e-3)
+        flat, hung = wm.cap_reading(theta, 0.2, 10), wm.cap_reading(theta, 0.2, 10, hanging=True)
+        assert flat < theta - 2 and hung > theta + 2, (flat, hung)
+    assert wm.true_angle(hung, 0.2, 10, hanging=True) == pytest.approx(120.0, abs=1e-6)
+    x, height = wm.young_laplace_drop(60.0, 0.2)
+    volume = np.pi * np.sum(0.5 * (x[1:] ** 2 + x[:-1] ** 2) * -np.diff(height))
+    assert volume == pytest.approx(4 / 3 * np.pi * 0.2**1.5, rel=1e-3)  # the trapezoids' error

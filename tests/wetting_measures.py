@@ -4,10 +4,10 @@ tests/test_wetting.py and bench/wetting.py.
 A ball of `radius` particle radii r is set one spacing above a box board whose top face is z = 0,
 with water's surface tension and a viscosity that damps its l = 2 mode within about a capillary
 time sqrt(rho R^3 / sigma); gravity is scaled so that the Bond number rho g R^2 / sigma is `bond`
-(below 0.5 the cap stays spherical within a degree). Fluid particle centres sit half a spacing
-inside the liquid's surface, and the first layer on the board one spacing above the boundary
-particles, so the liquid fills z >= s / 2 (s the spacing) and its surface lies s / 2 beyond the
-outer particles' centres: the cap's measures correct for both.
+(at 0.2 the cap's sphere fit reads an exact 60-degree drop as 56.3 degrees: cap_reading). Fluid
+particle centres sit half a spacing inside the liquid's surface, and the first layer on the board
+one spacing above the boundary particles, so the liquid fills z >= s / 2 (s the spacing) and its
+surface lies s / 2 beyond the outer particles' centres: the cap's measures correct for both.
 """
 
 from __future__ import annotations
@@ -111,6 +111,67 @@ def cap_base_radius(volume: float, theta: float) -> float:
     c = math.cos(math.radians(theta))
     big_r = (3 * volume / (math.pi * (2 - 3 * c + c**3))) ** (1 / 3)
     return big_r * math.sin(math.radians(theta))
+
+
+def young_laplace_drop(theta: float, bond: float, hanging: bool = False) -> tuple:
+    """The exact axisymmetric drop of contact angle theta (degrees) and Bond number rho g R^2 /
+    sigma (R its volume-equivalent radius) on a floor, or under a ceiling (`hanging`), in
+    capillary lengths: (x, height over the wall) along its profile from the apex to the wall.
+    x' = cos phi, z' = sin phi, phi' = 2 / b +- z - sin(phi) / x from the apex (z towards the
+    wall, the pressure growing that way on a floor and falling under a ceiling), cut where phi
+    reaches theta; the apex's radius b is found for the volume."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+
+    t, sign = math.radians(theta), -1.0 if hanging else 1.0
+    rv = math.sqrt(bond)
+
+    def profile(b: float):
+        def rhs(_s, y):
+            turn = math.sin(y[2]) / y[0] if y[0] > 1e-9 else 1.0 / b
+            bend = 2.0 / b + sign * y[1] - turn
+            return [math.cos(y[2]), math.sin(y[2]), bend, math.pi * y[0] ** 2 * math.sin(y[2])]
+
+        def wall(_s, y):
+            return y[2] - t
+
+        wall.terminal, wall.direction = True, 1
+        x0 = 1e-6 * b
+        start = [x0, 0.5 * x0 * x0 / b, x0 / b, 0.0]
+        return solve_ivp(
+            rhs, [0, 40], start, events=wall, rtol=1e-10, atol=1e-12, dense_output=True
+        )
+
+    def excess(b: float) -> float:  # volume short of the drop's; a profile never cut reads large
+        hit = profile(b).y_events[0]
+        return (hit[0][3] if len(hit) else 1e3) - 4.0 / 3.0 * math.pi * rv**3
+
+    sol = profile(brentq(excess, 0.5 * rv, 8.0 * rv, xtol=1e-12 * rv))
+    x, z = sol.sol(np.linspace(0.0, sol.t_events[0][0], 400))[:2]  # evenly along the profile
+    return x, z[-1] - z
+
+
+def cap_reading(theta: float, bond: float, radius: float, hanging: bool = False) -> float:
+    """Degrees: what `cap`'s sphere fit reads on the exact drop of contact angle theta (young_
+    laplace_drop) of `radius` particle radii at that Bond number: the sphere through its surface
+    more than 3 spacings over the wall (the outer particles' centres above the first two layers
+    and a half spacing, as `cap`), cut by the wall. Gravity's flattening of a sessile drop makes
+    the fit read low, a hanging drop's stretch high: what a measured angle carries besides the
+    model's own."""
+    x, height = young_laplace_drop(theta, bond, hanging)
+    spacing = math.sqrt(bond) / (0.5 * radius)  # in capillary lengths: R = radius / 2 spacings
+    keep = height > 3.0 * spacing
+    turn = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+    p = np.stack(
+        [np.outer(x[keep], np.cos(turn)), np.outer(x[keep], np.sin(turn))]
+        + [np.repeat(height[keep][:, None], len(turn), 1)],
+        -1,
+    ).reshape(-1, 3)
+    a = np.c_[2 * p, np.ones(len(p))]
+    sol, *_ = np.linalg.lstsq(a, (p * p).sum(1), rcond=None)
+    centre = sol[:3]
+    big = math.sqrt(sol[3] + centre @ centre)
+    return math.degrees(math.acos(max(-1.0, min(1.0, -centre[2] / big))))
 
 
 def settle_measuring(sim, radius: float, units: int) -> tuple[list[float], list[float]]:
@@ -279,6 +340,61 @@ def hanging_drop(theta: float, radius: float, bond: float) -> dict:
         wet.append(int((z > -1.5 * s).sum()))
         fallen.append(n - int((z > -3 * big_r).sum()))
     return {"n": n, "wet": wet, "fallen": fallen, "steps": sim.state.steps}
+
+
+def true_angle(read: float, bond: float, radius: float, hanging: bool = False) -> float:
+    """Degrees: the contact angle of the exact drop on which `cap` reads `read` (cap_reading
+    inverted): a measured angle with gravity's flattening or stretch taken out. Searched within
+    25 degrees of the reading (gravity moves it less at Bond numbers up to 0.5 below 120
+    degrees) and 20-150 degrees, where exact drops of every Bond number up to 0.5 exist."""
+    from scipy.optimize import brentq
+
+    lo, hi = max(20.0, read - 25.0), min(150.0, read + 25.0)
+    return brentq(lambda t: cap_reading(t, bond, radius, hanging) - read, lo, hi)
+
+
+LOAD_UNITS = 3  # capillary times the loaded and unloaded angles are averaged over
+
+
+def loaded_drop(theta: float, radius: float, bond: float, hanging: bool) -> dict:
+    """The angle a drop on a board of contact angle theta reads under the load of Bond number
+    `bond`, and after the load is taken off again: a sessile drop settles for 12 capillary
+    times at that Bond number; a hanging one (hanging_drop's protocol) wets without gravity for
+    HANG_SETTLE, is loaded over HANG_RAMP and held LOAD_UNITS more. Then gravity is switched off
+    for 2 LOAD_UNITS. Returns the angles read (the drop turned over when hanging) after each
+    capillary time, the means of the last LOAD_UNITS loaded and unloaded, and the particles
+    within 1.75 spacings of the board (the first layer) at both ends."""
+    from tension_measures import make_sim
+
+    doc = hanging_scene(theta, radius, bond) if hanging else sessile_scene(theta, radius, bond)
+    sim = make_sim(doc)
+    tc, gravity, s = capillary_time(radius), sim.gravity.copy(), sim.scene.spacing
+    sign = -1.0 if hanging else 1.0
+
+    def read() -> float:
+        x = sim.state.x * np.array([1.0, 1.0, sign])
+        return cap(x, s, sim.h)["angle"]
+
+    def first() -> int:
+        return int((sign * sim.state.x[:, 2] < 1.75 * s).sum())
+
+    angles = []
+    if hanging:
+        sim.gravity = 0.0 * gravity
+        settle(sim, HANG_SETTLE * tc)
+        for k in range(4 * HANG_RAMP):
+            sim.gravity = gravity * (k + 1) / (4 * HANG_RAMP)
+            settle(sim, tc / 4)
+    for _ in range(LOAD_UNITS if hanging else 12):
+        settle(sim, tc)
+        angles.append(read())
+    out = {"loaded": float(np.mean(angles[-LOAD_UNITS:])), "first_loaded": first()}
+    sim.gravity = 0.0 * gravity
+    for _ in range(2 * LOAD_UNITS):
+        settle(sim, tc)
+        angles.append(read())
+    out.update(unloaded=float(np.mean(angles[-LOAD_UNITS:])), first_unloaded=first())
+    return {**out, "angles": angles, "n": len(sim.state.x)}
 
 
 # -- A spoon lifted out of a pool (tests/test_spoon_wetting.py) ---------------------------------
