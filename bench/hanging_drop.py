@@ -12,6 +12,10 @@ that stays (nothing fallen and the board still wet at the end) and the smallest 
 (a drop whose base has left the board has let go, even before it is 3 R down).
 
     python bench/hanging_drop.py [--angle 60] [--radius 10] [--sizes 0.45,0.55,0.6,0.65,0.7,1.4]
+                                 [--feedback 0.5]
+
+--feedback G runs the experiment of wetting_measures.install_load_feedback (the first layer pulled
+to the board by G times its pressure deficit against the layer above): not the model.
 
 Prints one line per run and a Markdown table; record it in bench/RESULTS.md.
 """
@@ -32,6 +36,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--radius", type=int, default=10, help="particle radii")
     parser.add_argument("--sizes", default="0.45,0.55,0.6,0.65,0.7,1.4", help="R / R_c")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--feedback", type=float, default=0.0, help="the first layer's load feedback (0: off)"
+    )
     args = parser.parse_args(argv)
     sys.path[:0] = [str(ROOT), str(ROOT / "tests"), str(ROOT / "bench")]
     from common import cpu_model, use_threads
@@ -39,6 +46,8 @@ def main(argv: list[str] | None = None) -> None:
     use_threads(args.threads)
     import wetting_measures as wm
 
+    if args.feedback:
+        wm.install_load_feedback(args.feedback, -1.0)
     limit = wm.pendant_limit(args.angle)
     print(
         f"Young-Laplace at {args.angle:g} degrees: volume {limit['volume']:.3f} l_c^3, "

@@ -77,6 +77,7 @@ def main() -> None:
     ap.add_argument("--tilt", help="fractions of Furmidge's angle to tilt a drop to")
     ap.add_argument("--hysteresis", type=float, default=20.0)
     ap.add_argument("--load", help="Bond numbers to load a drop with (< 0: hanging)")
+    ap.add_argument("--feedback", type=float, default=0.0, help="with --load: the experiment's G")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     import numba
@@ -87,7 +88,7 @@ def main() -> None:
         return
     if args.load:
         theta = float(args.angles.split(",")[0])
-        loads([float(v) for v in args.radii.split(",")], theta, args.load)
+        loads([float(v) for v in args.radii.split(",")], theta, args.load, args.feedback)
         return
     if args.tilt:
         tilted([float(v) for v in args.tilt.split(",")], args.hysteresis, args.units)
@@ -119,11 +120,12 @@ def calibrate(radii: list[float], weights: str, units: int) -> None:
         print(f"| {weight:g} | " + " | ".join(f"{a:.1f}" for a in got) + " |", flush=True)
 
 
-def loads(radii: list[float], theta: float, bonds: str) -> None:
+def loads(radii: list[float], theta: float, bonds: str, feedback: float = 0.0) -> None:
     """The drop on a board of contact angle theta under each load (tests/wetting_measures.py
     loaded_drop): a Bond number B >= 0 is a sessile drop at B, B < 0 a drop hanging at -B. Its
     angle read, and with gravity's flattening or stretch of the shape taken out (true_angle),
-    the first layer's particles, and the same after the load is switched off."""
+    the first layer's particles, and the same after the load is switched off. `feedback`: the
+    experiment of wetting_measures.install_load_feedback at that gain (0: the model as it is)."""
     sys.path.insert(0, str(ROOT / "tests"))  # wetting_measures' hanging scene imports its peers
     from tests import wetting_measures as wm
 
@@ -132,7 +134,16 @@ def loads(radii: list[float], theta: float, bonds: str) -> None:
     for radius in radii:
         for bond in (float(v) for v in bonds.split(",")):
             hang, b = bond < 0, abs(bond)
+            if feedback:  # the wrapper is per board side: installed afresh for each run
+                import tension_measures
+
+                from baker import passes
+
+                saved = passes.nonpressure_acceleration, tension_measures.make_sim
+                wm.install_load_feedback(feedback, -1.0 if hang else 1.0)
             got = wm.loaded_drop(theta, radius, b, hang)
+            if feedback:
+                passes.nonpressure_acceleration, tension_measures.make_sim = saved
             true = wm.true_angle(got["loaded"], b, radius, hang) if b > 0 else got["loaded"]
             print(
                 f"| {radius:g} r | {b:g} | {'yes' if hang else 'no'} | {got['loaded']:.1f} | "

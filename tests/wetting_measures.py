@@ -397,6 +397,45 @@ def loaded_drop(theta: float, radius: float, bond: float, hanging: bool) -> dict
     return {**out, "angles": angles, "n": len(sim.state.x)}
 
 
+def install_load_feedback(gain: float, up: float) -> None:
+    """An experiment, not the model (docs/method.md, "Hanging drops"): from here on every
+    Simulation built by tension_measures.make_sim pulls each particle of its first layer on the
+    flat board z = 0 (within 1.75 spacings; `up` = +1 for a board below the liquid, -1 above it)
+    towards the board by `gain` times its pressure deficit against the layer above (1.75-2.75
+    spacings, its neighbours there within 2 spacings), over a particle's face s^2, the pressure
+    the last step's: the wall takes the first layer's normal load instead of the layer's own
+    pressure. It wraps passes.nonpressure_acceleration (NumPy, serial: for bench runs only)."""
+    import tension_measures
+    from scipy.spatial import cKDTree
+
+    from baker import passes
+
+    plain, make, latest = passes.nonpressure_acceleration, tension_measures.make_sim, {}
+
+    def pulled(x, v, rho, normals, bnd, const, nb):
+        a = plain(x, v, rho, normals, bnd, const, nb)
+        sim = latest.get("sim")
+        if sim is None or len(sim.state.p) != len(x):
+            return a
+        s, p, height = sim.scene.spacing, sim.state.p, up * x[:, 2]
+        first = np.flatnonzero(height < 1.75 * s)
+        above = np.flatnonzero((height >= 1.75 * s) & (height < 2.75 * s))
+        if len(first) and len(above):
+            near = cKDTree(x[above]).query_ball_point(x[first], 2 * s)
+            for i, js in zip(first, near, strict=True):
+                if js:
+                    deficit = p[above[js]].mean() - p[i]
+                    a[i, 2] -= up * gain * deficit * s * s / const.m
+        return a
+
+    def made(doc, x=None):
+        latest["sim"] = make(doc, x)
+        return latest["sim"]
+
+    passes.nonpressure_acceleration = pulled
+    tension_measures.make_sim = made
+
+
 # -- A spoon lifted out of a pool (tests/test_spoon_wetting.py) ---------------------------------
 # A bar of SPOON_WIDTH x SPOON_THICK x SPOON_TALL spacings stands in a pool of water at
 # r = 0.25 mm (l_c = 2.7 mm = 5.4 spacings), keyframed (docs/moving.md) to rise SPOON_RISE
