@@ -61,8 +61,9 @@ def test_a_large_hanging_drop_falls():
     strict=True,
     reason="the model's drop lets go at 0.55-0.6 R_c at 10 r (Bond number 0.29-0.34 against "
     "Young-Laplace's 0.950) and 0.65-0.7 R_c at 16 r: its angle steepens under the load (60 "
-    "degrees sessile, 89-96 hanging at Bond 0.19) and its base recedes until it peels off whole "
-    "(bench/hanging_drop.py, docs/method.md)",
+    "degrees sessile, 89-96 hanging at Bond 0.19: the load reaches the wall through the first "
+    "layer's pressure, which moves the line) and its base recedes until it peels off whole "
+    "(bench/hanging_drop.py, bench/wetting.py --load, docs/method.md)",
 )
 def test_a_hanging_drop_stays_up_to_seven_tenths_of_young_laplaces_size():
     """The issue's 30 %: a drop of R = 0.7 R_c (Bond number 0.46) should stay."""
