@@ -3,6 +3,7 @@ stage, and the same particles through splashsurf (pysplashsurf, in its own venv:
 bench/.venvs/splashsurf, or under $CAPILLA_BENCH_VENVS).
 
     .venv/bin/python bench/mesh.py [CACHE [--frame N]] [--repeat 3] [--no-splashsurf]
+                                   [--attributes]
     .venv/bin/python bench/mesh.py CACHE --every-frame [--repeat 3]
 
 --every-frame meshes every frame of CACHE (in memory and to bench/out), best of --repeat passes
@@ -11,14 +12,17 @@ CPU model, Numba threads, load and steal share over the run.
 
 Without CACHE it synthesises the frame: a jittered lattice (spacing 2r, r = 0.05 m) of exactly
 153,600 particles filling an 8 x 4 m block whose free surface slopes from 8 m down to 1.6 m, with
-a surge-like velocity field. Prints a JSON object, then a table.
+a surge-like velocity field; --attributes gives its particles an age, a source and a colour
+(random), which the mesh's vertices then carry. Prints a JSON object, then a table.
 
-capilla's run is what `capilla mesh` does for a frame (meshing/run.py's write_frame writes both
-files, fsynced); splashsurf's is its reconstruction in memory, on as many threads as there are
-CPUs (RAYON_NUM_THREADS), as capilla's Numba. The two alternate, and each run's CPU time (every
-thread of its process) is reported beside its wall time: on a shared machine the CPU ratio is
-the steadier one. The run fails (exit 1) unless capilla's mesh is closed and its volume is
-within 1 % of the particle volume (synthetic frame) and of splashsurf's.
+capilla's run is what `capilla mesh` does for a frame (meshing/run.py's mesh_frame: the .vdb
+file's bytes encoded in surface_from_particles, beside the vertex work, so "surface_total"
+holds them; then write_frame writes both files, fsynced); splashsurf's is its reconstruction in
+memory, on as many threads as there are CPUs (RAYON_NUM_THREADS), as capilla's Numba. The two
+alternate, and each run's CPU time (every thread of its process) is reported beside its wall
+time: on a shared machine the CPU ratio is the steadier one. The run fails (exit 1) unless
+capilla's mesh is closed and its volume is within 1 % of the particle volume (synthetic frame)
+and of splashsurf's.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from baker.cache import baked_frames, read_frame, read_manifest  # noqa: E402
-from meshing.run import write_frame  # noqa: E402
+from meshing.run import grid_metadata, write_frame  # noqa: E402
 from meshing.surface import Settings, surface_from_particles  # noqa: E402
 
 OUT = ROOT / "bench" / "out"
@@ -86,6 +90,17 @@ def dam_break_frame(seed: int = 0) -> tuple[np.ndarray, np.ndarray, float]:
     return p.astype(np.float32), v.astype(np.float32), r
 
 
+def synthetic_attributes(n: int, seed: int = 1) -> dict[str, np.ndarray]:
+    """Per-particle age (s), source and colour, as a bake with emitters writes them, so the
+    vertices' attributes are meshed too (meshing/surface.py's vertex_attributes)."""
+    rng = np.random.default_rng(seed)
+    return {
+        "age": rng.uniform(0.0, 2.0, n).astype(np.float32),
+        "source": rng.integers(0, 3, n).astype(np.int32),
+        "color": rng.uniform(0.0, 1.0, (n, 3)).astype(np.float32),
+    }
+
+
 def from_cache(cache: str, frame: int | None) -> tuple[np.ndarray, np.ndarray, float]:
     manifest = read_manifest(cache)
     frames = baked_frames(cache)
@@ -95,13 +110,13 @@ def from_cache(cache: str, frame: int | None) -> tuple[np.ndarray, np.ndarray, f
     return data["position"], data["velocity"], float(manifest["particle_radius"])
 
 
-def capilla_once(p, v, settings: Settings) -> tuple[dict, object, int]:
-    """Particles to both files, as `capilla mesh` writes a frame (meshing/run.py's write_frame:
-    grid metadata, normals, fsync and rename); stage seconds and the run's CPU seconds (every
-    thread of this process)."""
+def capilla_once(p, v, settings: Settings, attributes=None) -> tuple[dict, object, int]:
+    """Particles to both files, as `capilla mesh` writes a frame (meshing/run.py's mesh_frame:
+    the .vdb file encoded beside the vertex work, then write_frame: normals, fsync and rename);
+    stage seconds and the run's CPU seconds (every thread of this process)."""
     c0 = time.process_time()
     t0 = time.perf_counter()
-    fs = surface_from_particles(p, v, settings)
+    fs = surface_from_particles(p, v, settings, attributes, grid_metadata(settings))
     t1 = time.perf_counter()
     write_frame(OUT / "capilla_fluid.vdb", OUT / "capilla_fluid.ply", fs, settings)
     t2 = time.perf_counter()
@@ -280,6 +295,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--voxel-size", type=float, help="default: half the particle radius")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each tool; the best is kept")
     ap.add_argument("--no-splashsurf", action="store_true")
+    ap.add_argument(
+        "--attributes", action="store_true", help="give the particles age, source and colour"
+    )
     ap.add_argument("--every-frame", action="store_true", help="every frame of CACHE, timed")
     return ap
 
@@ -299,6 +317,7 @@ def main() -> int:
         p, v, r = dam_break_frame()
         source = "synthetic dam-break-like block (jittered lattice, sloped free surface)"
     settings = Settings.default(r, args.voxel_size)
+    attributes = synthetic_attributes(len(p)) if args.attributes else None
     surface_from_particles(p[:2000], v[:2000], settings)  # load the compiled kernels
     if not args.no_splashsurf:
         np.save(OUT / "bench_particles.npy", p)
@@ -306,7 +325,7 @@ def main() -> int:
     # The two tools alternate, so a busy machine slows both alike; the best run of each is kept.
     runs, sruns = [], []
     for _ in range(args.repeat):
-        run, fs, size = capilla_once(p, v, settings)
+        run, fs, size = capilla_once(p, v, settings, attributes)
         runs.append(run)
         if not args.no_splashsurf:
             sruns.append(run_splashsurf(r))
@@ -315,6 +334,7 @@ def main() -> int:
         "bench": "mesh",
         "source": source,
         "particles": int(len(p)),
+        "attributes": sorted(attributes or ()),
         "particle_radius": r,
         "voxel_size": settings.voxel_size,
         "particle_volume": round(len(p) * (2 * r) ** 3, 4),

@@ -5,7 +5,8 @@ about 10x faster on a frame's mesh.
 np.add.at there sums each vertex's face cross products corner by corner (every face's first
 corner, then the second, then the third), each in face order. Here a counting sort lists each
 vertex's (face, corner) incidences in that same order, and each vertex sums its own list: a
-gather, so the sums, and the normals, do not depend on the thread count.
+gather, so the sums, and the normals, do not depend on the thread count. The kernels release
+Python's lock (nogil): meshing/surface.py runs them beside OpenVDB's work.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numba as nb
 import numpy as np
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def face_cross(vertices, faces):
     """(b - a) x (c - a) of every face (F, 3) float64, as np.cross computes it."""
     out = np.empty((faces.shape[0], 3))
@@ -32,7 +33,7 @@ def face_cross(vertices, faces):
     return out
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def incidences(faces, n_vertices):
     """CSR (indptr, face indices) of each vertex's faces, corner-major then in face order (the
     order np.add.at visits them). Serial: a counting sort, a few ms for a million faces."""
@@ -51,7 +52,7 @@ def incidences(faces, n_vertices):
     return indptr, out
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def gather_normals(cross, indptr, incident):
     """Each vertex's sum of its faces' cross products, normalised; (V, 3) float32, zero for a
     vertex on no face."""

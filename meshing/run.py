@@ -81,17 +81,27 @@ def settings_id(settings: surface.Settings) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def grid_metadata(settings: surface.Settings) -> dict:
+    """The metadata each grid of a frame's .vdb file carries."""
+    return {
+        "voxel_size": settings.voxel_size,
+        "particle_radius": settings.particle_radius,
+        "capilla_method": settings.method,
+    }
+
+
 def write_frame(surface_file: Path, mesh_file: Path, fs: surface.FrameSurface, settings) -> str:
     """Write a frame's level set (with its settings as grid metadata) and mesh; returns the level
-    set's id, which the mesh's header carries. The VDB's bytes go to disk in a thread (its write
-    and fsync wait on the disk without Python's lock) while the PLY is laid out and written
-    beside it; the VDB is renamed first, then the PLY, as when they were written one after the
-    other, and a failure of either renames neither."""
-    for grid in (fs.surface, fs.velocity):
-        grid["voxel_size"] = settings.voxel_size
-        grid["particle_radius"] = settings.particle_radius
-        grid["capilla_method"] = settings.method
-    data = vdb.vdb_bytes([fs.surface, fs.velocity])
+    set's id, which the mesh's header carries. The VDB's bytes are the ones surface_from_particles
+    encoded (fs.encoded) where their metadata is this grid_metadata, else encoded here; they go
+    to disk in a thread (its write and fsync wait on the disk without Python's lock) while the
+    PLY is laid out and written beside it; the VDB is renamed first, then the PLY, as when they
+    were written one after the other, and a failure of either renames neither."""
+    metadata = grid_metadata(settings)
+    if fs.encoded is not None and fs.encoded[0] == metadata:
+        data = fs.encoded[1]
+    else:
+        data = surface.encode_grids([fs.surface, fs.velocity], metadata)
     level_set = vdb.id_of(data)
     parts = ply_parts(
         fs.vertices, fs.faces, fs.vertex_velocity, level_set, fs.normals, fs.attributes
@@ -131,7 +141,7 @@ def mesh_frame(cache: str | Path, frame: int, settings: surface.Settings) -> dic
     with _KERNELS:  # one frame at a time per process: each uses every core
         attributes = {k: data[k] for k in ("age", "source", "color") if k in data}
         fs = surface.surface_from_particles(
-            data["position"], data["velocity"], settings, attributes
+            data["position"], data["velocity"], settings, attributes, grid_metadata(settings)
         )
     t1 = time.perf_counter()
     level_set = write_frame(c.surface(frame), c.mesh(frame), fs, settings)

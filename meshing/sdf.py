@@ -545,7 +545,9 @@ def mesh_volume(vertices, faces):
     return vol / 6.0
 
 
-@nb.njit(cache=True, parallel=True, fastmath=True)
+# nogil: surface.py runs this and nearest_particles in a thread while OpenVDB, which holds
+# Python's lock, builds the velocity grid and writes the file.
+@nb.njit(cache=True, parallel=True, fastmath=True, nogil=True)
 def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
     """The kernel-weighted mean of the per-particle values `val` (N, C) at each of `points`
     (P, 3), both in voxel units, with Zhu-Bridson's kernel k(s) = max(0, 1 - s^2)^3 of radius
@@ -590,7 +592,7 @@ def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
     return out
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def nearest_particles(points, occ_keys, occ_start, occ_count, pos):
     """Each point's nearest particle (P, 3 and pos in voxel units, pos sorted by brick): its
     index in the sorted order (the first of equals), searched in the 27 bricks around the point,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -108,6 +109,9 @@ class FrameSurface:
     normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
     # per vertex, those the particles had: speed (m/s, |vertex velocity|), age (s), source, color
     attributes: dict = field(default_factory=dict)
+    # (metadata, bytes): the .vdb file of both grids with that grid metadata, where
+    # surface_from_particles was given it (vdb_metadata); meshing/run.py's write_frame uses it
+    encoded: tuple[dict, bytes] | None = None
 
 
 # Particle attributes a vertex takes as the kernel-weighted mean of the particles within the
@@ -311,16 +315,40 @@ def _nearest(vertices: np.ndarray, points: np.ndarray, position: np.ndarray, bin
     return nearest
 
 
+def encode_grids(grids: list, metadata: dict) -> bytes:
+    """The .vdb file's bytes (vdb.vdb_bytes) of `grids`, each given `metadata` first."""
+    for grid in grids:
+        for key, value in metadata.items():
+            grid[key] = value
+    return vdb.vdb_bytes(grids)
+
+
+def _vertex_data(verts, faces, vverts, position, attributes, settings) -> tuple:
+    """Vertex normals, the attributes' per-vertex values (vertex_attributes) and the seconds
+    taken: Numba kernels that release Python's lock and NumPy, so a thread runs them beside
+    OpenVDB."""
+    t0 = time.perf_counter()
+    normals = vertex_normals(verts, faces)
+    per_vertex = (
+        vertex_attributes(verts, vverts, position, attributes, settings) if attributes else {}
+    )
+    return normals, per_vertex, time.perf_counter() - t0
+
+
 def surface_from_particles(
     position: np.ndarray,
     velocity: np.ndarray,
     settings: Settings,
     attributes: dict[str, np.ndarray] | None = None,
+    vdb_metadata: dict | None = None,
 ) -> FrameSurface:
     """Mesh one frame. Stage times (s) go into `stats` as distance_field, grid (band_s of it:
-    the band's distances) and mesh (vertex normals and attributes included). `attributes`: the
-    frame's per-particle age, source, color (any of them), carried to the vertices
-    (vertex_attributes)."""
+    the band's distances) and mesh (vertex normals and attributes included, vertex_data_s).
+    `attributes`: the frame's per-particle age, source, color (any of them), carried to the
+    vertices (vertex_attributes). With `vdb_metadata` (grid metadata: name to value) the .vdb
+    file is encoded too (encode_grids, into `encoded`), beside the vertex normals and
+    attributes: OpenVDB holds Python's lock, so the velocity grid and the file are built on this
+    thread while another runs the vertices' Numba kernels, which release it."""
     position = np.asarray(position, dtype=np.float32).reshape(-1, 3)
     velocity = np.asarray(velocity, dtype=np.float32).reshape(-1, 3)
     if len(position) == 0:
@@ -338,24 +366,31 @@ def surface_from_particles(
     vverts = sdf.trilinear_bricks(
         np.ascontiguousarray(verts, dtype=np.float64) / dx, field.keys, field.velocity
     )
-    normals = vertex_normals(verts, faces)
-    per_vertex = (
-        vertex_attributes(verts, vverts, position, attributes, settings) if attributes else {}
-    )
-    t3 = time.perf_counter()
     # The velocity grid has the level set's band, masked after the vertex velocities are read
-    # (their corners may lie off the band).
+    # (their corners may lie off the band), and before the thread starts: one caller of Numba's
+    # kernels at a time.
     vel = field.velocity
     sdf.fill_off_band(vel.reshape(len(field.keys), -1, 3), on.reshape(len(field.keys), -1), 0.0)
-    vel_grid = vdb.velocity_grid(field.keys, vel, dx)
+    encoded = None
+    with ThreadPoolExecutor(1) as pool:
+        job = pool.submit(_vertex_data, verts, faces, vverts, position, attributes, settings)
+        t3 = time.perf_counter()
+        vel_grid = vdb.velocity_grid(field.keys, vel, dx)
+        if vdb_metadata is not None:
+            encoded = (dict(vdb_metadata), encode_grids([surface, vel_grid], vdb_metadata))
+        t4 = time.perf_counter()
+        normals, per_vertex, vertex_s = job.result()
     stats = {"particles": len(position), **field.stats, **band_stats}
     stats.update(
         distance_field_s=t1 - t0,
-        grid_s=(t2 - t1) + (time.perf_counter() - t3),
-        mesh_s=t3 - t2,
+        grid_s=(t2 - t1) + (t4 - t3),  # the file's encoding included, where asked for
+        mesh_s=(t3 - t2) + (time.perf_counter() - t4),  # what the thread took beyond OpenVDB
+        vertex_data_s=vertex_s,
         active_voxels=int(surface.activeVoxelCount()),
         vertices=int(len(verts)),
         triangles=int(len(faces)),
         volume=mesh_volume(verts, faces),
     )
-    return FrameSurface(surface, vel_grid, verts, faces, vverts, stats, normals, per_vertex)
+    fs = FrameSurface(surface, vel_grid, verts, faces, vverts, stats, normals, per_vertex)
+    fs.encoded = encoded
+    return fs

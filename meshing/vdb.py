@@ -74,12 +74,16 @@ def _copy_bricks(grid, keys: np.ndarray, values: np.ndarray) -> None:
 
     # One small block a run, copied as it is passed: a single buffer for every run measured 3.5x
     # slower (a frame's 68 MB of fresh pages fault in; the blocks of a run reuse freed memory).
+    # The loop runs some 1,600 times a grid: a fixed transpose and corners as Python ints, not
+    # np.moveaxis and NumPy scalars, whose checks cost more than the copy of a small run.
     b = unpack_keys(keys)
+    corners = (b * BRICK).tolist()
+    axes = (1, 2, 0, *range(3, values.ndim))  # (n, 8, 8, 8[, 3]) -> (8, 8, n, 8[, 3])
+    tail = values.shape[4:]
+    values = np.ascontiguousarray(values, dtype=np.float32)
     for s, e in _runs(b):
-        block = values[s:e]  # (n, 8, 8, 8[, 3]) -> (8, 8, 8n[, 3])
-        block = np.moveaxis(block, 0, 2).reshape((BRICK, BRICK, BRICK * (e - s)) + block.shape[4:])
-        i, j, k = (int(c) * BRICK for c in b[s])
-        grid.copyFromArray(np.ascontiguousarray(block, dtype=np.float32), ijk=(i, j, k))
+        block = values[s:e].transpose(axes).reshape((BRICK, BRICK, BRICK * (e - s), *tail))
+        grid.copyFromArray(block, ijk=tuple(corners[s]))
 
 
 def empty_grids(dx: float, background: float):

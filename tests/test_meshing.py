@@ -681,6 +681,36 @@ def test_empty_frame_gives_empty_mesh_and_grid(tmp_path):
     assert read_manifest(cache)["meshing"]["frames"]["0002"]["triangles"] == 0
 
 
+def test_files_encoded_beside_the_vertices_are_the_same(tmp_path):
+    """The .vdb bytes surface_from_particles encodes beside the vertex normals and attributes
+    (vdb_metadata, as `capilla mesh` asks) are the ones write_frame encodes itself, every vertex
+    value is the same, and bytes encoded with other metadata are not used."""
+    from meshing.run import grid_metadata, write_frame
+
+    p = resting_drop(3)
+    v = np.random.default_rng(4).normal(size=p.shape).astype(np.float32)
+    rng = np.random.default_rng(5)
+    attributes = {
+        "age": rng.uniform(0, 2, len(p)).astype(np.float32),
+        "source": rng.integers(0, 3, len(p)).astype(np.int32),
+        "color": rng.uniform(0, 1, (len(p), 3)).astype(np.float32),
+    }
+    s = Settings.default(R)
+    plain = surface_from_particles(p, v, s, attributes)
+    beside = surface_from_particles(p, v, s, attributes, grid_metadata(s))
+    assert plain.encoded is None and beside.encoded[0] == grid_metadata(s)
+    assert np.array_equal(plain.normals, beside.normals)
+    for name in ("speed", "age", "color", "source"):
+        assert np.array_equal(plain.attributes[name], beside.attributes[name])
+    stale = surface_from_particles(p, v, s, attributes, {"voxel_size": 1.0})
+    files = {}
+    for name, fs in (("plain", plain), ("beside", beside), ("stale", stale)):
+        write_frame(tmp_path / f"{name}.vdb", tmp_path / f"{name}.ply", fs, s)
+        files[name] = [(tmp_path / f"{name}.{e}").read_bytes() for e in ("vdb", "ply")]
+    assert files["beside"] == files["plain"] == files["stale"]
+    assert files["beside"][0] == beside.encoded[1]
+
+
 def test_progress_json_lines(tmp_path, capsys):
     p = lattice_sphere(0.3)
     cache = make_cache(tmp_path, {3: (p, np.zeros_like(p)), 4: (p, np.zeros_like(p))})
