@@ -545,8 +545,8 @@ def mesh_volume(vertices, faces):
     return vol / 6.0
 
 
-# nogil: surface.py runs this and nearest_particles in a thread while OpenVDB, which holds
-# Python's lock, builds the velocity grid and writes the file.
+# nogil: surface.py runs this, nearest_particles and point_means_nearest in a thread while OpenVDB,
+# which holds Python's lock, builds the velocity grid and writes the file.
 @nb.njit(cache=True, parallel=True, fastmath=True, nogil=True)
 def point_means(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
     """The kernel-weighted mean of the per-particle values `val` (N, C) at each of `points`
@@ -635,3 +635,65 @@ def nearest_particles(points, occ_keys, occ_start, occ_count, pos):
         )
         certain[q] = best[q] >= 0 and d2 <= margin * margin
     return best, certain
+
+
+@nb.njit(cache=True, parallel=True, fastmath=True, nogil=True)
+def point_means_nearest(points, occ_keys, occ_start, occ_count, pos, val, radius_v):
+    """point_means and nearest_particles in one pass over the particles of each point's bricks
+    (the vertex attributes need both; one pass measured 0.13 s against 0.195 s for the two, on a
+    frame's 331K vertices): the same sums in the same order, so the same bits (the nearest is
+    searched in the 27 bricks around the point, in nearest_particles' order, and d2 starts finite
+    as fastmath assumes). Returns (means (P, C) float32, best (P,), certain (P,))."""
+    n = points.shape[0]
+    nc = val.shape[1]
+    out = np.zeros((n, nc), dtype=np.float32)
+    best = np.full(n, -1, dtype=np.int64)
+    certain = np.zeros(n, dtype=np.bool_)
+    inv_r2 = 1.0 / (radius_v * radius_v)
+    reach = max(1, int(np.ceil(radius_v / BRICK)))
+    index = dense_index(occ_keys)
+    for q in nb.prange(n):
+        x = points[q, 0]
+        y = points[q, 1]
+        z = points[q, 2]
+        bi = int(np.floor(x / BRICK))
+        bj = int(np.floor(y / BRICK))
+        bk = int(np.floor(z / BRICK))
+        acc = np.zeros(nc)
+        wsum = 0.0
+        d2 = 1e300
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    o = _lookup(index, occ_keys, bi + di, bj + dj, bk + dk)
+                    if o < 0:
+                        continue
+                    near = abs(di) <= 1 and abs(dj) <= 1 and abs(dk) <= 1
+                    for p in range(occ_start[o], occ_start[o] + occ_count[o]):
+                        ex = pos[p, 0] - x
+                        ey = pos[p, 1] - y
+                        ez = pos[p, 2] - z
+                        e = ex * ex + ey * ey + ez * ez
+                        if near and e < d2:
+                            d2 = e
+                            best[q] = p
+                        t = 1.0 - e * inv_r2
+                        if t <= 0.0:
+                            continue
+                        w = t * t * t
+                        wsum += w
+                        for d in range(nc):
+                            acc[d] += w * val[p, d]
+        if wsum > 0.0:
+            for d in range(nc):
+                out[q, d] = acc[d] / wsum
+        margin = min(
+            x - (bi - 1) * BRICK,
+            (bi + 2) * BRICK - x,
+            y - (bj - 1) * BRICK,
+            (bj + 2) * BRICK - y,
+            z - (bk - 1) * BRICK,
+            (bk + 2) * BRICK - z,
+        )
+        certain[q] = best[q] >= 0 and d2 <= margin * margin
+    return out, best, certain

@@ -272,7 +272,8 @@ def vertex_attributes(
     settings: Settings,
 ) -> dict[str, np.ndarray]:
     """Per vertex: speed = |vertex velocity|, the POINT_ATTRIBUTES the particles have as their
-    kernel-weighted means at the vertex (sdf.point_means), and source from the nearest particle."""
+    kernel-weighted means at the vertex (sdf.point_means), and source from the nearest particle;
+    both in one pass (sdf.point_means_nearest) where both are wanted."""
     speed = np.sqrt((np.asarray(vertex_velocity, np.float64) ** 2).sum(axis=1))
     out = {"speed": speed.astype(np.float32)}
     names = [(n, w) for n, w in POINT_ATTRIBUTES if n in attributes]
@@ -283,29 +284,37 @@ def vertex_attributes(
     bins = sdf.ParticleBins(position, dx)
     points = np.ascontiguousarray(vertices, np.float64) / dx
     occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
+    found = None
     if names:
         val = np.concatenate(
             [np.asarray(attributes[n], np.float64).reshape(-1, w) for n, w in names], axis=1
         )
+        val = np.ascontiguousarray(val[bins.order])
         radius_v = settings.kernel_radius * settings.particle_radius / dx
-        means = sdf.point_means(points, *occ, np.ascontiguousarray(val[bins.order]), radius_v)
+        if has_source:
+            means, *found = sdf.point_means_nearest(points, *occ, val, radius_v)
+        else:
+            means = sdf.point_means(points, *occ, val, radius_v)
         col = 0
         for name, width in names:
             block = means[:, col : col + width]
             out[name] = np.ascontiguousarray(block[:, 0] if width == 1 else block)
             col += width
     if has_source:
+        if found is None:
+            found = sdf.nearest_particles(points, *occ)
         out["source"] = np.asarray(attributes["source"], np.int32)[
-            _nearest(vertices, points, position, bins, occ)
+            _nearest(vertices, position, bins, found)
         ]
     return out
 
 
-def _nearest(vertices: np.ndarray, points: np.ndarray, position: np.ndarray, bins, occ):
-    """Each vertex's nearest particle (index into `position`): the bricks' gather at `points` (the
-    vertices in voxel units), and a k-d tree for the few vertices it cannot answer for certain
-    (those farther from every particle than from the searched bricks' edge)."""
-    best, certain = sdf.nearest_particles(points, *occ)
+def _nearest(vertices: np.ndarray, position: np.ndarray, bins, found) -> np.ndarray:
+    """Each vertex's nearest particle (index into `position`): the bricks' gather's answer
+    `found` (best, certain: sdf.nearest_particles at the vertices), and a k-d tree for the few
+    vertices it cannot answer for certain (those farther from every particle than from the
+    searched bricks' edge)."""
+    best, certain = found
     nearest = bins.order[np.maximum(best, 0)]
     doubt = np.flatnonzero(~certain)
     if len(doubt):

@@ -633,7 +633,22 @@ def test_nearest_particles_match_a_tree(blob):
     _, want = cKDTree(pos).query(pts.astype(np.float64))
     assert certain.sum() > len(pos) // 2 and (~certain).sum() >= 40
     assert np.array_equal(bins.order[best[certain]], want[certain])
-    assert np.array_equal(surface._nearest(pts, voxel, pos, bins, occ), want)
+    assert np.array_equal(surface._nearest(pts, pos, bins, (best, certain)), want)
+
+
+def test_point_means_nearest_is_both_kernels(blob):
+    """The one-pass kernel of the vertex attributes gives point_means' and nearest_particles'
+    answers, bit for bit, at points near and far from the blob."""
+    pos, _, bins = blob
+    rng = np.random.default_rng(12)
+    pts = np.concatenate([pos + rng.normal(0, 0.03, pos.shape), rng.uniform(-2, 2, (50, 3))])
+    voxel = np.ascontiguousarray(pts, np.float64) / DX
+    occ = (bins.occ_keys, bins.occ_start, bins.occ_count, bins.pos)
+    values = np.ascontiguousarray(rng.uniform(size=(len(pos), 4))[bins.order])
+    means, best, certain = sdf.point_means_nearest(voxel, *occ, values, R_KERNEL)
+    assert np.array_equal(means, sdf.point_means(voxel, *occ, values, R_KERNEL))
+    want_best, want_certain = sdf.nearest_particles(voxel, *occ)
+    assert np.array_equal(best, want_best) and np.array_equal(certain, want_certain)
 
 
 def test_compact_rows_is_fancy_indexing():
