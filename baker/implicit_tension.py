@@ -60,17 +60,28 @@ TOLERANCE = 1e-3
 MAX_ITERATIONS = 100
 
 
-class TensionSystem(NamedTuple):
-    """The linearised tension of one step: per fluid-fluid pair (nb.ff's entries) and particle.
-    A pair's blocks are radial x^ x^T + tangential (I - x^ x^T) along its unit vector x^, kept as
-    the vector and the two numbers (8 floats a pair instead of 2 x 6)."""
+class Linearised(NamedTuple):
+    """The linearised tension of one step's start, for any dt: per fluid-fluid pair (nb.ff's
+    entries) and particle. A pair's blocks are radial x^ x^T + tangential (I - x^ x^T) along its
+    unit vector x^, kept as the vector and the two numbers (8 floats a pair instead of 2 x 6)."""
 
     unit: np.ndarray  # (P,3) x^ = x_ij / r
     pair: np.ndarray  # (P,5) cohesion C_ij radial, tangential (1/s^2); curvature mu V_ij H_ij+
     # radial, tangential (1/m^2); chi K_ij (m/s^2), the weight of the curvature's Laplacian L
     wall: np.ndarray  # (N,6) 1/m^2, the wetting solids' share of D's diagonal (xx yy zz xy xz yz)
     solid: np.ndarray  # (N,6) 1/s^2, the adhesion's stiffness (the solids held still)
-    inverse: np.ndarray  # (N,3,3) the preconditioner: each particle's diagonal block, inverted
+    diagonal: np.ndarray  # (N,6) 1/s^2, each particle's diagonal block of K
+
+
+class TensionSystem(NamedTuple):
+    """I + dt^2 K at one dt: the Linearised parts and the preconditioner, each particle's
+    diagonal block of I + dt^2 K inverted."""
+
+    unit: np.ndarray
+    pair: np.ndarray
+    wall: np.ndarray
+    solid: np.ndarray
+    inverse: np.ndarray  # (N,3,3)
 
 
 @njit(cache=True, inline="always")
@@ -211,8 +222,8 @@ def _solid_pair(i, q, x, xb, psi, colour, angle, gamma, coef, wall, solid, a):  
 
 
 @njit(cache=True, parallel=True)
-def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state and bundles
-    """The step's TensionSystem's arrays (module doc) at its start x, and the tension's explicit
+def pair_blocks(x, rho, normals, bnd, const, nb):  # wide: the step's state and bundles
+    """The step's Linearised arrays (module doc) at its start x, and the tension's explicit
     acceleration there. unit and pair are float32: they make an approximate Jacobian, and half
     the bytes are half of what each product reads."""
     ff_start, ff_nbr, _ = nb.ff
@@ -229,9 +240,8 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
     pair = np.zeros((pairs, 5), np.float32)
     wall = np.zeros((n, 6))
     solid = np.zeros((n, 6))
-    inverse = np.empty((n, 3, 3))
+    diagonal = np.empty((n, 6))
     accel = np.zeros((n, 3))
-    dt2 = dt * dt
     for i in prange(n):
         diag = np.zeros((4, 6))
         for k in range(ff_start[i], ff_start[i + 1]):
@@ -240,14 +250,39 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
                 _pair(i, j, k, x, rho, normals, coef, unit, pair, diag, accel)
         for k in range(fb_start[i], fb_start[i + 1]):
             _solid_pair(i, fb_nbr[k], x, xb, psi, colour, angle, gamma, coef, wall, solid, accel)
-        # The diagonal block of I + dt^2 K: sum C + solid_i + l_i (sum H + wall_i) + sum w H,
-        # l_i = sum w (the diagonal of L D, and of D L).
+        # The diagonal block of K: sum C + solid_i + l_i (sum H + wall_i) + sum w H, l_i = sum w
+        # (the diagonal of L D, and of D L).
+        for c6 in range(6):
+            diagonal[i, c6] = (
+                diag[0, c6] + solid[i, c6] + diag[3, 0] * (diag[1, c6] + wall[i, c6]) + diag[2, c6]
+            )
+    return unit, pair, wall, solid, diagonal, accel
+
+
+@njit(cache=True, parallel=True)
+def inverse_blocks(diagonal, dt):
+    """The preconditioner at dt: each particle's diagonal block of I + dt^2 K, inverted."""
+    n = diagonal.shape[0]
+    inverse = np.empty((n, 3, 3))
+    dt2 = dt * dt
+    for i in prange(n):
         block = np.empty(6)
         for c6 in range(6):
-            t = diag[0, c6] + solid[i, c6] + diag[3, 0] * (diag[1, c6] + wall[i, c6]) + diag[2, c6]
-            block[c6] = dt2 * t + (1.0 if c6 < 3 else 0.0)
+            block[c6] = dt2 * diagonal[i, c6] + (1.0 if c6 < 3 else 0.0)
         _invert(block, inverse, i)
-    return unit, pair, wall, solid, inverse, accel
+    return inverse
+
+
+def linearise(x, rho, normals, bnd, const, nb) -> tuple[Linearised, np.ndarray]:
+    """The tension linearised at the step's start x (module doc), and its acceleration there:
+    what every dt of the step shares."""
+    *parts, tension = pair_blocks(x, rho, normals, bnd, const, nb)
+    return Linearised(*parts), tension
+
+
+def at_step(lin: Linearised, dt: float) -> TensionSystem:
+    """I + dt^2 K of `lin` at dt: the pair blocks shared, only the preconditioner made anew."""
+    return TensionSystem(lin.unit, lin.pair, lin.wall, lin.solid, inverse_blocks(lin.diagonal, dt))
 
 
 @njit(cache=True, parallel=True)
@@ -359,16 +394,15 @@ def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.nda
     return v, iterations
 
 
-def acceleration(v, a_free, x, rho, normals, bnd, const, dt: float, nb):  # wide: step state
+def acceleration(v, a_free, lin: Linearised, tension, dt: float, nb):  # wide: step state
     """The non-pressure acceleration with the tension implicit, from a_free, the rest (gravity,
-    viscosity, friction; and any known force, such as the last pressure acceleration): dv / dt
-    with (I + dt^2 K) (v + dv) = v + dt (a_free + the tension at x) (module doc), solved for the
-    change dv, so that the solve's tolerance is one of the step's change, not of v; and the
-    solver's iterations."""
+    viscosity, friction; and any known force, such as the last pressure acceleration) and the
+    step's linearised tension (`linearise`): dv / dt with (I + dt^2 K) (v + dv) = v + dt (a_free
+    + the tension at x) (module doc), solved for the change dv, so that the solve's tolerance is
+    one of the step's change, not of v; and the solver's iterations."""
     if len(v) == 0:
         return a_free, 0
-    *parts, tension = pair_blocks(x, rho, normals, bnd, const, dt, nb)
-    system = TensionSystem(*parts)
+    system = at_step(lin, dt)
     rhs = dt * (a_free + tension) - (apply(v, system, dt, nb) - v)
     dv, iterations = solve(rhs, system, dt, nb)
     return dv / dt, iterations

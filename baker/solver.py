@@ -378,35 +378,33 @@ class Simulation:
     def _implicit_tension(self, rho, normals, remaining: float, walls, nb):
         """The non-pressure acceleration with cohesion, curvature and adhesion implicit
         (baker/implicit_tension.py), and (v_max, a_max, StepSize). The force bound reads what
-        the explicit step's does (every non-pressure force at the step's start and the last
-        pressure acceleration): a drop at rest has nothing else to bound its step, and one
-        stride of several milliseconds on a wetting board can throw it off. The CFL bound also
-        reads the solved velocities: a step that would move a particle further is cut to
-        their bound and solved again."""
+        the explicit step's does (every non-pressure force at the step's start, the tension's
+        from the linearisation's pass, and the last pressure acceleration): bounds on less
+        (the forces left explicit, or the solved change) shake a settled drop loose or gain
+        no steps (docs/method.md, "Implicit surface tension"). The CFL bound also reads the
+        solved velocities: a step that would move a particle further is cut to their bound
+        and solved again, the linearisation kept."""
         st, const = self.state, self.constants
         untensed = const._replace(cohesion=0.0, curvature=0.0)
         unstuck = walls._replace(adhesion=np.zeros_like(walls.adhesion))
         free = passes.nonpressure_acceleration(st.x, st.v, rho, normals, unstuck, untensed, nb)
-        every = passes.nonpressure_acceleration(st.x, st.v, rho, normals, walls, const, nb)
-        v_max, a_max, size = self._step_size(every + st.a_p, remaining)
+        lin, tension = implicit_tension.linearise(st.x, rho, normals, walls, const, nb)
+        every = free + tension + st.a_p
+        v_max, a_max, size = self._step_size(every, remaining)
         # The last pressure acceleration joins the solve as a known force, so that what the
         # solve filters is the imbalance: a drop at rest under tension and pressure stays at
         # rest, its tension applied as is (docs/method.md, "Implicit surface tension").
         held = free + st.a_p
-        a_np, its = implicit_tension.acceleration(
-            st.v, held, st.x, rho, normals, walls, const, size.dt, nb
-        )
-        solved = _fastest(st.v + size.dt * a_np)
+        change, its = implicit_tension.acceleration(st.v, held, lin, tension, size.dt, nb)
+        solved = _fastest(st.v + size.dt * change)
         if solved > v_max:
-            cut = self._step_size(every + st.a_p, remaining, solved)
+            cut = self._step_size(every, remaining, solved)
             if cut[2].dt < size.dt:
                 v_max, a_max, size = cut
-                a_np, more = implicit_tension.acceleration(
-                    st.v, held, st.x, rho, normals, walls, const, size.dt, nb
-                )
+                change, more = implicit_tension.acceleration(st.v, held, lin, tension, size.dt, nb)
                 its += more
         self.tension_iterations = its
-        return a_np - st.a_p, (v_max, a_max, size)
+        return change - st.a_p, (v_max, a_max, size)
 
     def _wall_layer(self, rho, walls, nb: Neighbours) -> passes.WallLayer:
         """The liquid's first layer on solids with a contact angle and its share of the contact

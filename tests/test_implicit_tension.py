@@ -125,9 +125,9 @@ def wetted_drop():
 
 
 def test_the_linearised_system_is_the_numpy_matrix(wetted_drop, one_thread):
-    """pair_blocks + apply against the dense matrix of the module doc's definitions, on a drop
-    off the lattice on a wetting board: (I + dt^2 K) v, its diagonal blocks' inverses and the
-    tension's acceleration. The float32 pair blocks keep 7 digits (float32's 2^-24 relative,
+    """linearise + at_step + apply against the dense matrix of the module doc's definitions, on a
+    drop off the lattice on a wetting board: (I + dt^2 K) v, its diagonal blocks' inverses and
+    the tension's acceleration. The float32 pair blocks keep 7 digits (float32's 2^-24 relative,
     summed over ~30 pairs), so the products agree to 1e-5 of their size."""
     sim = wetted_drop
     st, const, walls, nb = sim.state, sim.constants, sim.walls.particles, sim.nb
@@ -135,8 +135,8 @@ def test_the_linearised_system_is_the_numpy_matrix(wetted_drop, one_thread):
     normals = passes.surface_normals(rho, const, nb)
     normals += passes.wall_normal_share(rho, walls, const, nb)
     dt = 1e-3  # 10 times the capillary bound of this drop: dt^2 K is far from the identity
-    *parts, tension = implicit_tension.pair_blocks(st.x, rho, normals, walls, const, dt, nb)
-    system = implicit_tension.TensionSystem(*parts)
+    lin, tension = implicit_tension.linearise(st.x, rho, normals, walls, const, nb)
+    system = implicit_tension.at_step(lin, dt)
     a_mat, ref_tension = dense_system(sim, rho, normals, dt)
     n = len(st.x)
     v = st.v
@@ -166,12 +166,10 @@ def test_the_solve_meets_its_tolerance_and_the_step_applies_it(wetted_drop, one_
     dt = 1e-3
     a_mat, tension = dense_system(sim, rho, normals, dt)
     free = np.zeros_like(st.v)
-    a, iterations = implicit_tension.acceleration(
-        st.v, free, st.x, rho, normals, walls, const, dt, nb
-    )
+    lin, explicit = implicit_tension.linearise(st.x, rho, normals, walls, const, nb)
+    a, iterations = implicit_tension.acceleration(st.v, free, lin, explicit, dt, nb)
     assert 0 < iterations < implicit_tension.MAX_ITERATIONS
-    *parts, explicit = implicit_tension.pair_blocks(st.x, rho, normals, walls, const, dt, nb)
-    system = implicit_tension.TensionSystem(*parts)
+    system = implicit_tension.at_step(lin, dt)
     b = dt * explicit - (implicit_tension.apply(st.v, system, dt, nb) - st.v)
     r = b - implicit_tension.apply(dt * a, system, dt, nb)
 
