@@ -58,6 +58,11 @@ from baker.passes import (
 # iterations (docs/method.md, "Implicit surface tension").
 TOLERANCE = 1e-3
 MAX_ITERATIONS = 100
+# The Newton correction (corrected) stops at CORRECTION_TOLERANCE of the step's change: at 1e-2
+# the ringing drop's swing ratio is 0.92 (Lamb's decay for its viscosity: about 0.91), at 1e-3
+# 0.95 and at 1e-1 0.81, the resting drop's Laplace pressure 1.08, 1.10 and 1.07 of 2 sigma / R
+# (docs/method.md, "Implicit surface tension").
+CORRECTION_TOLERANCE = 1e-2
 
 
 class Linearised(NamedTuple):
@@ -371,16 +376,24 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sum(a * b))
 
 
-def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.ndarray, int]:
+def solve(
+    rhs: np.ndarray,
+    system: TensionSystem,
+    dt: float,
+    nb,
+    scale: np.ndarray | None = None,
+    tolerance: float = TOLERANCE,
+) -> tuple[np.ndarray, int]:
     """Preconditioned conjugate gradients on (I + dt^2 K) v = rhs from v = 0 (whose first
-    iteration is the best multiple of the preconditioned rhs, without a product to start);
-    (v, iterations)."""
+    iteration is the best multiple of the preconditioned rhs, without a product to start), to
+    TOLERANCE of the preconditioned norm of `scale` (default: rhs); (v, iterations)."""
     v = np.zeros_like(rhs)
     r = rhs.copy()
     z = precondition(r, system.inverse)
     p = z.copy()
     rz = _dot(r, z)
-    goal = TOLERANCE * TOLERANCE * rz
+    ref = rz if scale is None else _dot(scale, precondition(scale, system.inverse))
+    goal = tolerance * tolerance * ref
     iterations = 0
     while iterations < MAX_ITERATIONS and rz > goal:
         ap = apply(p, system, dt, nb)
@@ -406,3 +419,47 @@ def acceleration(v, a_free, lin: Linearised, tension, dt: float, nb):  # wide: s
     rhs = dt * (a_free + tension) - (apply(v, system, dt, nb) - v)
     dv, iterations = solve(rhs, system, dt, nb)
     return dv / dt, iterations
+
+
+def corrected(accel, v, a_free, x, rho, wall_normals, bnd, const, dt: float, nb):  # wide: state
+    """One Newton step on the backward-Euler equations from `accel` (acceleration's): with
+    dv0 = dt accel and x1 = x + dt (v + dv0) the predicted end positions, the tension and K
+    are made again at x1 (the normals' fluid share too, their wetting solids' share
+    `wall_normals` kept from the step's start) and (I + dt^2 K1) e = dt (a_free + the tension at
+    x1) - dv0 solved for the correction e, to TOLERANCE of the step's change dv0: the
+    residual is the nonlinear one, so the step's end balances the tension where it ends, not
+    where it began (docs/method.md: the Laplace pressure at long steps). (dv / dt, iterations)."""
+    if len(v) == 0:
+        return accel, 0
+    dv0 = dt * accel
+    x1 = x + dt * (v + dv0)
+    normals = wall_normals
+    if const.curvature > 0:
+        normals = normals + normals_at(x1, rho, const.m, const.mu, const.h, nb)
+    lin, tension = linearise(x1, rho, normals, bnd, const, nb)
+    system = at_step(lin, dt)
+    residual = dt * (a_free + tension) - dv0
+    e, iterations = solve(residual, system, dt, nb, scale=dv0, tolerance=CORRECTION_TOLERANCE)
+    return accel + e / dt, iterations
+
+
+@njit(cache=True, parallel=True)
+def normals_at(x, rho, m, mu, h, nb):
+    """Seed eq. (4)'s fluid share (passes.surface_normals) at positions x on the step's lists
+    and densities: surface_normals reads the gradients the lists hold, those of the step's
+    start. Pairs that moved beyond h drop out; pairs that came within it stay unseen."""
+    ff_start, ff_nbr, _ = nb.ff
+    n = x.shape[0]
+    out = np.zeros((n, 3))
+    for i in prange(n):
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if r <= 1e-12 * h or r > h:
+                continue
+            f = mu * m / rho[j] * cubic_w_slopes(r, h)[0] / r
+            out[i, 0] += f * dx
+            out[i, 1] += f * dy
+            out[i, 2] += f * dz
+    return out

@@ -403,7 +403,16 @@ class Simulation:
                 v_max, a_max, size = cut
                 change, more = implicit_tension.acceleration(st.v, held, lin, tension, size.dt, nb)
                 its += more
-        self.tension_iterations = its
+        # The tension where the step ends: one Newton step (implicit_tension.corrected).
+        wall_normals = (
+            passes.wall_normal_share(rho, walls, const, nb)
+            if self.wets and self.curvature > 0
+            else np.zeros_like(st.x)
+        )
+        change, more = implicit_tension.corrected(
+            change, st.v, held, st.x, rho, wall_normals, walls, const, size.dt, nb
+        )
+        self.tension_iterations = its + more
         return change - st.a_p, (v_max, a_max, size)
 
     def _wall_layer(self, rho, walls, nb: Neighbours) -> passes.WallLayer:

@@ -189,6 +189,41 @@ def test_the_solve_meets_its_tolerance_and_the_step_applies_it(wetted_drop, one_
     assert math.sqrt(err @ a_mat @ err) <= bound
 
 
+def test_the_correction_solves_the_system_made_at_the_predicted_end(wetted_drop, one_thread):
+    """corrected: with dv0 the linearised step's change and x1 = x + dt (v + dv0), the tension and
+    K made again at x1 (the normals' fluid share there, the wetting solids' share of the start)
+    and (I + dt^2 K1) e = dt (a_free + the tension at x1) - dv0 solved to CORRECTION_TOLERANCE of
+    dv0's preconditioned norm. (K is only the Jacobian's resisting part, so this is a
+    quasi-Newton step; what it buys is measured on the drops below: docs/method.md.)"""
+    sim = wetted_drop
+    st, const, walls, nb = sim.state, sim.constants, sim.walls.particles, sim.nb
+    rho = passes.density(st.x, walls, const, nb)
+    wall_normals = passes.wall_normal_share(rho, walls, const, nb)
+    normals = passes.surface_normals(rho, const, nb) + wall_normals
+    dt, free = 1e-3, np.zeros_like(st.v)
+    lin, tension = implicit_tension.linearise(st.x, rho, normals, walls, const, nb)
+    a0, _ = implicit_tension.acceleration(st.v, free, lin, tension, dt, nb)
+    a1, iterations = implicit_tension.corrected(
+        a0, st.v, free, st.x, rho, wall_normals, walls, const, dt, nb
+    )
+    assert 0 < iterations < implicit_tension.MAX_ITERATIONS
+    x1 = st.x + dt * (st.v + dt * a0)
+    n1 = wall_normals + implicit_tension.normals_at(x1, rho, const.m, const.mu, const.h, nb)
+    lin1, tension1 = implicit_tension.linearise(x1, rho, n1, walls, const, nb)
+    system = implicit_tension.at_step(lin1, dt)
+    e = dt * (a1 - a0)
+    r = dt * (free + tension1) - dt * a0 - implicit_tension.apply(e, system, dt, nb)
+
+    def m_norm(y):  # the preconditioned norm, as in the test above
+        return math.sqrt(float(np.sum(y * implicit_tension.precondition(y, system.inverse))))
+
+    # 1 % over for the float32 pair blocks (the first test: products to 1e-5 of their size).
+    assert m_norm(r) <= 1.01 * implicit_tension.CORRECTION_TOLERANCE * m_norm(dt * a0)
+    # At the step's start positions normals_at is passes.surface_normals.
+    same = implicit_tension.normals_at(st.x, rho, const.m, const.mu, const.h, nb)
+    assert np.allclose(same, normals - wall_normals, rtol=0, atol=1e-9 * np.abs(same).max())
+
+
 def test_the_solver_key_names_itself_and_the_default_stays_out_of_the_dump():
     doc = wm.sessile_scene(90.0, 6)
     doc["fluid"]["surface_tension"]["solver"] = "backward"
@@ -226,12 +261,6 @@ LAPLACE, RAYLEIGH, ANGLE = 0.15, 0.10, 5.0
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="at this drop's 0.5 ms steps the implicit tension's core pressure is 1.17-1.19 of "
-    "2 sigma / R (explicit: 1.06 at the same steps; implicit at 0.2 ms: 1.04): docs/method.md, "
-    "'Implicit surface tension'; why the default solver stays explicit",
-    strict=True,
-)
 def test_resting_drop_holds_the_laplace_pressure(one_thread):
     """The 5 mm zero-gravity ball of tests/test_surface_tension.py (R = 12 r, nu = 5e-5 m^2/s)
     settles; the virial pressure of its core is 2 sigma / R within 15 %."""
