@@ -15,8 +15,12 @@ its tension applied as is), and J the Jacobian of the tension's acceleration. K 
 -J that resists motion, taken pair by pair (each pair's block of -J with its negative stiffness
 dropped), so that the system is symmetric positive definite and conjugate gradients solve it.
 An explicit step is stable only while dt omega_c stays about 1 (the capillary bound), this one
-at any dt. The acceleration handed on to the pressure solve is (v' - v) / dt less the last
-pressure acceleration.
+at any dt. Linearised about the start alone the step's end misses the tension's balance where
+it ends (a resting drop's Laplace pressure 17-19 % high at dt omega_c = 0.6), so the step is
+solved once more linearised about its predicted end x1 = x + dt v'_0 (`corrected`, one
+quasi-Newton step: the tension and K made again at x1, the correction e of (I + dt^2 K1) e =
+dt (a + the tension at x1) - dv0 solved from zero). The acceleration handed on to the pressure
+solve is (v' - v) / dt less the last pressure acceleration.
 
 K v, matrix-free, as two gathers over the fluid-fluid lists (each prange iteration writes only
 its own particle):

@@ -383,7 +383,8 @@ class Simulation:
         (the forces left explicit, or the solved change) shake a settled drop loose or gain
         no steps (docs/method.md, "Implicit surface tension"). The CFL bound also reads the
         solved velocities: a step that would move a particle further is cut to their bound
-        and solved again, the linearisation kept."""
+        and solved again, the linearisation kept. The step's solve is then corrected once,
+        linearised about its predicted end (implicit_tension.corrected)."""
         st, const = self.state, self.constants
         untensed = const._replace(cohesion=0.0, curvature=0.0)
         unstuck = walls._replace(adhesion=np.zeros_like(walls.adhesion))
@@ -403,7 +404,7 @@ class Simulation:
                 v_max, a_max, size = cut
                 change, more = implicit_tension.acceleration(st.v, held, lin, tension, size.dt, nb)
                 its += more
-        # The tension where the step ends: one Newton step (implicit_tension.corrected).
+        # The tension where the step ends: one quasi-Newton step (implicit_tension.corrected).
         wall_normals = (
             passes.wall_normal_share(rho, walls, const, nb)
             if self.wets and self.curvature > 0
