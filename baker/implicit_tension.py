@@ -57,15 +57,18 @@ from baker.passes import (
 )
 
 # The conjugate gradients stop when the preconditioned residual's norm is below TOLERANCE of the
-# right-hand side's (the step's velocity change), or after MAX_ITERATIONS. 1e-3 as SPlisHSPlasH's
-# default for Jeske et al.: a looser one moves the ringing drop's period, a tighter one only costs
-# iterations (docs/method.md, "Implicit surface tension").
-TOLERANCE = 1e-3
+# right-hand side's (the step's velocity change), or after MAX_ITERATIONS. 1e-2: the correction
+# at the predicted end (corrected) solves the nonlinear residual, the first solve's error in it;
+# at 1e-3 (SPlisHSPlasH's default for Jeske et al.) the resting drop's Laplace pressure is 1.08
+# of 2 sigma / R, the ringing drop's period 1.003 of Rayleigh's, at 1e-2 1.10 and 0.996 for 2.4
+# products a step fewer (docs/method.md, "Implicit surface tension"). Without the correction
+# 1e-2 moved the ringing drop's period by 7-16 %.
+TOLERANCE = 1e-2
 MAX_ITERATIONS = 100
-# The Newton correction (corrected) stops at CORRECTION_TOLERANCE of the step's change: at 1e-2
-# the ringing drop's swing ratio is 0.92 (Lamb's decay for its viscosity: about 0.91), at 1e-3
-# 0.95 and at 1e-1 0.81, the resting drop's Laplace pressure 1.08, 1.10 and 1.07 of 2 sigma / R
-# (docs/method.md, "Implicit surface tension").
+# The correction (corrected) stops at CORRECTION_TOLERANCE of the step's change: at 1e-2 the
+# ringing drop's swing ratio is 0.92 (Lamb's decay for its viscosity: about 0.91), at 1e-3 0.95
+# and at 1e-1 0.81, the resting drop's Laplace pressure 1.08, 1.10 and 1.07 of 2 sigma / R (the
+# first solve at 1e-3 in these; docs/method.md, "Implicit surface tension").
 CORRECTION_TOLERANCE = 1e-2
 
 
