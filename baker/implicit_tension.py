@@ -15,8 +15,12 @@ its tension applied as is), and J the Jacobian of the tension's acceleration. K 
 -J that resists motion, taken pair by pair (each pair's block of -J with its negative stiffness
 dropped), so that the system is symmetric positive definite and conjugate gradients solve it.
 An explicit step is stable only while dt omega_c stays about 1 (the capillary bound), this one
-at any dt. The acceleration handed on to the pressure solve is (v' - v) / dt less the last
-pressure acceleration.
+at any dt. Linearised about the start alone the step's end misses the tension's balance where
+it ends (a resting drop's Laplace pressure 17-19 % high at dt omega_c = 0.6), so the step is
+solved once more linearised about its predicted end x1 = x + dt v'_0 (`corrected`, one
+quasi-Newton step: the tension and K made again at x1, the correction e of (I + dt^2 K1) e =
+dt (a + the tension at x1) - dv0 solved from zero). The acceleration handed on to the pressure
+solve is (v' - v) / dt less the last pressure acceleration.
 
 K v, matrix-free, as two gathers over the fluid-fluid lists (each prange iteration writes only
 its own particle):
@@ -53,24 +57,43 @@ from baker.passes import (
 )
 
 # The conjugate gradients stop when the preconditioned residual's norm is below TOLERANCE of the
-# right-hand side's (the step's velocity change), or after MAX_ITERATIONS. 1e-3 as SPlisHSPlasH's
-# default for Jeske et al.: a looser one moves the ringing drop's period, a tighter one only costs
-# iterations (docs/method.md, "Implicit surface tension").
-TOLERANCE = 1e-3
+# right-hand side's (the step's velocity change), or after MAX_ITERATIONS. 1e-2: the correction
+# at the predicted end (corrected) solves the nonlinear residual, the first solve's error in it;
+# at 1e-3 (SPlisHSPlasH's default for Jeske et al.) the resting drop's Laplace pressure is 1.08
+# of 2 sigma / R, the ringing drop's period 1.003 of Rayleigh's, at 1e-2 1.10 and 0.996 for 2.4
+# products a step fewer (docs/method.md, "Implicit surface tension"). Without the correction
+# 1e-2 moved the ringing drop's period by 7-16 %.
+TOLERANCE = 1e-2
 MAX_ITERATIONS = 100
+# The correction (corrected) stops at CORRECTION_TOLERANCE of the step's change: at 1e-2 the
+# ringing drop's swing ratio is 0.92 (Lamb's decay for its viscosity: about 0.91), at 1e-3 0.95
+# and at 1e-1 0.81, the resting drop's Laplace pressure 1.08, 1.10 and 1.07 of 2 sigma / R (the
+# first solve at 1e-3 in these; docs/method.md, "Implicit surface tension").
+CORRECTION_TOLERANCE = 1e-2
 
 
-class TensionSystem(NamedTuple):
-    """The linearised tension of one step: per fluid-fluid pair (nb.ff's entries) and particle.
-    A pair's blocks are radial x^ x^T + tangential (I - x^ x^T) along its unit vector x^, kept as
-    the vector and the two numbers (8 floats a pair instead of 2 x 6)."""
+class Linearised(NamedTuple):
+    """The linearised tension of one step's start, for any dt: per fluid-fluid pair (nb.ff's
+    entries) and particle. A pair's blocks are radial x^ x^T + tangential (I - x^ x^T) along its
+    unit vector x^, kept as the vector and the two numbers (8 floats a pair instead of 2 x 6)."""
 
     unit: np.ndarray  # (P,3) x^ = x_ij / r
     pair: np.ndarray  # (P,5) cohesion C_ij radial, tangential (1/s^2); curvature mu V_ij H_ij+
     # radial, tangential (1/m^2); chi K_ij (m/s^2), the weight of the curvature's Laplacian L
     wall: np.ndarray  # (N,6) 1/m^2, the wetting solids' share of D's diagonal (xx yy zz xy xz yz)
     solid: np.ndarray  # (N,6) 1/s^2, the adhesion's stiffness (the solids held still)
-    inverse: np.ndarray  # (N,3,3) the preconditioner: each particle's diagonal block, inverted
+    diagonal: np.ndarray  # (N,6) 1/s^2, each particle's diagonal block of K
+
+
+class TensionSystem(NamedTuple):
+    """I + dt^2 K at one dt: the Linearised parts and the preconditioner, each particle's
+    diagonal block of I + dt^2 K inverted."""
+
+    unit: np.ndarray
+    pair: np.ndarray
+    wall: np.ndarray
+    solid: np.ndarray
+    inverse: np.ndarray  # (N,3,3)
 
 
 @njit(cache=True, inline="always")
@@ -211,8 +234,8 @@ def _solid_pair(i, q, x, xb, psi, colour, angle, gamma, coef, wall, solid, a):  
 
 
 @njit(cache=True, parallel=True)
-def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state and bundles
-    """The step's TensionSystem's arrays (module doc) at its start x, and the tension's explicit
+def pair_blocks(x, rho, normals, bnd, const, nb):  # wide: the step's state and bundles
+    """The step's Linearised arrays (module doc) at its start x, and the tension's explicit
     acceleration there. unit and pair are float32: they make an approximate Jacobian, and half
     the bytes are half of what each product reads."""
     ff_start, ff_nbr, _ = nb.ff
@@ -229,9 +252,8 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
     pair = np.zeros((pairs, 5), np.float32)
     wall = np.zeros((n, 6))
     solid = np.zeros((n, 6))
-    inverse = np.empty((n, 3, 3))
+    diagonal = np.empty((n, 6))
     accel = np.zeros((n, 3))
-    dt2 = dt * dt
     for i in prange(n):
         diag = np.zeros((4, 6))
         for k in range(ff_start[i], ff_start[i + 1]):
@@ -240,14 +262,39 @@ def pair_blocks(x, rho, normals, bnd, const, dt, nb):  # wide: the step's state 
                 _pair(i, j, k, x, rho, normals, coef, unit, pair, diag, accel)
         for k in range(fb_start[i], fb_start[i + 1]):
             _solid_pair(i, fb_nbr[k], x, xb, psi, colour, angle, gamma, coef, wall, solid, accel)
-        # The diagonal block of I + dt^2 K: sum C + solid_i + l_i (sum H + wall_i) + sum w H,
-        # l_i = sum w (the diagonal of L D, and of D L).
+        # The diagonal block of K: sum C + solid_i + l_i (sum H + wall_i) + sum w H, l_i = sum w
+        # (the diagonal of L D, and of D L).
+        for c6 in range(6):
+            diagonal[i, c6] = (
+                diag[0, c6] + solid[i, c6] + diag[3, 0] * (diag[1, c6] + wall[i, c6]) + diag[2, c6]
+            )
+    return unit, pair, wall, solid, diagonal, accel
+
+
+@njit(cache=True, parallel=True)
+def inverse_blocks(diagonal, dt):
+    """The preconditioner at dt: each particle's diagonal block of I + dt^2 K, inverted."""
+    n = diagonal.shape[0]
+    inverse = np.empty((n, 3, 3))
+    dt2 = dt * dt
+    for i in prange(n):
         block = np.empty(6)
         for c6 in range(6):
-            t = diag[0, c6] + solid[i, c6] + diag[3, 0] * (diag[1, c6] + wall[i, c6]) + diag[2, c6]
-            block[c6] = dt2 * t + (1.0 if c6 < 3 else 0.0)
+            block[c6] = dt2 * diagonal[i, c6] + (1.0 if c6 < 3 else 0.0)
         _invert(block, inverse, i)
-    return unit, pair, wall, solid, inverse, accel
+    return inverse
+
+
+def linearise(x, rho, normals, bnd, const, nb) -> tuple[Linearised, np.ndarray]:
+    """The tension linearised at the step's start x (module doc), and its acceleration there:
+    what every dt of the step shares."""
+    *parts, tension = pair_blocks(x, rho, normals, bnd, const, nb)
+    return Linearised(*parts), tension
+
+
+def at_step(lin: Linearised, dt: float) -> TensionSystem:
+    """I + dt^2 K of `lin` at dt: the pair blocks shared, only the preconditioner made anew."""
+    return TensionSystem(lin.unit, lin.pair, lin.wall, lin.solid, inverse_blocks(lin.diagonal, dt))
 
 
 @njit(cache=True, parallel=True)
@@ -336,16 +383,24 @@ def _dot(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sum(a * b))
 
 
-def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.ndarray, int]:
+def solve(
+    rhs: np.ndarray,
+    system: TensionSystem,
+    dt: float,
+    nb,
+    scale: np.ndarray | None = None,
+    tolerance: float = TOLERANCE,
+) -> tuple[np.ndarray, int]:
     """Preconditioned conjugate gradients on (I + dt^2 K) v = rhs from v = 0 (whose first
-    iteration is the best multiple of the preconditioned rhs, without a product to start);
-    (v, iterations)."""
+    iteration is the best multiple of the preconditioned rhs, without a product to start), to
+    TOLERANCE of the preconditioned norm of `scale` (default: rhs); (v, iterations)."""
     v = np.zeros_like(rhs)
     r = rhs.copy()
     z = precondition(r, system.inverse)
     p = z.copy()
     rz = _dot(r, z)
-    goal = TOLERANCE * TOLERANCE * rz
+    ref = rz if scale is None else _dot(scale, precondition(scale, system.inverse))
+    goal = tolerance * tolerance * ref
     iterations = 0
     while iterations < MAX_ITERATIONS and rz > goal:
         ap = apply(p, system, dt, nb)
@@ -359,16 +414,59 @@ def solve(rhs: np.ndarray, system: TensionSystem, dt: float, nb) -> tuple[np.nda
     return v, iterations
 
 
-def acceleration(v, a_free, x, rho, normals, bnd, const, dt: float, nb):  # wide: step state
+def acceleration(v, a_free, lin: Linearised, tension, dt: float, nb):  # wide: step state
     """The non-pressure acceleration with the tension implicit, from a_free, the rest (gravity,
-    viscosity, friction; and any known force, such as the last pressure acceleration): dv / dt
-    with (I + dt^2 K) (v + dv) = v + dt (a_free + the tension at x) (module doc), solved for the
-    change dv, so that the solve's tolerance is one of the step's change, not of v; and the
-    solver's iterations."""
+    viscosity, friction; and any known force, such as the last pressure acceleration) and the
+    step's linearised tension (`linearise`): dv / dt with (I + dt^2 K) (v + dv) = v + dt (a_free
+    + the tension at x) (module doc), solved for the change dv, so that the solve's tolerance is
+    one of the step's change, not of v; and the solver's iterations."""
     if len(v) == 0:
         return a_free, 0
-    *parts, tension = pair_blocks(x, rho, normals, bnd, const, dt, nb)
-    system = TensionSystem(*parts)
+    system = at_step(lin, dt)
     rhs = dt * (a_free + tension) - (apply(v, system, dt, nb) - v)
     dv, iterations = solve(rhs, system, dt, nb)
     return dv / dt, iterations
+
+
+def corrected(accel, v, a_free, x, rho, wall_normals, bnd, const, dt: float, nb):  # wide: state
+    """One Newton step on the backward-Euler equations from `accel` (acceleration's): with
+    dv0 = dt accel and x1 = x + dt (v + dv0) the predicted end positions, the tension and K
+    are made again at x1 (the normals' fluid share too, their wetting solids' share
+    `wall_normals` kept from the step's start) and (I + dt^2 K1) e = dt (a_free + the tension at
+    x1) - dv0 solved for the correction e, to TOLERANCE of the step's change dv0: the
+    residual is the nonlinear one, so the step's end balances the tension where it ends, not
+    where it began (docs/method.md: the Laplace pressure at long steps). (dv / dt, iterations)."""
+    if len(v) == 0:
+        return accel, 0
+    dv0 = dt * accel
+    x1 = x + dt * (v + dv0)
+    normals = wall_normals
+    if const.curvature > 0:
+        normals = normals + normals_at(x1, rho, const.m, const.mu, const.h, nb)
+    lin, tension = linearise(x1, rho, normals, bnd, const, nb)
+    system = at_step(lin, dt)
+    residual = dt * (a_free + tension) - dv0
+    e, iterations = solve(residual, system, dt, nb, scale=dv0, tolerance=CORRECTION_TOLERANCE)
+    return accel + e / dt, iterations
+
+
+@njit(cache=True, parallel=True)
+def normals_at(x, rho, m, mu, h, nb):
+    """Seed eq. (4)'s fluid share (passes.surface_normals) at positions x on the step's lists
+    and densities: surface_normals reads the gradients the lists hold, those of the step's
+    start. Pairs that moved beyond h drop out; pairs that came within it stay unseen."""
+    ff_start, ff_nbr, _ = nb.ff
+    n = x.shape[0]
+    out = np.zeros((n, 3))
+    for i in prange(n):
+        for k in range(ff_start[i], ff_start[i + 1]):
+            j = ff_nbr[k]
+            dx, dy, dz = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2]
+            r = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if r <= 1e-12 * h or r > h:
+                continue
+            f = mu * m / rho[j] * cubic_w_slopes(r, h)[0] / r
+            out[i, 0] += f * dx
+            out[i, 1] += f * dy
+            out[i, 2] += f * dz
+    return out
