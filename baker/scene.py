@@ -162,10 +162,10 @@ class SurfaceTension(_Model):
         "backward Euler)",
         note="implicit solves the three forces at the step's end positions, linearised (Jeske et "
         "al. 2023's approach on capilla's own forces and calibration; docs/method.md, \"Implicit "
-        'surface tension"): no capillary time-step bound, so 1.8-2.8 times fewer steps where it '
-        "set dt, at about the same CPU time per simulated second; a resting drop's pressure is "
-        "then 17-19 % above 2 sigma / R at a 12 r drop's 0.5 ms steps, which is why explicit is "
-        "the default.",
+        'surface tension"), with one correction about the predicted positions: no capillary '
+        "time-step bound, so 1.8-2.9 times fewer steps where it set dt, and the Laplace, Rayleigh "
+        "and contact-angle checks hold; but each step costs more, 0.68-0.95 times explicit's "
+        "speed per simulated second, which is why explicit is the default.",
     )
 
     @model_validator(mode="after")
