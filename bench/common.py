@@ -33,3 +33,20 @@ def venv_folder(name: str) -> Path:
     nothing is written outside the repository unless asked."""
     root = os.environ.get(VENVS_ENV)
     return (Path(root) if root else Path(__file__).resolve().parent / ".venvs") / name
+
+
+def cpu_times() -> list[int]:
+    """The machine's CPU clock ticks so far, /proc/stat's first line: user nice system idle iowait
+    irq softirq steal (zeros where there is no /proc/stat)."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    except (OSError, ValueError):
+        return [0] * 8
+    return fields + [0] * (8 - len(fields))
+
+
+def steal_share(before: list[int], after: list[int]) -> float:
+    """The hypervisor's share of the machine's CPU time between two cpu_times() readings (a shared
+    host slows wall clocks, not CPU clocks: read wall ratios with it)."""
+    spent = [b - a for a, b in zip(before, after, strict=True)]
+    return spent[7] / max(sum(spent), 1)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from common import cpu_model, use_threads
+from common import cpu_model, cpu_times, steal_share, use_threads
 
 AMPLITUDE, WAVELENGTH, FREQUENCY = 0.02, 0.4, 2.0  # m, m, Hz
 
@@ -98,11 +98,6 @@ def run(radius: float, steps: int, plate: dict, folder: Path) -> dict:
     }
 
 
-def cpu_times() -> list[int]:
-    """/proc/stat's first line: user nice system idle iowait irq softirq steal."""
-    return [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--radius", type=float, default=0.0125)
@@ -121,12 +116,11 @@ def main() -> None:
         min((r for r in runs if r["plate"] == kind), key=lambda r: r["step_ms"])
         for kind in ("rigid", "deforming")
     ]
-    spent = [b - a for a, b in zip(before, cpu_times(), strict=True)]
     meta = {
         "cpu": cpu_model(),
         "threads": args.threads,
         "load": os.getloadavg(),
-        "steal_share": round(spent[7] / max(sum(spent), 1), 4),
+        "steal_share": round(steal_share(before, cpu_times()), 4),
         "date": f"{start}-{time.strftime('%H:%M UTC', time.gmtime())}",
     }
     print(json.dumps({"meta": meta, "rows": rows}))

@@ -29,16 +29,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import cpu_model, use_threads
+from common import cpu_model, cpu_times, steal_share, use_threads
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
-
-
-def _cpu_ticks() -> tuple[int, int]:
-    """(all, steal) jiffies of the machine, from /proc/stat's cpu line."""
-    fields = [int(f) for f in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    return sum(fields[:8]), fields[7]
 
 
 _SETTLED: dict = {}
@@ -155,10 +149,10 @@ def main() -> int:
     for case in args.cases.split(","):
         run(case, "implicit")  # compile (and warm) both paths before timing either
         run(case, "explicit")
-        ticks0, load0 = _cpu_ticks(), os.getloadavg()[0]
+        ticks0, load0 = cpu_times(), os.getloadavg()[0]
         out = {solver: run(case, solver) for solver in ("explicit", "implicit")}
-        ticks1, load1 = _cpu_ticks(), os.getloadavg()[0]
-        steal = 100.0 * (ticks1[1] - ticks0[1]) / max(ticks1[0] - ticks0[0], 1)
+        ticks1, load1 = cpu_times(), os.getloadavg()[0]
+        steal = 100.0 * steal_share(ticks0, ticks1)
         e, i = out["explicit"], out["implicit"]
         print(f"\n{case}: load {load0:.1f}-{load1:.1f}, steal {steal:.1f} %")
         for solver, r in out.items():

@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import venv_folder
+from common import cpu_times, steal_share, venv_folder
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -133,12 +133,6 @@ def capilla_once(p, v, settings: Settings, attributes=None) -> tuple[dict, objec
     return run, fs, (OUT / "capilla_fluid.vdb").stat().st_size
 
 
-def cpu_times() -> list[int]:
-    """The machine's CPU time counters (/proc/stat's first line: user ... steal)."""
-    with open("/proc/stat") as f:
-        return [int(x) for x in f.readline().split()[1:9]]
-
-
 def machine() -> dict:
     import numba
 
@@ -169,7 +163,6 @@ def every_frame(cache: str, settings: Settings, repeat: int) -> dict:
             if f not in best or run["total"] < best[f]["total"]:
                 best[f] = run
     after = cpu_times()
-    spent = [b - a for a, b in zip(before, after, strict=True)]
     totals = np.array([best[f]["total"] for f in frames])
     stages = ("distance_field", "band", "grid", "mesh", "write")
     return {
@@ -190,7 +183,7 @@ def every_frame(cache: str, settings: Settings, repeat: int) -> dict:
         "machine": {
             **machine(),
             "load_average_before_after": [round(load, 2), round(os.getloadavg()[0], 2)],
-            "steal_share": round(spent[7] / max(sum(spent), 1), 4),
+            "steal_share": round(steal_share(before, after), 4),
         },
     }
 
@@ -329,7 +322,7 @@ def main() -> int:
         runs.append(run)
         if not args.no_splashsurf:
             sruns.append(run_splashsurf(r))
-    spent = [b - a for a, b in zip(before, cpu_times(), strict=True)]
+    after = cpu_times()
     result = {
         "bench": "mesh",
         "source": source,
@@ -342,7 +335,7 @@ def main() -> int:
             **machine(),
             "platform": platform.platform(),
             "load_average_before_after": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
-            "steal_share": round(spent[7] / max(sum(spent), 1), 4),
+            "steal_share": round(steal_share(before, after), 4),
         },
         "capilla": capilla_summary(runs, fs, size),
     }

@@ -38,7 +38,7 @@ if "--src" in sys.argv:
     sys.path.insert(0, sys.argv[sys.argv.index("--src") + 1])
 
 import numba  # noqa: E402
-from common import cpu_model  # noqa: E402
+from common import cpu_model, cpu_times, steal_share  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DAM_BREAK = ROOT / "examples/dam_break/scene.toml"
@@ -158,28 +158,19 @@ def instrument(profile: Profile) -> None:
         setattr(cls, name, profile.wrap(label, "numpy", getattr(cls, name)))
 
 
-def cpu_ticks() -> tuple[int, int]:
-    """(steal, total) clock ticks of the machine so far, from /proc/stat (zeros elsewhere)."""
-    try:
-        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
-    except OSError:
-        return 0, 0
-    return fields[7], sum(fields[:8])
-
-
 def one_round(sim, state0, steps: int, profile: Profile) -> dict:
     """`steps` steps from state0; the profile's exclusive times a step, the step's own wall and
     CPU time a step, the load and the steal share."""
     sim.state = copy.deepcopy(state0)
     profile.reset()
     load0 = os.getloadavg()[0]
-    steal0, total0 = cpu_ticks()
+    ticks0 = cpu_times()
     t0, c0 = time.perf_counter(), time.process_time()
     iterations = 0
     for _ in range(steps):
         iterations += sim.step(10.0).iterations
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    steal1, total1 = cpu_ticks()
+    ticks1 = cpu_times()
     return {
         "threads": numba.get_num_threads(),
         "step_ms": 1000 * wall / steps,
@@ -189,7 +180,7 @@ def one_round(sim, state0, steps: int, profile: Profile) -> dict:
         "cpu_ms": {k: 1000 * v / steps for k, v in profile.cpu.items()},
         "calls": {k: v / steps for k, v in profile.calls.items()},
         "load": [round(load0, 2), round(os.getloadavg()[0], 2)],
-        "steal": round((steal1 - steal0) / max(total1 - total0, 1), 4),
+        "steal": round(steal_share(ticks0, ticks1), 4),
     }
 
 

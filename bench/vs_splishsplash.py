@@ -79,7 +79,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from common import cpu_model, venv_folder
+from common import cpu_model, cpu_times, steal_share, venv_folder
 
 ROOT = Path(__file__).resolve().parents[1]
 DAM_BREAK = ROOT / "examples/dam_break/scene.toml"
@@ -498,15 +498,6 @@ def worker(engine: str, size: str, windows: str, threads: int, python: str, args
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def cpu_jiffies() -> tuple[int, int]:
-    """(steal, total) clock ticks of the machine so far, from /proc/stat (Linux; else zeros)."""
-    try:
-        fields = [int(x) for x in Path("/proc/stat").read_text().split("\n")[0].split()[1:]]
-    except (OSError, ValueError):
-        return 0, 0
-    return (fields[7] if len(fields) > 7 else 0), sum(fields[:8])
-
-
 def load_average() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
@@ -582,12 +573,12 @@ def main() -> None:
         for k in range(args.rounds):
             order = ["capilla", "splishsplash"] if k % 2 == 0 else ["splishsplash", "capilla"]
             for engine in order:
-                steal0, total0 = cpu_jiffies()
+                ticks0 = cpu_times()
                 r = worker(engine, size, text, args.threads, python[engine], args)
-                steal1, total1 = cpu_jiffies()
+                ticks1 = cpu_times()
                 # The hypervisor's share of this VM's CPU time during the run (a shared host
                 # slows wall clocks, not CPU clocks): read the wall ratios with it.
-                steal = (steal1 - steal0) / max(1, total1 - total0)
+                steal = steal_share(ticks0, ticks1)
                 r.update(size=size, round=k, load_after=load_average(), steal=round(steal, 3))
                 if r["fluid"] != expected_count(BLOCKS[size]):
                     raise SystemExit(
