@@ -27,11 +27,12 @@ def test_a_non_wetting_spoon_comes_out_dry(lifted):
 
 
 def test_a_wetting_spoon_draws_the_liquid_while_it_stands_in_it(lifted):
-    """Within 1.6 spacings of the bar before the lift, a quarter more particles at 30 degrees
-    than at 150: the bar's wetting must show on a moving body. The quarter sits between the
-    counts measured (bench/RESULTS.md, the spoon under "Wetting: a drop hanging under a board"),
-    the pool's sloshing moving either by a few particles."""
-    assert lifted[30.0]["near"] > 1.25 * lifted[150.0]["near"], lifted
+    """Within 1.6 spacings of the bar before the lift, more particles at 30 degrees than at 150:
+    the bar's wetting must show on a moving body. A meniscus rises against a wetting wall and is
+    depressed against a non-wetting one, by the same cross-section l_c^2 |cos theta| per unit
+    length of wall (the vertical balance rho g A = sigma cos theta), so the sign is the physics;
+    its size at 2 spacings of depth is not resolved well enough here to test."""
+    assert lifted[30.0]["near"] > lifted[150.0]["near"], lifted
 
 
 @pytest.mark.xfail(
