@@ -35,6 +35,9 @@ LONG = ("--set", "scene.frames=[1, 60]")  # a bake that is still running when th
 # Fine voxels (the finest meshing allows, 1/16 of the particle radius is 0.0016 m): a frame
 # takes seconds, so the attack lands while the mesher works.
 FINE_MESH = ("mesh", "{cache}", "--force", "--voxel-size", "0.002", "--progress", "none")
+# Finer still, so that the frames after the first take long enough for a signal sent once the
+# first is recorded to arrive mid-run: at 0.002 m a fast meshing run finished all three first.
+FINER_MESH = FINE_MESH[:4] + ("0.0016", "--kernel", "anisotropic", "--smooth", "20") + FINE_MESH[5:]
 
 
 def frame_written(case, frame: int = 1):
@@ -226,7 +229,7 @@ TABLE = [
     ),
     Attack(
         "sigint-mesh-exits-130-clean",
-        FINE_MESH,
+        FINER_MESH,
         130,
         r"interrupted",
         process=True,
