@@ -147,9 +147,22 @@ def _alive(pid: int) -> bool:
 
 
 def interrupt_mesher(case, proc) -> None:
-    manifest = case.cache / "manifest.json"
-    before = manifest.stat().st_mtime_ns
-    wait_for(lambda: manifest.stat().st_mtime_ns != before, proc)
+    """SIGINT once this run has rewritten frame 1's mesh (its file newer than the process), with
+    frames 2 and 3 still to come. Waiting for the manifest to change after reading it raced: on
+    a loaded machine frame 1 could be recorded before the first read, and the next change was
+    the run's last."""
+    import psutil
+
+    started = psutil.Process(proc.pid).create_time()
+    first = case.cache / "mesh" / "fluid_0001.ply"
+
+    def rewritten() -> bool:
+        try:
+            return first.stat().st_mtime >= started
+        except FileNotFoundError:  # between the writer's unlink and rename
+            return False
+
+    wait_for(rewritten, proc)
     proc.send_signal(signal.SIGINT)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 from plugin.errors import EXIT_INTERRUPTED, EXIT_PIPE, exit_status
@@ -61,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # SIGINT is how a DCC and a farm stop any command (exit 130, nothing half-written), as the
+    # bake's own handler does: a parent that ignores it (a script's `&` job, a pytest-xdist
+    # worker) would otherwise pass the ignoring on and leave `capilla mesh` deaf to it.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return int(args.run(args) or 0)
     except KeyboardInterrupt:
